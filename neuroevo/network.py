@@ -1,0 +1,161 @@
+"""Padded recurrent networks: the genome pytree and the eq. 1 update.
+
+A network of capacity ``N`` is a fixed-shape pytree. Evolvable structure is expressed
+by masks, so a population of different topologies is the same pytree with a leading
+axis and runs under one ``vmap``.
+
+Conventions
+-----------
+* ``weights[i, j]`` is the synapse *from* neuron ``j`` *to* neuron ``i`` (paper eq. 1,
+  ``w_ij``).
+* ``role``: ``INPUT`` (sensor buffer), ``OUTPUT`` (drives a motor), ``HIDDEN``.
+* Protection modes (ENS3.md section 2), per neuron and per synapse:
+
+  ========== ============= ============== ======================
+  mode        value mutated  can be deleted  new synapses attach
+  ========== ============= ============== ======================
+  STATIC      no             no             no
+  CONSISTENT  yes            no             yes
+  DYNAMIC     yes            yes            yes
+  ========== ============= ============== ======================
+
+  Everything evolution inserts is DYNAMIC. The mode of an absent element is
+  meaningless and kept at DYNAMIC.
+
+Eq. 1 (discrete-time additive neurons, sigma = tanh)::
+
+    a_i(t+1) = theta_i + sum_j w_ij * o_j(t),   o_j = a_j (inputs), tanh(a_j) otherwise
+
+Input neurons are buffers: their activation is set to the (scaled) sensor value before
+the update and their output is that value itself (not its tanh).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# Roles
+INPUT, OUTPUT, HIDDEN = 0, 1, 2
+# Protection modes
+STATIC, CONSISTENT, DYNAMIC = 0, 1, 2
+
+
+class Genome(NamedTuple):
+    """One network (or, with a leading axis, a population of networks).
+
+    Shapes are for a single network of capacity ``N``; a population adds ``(P,)`` in front.
+    """
+
+    weights: jax.Array      # (N, N) float32, weights[i, j]: from j to i
+    syn_mask: jax.Array     # (N, N) bool, synapse present
+    syn_mode: jax.Array     # (N, N) int8, protection mode of each synapse
+    bias: jax.Array         # (N,) float32, theta_i
+    alive: jax.Array        # (N,) bool, neuron present
+    role: jax.Array         # (N,) int8, INPUT / OUTPUT / HIDDEN
+    neuron_mode: jax.Array  # (N,) int8, protection mode of each neuron
+
+    @property
+    def capacity(self) -> int:
+        return self.bias.shape[-1]
+
+
+def empty_genome(capacity: int) -> Genome:
+    """A genome of ``capacity`` slots with no neurons and no synapses (numpy arrays)."""
+    n = int(capacity)
+    if n <= 0:
+        raise ValueError(f"network capacity must be a positive integer, got {capacity!r}")
+    return Genome(
+        weights=np.zeros((n, n), np.float32),
+        syn_mask=np.zeros((n, n), bool),
+        syn_mode=np.full((n, n), DYNAMIC, np.int8),
+        bias=np.zeros((n,), np.float32),
+        alive=np.zeros((n,), bool),
+        role=np.full((n,), HIDDEN, np.int8),
+        neuron_mode=np.full((n,), DYNAMIC, np.int8),
+    )
+
+
+def as_jax(g: Genome) -> Genome:
+    """Convert a (numpy) genome to jax arrays with canonical dtypes."""
+    return Genome(
+        weights=jnp.asarray(g.weights, jnp.float32),
+        syn_mask=jnp.asarray(g.syn_mask, bool),
+        syn_mode=jnp.asarray(g.syn_mode, jnp.int8),
+        bias=jnp.asarray(g.bias, jnp.float32),
+        alive=jnp.asarray(g.alive, bool),
+        role=jnp.asarray(g.role, jnp.int8),
+        neuron_mode=jnp.asarray(g.neuron_mode, jnp.int8),
+    )
+
+
+def stack(genomes) -> Genome:
+    """Stack a sequence of equal-capacity genomes into a population ``(P, ...)``."""
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *genomes)
+
+
+def effective_weights(g: Genome) -> jax.Array:
+    """Weights with absent synapses and synapses touching absent neurons zeroed. (N, N)."""
+    live = g.syn_mask & g.alive[..., :, None] & g.alive[..., None, :]
+    return jnp.where(live, g.weights, 0.0)
+
+
+def neuron_outputs(g: Genome, activation: jax.Array) -> jax.Array:
+    """o_j: the activation for input neurons (buffers), tanh(a_j) otherwise. (..., N)."""
+    o = jnp.where(g.role == INPUT, activation, jnp.tanh(activation))
+    return jnp.where(g.alive, o, 0.0)
+
+
+def set_inputs(g: Genome, activation: jax.Array, input_index: jax.Array,
+               values: jax.Array) -> jax.Array:
+    """Write sensor values into the input buffers ``activation[input_index] = values``."""
+    return activation.at[..., input_index].set(values)
+
+
+def step(g: Genome, activation: jax.Array) -> jax.Array:
+    """One synchronous update of eq. 1 for a single network.
+
+    activation: (N,) activations a(t), input buffers already holding the sensor values.
+    Returns a(t+1): non-input alive neurons get theta_i + sum_j w_ij o_j(t); input
+    neurons keep their buffer value; absent neurons are 0.
+    """
+    w = effective_weights(g)
+    o = neuron_outputs(g, activation)
+    new = g.bias + w @ o
+    new = jnp.where(g.role == INPUT, activation, new)
+    return jnp.where(g.alive, new, 0.0)
+
+
+def step_batch(g: Genome, activation: jax.Array) -> jax.Array:
+    """Eq. 1 for a population: g with leading axis (P,), activation (P, N)."""
+    w = effective_weights(g)
+    o = neuron_outputs(g, activation)
+    new = g.bias + jnp.einsum("pij,pj->pi", w, o)
+    new = jnp.where(g.role == INPUT, activation, new)
+    return jnp.where(g.alive, new, 0.0)
+
+
+def count_hidden(g: Genome) -> jax.Array:
+    """Number of alive hidden neurons (works with or without a population axis)."""
+    return jnp.sum(g.alive & (g.role == HIDDEN), axis=-1)
+
+
+def count_synapses(g: Genome) -> jax.Array:
+    """Number of present synapses between alive neurons."""
+    live = g.syn_mask & g.alive[..., :, None] & g.alive[..., None, :]
+    return jnp.sum(live, axis=(-2, -1))
+
+
+def check_invariants(g: Genome) -> list[str]:
+    """Host-side structural checks for one genome (numpy); returns a list of problems."""
+    g = jax.tree.map(np.asarray, g)
+    problems = []
+    dead_touch = g.syn_mask & ~(g.alive[:, None] & g.alive[None, :])
+    if dead_touch.any():
+        problems.append(f"{int(dead_touch.sum())} synapses touch absent neurons")
+    into_input = g.syn_mask & (g.role == INPUT)[:, None]
+    if into_input.any():
+        problems.append(f"{int(into_input.sum())} synapses end on input neurons")
+    return problems

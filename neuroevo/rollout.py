@@ -1,0 +1,235 @@
+"""Population rollouts and the fitness of eq. 2 (the public JAX API).
+
+A whole population of assembled robot networks is evaluated in one jitted call:
+``vmap`` over individuals, ``lax.scan`` over 125 Hz control ticks (physics substeps run
+inside ``env.step``), the carry holding physics state, network activations and the
+fitness accumulators. Rollouts have a fixed length with a done mask (a fallen or
+diverged robot stops accumulating); a diverging simulation yields ``WORST_FITNESS``
+and never a NaN.
+
+Eq. 2 of the paper::
+
+    F = sum_t x(t)^2 - alpha * c
+
+x(t) is the forward (world x) displacement of the trunk at control tick t, c the number
+of direction changes of the leg movements (all 12 joints, measured angles, with a small
+dead band so that sensor jitter does not count). Squared as written, eq. 2 rewards
+walking *backwards* as much as forwards; by default we use the signed square
+``sign(x) * x^2`` (``square="signed"``); ``square="plain"`` is eq. 2 verbatim.
+
+The tick order is the controller JSON's (``neuroevo.export``): (1) inputs set to
+``input_scale * q + input_offset``; (2)-(3) eq. 1 update; (4) set points
+``output_offset + output_scale * tanh(a_out)``; then physics for 1/125 s.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from neuroevo import network
+from neuroevo.network import Genome
+
+#: Fitness given to an individual whose simulation diverged (finite, below anything real).
+WORST_FITNESS = -1.0e9
+#: Joint movements smaller than this per tick (rad) do not count as a direction (eq. 2's c).
+DIRECTION_DEADBAND = 1.0e-3
+
+
+class ControllerSpec(NamedTuple):
+    """How a flat robot network is wired to the robot (shared by the whole population).
+
+    input_index, output_index: (12,) int32 flat neuron indices in joint order.
+    input_scale, input_offset: (12,) sensor -> input activation, ``a = s*q + o``.
+    output_scale, output_offset: (12,) output -> set point (rad), ``u = o + s*tanh(a)``.
+    initial_activation: (N,) activations at t = 0 (the CPG kick).
+    """
+
+    input_index: jax.Array
+    output_index: jax.Array
+    input_scale: jax.Array
+    input_offset: jax.Array
+    output_scale: jax.Array
+    output_offset: jax.Array
+    initial_activation: jax.Array
+
+
+def make_spec(layout, io, initial_activation=None) -> ControllerSpec:
+    """Build a :class:`ControllerSpec` from a ``modules.RobotLayout`` and an ``IOMap``."""
+    from neuroevo import modules
+
+    a0 = modules.initial_activation(layout) if initial_activation is None else initial_activation
+    return ControllerSpec(
+        input_index=jnp.asarray(layout.input_index, jnp.int32),
+        output_index=jnp.asarray(layout.output_index, jnp.int32),
+        input_scale=jnp.asarray(io.input_scale, jnp.float32),
+        input_offset=jnp.asarray(io.input_offset, jnp.float32),
+        output_scale=jnp.asarray(io.output_scale, jnp.float32),
+        output_offset=jnp.asarray(io.output_offset, jnp.float32),
+        initial_activation=jnp.asarray(a0, jnp.float32),
+    )
+
+
+def controller_tick(genome: Genome, activation: jax.Array, q: jax.Array,
+                    spec: ControllerSpec) -> tuple[jax.Array, jax.Array]:
+    """One control tick of one network: (N,) activations, (12,) joint angles (rad).
+
+    Returns the new activations (N,) and the 12 servo set points (rad).
+    """
+    a = activation.at[spec.input_index].set(spec.input_scale * q + spec.input_offset)
+    a = network.step(genome, a)
+    ctrl = spec.output_offset + spec.output_scale * jnp.tanh(a[spec.output_index])
+    return a, ctrl
+
+
+def population_tick(genomes: Genome, activation: jax.Array, q: jax.Array,
+                    spec: ControllerSpec) -> tuple[jax.Array, jax.Array]:
+    """:func:`controller_tick` for a population: genomes (P, ...), activation (P, N), q (P, 12)."""
+    return jax.vmap(controller_tick, in_axes=(0, 0, 0, None))(genomes, activation, q, spec)
+
+
+class FitnessAcc(NamedTuple):
+    """Running terms of eq. 2 for one individual."""
+
+    sum_x2: jax.Array       # () sum over ticks of (signed) x(t)^2, m^2
+    changes: jax.Array      # () int32, direction changes c
+    last_dir: jax.Array     # (12,) int8, last nonzero movement direction per joint
+    prev_q: jax.Array       # (12,) joint angles at the previous tick
+    x0: jax.Array           # () trunk x at t = 0
+    ticks: jax.Array        # () int32, ticks accumulated (not done)
+
+
+def fitness_init(q0: jax.Array, x0: jax.Array) -> FitnessAcc:
+    return FitnessAcc(sum_x2=jnp.zeros((), jnp.float32), changes=jnp.zeros((), jnp.int32),
+                      last_dir=jnp.zeros(q0.shape, jnp.int8), prev_q=q0,
+                      x0=jnp.asarray(x0, jnp.float32), ticks=jnp.zeros((), jnp.int32))
+
+
+def fitness_update(acc: FitnessAcc, q: jax.Array, x: jax.Array, active: jax.Array,
+                   signed: bool = True) -> FitnessAcc:
+    """Add one tick to the eq. 2 accumulators (only where ``active``)."""
+    dx = x - acc.x0
+    x2 = dx * jnp.abs(dx) if signed else dx * dx
+    dq = q - acc.prev_q
+    d = jnp.where(dq > DIRECTION_DEADBAND, 1, jnp.where(dq < -DIRECTION_DEADBAND, -1, 0)).astype(jnp.int8)
+    change = (d != 0) & (acc.last_dir != 0) & (d != acc.last_dir)
+    new_dir = jnp.where(d != 0, d, acc.last_dir)
+    return FitnessAcc(
+        sum_x2=acc.sum_x2 + jnp.where(active, x2, 0.0),
+        changes=acc.changes + jnp.where(active, jnp.sum(change).astype(jnp.int32), 0),
+        last_dir=jnp.where(active, new_dir, acc.last_dir),
+        prev_q=jnp.where(active, q, acc.prev_q),
+        x0=acc.x0,
+        ticks=acc.ticks + active.astype(jnp.int32),
+    )
+
+
+class RolloutResult(NamedTuple):
+    """Per-individual results, each (P,)."""
+
+    fitness: jax.Array              # eq. 2 (WORST_FITNESS where the simulation diverged)
+    sum_x2: jax.Array               # first term of eq. 2, m^2
+    direction_changes: jax.Array    # c of eq. 2
+    distance: jax.Array             # trunk x at the end (or at the fall) minus x at t = 0, m
+    fallen: jax.Array               # bool
+    valid: jax.Array                # bool, False where the simulation went non-finite
+    ticks: jax.Array                # ticks before done
+
+
+def finish_fitness(acc: FitnessAcc, x_end, fallen, valid, alpha) -> RolloutResult:
+    """Eq. 2 from the accumulators; non-finite or invalid runs get ``WORST_FITNESS``."""
+    f = acc.sum_x2 - alpha * acc.changes.astype(jnp.float32)
+    ok = valid & jnp.isfinite(f)
+    dist = jnp.where(ok, x_end - acc.x0, 0.0)
+    return RolloutResult(fitness=jnp.where(ok, f, WORST_FITNESS),
+                         sum_x2=jnp.where(ok, acc.sum_x2, 0.0),
+                         direction_changes=acc.changes, distance=dist,
+                         fallen=fallen, valid=valid, ticks=acc.ticks)
+
+
+def population_sharding(mesh=None):
+    """NamedSharding that splits a leading population axis over all local devices."""
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    if mesh is None:
+        mesh = Mesh(np.asarray(jax.devices()), ("pop",))
+    return NamedSharding(mesh, PartitionSpec("pop"))
+
+
+def shard_population(tree, sharding=None):
+    """``device_put`` every leaf with a leading population axis onto ``sharding``.
+
+    The population size must be a multiple of the number of devices in the mesh.
+    """
+    sharding = population_sharding() if sharding is None else sharding
+    n_dev = sharding.mesh.size
+    lead = jax.tree.leaves(tree)[0].shape[0]
+    if lead % n_dev:
+        raise ValueError(f"population size {lead} is not a multiple of the {n_dev} devices "
+                         f"of the mesh; pad it (neuroevo.rollout.pad_population)")
+    return jax.device_put(tree, sharding)
+
+
+def pad_population(tree, multiple: int):
+    """Pad the leading axis of every leaf (by repeating the last entry) to a multiple."""
+    lead = jax.tree.leaves(tree)[0].shape[0]
+    pad = (-lead) % multiple
+    if pad == 0:
+        return tree, lead
+    return jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), tree), lead
+
+
+def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "signed",
+                 common_random_numbers: bool = True, sharding=None):
+    """Build the jitted population rollout for an MJX environment.
+
+    Returns ``fn(genomes, key, alpha) -> RolloutResult`` with genomes (P, ...) assembled
+    robot networks, ``key`` a PRNG key (with ``common_random_numbers`` one reset key for
+    the whole population, EvoJAX style), ``alpha`` the traced eq. 2 weight. ``n_ticks``
+    control ticks of 1/125 s. With ``sharding`` (see :func:`population_sharding`) the
+    population axis is split over devices; P must then be a multiple of the device count.
+    """
+    if square not in ("signed", "plain"):
+        raise ValueError(f"square must be 'signed' or 'plain', got {square!r}")
+    if int(n_ticks) <= 0:
+        raise ValueError(f"n_ticks must be a positive integer, got {n_ticks!r}")
+    signed = square == "signed"
+    n_ticks = int(n_ticks)
+
+    def constrain(tree):
+        if sharding is None:
+            return tree
+        return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, sharding), tree)
+
+    def single(genome, key, alpha):
+        state = env.reset(key)
+        act = spec.initial_activation
+        acc = fitness_init(state.obs, state.x)
+
+        def body(carry, _):
+            state, act, acc, x_end = carry
+            done = state.fallen | ~state.valid
+            act, ctrl = controller_tick(genome, act, state.obs, spec)
+            state = env.step(state, ctrl)
+            active = ~done & state.valid
+            acc = fitness_update(acc, state.obs, state.x, active, signed)
+            x_end = jnp.where(active, state.x, x_end)
+            return (state, act, acc, x_end), None
+
+        (state, act, acc, x_end), _ = jax.lax.scan(body, (state, act, acc, state.x), None,
+                                                   length=n_ticks)
+        return finish_fitness(acc, x_end, state.fallen, state.valid, alpha)
+
+    @jax.jit
+    def fn(genomes, key, alpha):
+        p = genomes.bias.shape[0]
+        keys = jnp.broadcast_to(key, (p,) + key.shape) if common_random_numbers \
+            else jax.random.split(key, p)
+        genomes = constrain(genomes)
+        keys = constrain(keys)
+        out = jax.vmap(single, in_axes=(0, 0, None))(genomes, keys, jnp.asarray(alpha, jnp.float32))
+        return constrain(out)
+
+    return fn
