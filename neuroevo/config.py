@@ -1,0 +1,156 @@
+"""Run configuration: one frozen dataclass, named presets, YAML round trip, CLI flags.
+
+Shapes (population slots, network capacity, episode length) are Python ints that fix
+the compiled code; every numeric setting that may change during a run (alpha, costs,
+mutation rates, gamma) is copied into traced arrays of the evolution state and can be
+changed through the run folder's ``settings.yaml`` (see :mod:`neuroevo.settings`).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import yaml
+
+PAIRINGS = ("index", "best", "random")
+BACKENDS = ("auto", "mjx", "cmujoco")
+SQUARES = ("signed", "plain")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines a run of ``experiments/aibo_walk.py``.
+
+    Units: seconds, Hz, radians. Defaults fit a 2-core CPU (finished in under 15 min).
+    """
+
+    run_dir: str = "runs/aibo_walk"
+    seed: int = 0
+    generations: int = 120
+    # --- task -------------------------------------------------------------------
+    scene: str = "ers7_obstacles.xml"        # evolution scene (low obstacles, as the paper)
+    eval_scene: str = "ers7_scene.xml"       # flat scene of the speed protocol / export
+    episode_s: float = 6.0                   # simulated seconds per evaluation
+    init_noise: float = 0.02                 # rad, uniform joint perturbation at reset
+    alpha: float = 0.5                       # eq. 2 weight of the direction changes
+    square: str = "signed"                   # "signed" x|x| or "plain" x^2 (eq. 2 verbatim)
+    backend: str = "auto"                    # auto: MJX on an accelerator, C MuJoCo on a CPU
+    # --- networks ---------------------------------------------------------------
+    max_hidden: int = 3                      # evolvable hidden neurons per leg module
+    cpg_freq_hz: float = 2.2                 # the paper's initial CPG frequency
+    cpg_alpha: float = 1.05                  # SO(2) gain
+    # --- evolution (ENS3) -------------------------------------------------------
+    pairing: str = "best"                    # co-evolution pairing, see coevolution.py
+    slots: int = 24                          # slot capacity of each population
+    mean_size: float = 8.0                   # N-bar of ENS3 selection
+    initial_size: int = 8
+    gamma: float = 0.55                      # birth gamma
+    cost_neuron: float = 2.5                 # c_N per hidden neuron (selection fitness)
+    cost_synapse: float = 0.5                # c_S per synapse
+    variation: str = "gentle"                # "gentle" (ISEE shipped configs) or "isee"
+    coord_weight_limit: float = 0.08         # |w| bound of the connector -> CPG feedback
+    # --- bookkeeping ------------------------------------------------------------
+    checkpoint_every: int = 10
+    keep_checkpoints: int = 3
+    speed_trials: int = 10
+    progress: bool = True
+
+    def validate(self) -> "RunConfig":
+        def need(cond, name, allowed):
+            if not cond:
+                raise ValueError(f"config field {name!r} = {getattr(self, name)!r}: "
+                                 f"allowed {allowed}")
+        need(self.generations >= 1, "generations", ">= 1")
+        need(self.episode_s > 0, "episode_s", "> 0 seconds")
+        need(0 <= self.init_noise <= 0.5, "init_noise", "0 .. 0.5 rad")
+        need(self.alpha >= 0, "alpha", ">= 0")
+        need(self.square in SQUARES, "square", SQUARES)
+        need(self.backend in BACKENDS, "backend", BACKENDS)
+        need(0 <= self.max_hidden <= 64, "max_hidden", "0 .. 64")
+        need(0.2 <= self.cpg_freq_hz <= 10, "cpg_freq_hz", "0.2 .. 10 Hz")
+        need(1.0 < self.cpg_alpha <= 1.3, "cpg_alpha", "(1, 1.3]")
+        need(self.pairing in PAIRINGS, "pairing", PAIRINGS)
+        need(self.slots >= 2, "slots", ">= 2")
+        need(1 <= self.initial_size <= self.slots, "initial_size", f"1 .. slots ({self.slots})")
+        need(0 < self.mean_size <= self.slots, "mean_size", f"(0, slots = {self.slots}]")
+        need(self.gamma >= 0, "gamma", ">= 0")
+        need(self.cost_neuron >= 0, "cost_neuron", ">= 0")
+        need(self.cost_synapse >= 0, "cost_synapse", ">= 0")
+        need(self.variation in ("gentle", "isee"), "variation", ("gentle", "isee"))
+        need(self.coord_weight_limit > 0, "coord_weight_limit", "> 0")
+        need(self.checkpoint_every >= 1, "checkpoint_every", ">= 1")
+        need(self.keep_checkpoints >= 2, "keep_checkpoints", ">= 2 (a corrupt latest falls back)")
+        need(self.speed_trials >= 1, "speed_trials", ">= 1")
+        return self
+
+    @property
+    def n_ticks(self) -> int:
+        return int(round(self.episode_s * 125))
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+#: Named presets; flags given on the command line override them.
+PRESETS: dict[str, dict] = {
+    # default: a 2-core laptop CPU, C MuJoCo backend, < 15 minutes
+    "cpu": {},
+    # a smoke run for CI and tests: seconds, not minutes
+    "tiny": dict(generations=3, episode_s=1.0, slots=6, mean_size=3.0, initial_size=3,
+                 max_hidden=2, checkpoint_every=1, speed_trials=2),
+    # one GPU: big populations, long episodes (MJX backend)
+    "gpu": dict(generations=400, episode_s=10.0, slots=2048, mean_size=1024.0,
+                initial_size=1024, max_hidden=6, checkpoint_every=20),
+    # the paper's budget: 4320 generations of an ENS3 population of about 70, 10 s each
+    "paper": dict(generations=4320, episode_s=10.0, slots=128, mean_size=50.0,
+                  initial_size=50, max_hidden=6, checkpoint_every=100, variation="gentle"),
+}
+
+
+def from_preset(name: str, **overrides) -> RunConfig:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; allowed: {sorted(PRESETS)}")
+    values = {**PRESETS[name], **overrides}
+    return RunConfig(**values).validate()
+
+
+def save_config(cfg: RunConfig, path) -> None:
+    Path(path).write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+
+
+def load_config(path) -> RunConfig:
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise ValueError(f"cannot read run config {path}: {e}") from e
+    if not isinstance(data, dict):
+        raise ValueError(f"run config {path}: expected a mapping of fields")
+    known = {f.name for f in fields(RunConfig)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"run config {path}: unknown fields {unknown}")
+    return RunConfig(**data).validate()
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add one ``--flag`` per config field (default: None = take the preset's value)."""
+    parser.add_argument("--preset", default="cpu", choices=sorted(PRESETS),
+                        help="named preset the flags override (default: cpu)")
+    for f in fields(RunConfig):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in ("bool", bool):
+            parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
+                                default=None)
+        else:
+            typ = {"int": int, "float": float, "str": str}.get(str(f.type), str)
+            parser.add_argument(flag, dest=f.name, type=typ, default=None,
+                                help=f"(default {f.default!r})")
+
+
+def from_args(args: argparse.Namespace) -> RunConfig:
+    overrides = {f.name: getattr(args, f.name) for f in fields(RunConfig)
+                 if getattr(args, f.name, None) is not None}
+    return from_preset(args.preset, **overrides)

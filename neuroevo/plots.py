@@ -1,0 +1,92 @@
+"""Figures of a run (matplotlib, headless): fitness, connector signals (paper Fig. 2
+bottom), M1 set point against S1 (Fig. 3), gait diagram, sweeps."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _save(fig, path):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fitness_curve(rows, path):
+    """Best and mean eq. 2 fitness, and best speed, against generation."""
+    g = np.array([r["generation"] for r in rows])
+    best = np.array([r["best_fitness"] for r in rows], float)
+    mean = np.array([np.nan if r.get("mean_fitness") is None else r["mean_fitness"] for r in rows], float)
+    speed = np.array([r.get("best_speed_cm_s", np.nan) for r in rows], float)
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].plot(g, best, label="best of generation")
+    ax[0].plot(g, mean, label="mean", alpha=0.7)
+    if rows and "best_so_far" in rows[0]:
+        ax[0].plot(g, [r["best_so_far"] for r in rows], "k--", lw=1, label="best so far")
+    ax[0].set_xlabel("generation")
+    ax[0].set_ylabel("fitness F (eq. 2)")
+    ax[0].legend()
+    ax[1].plot(g, speed, color="C2")
+    ax[1].set_xlabel("generation")
+    ax[1].set_ylabel("best individual's mean speed (cm/s)")
+    ax[1].set_title("evolution scene, whole episode")
+    return _save(fig, path)
+
+
+def connector_signals(t, signals, names, path, title="connector neurons"):
+    """Outputs tanh(a) of the four connector neurons over time (paper Fig. 2, bottom)."""
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    for k in range(signals.shape[1]):
+        ax.plot(t, signals[:, k], label=names[k])
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("output")
+    ax.set_title(title)
+    ax.legend(ncol=4, fontsize=8)
+    return _save(fig, path)
+
+
+def setpoint_vs_sensor(t, setpoint, sensor, path, title="right fore leg M1 / S1"):
+    """Servo set point against the measured joint angle (paper Fig. 3), degrees."""
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    ax.plot(t, np.degrees(setpoint), label="M1 set point")
+    ax.plot(t, np.degrees(sensor), label="S1 joint angle")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("angle (deg)")
+    ax.set_title(title)
+    ax.legend()
+    return _save(fig, path)
+
+
+def gait_diagram(t, contacts, legs, path, title="gait diagram (bars: foot on the ground)"):
+    """Foot contact bars per leg (duty factor analysis)."""
+    fig, ax = plt.subplots(figsize=(8, 2.6))
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.008
+    for k, leg in enumerate(legs):
+        on = contacts[:, k].astype(bool)
+        edges = np.flatnonzero(np.diff(np.r_[0, on.astype(int), 0]))
+        spans = [(t[s], (e - s) * dt) for s, e in zip(edges[::2], edges[1::2])]
+        ax.broken_barh(spans, (k - 0.4, 0.8), color=f"C{k}")
+    ax.set_yticks(range(len(legs)), legs)
+    ax.set_xlabel("time (s)")
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def sweep(x, y, path, xlabel, ylabel="speed (cm/s)", title=None, mark=None):
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    ax.plot(x, y, "o-")
+    if mark is not None:
+        ax.axvline(mark, color="k", ls="--", lw=1)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    return _save(fig, path)

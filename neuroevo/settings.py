@@ -1,0 +1,123 @@
+"""Run-time adjustable settings, as ISEE allowed: a small YAML file in the run folder.
+
+``<run_dir>/settings.yaml`` is read between generations. Example::
+
+    alpha: 0.8             # eq. 2 weight of direction changes
+    cost_synapse: 1.0      # all populations
+    hind.sigma_w: 0.3      # one population's variation parameter
+    coord.p_w: 0.5
+
+Keys are ``alpha`` or a field of ``selection.SelectionParams`` /
+``variation.VariationParams``, optionally prefixed by a population name (``fore``,
+``hind``, ``coord``) and a dot. The values become traced arrays of the evolution state,
+so a change never recompiles. A bad file or value is reported (file, key, allowed range)
+and the previous values are kept.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import jax.numpy as jnp
+import yaml
+
+from neuroevo import selection, variation
+
+SETTINGS_FILE = "settings.yaml"
+
+
+class SettingsError(ValueError):
+    pass
+
+
+def _check_value(path, key, field, value):
+    """Validate one value with the library's own host-side validators."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SettingsError(f"{path}: {key!r} must be a finite number, got {value!r}")
+    if field in selection.SelectionParams._fields:
+        selection.default_selection_params(**{field: value})
+    elif field in variation.VariationParams._fields:
+        variation.default_variation_params(**{field: value})
+
+
+def parse_settings(path, populations) -> dict:
+    """Read and validate the settings file; returns ``{(pop or None, field): value}``.
+
+    Raises :class:`SettingsError` naming the file, the key and the allowed values.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise SettingsError(f"{path}: cannot read settings: {e}") from e
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise SettingsError(f"{path}: expected a mapping 'key: value', got {type(data).__name__}")
+    fields_ok = set(selection.SelectionParams._fields) | set(variation.VariationParams._fields)
+    out = {}
+    for key, value in data.items():
+        key = str(key)
+        pop, _, field = key.rpartition(".")
+        if key == "alpha":
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value < 0:
+                raise SettingsError(f"{path}: 'alpha' must be a finite number >= 0, got {value!r}")
+            out[(None, "alpha")] = float(value)
+            continue
+        if pop and pop not in populations:
+            raise SettingsError(f"{path}: {key!r}: unknown population {pop!r}; "
+                                f"allowed {sorted(populations)}")
+        if field not in fields_ok:
+            raise SettingsError(f"{path}: unknown setting {key!r}; allowed: 'alpha' or "
+                                f"[population.]one of {sorted(fields_ok)}")
+        try:
+            _check_value(path, key, field, value)
+        except ValueError as e:
+            raise SettingsError(f"{path}: {key!r}: {e}") from e
+        out[(pop or None, field)] = value
+    return out
+
+
+def apply_settings(state, alpha, parsed: dict):
+    """Return (state, alpha) with the parsed settings applied to each population's params.
+
+    ``state.populations`` maps names to ``PopulationState`` with ``var_params`` and
+    ``sel_params``; values keep their dtype and shape, so nothing recompiles.
+    """
+    pops = dict(state.populations)
+    for (pop, field), value in parsed.items():
+        if field == "alpha":
+            alpha = jnp.asarray(value, jnp.float32)
+            continue
+        targets = [pop] if pop else list(pops)
+        for name in targets:
+            p = pops[name]
+            if field in p.sel_params._fields:
+                old = getattr(p.sel_params, field)
+                p = p._replace(sel_params=p.sel_params._replace(
+                    **{field: jnp.asarray(value, jnp.asarray(old).dtype)}))
+            else:
+                old = getattr(p.var_params, field)
+                p = p._replace(var_params=p.var_params._replace(
+                    **{field: jnp.asarray(value, jnp.asarray(old).dtype)}))
+            pops[name] = p
+    return state._replace(populations=type(state.populations)(pops)
+                          if not isinstance(state.populations, dict) else pops), alpha
+
+
+def write_template(run_dir, alpha, state) -> Path:
+    """Write a commented ``settings.yaml`` with the current values (if none exists)."""
+    path = Path(run_dir) / SETTINGS_FILE
+    if path.exists():
+        return path
+    lines = ["# Run-time settings, read between generations (see neuroevo/settings.py).",
+             "# Uncomment and edit; a bad value is reported and the old value kept.",
+             f"# alpha: {float(alpha)}"]
+    for name, p in dict(state.populations).items():
+        for f in p.sel_params._fields:
+            lines.append(f"# {name}.{f}: {float(getattr(p.sel_params, f))}")
+        for f in p.var_params._fields:
+            lines.append(f"# {name}.{f}: {float(getattr(p.var_params, f))}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
