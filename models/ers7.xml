@@ -49,7 +49,7 @@
           to VMAX = 4.99 rad/s = 286 deg/s (paper's maximal angular velocity).
         armature = 6.0e-04 kg*m^2: reflected rotor/gearbox inertia; sets how fast the
           speed approaches VMAX (time constant (armature + link inertia) / d ~ 10-25 ms).
-        kp = 5.0 N*m/rad, kv = 0.03 N*m*s/rad: position-loop gains, calibrated
+        kp = 6.0 N*m/rad, kv = 0.06 N*m*s/rad: position-loop gains, calibrated
           (tests/test_model.py) so that a large step peaks within 5 % of 4.99 rad/s, the
           force never exceeds 0.43 N*m and a 2.2 Hz, 30 deg sinusoid is followed with a lag
           and a smaller amplitude (paper Fig. 3). Sony's P/I/D registers have no SI meaning.
@@ -57,7 +57,7 @@
       -->
       <joint type="hinge" damping="0.08617" armature="6.0e-04" limited="true"/>
       <general dyntype="none" gaintype="fixed" biastype="affine"
-               gainprm="5.0" biasprm="0 -5.0 -0.03"
+               gainprm="6.0" biasprm="0 -6.0 -0.06"
                forcerange="-0.43 0.43" forcelimited="true" ctrllimited="true"/>
       <geom contype="0" conaffinity="0" group="1" density="0" rgba="0.92 0.92 0.94 1"/>
       <!-- Software limits (ERS7.md), in rad; degrees in the comments. -->
@@ -105,7 +105,7 @@
   </default>
 
   <worldbody>
-    <body name="trunk" pos="0 0 0.14154" childclass="ers7">
+    <body name="trunk" pos="0 0 0.14177" childclass="ers7">
       <freejoint name="root"/>
       <inertial pos="0 0 -0.020" mass="0.613" diaginertia="0.00116 0.00338 0.00324"/>
       <site name="imu" pos="0 0 0" size="0.005" group="4"/>
@@ -250,6 +250,6 @@
   <!-- Standing pose: Sony stance J1 = J2 = 0, J3 = 30 deg; trunk placed so the feet
        rest on the floor (z = 0), settled for 1 s in simulation. ctrl = the set points. -->
   <keyframe>
-    <key name="home" qpos="0 0 0.14154 0.999882 0.000000 0.015355 0.000000 0.029337 0.003517 0.547606 0.029337 0.003517 0.547606 0.017792 0.002101 0.537023 0.017792 0.002101 0.537023" ctrl="0 0 0.523599 0 0 0.523599 0 0 0.523599 0 0 0.523599"/>
+    <key name="home" qpos="0 0 0.14177 0.999887 0.000000 0.015001 0.000000 0.024684 0.002949 0.543655 0.024684 0.002949 0.543655 0.015241 0.001751 0.534960 0.015241 0.001751 0.534960" ctrl="0 0 0.523599 0 0 0.523599 0 0 0.523599 0 0 0.523599"/>
   </keyframe>
 </mujoco>
