@@ -1,0 +1,488 @@
+"""Host-side evaluation of exported controllers in C MuJoCo (not MJX).
+
+Sections
+--------
+1. Simulation binding: :func:`bind_controller` compiles the MJCF once and resolves all
+   names (sensors, actuators, trunk, feet) to ids / addresses -> :class:`SimBinding`.
+2. One run: :func:`run_controller` -> :class:`RunResult` (trunk trajectory, heading,
+   fall flag; optionally sensor / ctrl / activation / foot-contact time series).
+3. The SPEED PROTOCOL (the speed the project reports everywhere): :func:`speed_protocol`.
+   It mirrors the paper's hardware test: flying start, time to cover one metre, 10 trials.
+
+Analysis functions (duty factor, lesions, ...) go in further sections below these.
+
+Simulation of one control tick (``dt = 1 / update_hz``, ``n_substeps = dt / timestep``),
+the same sequence as the MJX environment ``neuroevo.envs.ers7.ERS7Env.step``: read the
+input sensors from ``data.sensordata`` (MuJoCo computes them at the start of each
+physics step, so after a tick they describe the state one timestep (2 ms) before its
+end -- the same in MJX), :func:`neuroevo.export.controller_tick`, write ``data.ctrl``,
+``mj_step`` ``n_substeps`` times. The trunk pose is read from the freejoint ``qpos``
+(the pose at the end of the tick). Falls use ``ers7.fall_check`` (trunk below
+``ers7.MIN_HEIGHT``, tilted beyond ``ers7.MAX_TILT_DEG``, or the trunk capsule touching
+the ground), the criterion of training.
+
+Everything is deterministic: no global state, randomness only from seeded numpy
+Generators (trial ``i`` of a protocol with seed ``s`` uses ``SeedSequence(s).spawn``'s
+child ``i``, independent of the number of trials and of threading).
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from neuroevo.envs import ers7
+from neuroevo.export import Controller, as_controller, controller_tick
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+#: Foot geoms: names matching this pattern, one per leg (ers7.LEGS order).
+FOOT_GEOM_PATTERN = r"^(LF|RF|LH|RH)_foot$"
+
+
+# ======================================================================================
+# 1. Simulation binding
+# ======================================================================================
+
+@dataclass(frozen=True, eq=False)
+class SimBinding:
+    """A compiled model with every name the controller uses resolved (read-only; one
+    binding can be shared by threads, each run creates its own ``MjData``)."""
+
+    model: mujoco.MjModel
+    model_path: Path
+    sensor_adr: np.ndarray      # (n_in,) int, sensordata address of each input sensor
+    actuator_id: np.ndarray     # (n_out,) int, actuator id of each controller output
+    perturb_qadr: np.ndarray    # (12,) int, qpos address of each actuated hinge joint
+    perturb_range: np.ndarray   # (12, 2) rad, their joint ranges (noise is clipped)
+    trunk_qadr: int             # qpos address of the trunk freejoint (pos 3 + quat 4)
+    trunk_body: int
+    trunk_contact_adr: int      # sensordata address of ers7.TRUNK_CONTACT_SENSOR
+    foot_geom: np.ndarray       # (4,) int, foot geom ids in ers7.LEGS order
+    env_geom_mask: np.ndarray   # (ngeom,) bool, geoms not on the robot (floor, obstacles)
+    home_key: int
+    n_substeps: int             # physics steps per control tick
+    control_dt: float           # s, 1 / update_hz
+
+
+def resolve_model_path(ctrl: Controller, model_path=None) -> Path:
+    """``model_path`` (absolute or relative to the cwd) if given, else ``ctrl.model``
+    resolved against the repository root."""
+    p = Path(model_path) if model_path is not None else REPO_ROOT / ctrl.model
+    if not p.is_file():
+        src = "model_path" if model_path is not None else f"{ctrl.source}: model"
+        raise FileNotFoundError(f"{src}: MJCF file {str(p)!r} not found")
+    return p
+
+
+def _name_id(m, objtype, name, what, source):
+    i = mujoco.mj_name2id(m, objtype, name)
+    if i < 0:
+        raise ValueError(f"{source}: {what} {name!r} not found in the MJCF model")
+    return i
+
+
+def bind_controller(ctrl, model_path=None) -> SimBinding:
+    """Compile the MJCF (``model_path`` or the controller's ``model``) and resolve the
+    controller's sensors / actuators, the trunk, the feet and the ``home`` keyframe.
+
+    Raises if a name is missing, a sensor is not scalar, or ``1 / update_hz`` is not an
+    integer multiple of the model timestep.
+    """
+    ctrl = as_controller(ctrl)
+    path = resolve_model_path(ctrl, model_path)
+    try:
+        m = mujoco.MjModel.from_xml_path(str(path))
+    except Exception as e:
+        raise ValueError(f"cannot load MJCF model {path}: {e}") from e
+    src = ctrl.source
+    S = mujoco.mjtObj
+
+    sensor_adr = []
+    for name in ctrl.input_sensor:
+        sid = _name_id(m, S.mjOBJ_SENSOR, name, "sensor", f"{src} (model {path})")
+        if m.sensor_dim[sid] != 1:
+            raise ValueError(f"{src}: sensor {name!r} has dimension {m.sensor_dim[sid]}, "
+                             f"controller inputs must be scalar sensors")
+        sensor_adr.append(m.sensor_adr[sid])
+    actuator_id = [_name_id(m, S.mjOBJ_ACTUATOR, name, "actuator", f"{src} (model {path})")
+                   for name in ctrl.output_actuator]
+
+    # Joints perturbed at reset: every hinge joint driven by an actuator of the model
+    # (the ERS-7: the 12 leg joints), like ERS7Env.reset.
+    jids = [int(m.actuator_trnid[a, 0]) for a in range(m.nu)
+            if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+            and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_HINGE]
+
+    trunk = _name_id(m, S.mjOBJ_BODY, ers7.TRUNK_BODY, "body", str(path))
+    jnt = m.body_jntadr[trunk]
+    if jnt < 0 or m.jnt_type[jnt] != mujoco.mjtJoint.mjJNT_FREE:
+        raise ValueError(f"{path}: body {ers7.TRUNK_BODY!r} has no freejoint")
+    tc = _name_id(m, S.mjOBJ_SENSOR, ers7.TRUNK_CONTACT_SENSOR, "sensor", str(path))
+
+    pat = re.compile(FOOT_GEOM_PATTERN)
+    feet = {}
+    for g in range(m.ngeom):
+        mt = pat.match(mujoco.mj_id2name(m, S.mjOBJ_GEOM, g) or "")
+        if mt:
+            feet[mt.group(1)] = g
+    missing = [leg for leg in ers7.LEGS if leg not in feet]
+    if missing:
+        raise ValueError(f"{path}: no foot geom for leg(s) {missing} (pattern "
+                         f"{FOOT_GEOM_PATTERN!r})")
+    env_geom_mask = m.body_rootid[m.geom_bodyid] != m.body_rootid[trunk]
+
+    home = _name_id(m, S.mjOBJ_KEY, ers7.HOME_KEY, "keyframe", str(path))
+    dt = 1.0 / ctrl.update_hz
+    ratio = dt / m.opt.timestep
+    n_sub = int(round(ratio))
+    if n_sub < 1 or abs(ratio - n_sub) > 1e-6 * max(1.0, ratio):
+        raise ValueError(f"{src}: control period 1/update_hz = {dt:g} s is not an integer "
+                         f"multiple of the model timestep {m.opt.timestep:g} s ({path})")
+    return SimBinding(
+        model=m, model_path=path, sensor_adr=np.array(sensor_adr, np.int64),
+        actuator_id=np.array(actuator_id, np.int64),
+        perturb_qadr=np.array(m.jnt_qposadr[jids], np.int64).reshape(-1),
+        perturb_range=np.array(m.jnt_range[jids], np.float64).reshape(-1, 2),
+        trunk_qadr=int(m.jnt_qposadr[jnt]), trunk_body=int(trunk),
+        trunk_contact_adr=int(m.sensor_adr[tc]),
+        foot_geom=np.array([feet[leg] for leg in ers7.LEGS], np.int64),
+        env_geom_mask=env_geom_mask, home_key=int(home), n_substeps=n_sub, control_dt=dt)
+
+
+_BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                 mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+class _Episode:
+    """One simulated run: reset in ``__init__``, one control tick per :meth:`tick`."""
+
+    def __init__(self, b: SimBinding, ctrl: Controller, noise: float,
+                 rng: np.random.Generator):
+        self.b, self.ctrl = b, ctrl
+        m = b.model
+        self.d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, self.d, b.home_key)
+        if noise > 0:
+            q = self.d.qpos[b.perturb_qadr] + rng.uniform(-noise, noise,
+                                                          len(b.perturb_qadr))
+            self.d.qpos[b.perturb_qadr] = np.clip(q, b.perturb_range[:, 0],
+                                                  b.perturb_range[:, 1])
+        self.d.qvel[:] = 0.0
+        mujoco.mj_forward(m, self.d)
+        self.a = ctrl.a0.copy()
+        self.k = 0  # ticks done
+        self.diverged = False  # MuJoCo hit NaN / huge values (and reset the state)
+
+    def pose(self):
+        """(x, y, z, yaw, up_z, fallen) of the trunk now. yaw: heading of the body x
+        axis (rad); up_z: cos of the tilt; fallen: ``ers7.fall_check``."""
+        d, b = self.d, self.b
+        q = d.qpos[b.trunk_qadr:b.trunk_qadr + 7]
+        w, x, y, z = (float(v) for v in q[3:7])
+        yaw = math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+        up_z = 1.0 - 2.0 * (x * x + y * y)
+        fallen = bool(ers7.fall_check(float(q[2]), q[3:7],
+                                      float(d.sensordata[b.trunk_contact_adr]), xp=np))
+        return float(q[0]), float(q[1]), float(q[2]), yaw, up_z, fallen
+
+    def foot_contacts(self) -> np.ndarray:
+        """(4,) bool: foot geom (ers7.LEGS order) touches a non-robot geom (floor or
+        obstacle) in the current contact list (the last physics step's)."""
+        d, b = self.d, self.b
+        out = np.zeros(4, bool)
+        n = d.ncon
+        if n:
+            g1 = d.contact.geom1[:n]
+            g2 = d.contact.geom2[:n]
+            for i, fg in enumerate(b.foot_geom):
+                out[i] = bool(np.any(((g1 == fg) & b.env_geom_mask[g2]) |
+                                     ((g2 == fg) & b.env_geom_mask[g1])))
+        return out
+
+    def tick(self, record: dict | None = None):
+        m, d, b = self.b.model, self.d, self.b
+        s = d.sensordata[b.sensor_adr]
+        self.a, u = controller_tick(self.ctrl, self.a, s)
+        d.ctrl[b.actuator_id] = u
+        mujoco.mj_step(m, d, b.n_substeps)
+        self.k += 1
+        if not self.diverged and any(d.warning[w].number for w in _BAD_WARNINGS):
+            self.diverged = True
+        if record is not None:
+            record["sensors"].append(s)
+            record["ctrl"].append(u)
+            record["activation"].append(self.a.copy())
+            record["contact"].append(self.foot_contacts())
+
+
+# ======================================================================================
+# 2. One run
+# ======================================================================================
+
+@dataclass
+class RunResult:
+    """Trajectory of one run of ``T`` ticks.
+
+    State arrays have ``T + 1`` samples at ``t = 0, dt, ..., T dt`` (sample 0: after
+    reset and perturbation; sample k + 1: at the end of tick k). Recorded series
+    (``record=True``) have ``T`` samples, one per tick k.
+    """
+
+    t: np.ndarray               # (T+1,) s
+    xy: np.ndarray              # (T+1, 2) m, trunk origin in the world
+    height: np.ndarray          # (T+1,) m, trunk origin z
+    yaw: np.ndarray             # (T+1,) rad, heading of the trunk x axis, (-pi, pi]
+    up_z: np.ndarray            # (T+1,) cos of the trunk tilt from vertical
+    fallen: np.ndarray          # (T+1,) bool, ers7.fall_check at each sample
+    fell: bool                  # any sample fallen
+    diverged: bool              # the physics went unstable; the run stopped there
+    fall_time_s: float | None   # time of the first fallen sample
+    control_dt: float           # s
+    n_substeps: int
+    model_path: str
+    sensors: np.ndarray | None = None     # (T, n_in) sensor values read by tick k
+    ctrl: np.ndarray | None = None        # (T, n_out) set points written by tick k (rad)
+    activation: np.ndarray | None = None  # (T, n) activations after tick k
+    contact: np.ndarray | None = None     # (T, 4) bool, foot (LEGS order) touching the
+    #                                       floor/obstacles at the last step of tick k
+
+
+def run_controller(ctrl, model_path=None, seconds: float = 10.0,
+                   init_qpos_noise: float = 0.0, seed: int = 0, record: bool = False,
+                   stop_on_fall: bool = False, rng: np.random.Generator | None = None,
+                   binding: SimBinding | None = None) -> RunResult:
+    """Run a controller (Controller, dict or JSON path) in C MuJoCo for ``seconds``.
+
+    Reset to keyframe ``home``; the actuated hinge joints get ``U(-init_qpos_noise,
+    +init_qpos_noise)`` rad (clipped to their ranges; ``np.random.default_rng(seed)``
+    unless ``rng`` is given); then ``round(seconds * update_hz)`` control ticks.
+    ``stop_on_fall`` ends the run at the first fallen sample. ``binding``: a
+    :func:`bind_controller` result to reuse (skips compiling the MJCF; ``model_path`` is
+    then ignored). See :class:`RunResult` for the outputs.
+    """
+    ctrl = as_controller(ctrl)
+    if not (seconds >= 0 and math.isfinite(seconds)):
+        raise ValueError(f"seconds must be a finite number >= 0, got {seconds!r}")
+    b = binding if binding is not None else bind_controller(ctrl, model_path)
+    n_ticks = int(round(seconds * ctrl.update_hz))
+    ep = _Episode(b, ctrl, float(init_qpos_noise),
+                  rng if rng is not None else np.random.default_rng(seed))
+    rec = {"sensors": [], "contact": [], "ctrl": [], "activation": []} if record else None
+    poses = [ep.pose()]
+    while ep.k < n_ticks and not (stop_on_fall and poses[-1][5]):
+        ep.tick(rec)
+        if ep.diverged:  # MuJoCo reset the state: drop this tick and stop
+            if record:
+                for v in rec.values():
+                    v.pop()
+            break
+        poses.append(ep.pose())
+    P = np.array(poses, np.float64)
+    T = len(P) - 1
+    fallen = P[:, 5].astype(bool)
+    k_fall = int(np.argmax(fallen)) if fallen.any() else None
+    res = RunResult(t=np.arange(T + 1) * b.control_dt, xy=P[:, :2].copy(),
+                    height=P[:, 2].copy(), yaw=P[:, 3].copy(), up_z=P[:, 4].copy(),
+                    fallen=fallen, fell=k_fall is not None, diverged=ep.diverged,
+                    fall_time_s=None if k_fall is None else k_fall * b.control_dt,
+                    control_dt=b.control_dt, n_substeps=b.n_substeps,
+                    model_path=str(b.model_path))
+    if record:
+        res.sensors = np.array(rec["sensors"], np.float64).reshape(T, len(b.sensor_adr))
+        res.ctrl = np.array(rec["ctrl"], np.float64).reshape(T, len(b.actuator_id))
+        res.activation = np.array(rec["activation"], np.float64).reshape(T, ctrl.n)
+        res.contact = np.array(rec["contact"], bool).reshape(T, 4)
+    return res
+
+
+# ======================================================================================
+# 3. Speed protocol
+# ======================================================================================
+
+def _circular_mean(angles) -> float:
+    a = np.asarray(angles, np.float64)
+    return float(math.atan2(np.sin(a).mean(), np.cos(a).mean()))
+
+
+def _speed_trial(b: SimBinding, ctrl: Controller, index: int, seq: np.random.SeedSequence,
+                 runup_s, distance_m, noise_rad, timeout_s, heading_window_s) -> dict:
+    """One trial of :func:`speed_protocol` (see there)."""
+    rng = np.random.default_rng(seq)
+    ep = _Episode(b, ctrl, noise_rad, rng)
+    hz = ctrl.update_hz
+    n_runup = int(round(runup_s * hz))
+    n_window = max(1, int(round(heading_window_s * hz)))
+    n_max = n_runup + int(math.ceil(timeout_s * hz - 1e-9))
+    x, y, _, yaw, _, fell = ep.pose()
+    yaws = [yaw]          # yaw samples of the heading window
+    fall_time = 0.0 if fell else None
+    p0 = h = None
+    start_xy = (x, y)
+    prev = None           # (progress, lateral) at the previous sample
+    cross = None          # (time_s from end of run-up, lateral_m)
+    max_prog = max_dist = 0.0
+    heading = math.nan
+    if n_runup == 0:
+        p0, heading = np.array([x, y]), yaw
+        h = np.array([math.cos(yaw), math.sin(yaw)])
+        prev = (0.0, 0.0)
+    while not fell and cross is None and ep.k < n_max:
+        ep.tick()
+        x, y, _, yaw, _, fallen = ep.pose()
+        if fallen or ep.diverged:
+            fell, fall_time = True, ep.k / hz
+            break
+        if ep.k <= n_runup:
+            if ep.k > n_runup - n_window:
+                yaws.append(yaw)
+            if ep.k == n_runup:
+                p0 = np.array([x, y])
+                heading = _circular_mean(yaws[-n_window:])
+                h = np.array([math.cos(heading), math.sin(heading)])
+                prev = (0.0, 0.0)
+            continue
+        dp = np.array([x, y]) - p0
+        prog = float(dp @ h)
+        lat = float(h[0] * dp[1] - h[1] * dp[0])  # left of the heading: positive
+        max_prog = max(max_prog, prog)
+        max_dist = max(max_dist, float(np.hypot(dp[0], dp[1])))
+        if prog >= distance_m:
+            f = (distance_m - prev[0]) / (prog - prev[0])  # linear in-tick interpolation
+            t_cross = (ep.k - n_runup - 1 + f) / hz
+            cross = (t_cross, prev[1] + f * (lat - prev[1]))
+        prev = (prog, lat)
+    success = cross is not None
+    runup_disp = (float(np.hypot(*(p0 - np.array(start_xy)))) if p0 is not None
+                  else float(np.hypot(x - start_xy[0], y - start_xy[1])))
+    return {
+        "index": index, "success": success, "fell": fell, "fall_time_s": fall_time,
+        "diverged": ep.diverged,
+        "timed_out": not success and not fell,
+        "time_s": cross[0] if success else None,
+        "speed_cm_s": 100.0 * distance_m / cross[0] if success else 0.0,
+        "lateral_cm": 100.0 * cross[1] if success else None,
+        "max_progress_m": max_prog,          # along the heading, after the run-up
+        "max_distance_m": max_dist,          # Euclidean from p0 (diagnostic)
+        "runup_displacement_m": runup_disp,
+        "heading_rad": None if math.isnan(heading) else heading,
+        "sim_time_s": ep.k / hz,
+    }
+
+
+def speed_protocol(ctrl_or_path, trials: int = 10, seed: int = 0, runup_s: float = 3.0,
+                   distance_m: float = 1.0, noise_rad: float = 0.05,
+                   timeout_s: float = 20.0, model_path=None, workers: int = 2,
+                   heading_window_s: float = 1.0) -> dict:
+    """The project's walking-speed measurement (paper: one metre from a flying start,
+    10 runs, speed = mean of the runs), in C MuJoCo on the flat scene.
+
+    Each trial: reset to ``home``; the 12 actuated joint angles get ``U(-noise_rad,
+    noise_rad)`` (trial ``i``: ``default_rng(SeedSequence(seed).spawn(trials)[i])``);
+    run-up of ``runup_s`` s; at its end take the position ``p0`` and the heading ``h``
+    (circular mean of the trunk yaw over the last ``heading_window_s`` s of the run-up,
+    which averages out the gait's rocking). Progress = ``(p - p0) . h`` (projection on
+    the robot's own heading: walking backwards or sideways does not count); the trial
+    succeeds when progress reaches ``distance_m`` within ``timeout_s`` s after the run-up
+    (crossing time linearly interpolated inside the tick); a fall at any time
+    (``ers7.fall_check``: trunk below ``ers7.MIN_HEIGHT``, tilted beyond
+    ``ers7.MAX_TILT_DEG`` or trunk capsule on the ground; a physics divergence counts as
+    a fall, flagged ``diverged``) or the timeout fails it.
+    Lateral deviation = signed distance from the line ``p0 + s h`` at the crossing (left
+    positive). With ``runup_s = 0`` the heading is the initial trunk yaw.
+
+    Returns a JSON-ready dict:
+      ``mean_speed_cm_s`` mean over successful trials (0.0 if none), ``std_speed_cm_s``,
+      ``mean_speed_all_cm_s`` (failed trials count as 0), ``top_speed_cm_s``,
+      ``speeds`` (per trial, cm/s, 0.0 for failed trials), ``n_success``, ``falls``,
+      ``timeouts``, ``lateral_drift_cm_per_m`` (mean |lateral deviation| / distance over
+      successful trials, None if none), ``trials`` (per-trial detail), ``protocol``
+      (the settings used) and ``controller`` (source, model, metadata).
+
+    ``workers`` threads run trials in parallel (MuJoCo releases the GIL in ``mj_step``);
+    results do not depend on it.
+    """
+    ctrl = as_controller(ctrl_or_path)
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials!r}")
+    for name, v in (("runup_s", runup_s), ("noise_rad", noise_rad),
+                    ("heading_window_s", heading_window_s)):
+        if not (v >= 0 and math.isfinite(v)):
+            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+    for name, v in (("distance_m", distance_m), ("timeout_s", timeout_s)):
+        if not (v > 0 and math.isfinite(v)):
+            raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+    b = bind_controller(ctrl, model_path)
+    seqs = np.random.SeedSequence(int(seed)).spawn(int(trials))
+    args = (runup_s, distance_m, noise_rad, timeout_s, heading_window_s)
+
+    def one(i):
+        return _speed_trial(b, ctrl, i, seqs[i], *args)
+
+    n_workers = max(1, min(int(workers), int(trials), os.cpu_count() or 1))
+    if n_workers == 1:
+        detail = [one(i) for i in range(trials)]
+    else:
+        with ThreadPoolExecutor(n_workers) as ex:
+            detail = list(ex.map(one, range(trials)))
+
+    ok = [t for t in detail if t["success"]]
+    v_ok = np.array([t["speed_cm_s"] for t in ok])
+    speeds = [t["speed_cm_s"] for t in detail]
+    try:
+        model_rel = str(b.model_path.resolve().relative_to(REPO_ROOT))
+    except ValueError:
+        model_rel = str(b.model_path)
+    return {
+        "mean_speed_cm_s": float(v_ok.mean()) if len(ok) else 0.0,
+        "std_speed_cm_s": float(v_ok.std()) if len(ok) else 0.0,
+        "mean_speed_all_cm_s": float(np.mean(speeds)),
+        "top_speed_cm_s": float(v_ok.max()) if len(ok) else 0.0,
+        "speeds": speeds,
+        "n_success": len(ok),
+        "n_trials": int(trials),
+        "falls": int(sum(t["fell"] for t in detail)),
+        "timeouts": int(sum(t["timed_out"] for t in detail)),
+        "lateral_drift_cm_per_m": (float(np.mean([abs(t["lateral_cm"]) for t in ok])
+                                         / distance_m) if ok else None),
+        "trials": detail,
+        "protocol": {"trials": int(trials), "seed": int(seed), "runup_s": runup_s,
+                     "distance_m": distance_m, "noise_rad": noise_rad,
+                     "timeout_s": timeout_s, "heading_window_s": heading_window_s,
+                     "progress": "projection on the run-up heading",
+                     "model": model_rel, "update_hz": ctrl.update_hz,
+                     "n_substeps": b.n_substeps, "timestep_s": float(b.model.opt.timestep),
+                     "fall_height_m": ers7.MIN_HEIGHT,
+                     "fall_tilt_deg": ers7.MAX_TILT_DEG},
+        "controller": {"source": ctrl.source, "model": ctrl.model,
+                       "n_neurons": ctrl.n, "n_synapses": ctrl.n_synapses,
+                       "metadata": ctrl.metadata},
+    }
+
+
+def format_speed_table(result: dict) -> str:
+    """A small human-readable table of a :func:`speed_protocol` result."""
+    lines = [f"{'trial':>5} {'ok':>3} {'fell':>4} {'time s':>7} {'speed cm/s':>10} "
+             f"{'lateral cm':>10} {'max prog m':>10}"]
+    for t in result["trials"]:
+        lines.append(
+            f"{t['index']:5d} {'y' if t['success'] else 'n':>3} "
+            f"{'y' if t['fell'] else 'n':>4} "
+            f"{t['time_s'] if t['time_s'] is not None else float('nan'):7.2f} "
+            f"{t['speed_cm_s']:10.2f} "
+            f"{t['lateral_cm'] if t['lateral_cm'] is not None else float('nan'):10.2f} "
+            f"{t['max_progress_m']:10.3f}")
+    drift = result["lateral_drift_cm_per_m"]
+    lines.append(
+        f"mean {result['mean_speed_cm_s']:.2f} cm/s over {result['n_success']}/"
+        f"{result['n_trials']} successful trials (all trials: "
+        f"{result['mean_speed_all_cm_s']:.2f}), top {result['top_speed_cm_s']:.2f} cm/s, "
+        f"falls {result['falls']}, timeouts {result['timeouts']}, lateral drift "
+        f"{'n/a' if drift is None else f'{drift:.2f}'} cm/m")
+    return "\n".join(lines)

@@ -1,0 +1,315 @@
+"""Tests of neuroevo.export: genome -> JSON -> Controller round trip, validation, C++."""
+from __future__ import annotations
+
+import copy
+import json
+import shutil
+import subprocess
+from collections import namedtuple
+
+import numpy as np
+import pytest
+
+from neuroevo import network as nw
+from neuroevo.export import (FORMAT, ControllerFormatError, controller_from_dict,
+                             controller_tick, controller_to_cpp, genome_to_controller,
+                             load_controller, save_controller, save_cpp)
+
+IOMap = namedtuple("IOMap", "input_scale input_offset output_scale output_offset")
+LEGS = ("LF", "RF", "LH", "RH")
+JOINTS = [f"{leg}_j{k}" for leg in LEGS for k in (1, 2, 3)]
+SENSORS = [f"{j}_pos" for j in JOINTS]
+
+
+def random_genome(seed: int, capacity: int = 40):
+    """A flat network in the robot's spirit: slots 0-11 inputs, 12-23 outputs, the rest
+    hidden (some dead); random synapses, including dead ones and ones into inputs."""
+    rng = np.random.default_rng(seed)
+    g = nw.empty_genome(capacity)
+    role = np.full(capacity, nw.HIDDEN, np.int8)
+    role[:12] = nw.INPUT
+    role[12:24] = nw.OUTPUT
+    alive = np.ones(capacity, bool)
+    alive[24:] = rng.random(capacity - 24) < 0.6
+    alive[30] = False  # at least one dead hidden neuron
+    syn = rng.random((capacity, capacity)) < 0.25
+    syn[30, 0] = syn[0, 13] = syn[13, 30] = True  # dead neuron / into-input synapses
+    w = (rng.normal(size=(capacity, capacity)) * 0.9).astype(np.float32)
+    w[~syn] = rng.normal(size=int((~syn).sum()))  # garbage where no synapse: ignored
+    bias = (rng.normal(size=capacity) * 0.4).astype(np.float32)
+    g = g._replace(weights=w, syn_mask=syn, bias=bias, alive=alive, role=role)
+    io = IOMap(input_scale=rng.uniform(0.5, 2, 12), input_offset=rng.normal(0, .3, 12),
+               output_scale=rng.uniform(0.2, 1, 12), output_offset=rng.normal(0, .5, 12))
+    in_idx = np.arange(12)
+    out_idx = np.arange(12, 24)[rng.permutation(12)]
+    names = [f"n{i}" for i in range(capacity)]
+    a0 = rng.normal(size=capacity) * 0.3
+    return g, names, in_idx, out_idx, io, a0
+
+
+def make_dict(seed=0, **kw):
+    g, names, in_idx, out_idx, io, a0 = random_genome(seed)
+    return genome_to_controller(g, names, in_idx, out_idx, io, a0,
+                                sensor_names=SENSORS, actuator_names=JOINTS, **kw)
+
+
+def genome_tick(g, a, q, in_idx, out_idx, io):
+    """The training-side tick: scale sensors into the inputs, eq. 1, map the outputs."""
+    import jax.numpy as jnp
+    a = nw.set_inputs(g, jnp.asarray(a, jnp.float32), in_idx,
+                      jnp.asarray(io.input_scale * q + io.input_offset, jnp.float32))
+    a = nw.step(g, a)
+    u = io.output_offset + io.output_scale * np.tanh(np.asarray(a, np.float64)[out_idx])
+    return np.asarray(a), u
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_round_trip_matches_network_step(tmp_path, seed):
+    g, names, in_idx, out_idx, io, a0 = random_genome(seed)
+    d = genome_to_controller(g, names, in_idx, out_idx, io, a0, sensor_names=SENSORS,
+                             actuator_names=JOINTS, metadata={"seed": np.int64(seed)})
+    p = save_controller(d, tmp_path / "c.json")
+    c = load_controller(p)
+    alive = np.flatnonzero(g.alive)
+    assert c.n == len(alive)
+    assert list(c.names) == [names[s] for s in alive]
+    assert c.metadata == {"seed": seed}
+    # dead neurons / synapses / synapses into inputs are not written
+    live = g.syn_mask & g.alive[:, None] & g.alive[None, :] & (g.role != nw.INPUT)[:, None]
+    assert c.n_synapses == int(live.sum())
+    np.testing.assert_array_equal(c.W, np.asarray(g.weights, np.float64)[np.ix_(alive, alive)]
+                                  * live[np.ix_(alive, alive)])
+    assert "n30" not in c.names
+
+    gj = nw.as_jax(g)
+    rng = np.random.default_rng(100 + seed)
+    a_g = np.where(g.alive, a0, 0.0).astype(np.float32)
+    a_c = c.a0.copy()
+    worst_free = worst_forced = 0.0
+    for _ in range(100):
+        q = rng.normal(0, 0.5, 12)
+        a_g_prev = a_g
+        a_g, u_g = genome_tick(gj, a_g, q, in_idx, out_idx, io)
+        # teacher-forced: one tick from the same state (float32 vs float64 only)
+        a_f, u_f = controller_tick(c, np.asarray(a_g_prev, np.float64)[alive], q)
+        worst_forced = max(worst_forced, np.abs(u_f - u_g).max(),
+                           np.abs(a_f - a_g[alive]).max())
+        # free run of both
+        a_c, u_c = controller_tick(c, a_c, q)
+        worst_free = max(worst_free, np.abs(u_c - u_g).max())
+    print(f"one tick (same state) {worst_forced:.3g}, free run of 100 ticks {worst_free:.3g}")
+    assert worst_forced < 1e-5, worst_forced
+    assert worst_free < 1e-4, worst_free
+
+
+def random_leg_module(rng, kind, layout):
+    """A seed leg module with random weights/biases and some random hidden neurons and
+    synapses (some free slots stay dead)."""
+    from neuroevo import modules
+    g = jax_to_np(modules.seed_leg_genome(kind, layout))
+    n = g.bias.shape[0]
+    alive = g.alive.copy()
+    free = np.arange(modules.FIRST_FREE_SLOT, n)
+    alive[free[: len(free) // 2 + 1]] = True               # the rest stay dead
+    syn = g.syn_mask | (rng.random((n, n)) < 0.3)
+    syn[:, ~alive] = False
+    syn[~alive, :] = False
+    syn[list(modules.SENSOR_SLOTS), :] = False              # nothing ends on an input
+    w = rng.normal(0, 0.8, (n, n)).astype(np.float32)
+    bias = rng.normal(0, 0.3, n).astype(np.float32)
+    bias[list(modules.SENSOR_SLOTS)] = 0.0
+    return g._replace(weights=w, syn_mask=syn, alive=alive, bias=bias)
+
+
+def jax_to_np(g):
+    import jax
+    return jax.tree.map(lambda x: np.array(x), g)
+
+
+def test_round_trip_assembled_robot_network(tmp_path):
+    """A random assembled robot network (modules replicated, CPG included) -> JSON ->
+    load -> ticks equal to network.step with the ERS-7 input/output mapping."""
+    from neuroevo import modules
+    from neuroevo.envs import ers7
+    rng = np.random.default_rng(7)
+    lay = modules.RobotLayout()
+    fore = random_leg_module(rng, "fore", lay.leg)
+    hind = random_leg_module(rng, "hind", lay.leg)
+    g = jax_to_np(modules.assemble(fore, hind, modules.coordination_genome(freq_hz=1.8)))
+    io = jax_to_np(ers7.default_io())
+    a0 = modules.initial_activation(lay)
+    d = genome_to_controller(g, lay.names, lay.input_index, lay.output_index, io, a0)
+    c = load_controller(save_controller(d, tmp_path / "robot.json"))
+    assert c.n == int(g.alive.sum()) < lay.capacity     # dead slots are not written
+    assert [i["sensor"] for i in d["inputs"]] == list(ers7.SENSOR_NAMES)
+    assert [o["actuator"] for o in d["outputs"]] == list(ers7.JOINT_NAMES)
+    assert {"CPG5", "CPG8", "LF_C", "RH_M3"} <= set(c.names)
+    alive = np.flatnonzero(g.alive)
+    gj = nw.as_jax(g)
+    a_g = np.where(g.alive, a0, 0.0).astype(np.float32)
+    a_c = c.a0.copy()
+    worst = 0.0
+    for _ in range(150):
+        q = np.asarray(ers7.HOME) + rng.normal(0, 0.3, 12)
+        a_g, u_g = genome_tick(gj, a_g, q, lay.input_index, lay.output_index, io)
+        a_c, u_c = controller_tick(c, a_c, q)
+        worst = max(worst, np.abs(u_c - u_g).max(), np.abs(a_c - a_g[alive]).max())
+    print(f"assembled robot network: max |diff| vs network.step over 150 ticks = {worst:.3g}")
+    assert worst < 1e-4, worst
+
+
+def test_validation_errors(tmp_path):
+    base = make_dict(0)
+    controller_from_dict(base)
+
+    def bad(mutate, *needles):
+        d = copy.deepcopy(base)
+        mutate(d)
+        p = tmp_path / "bad.json"
+        p.write_text(json.dumps(d))
+        with pytest.raises(ControllerFormatError) as e:
+            load_controller(p)
+        msg = str(e.value)
+        assert str(p) in msg, msg
+        for s in needles:
+            assert s in msg, msg
+        return msg
+
+    bad(lambda d: d.update(format="neuroevo-controller/0"), "format", FORMAT)
+    bad(lambda d: d.pop("format"), "format", "missing")
+    bad(lambda d: d.update(extra=1), "extra", "allowed")
+    bad(lambda d: d["neurons"][3].update(id=7), "neurons[3].id", "0..")
+    bad(lambda d: d["neurons"][2].update(kind="hiden"), "neurons[2].kind", "'hidden'",
+        "'input'", "'output'")
+    bad(lambda d: d["synapses"].append({"from": 13, "to": 0, "weight": 1.0}),
+        "synapses[", ".to", "input")
+    bad(lambda d: d["synapses"].append({"from": 1, "to": 999, "weight": 1.0}),
+        ".to", "existing neuron")
+    bad(lambda d: d["synapses"][0].update(weight=float("nan")), "synapses[0].weight",
+        "finite")
+    bad(lambda d: d["neurons"][5].update(bias=float("inf")), "neurons[5].bias", "finite")
+    bad(lambda d: d["initial_activation"].pop(), "initial_activation", "one value per")
+    bad(lambda d: d.update(update_hz=0), "update_hz", "> 0")
+    bad(lambda d: d.update(update_hz=-125), "update_hz", "> 0")
+    bad(lambda d: d["outputs"][1].update(actuator=d["outputs"][0]["actuator"]),
+        "outputs[1].actuator", "duplicated")
+    bad(lambda d: d["inputs"][0].update(neuron=d["outputs"][0]["neuron"]),
+        "inputs[0].neuron", "'input'")
+    bad(lambda d: d["outputs"][0].update(neuron=0), "outputs[0].neuron", "'output'")
+    bad(lambda d: d["synapses"].append(dict(d["synapses"][0])), "duplicate synapse")
+    bad(lambda d: d["synapses"][0].update(weight="0.1"), "synapses[0].weight", "number")
+
+    p = tmp_path / "notjson.json"
+    p.write_text("{not json")
+    with pytest.raises(ControllerFormatError, match="not valid JSON"):
+        load_controller(p)
+    with pytest.raises(ControllerFormatError, match="cannot read"):
+        load_controller(tmp_path / "missing.json")
+
+
+def test_save_is_atomic_and_validates(tmp_path):
+    d = make_dict(1)
+    p = tmp_path / "sub" / "c.json"
+    save_controller(d, p)
+    assert json.loads(p.read_text()) == json.loads(json.dumps(d))
+    d2 = copy.deepcopy(d)
+    d2["update_hz"] = -1
+    with pytest.raises(ControllerFormatError):
+        save_controller(d2, p)
+    assert json.loads(p.read_text())["update_hz"] == 125  # old file untouched
+    assert [x.name for x in p.parent.iterdir()] == ["c.json"]  # no temp files left
+
+
+def test_genome_errors():
+    g, names, in_idx, out_idx, io, a0 = random_genome(0)
+    with pytest.raises(ValueError, match="not alive"):
+        genome_to_controller(g._replace(alive=np.where(np.arange(40) == 3, False, g.alive)),
+                             names, in_idx, out_idx, io, a0, sensor_names=SENSORS,
+                             actuator_names=JOINTS)
+    with pytest.raises(ValueError, match="expected 'output'"):
+        genome_to_controller(g, names, in_idx, in_idx, io, a0, sensor_names=SENSORS,
+                             actuator_names=JOINTS)
+    with pytest.raises(ValueError, match="ONE network"):
+        genome_to_controller(nw.stack([g, g]), names, in_idx, out_idx, io, a0,
+                             sensor_names=SENSORS, actuator_names=JOINTS)
+
+
+# ---------------------------------------------------------------------------- C++ port
+
+CPP_MAIN = r"""
+#include "controller.h"
+#include <cstdio>
+#include <cstring>
+int main(int argc, char** argv) {
+  const bool use_float = argc > 1 && std::strcmp(argv[1], "float") == 0;
+  TestController c;
+  int T = 0;
+  if (std::scanf("%d", &T) != 1) return 2;
+  double s[TestController::kNumSensors + 1], u[TestController::kNumActuators + 1];
+  float sf[TestController::kNumSensors + 1], uf[TestController::kNumActuators + 1];
+  for (int t = 0; t < T; ++t) {
+    if (t == T / 2) c.reset();
+    for (int k = 0; k < TestController::kNumSensors; ++k) {
+      if (std::scanf("%lf", &s[k]) != 1) return 3;
+      sf[k] = static_cast<float>(s[k]);
+    }
+    if (use_float) {
+      c.tick(sf, uf);
+      for (int k = 0; k < TestController::kNumActuators; ++k) u[k] = uf[k];
+    } else {
+      c.tick(s, u);
+    }
+    for (int k = 0; k < TestController::kNumActuators; ++k) std::printf("%.17g ", u[k]);
+    std::printf("\n");
+  }
+  return 0;
+}
+"""
+
+CPP_TOL_DOUBLE = 1e-9   # measured ~1e-15 (summation order only)
+CPP_TOL_FLOAT = 1e-4    # float I/O, double state; measured ~1e-6
+
+
+@pytest.mark.skipif(shutil.which("g++") is None, reason="g++ not installed: cannot "
+                    "compile the generated C++ controller")
+@pytest.mark.parametrize("seed", [0, 3])
+def test_cpp_matches_numpy(tmp_path, seed):
+    c = controller_from_dict(make_dict(seed, metadata={"note": "*/ tricky comment"}))
+    save_cpp(c, tmp_path / "controller.h", class_name="TestController")
+    (tmp_path / "main.cpp").write_text(CPP_MAIN)
+    exe = tmp_path / "ctrl"
+    r = subprocess.run(["g++", "-std=c++11", "-O2", "-Wall", "-Wextra", "-Werror",
+                        "-o", str(exe), str(tmp_path / "main.cpp")],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+
+    T = 200
+    rng = np.random.default_rng(seed)
+    S = rng.normal(0, 0.5, (T, 12))
+    stdin = f"{T}\n" + "\n".join(" ".join(repr(float(x)) for x in row) for row in S)
+    ref = np.zeros((T, 12))
+    a = c.a0
+    for t in range(T):
+        if t == T // 2:
+            a = c.a0  # the C++ main calls reset() here
+        a, ref[t] = controller_tick(c, a, S[t])
+    for mode, tol in (("double", CPP_TOL_DOUBLE), ("float", CPP_TOL_FLOAT)):
+        r = subprocess.run([str(exe), mode], input=stdin, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        out = np.array([[float(x) for x in line.split()] for line in
+                        r.stdout.strip().splitlines()])
+        assert out.shape == (T, 12)
+        err = np.abs(out - ref).max()
+        print(f"C++ ({mode}) vs numpy: max |ctrl diff| over {T} ticks = {err:.3g}")
+        assert err < tol, (mode, err)
+
+
+def test_cpp_text_names_sensors_and_actuators():
+    c = controller_from_dict(make_dict(0))
+    src = controller_to_cpp(c)
+    assert "class Ers7Controller" in src
+    assert "void reset()" in src and "void tick(const float* sensors, float* ctrl)" in src
+    for name in SENSORS + JOINTS:
+        assert name in src
+    with pytest.raises(ValueError, match="identifier"):
+        controller_to_cpp(c, class_name="9bad name")
