@@ -1,0 +1,349 @@
+"""MJX environment of the Sony Aibo ERS-7 (models/ers7.xml), MuJoCo Playground style.
+
+Host work (XML loading, name checks, ids, ``mjx.put_model``) happens once in
+:class:`ERS7Env.__init__`; :meth:`ERS7Env.reset` and :meth:`ERS7Env.step` are pure,
+jittable and vmappable functions of their arguments (the env object only holds
+constants).
+
+Conventions (docs/ARCHITECTURE.md): leg order ``LEGS``; 12 joints / actuators / sensors
+in the order LF_j1, LF_j2, LF_j3, RF_j1, ... RH_j3; SI units (m, s, rad, N*m); control
+rate 125 Hz (8 ms), ``substeps`` physics steps per control tick. The motor model (servo
+gains, torque limit 0.43 N*m, speed limit 4.99 rad/s through joint damping) lives in
+the MJCF, so C MuJoCo and MJX simulate the same robot.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import NamedTuple, Optional, Union
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+__all__ = [
+    "LEGS", "JOINT_NAMES", "SENSOR_NAMES", "FOOT_GEOMS", "HOME", "OUTPUT_SCALE",
+    "CONTROL_HZ", "MODELS_DIR", "MIN_HEIGHT", "MAX_TILT_DEG", "IOMap", "default_io",
+    "EnvState", "ERS7Env", "foot_contacts", "fall_check", "resolve_model_path",
+]
+
+LEGS = ("LF", "RF", "LH", "RH")
+"""Leg order everywhere: left fore, right fore, left hind, right hind."""
+
+JOINT_NAMES = tuple(f"{leg}_j{k}" for leg in LEGS for k in (1, 2, 3))
+"""The 12 joint (= actuator) names: J1 fore/aft, J2 abduction, J3 knee per leg."""
+
+SENSOR_NAMES = tuple(f"{n}_pos" for n in JOINT_NAMES)
+"""The 12 joint angle sensors (S1-S3 per leg), same order as ``JOINT_NAMES``."""
+
+FOOT_GEOMS = tuple(f"{leg}_foot" for leg in LEGS)
+FOOT_CONTACT_SENSORS = tuple(f"{leg}_foot_contact" for leg in LEGS)
+TRUNK_CONTACT_SENSOR = "trunk_contact"
+ROOT_JOINT = "root"
+TRUNK_BODY = "trunk"
+FLOOR_GEOM = "floor"
+HOME_KEY = "home"
+
+HOME = np.array([0.0, 0.0, math.radians(30.0)] * 4, dtype=np.float32)
+"""(12,) rad. Set points of the ``home`` keyframe: Sony stance J1 = J2 = 0, J3 = 30 deg."""
+
+OUTPUT_SCALE = np.array([0.8, 0.4, 0.8] * 4, dtype=np.float32)
+"""(12,) rad per unit of tanh: ctrl = HOME + OUTPUT_SCALE * tanh(a). J1 and J3 stay inside
+the software limits; J2 below -10 deg (adduction) is clamped by the actuator's ctrlrange."""
+
+CONTROL_HZ = 125
+"""Actuator frame rate of the ERS-7 (8 ms)."""
+
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+"""The repository's ``models/`` directory (ers7.xml and scenes)."""
+
+MIN_HEIGHT = 0.07
+"""m. Trunk origin below this height counts as fallen (standing: 0.142 m; lying on the
+belly: ~0.053 m)."""
+
+MAX_TILT_DEG = 60.0
+"""deg. Trunk up-vector tilted from world z by more than this counts as fallen."""
+
+
+class IOMap(NamedTuple):
+    """Sensor -> input neuron and output neuron -> servo set point maps, each (12,) f32.
+
+    ``a_in = input_scale * q + input_offset``;
+    ``ctrl = output_offset + output_scale * tanh(a_out)``.
+    """
+
+    input_scale: jax.Array
+    input_offset: jax.Array
+    output_scale: jax.Array
+    output_offset: jax.Array
+
+
+def default_io() -> IOMap:
+    """The default :class:`IOMap`: input 0 and output bias 0 both mean "home".
+
+    output_offset = HOME, output_scale = OUTPUT_SCALE (rad), input_scale = 1/OUTPUT_SCALE
+    (1/rad), input_offset = -HOME/OUTPUT_SCALE.
+    """
+    home = jnp.asarray(HOME, jnp.float32)
+    scale = jnp.asarray(OUTPUT_SCALE, jnp.float32)
+    return IOMap(
+        input_scale=1.0 / scale,
+        input_offset=-home / scale,
+        output_scale=scale,
+        output_offset=home,
+    )
+
+
+class EnvState(NamedTuple):
+    """State of one ERS-7 world after a control tick (a pytree; add a leading axis to batch).
+
+    data: the MJX physics state (``mjx.Data``).
+    obs: (12,) joint angles in rad, from the 12 ``jointpos`` sensors (JOINT_NAMES order).
+    x: () forward (world x) position of the trunk origin, m.
+    height: () world z of the trunk origin, m.
+    quat: (4,) trunk orientation (w, x, y, z) in the world frame.
+    fallen: () bool, sticky: trunk below ``MIN_HEIGHT``, tilted beyond ``MAX_TILT_DEG`` or
+        trunk capsule touching the floor.
+    t: () int32, control ticks since reset.
+    valid: () bool, sticky: False once the physics state went non-finite; the numbers then
+        stay frozen at the last finite state.
+    contacts: (4,) bool, foot touching anything (floor or obstacle), LEGS order.
+    """
+
+    data: mjx.Data
+    obs: jax.Array
+    x: jax.Array
+    height: jax.Array
+    quat: jax.Array
+    fallen: jax.Array
+    t: jax.Array
+    valid: jax.Array
+    contacts: jax.Array
+
+
+def foot_contacts(state: EnvState) -> jax.Array:
+    """(4,) bool (or (..., 4) for a batched state): foot in contact, LEGS order.
+
+    From the ``{leg}_foot_contact`` sensors (any contact of the foot ball: floor or
+    obstacle) at the last physics substep of the tick.
+    """
+    return state.contacts
+
+
+def fall_check(height, quat, trunk_contact, xp=jnp):
+    """The fall criterion shared by the MJX env and host code (numpy with ``xp=np``).
+
+    height: () m; quat: (4,) (w, x, y, z); trunk_contact: () number of trunk contacts.
+    Returns () bool: height < MIN_HEIGHT, or tilt > MAX_TILT_DEG, or trunk touching.
+    """
+    # z component of the trunk's up vector: R[2, 2] = 1 - 2 (qx^2 + qy^2) for a unit quat.
+    up_z = 1.0 - 2.0 * (quat[..., 1] ** 2 + quat[..., 2] ** 2)
+    return (
+        (height < MIN_HEIGHT)
+        | (up_z < math.cos(math.radians(MAX_TILT_DEG)))
+        | (trunk_contact > 0)
+    )
+
+
+def resolve_model_path(scene: Union[str, Path]) -> Path:
+    """A scene name in ``models/`` (e.g. ``"ers7_scene.xml"``) or a path -> existing Path.
+
+    Raises FileNotFoundError naming the file when it does not exist.
+    """
+    p = Path(scene)
+    candidates = [p] if p.is_absolute() else [p, MODELS_DIR / p]
+    for c in candidates:
+        if c.is_file():
+            return c.resolve()
+    tried = ", ".join(str(c) for c in candidates)
+    raise FileNotFoundError(f"ERS-7 model file not found: {scene!s} (tried {tried})")
+
+
+def _load_model(path: Path) -> mujoco.MjModel:
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except Exception as e:  # mujoco raises ValueError with the parser's message
+        raise ValueError(f"cannot load MJCF model {path}: {e}") from e
+
+
+def _ids(m: mujoco.MjModel, objtype, names, what: str, path: Path) -> np.ndarray:
+    ids = np.array([mujoco.mj_name2id(m, objtype, n) for n in names], dtype=np.int32)
+    missing = [n for n, i in zip(names, ids) if i < 0]
+    if missing:
+        raise ValueError(f"model {path} lacks {what}: {', '.join(missing)}")
+    return ids
+
+
+class ERS7Env:
+    """The ERS-7 on a scene; host setup in ``__init__``, pure ``reset`` / ``step``.
+
+    Args:
+      scene: a file name in ``models/`` or a path (default ``"ers7_obstacles.xml"``).
+      control_hz: control rate, Hz (125: the ERS-7 actuator frame).
+      substeps: physics steps per control tick; default ``round(1 / (control_hz *
+        timestep))`` (8 ms / 2 ms = 4), which must divide exactly.
+      init_noise: rad; at reset every joint angle gets ``U(-init_noise, init_noise)``
+        (clipped to the joint range); set points stay at HOME.
+      iterations, ls_iterations, timestep: optional solver / integrator overrides applied
+        to the MjModel before ``mjx.put_model`` (so C MuJoCo users of ``env.mj_model``
+        see the same values).
+
+    Attributes (host constants): ``mj_model``, ``mjx_model``, ``scene_path``, ``dt``
+    (control period, s), ``substeps``, ``qpos_adr`` (12,), ``dof_adr`` (12,),
+    ``actuator_ids`` (12,), ``sensor_adr`` (12,), ``root_qpos_adr``, ``trunk_body_id``,
+    ``foot_geom_ids`` (4,), ``floor_geom_id``, ``foot_contact_adr`` (4,),
+    ``trunk_contact_adr``, ``home_qpos`` (nq,), ``home_ctrl`` (12,).
+    """
+
+    def __init__(
+        self,
+        scene: Union[str, Path] = "ers7_obstacles.xml",
+        control_hz: float = CONTROL_HZ,
+        substeps: Optional[int] = None,
+        init_noise: float = 0.0,
+        iterations: Optional[int] = None,
+        ls_iterations: Optional[int] = None,
+        timestep: Optional[float] = None,
+    ):
+        path = resolve_model_path(scene)
+        m = _load_model(path)
+        if timestep is not None:
+            m.opt.timestep = float(timestep)
+        if iterations is not None:
+            m.opt.iterations = int(iterations)
+        if ls_iterations is not None:
+            m.opt.ls_iterations = int(ls_iterations)
+
+        ctrl_dt = 1.0 / float(control_hz)
+        if substeps is None:
+            ratio = ctrl_dt / m.opt.timestep
+            substeps = int(round(ratio))
+            if substeps < 1 or abs(ratio - substeps) > 1e-6 * ratio:
+                raise ValueError(
+                    f"control period {ctrl_dt} s is not a multiple of the model timestep "
+                    f"{m.opt.timestep} s ({path}); pass substeps explicitly")
+        substeps = int(substeps)
+        if substeps < 1:
+            raise ValueError(f"substeps must be >= 1, got {substeps}")
+
+        J = mujoco.mjtObj
+        jids = _ids(m, J.mjOBJ_JOINT, JOINT_NAMES, "joints", path)
+        aids = _ids(m, J.mjOBJ_ACTUATOR, JOINT_NAMES, "actuators", path)
+        sids = _ids(m, J.mjOBJ_SENSOR, SENSOR_NAMES, "joint sensors", path)
+        fsids = _ids(m, J.mjOBJ_SENSOR, FOOT_CONTACT_SENSORS + (TRUNK_CONTACT_SENSOR,),
+                     "contact sensors", path)
+        (root,) = _ids(m, J.mjOBJ_JOINT, (ROOT_JOINT,), "the trunk freejoint", path)
+        (trunk,) = _ids(m, J.mjOBJ_BODY, (TRUNK_BODY,), "body", path)
+        feet = _ids(m, J.mjOBJ_GEOM, FOOT_GEOMS, "foot geoms", path)
+        (floor,) = _ids(m, J.mjOBJ_GEOM, (FLOOR_GEOM,), "a floor geom (use a scene file)", path)
+        (key,) = _ids(m, J.mjOBJ_KEY, (HOME_KEY,), "keyframe", path)
+        if not np.array_equal(aids, np.arange(12)):
+            raise ValueError(f"model {path}: actuators must be the first 12, in JOINT_NAMES order")
+        if m.jnt_type[root] != mujoco.mjtJoint.mjJNT_FREE:
+            raise ValueError(f"model {path}: joint '{ROOT_JOINT}' must be a freejoint")
+        trn = m.actuator_trnid[aids, 0]
+        if not np.array_equal(trn, jids):
+            raise ValueError(f"model {path}: actuator i must drive joint JOINT_NAMES[i]")
+
+        self.scene_path = path
+        self.mj_model = m
+        self.mjx_model = mjx.put_model(m)
+        self.control_hz = float(control_hz)
+        self.dt = ctrl_dt
+        self.substeps = substeps
+        self.init_noise = float(init_noise)
+
+        self.qpos_adr = m.jnt_qposadr[jids].astype(np.int32)
+        self.dof_adr = m.jnt_dofadr[jids].astype(np.int32)
+        self.jnt_range = m.jnt_range[jids].astype(np.float32)
+        self.actuator_ids = aids
+        self.sensor_adr = m.sensor_adr[sids].astype(np.int32)
+        self.foot_contact_adr = m.sensor_adr[fsids[:4]].astype(np.int32)
+        self.trunk_contact_adr = int(m.sensor_adr[fsids[4]])
+        self.root_qpos_adr = int(m.jnt_qposadr[root])
+        self.trunk_body_id = int(trunk)
+        self.foot_geom_ids = feet
+        self.floor_geom_id = int(floor)
+        self.home_qpos = m.key_qpos[key].astype(np.float32)
+        self.home_ctrl = m.key_ctrl[key].astype(np.float32)
+        # Template physics state (host, once): zeros with MJX's fixed contact layout.
+        self._data0 = mjx.make_data(self.mjx_model)
+
+    # ------------------------------------------------------------------ pure functions
+    def _observe(self, data: mjx.Data):
+        r = self.root_qpos_adr
+        obs = data.sensordata[self.sensor_adr]
+        pos = data.qpos[r:r + 3]
+        quat = data.qpos[r + 3:r + 7]
+        contacts = data.sensordata[self.foot_contact_adr] > 0
+        fallen = fall_check(pos[2], quat, data.sensordata[self.trunk_contact_adr])
+        return obs, pos, quat, contacts, fallen
+
+    def reset(self, key: jax.Array) -> EnvState:
+        """Pure. key: PRNG key -> EnvState at the ``home`` keyframe (t = 0).
+
+        The joint angles get U(-init_noise, init_noise) rad (clipped to the joint ranges);
+        qvel = 0; ctrl = the home set points. Sensors are computed by ``mjx.forward``.
+        """
+        qpos = jnp.asarray(self.home_qpos)
+        if self.init_noise > 0.0:
+            noise = jax.random.uniform(key, (12,), jnp.float32,
+                                       -self.init_noise, self.init_noise)
+            q = jnp.clip(qpos[self.qpos_adr] + noise, self.jnt_range[:, 0], self.jnt_range[:, 1])
+            qpos = qpos.at[self.qpos_adr].set(q)
+        data = self._data0.replace(
+            qpos=qpos,
+            qvel=jnp.zeros_like(self._data0.qvel),
+            ctrl=jnp.asarray(self.home_ctrl),
+        )
+        data = mjx.forward(self.mjx_model, data)
+        obs, pos, quat, contacts, fallen = self._observe(data)
+        return EnvState(
+            data=data, obs=obs, x=pos[0], height=pos[2], quat=quat, fallen=fallen,
+            t=jnp.zeros((), jnp.int32), valid=jnp.ones((), bool), contacts=contacts,
+        )
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        """Pure. One control tick: ``substeps`` physics steps with ``ctrl = action``.
+
+        state: EnvState; action: (12,) servo set points, rad (JOINT_NAMES order; clamped to
+        the joint software limits by the actuators' ctrlrange). Vmap for populations.
+        Raises ValueError at trace time for another action shape.
+        Returns the new EnvState; ``fallen`` and ``~valid`` are sticky. If the physics goes
+        non-finite (or |qvel| > 1e4), the state stays at the last finite one, valid=False.
+        """
+        action = jnp.asarray(action)
+        if action.shape != (12,):
+            raise ValueError(
+                f"ERS7Env.step: action must have shape (12,) (one set point per joint, "
+                f"JOINT_NAMES order; vmap for batches), got {action.shape}")
+        data = state.data.replace(ctrl=action.astype(state.data.ctrl.dtype))
+
+        def substep(d, _):
+            return mjx.step(self.mjx_model, d), None
+
+        data, _ = jax.lax.scan(substep, data, None, length=self.substeps)
+        ok = (
+            jnp.all(jnp.isfinite(data.qpos))
+            & jnp.all(jnp.isfinite(data.qvel))
+            & jnp.all(jnp.abs(data.qvel) < 1e4)
+            & jnp.all(jnp.isfinite(data.sensordata))
+        )
+        valid = state.valid & ok
+        # Keep the last finite physics state once invalid (masks, no Python branching).
+        data = jax.tree_util.tree_map(lambda new, old: jnp.where(valid, new, old),
+                                      data, state.data)
+        obs, pos, quat, contacts, fallen = self._observe(data)
+        return EnvState(
+            data=data,
+            obs=obs,
+            x=pos[0],
+            height=pos[2],
+            quat=quat,
+            fallen=state.fallen | (fallen & valid),
+            t=state.t + 1,
+            valid=valid,
+            contacts=contacts,
+        )
