@@ -30,10 +30,13 @@
 <mujoco model="ers7">
   <compiler angle="radian" autolimits="true"/>
 
-  <!-- timestep 2 ms: 4 physics substeps per 8 ms actuator frame (125 Hz).
+  <!-- timestep 2 ms: 4 physics substeps per 8 ms actuator frame (125 Hz). 4 ms (2 substeps,
+       half the cost) is also stable with these servo gains and contacts (same step peak
+       speed, same 2.2 Hz lag, stands still); ERS7Env(timestep=0.004) selects it.
        Euler integrator; joint damping (the servo's back-EMF term) is integrated
-       implicitly (eulerdamp on). Newton solver with few iterations, identical in C MuJoCo
-       and MJX. -->
+       implicitly (eulerdamp on); the servo's kv is small enough to stay explicit.
+       Newton solver with 4 iterations / 8 line-search iterations, identical in C MuJoCo
+       and MJX (measured MJX vs C qpos difference over 1 s: < 1e-6). -->
   <option timestep="0.002" integrator="Euler" cone="pyramidal" solver="Newton"
           iterations="4" ls_iterations="8"/>
 
@@ -54,6 +57,13 @@
           force never exceeds 0.43 N*m and a 2.2 Hz, 30 deg sinusoid is followed with a lag
           and a smaller amplitude (paper Fig. 3). Sony's P/I/D registers have no SI meaning.
         The actuator is a 'general' servo: gain kp, bias (0, -kp, -kv), forcerange +-TMAX.
+        Measured with the trunk held (C MuJoCo, 2 ms): 1.2 rad step without load peaks at
+          4.99 rad/s (J1, J2) and 5.00 rad/s (J3); with gravity on the hanging leg the load
+          moves the speed along the torque-speed line (4.56-4.98 rad/s); |force| <= 0.43;
+          2.2 Hz, 30 deg sine on J1: amplitude ratio 0.85, phase lag 33 deg; small steps
+          overshoot ~6 % (J1); standing torque 0.15 N*m (fore J1), 1.4 deg sag.
+        Note: the joint damping acts in addition to the (clipped) actuator force; the net
+          motor torque at the joint is tau_act - d * qdot.
       -->
       <joint type="hinge" damping="0.08617" armature="6.0e-04" limited="true"/>
       <general dyntype="none" gaintype="fixed" biastype="affine"
@@ -248,7 +258,7 @@
   </sensor>
 
   <!-- Standing pose: Sony stance J1 = J2 = 0, J3 = 30 deg; trunk placed so the feet
-       rest on the floor (z = 0), settled for 1 s in simulation. ctrl = the set points. -->
+       rest on the floor (z = 0), settled for 2 s in simulation. ctrl = the set points. -->
   <keyframe>
     <key name="home" qpos="0 0 0.14177 0.999887 0.000000 0.015001 0.000000 0.024684 0.002949 0.543655 0.024684 0.002949 0.543655 0.015241 0.001751 0.534960 0.015241 0.001751 0.534960" ctrl="0 0 0.523599 0 0 0.523599 0 0 0.523599 0 0 0.523599"/>
   </keyframe>

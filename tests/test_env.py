@@ -162,6 +162,28 @@ def test_mjx_matches_c_mujoco(env, fns):
     assert np.array_equal(np.asarray(foot_contacts(s)), c_contacts)
 
 
+def test_mjx_matches_c_on_obstacle(env, fns):
+    """Fore feet resting on the first obstacle (sphere-capsule contacts, MJX culls the
+    foot-obstacle pairs to the 8 nearest): MJX and C MuJoCo still agree."""
+    s = fns["reset"](jax.random.PRNGKey(0))
+    qpos = s.data.qpos.at[0].set(0.3 - 0.098).at[2].add(0.012)
+    s = s._replace(data=s.data.replace(qpos=qpos))
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(qpos)
+    d.ctrl[:] = np.asarray(s.data.ctrl)
+    worst = 0.0
+    for _ in range(40):
+        s = fns["step"](s, jnp.asarray(HOME))
+        for _ in range(env.substeps):
+            mujoco.mj_step(m, d)
+        worst = max(worst, float(np.abs(np.asarray(s.data.qpos) - d.qpos).max()))
+    pairs = {(m.geom(c.geom1).name, m.geom(c.geom2).name) for c in d.contact[:d.ncon]}
+    assert ("LF_foot", "obstacle_00") in pairs and ("RF_foot", "obstacle_00") in pairs
+    assert worst < MJX_VS_C_ATOL, worst
+    assert np.all(np.asarray(foot_contacts(s)))
+
+
 def test_mjx_stands_still(fns):
     """Short MJX check of the home pose (the 5 s check is in C MuJoCo, test_model.py)."""
     s = fns["reset"](jax.random.PRNGKey(2))
@@ -188,6 +210,20 @@ def test_fall_flag_is_sticky(fns):
     s0 = fns["reset"](jax.random.PRNGKey(4))
     s = s._replace(data=s0.data)
     s = fns["step"](s, jnp.asarray(HOME))
+    assert bool(s.fallen)
+
+
+def test_fall_by_trunk_contact(fns):
+    """Sitting: pitched 45 deg nose up, origin 9 cm high (neither too low nor too tilted),
+    the rear of the trunk capsule touches the floor -> fallen."""
+    s = fns["reset"](jax.random.PRNGKey(6))
+    a = math.radians(-45.0) / 2
+    qpos = s.data.qpos.at[2].set(0.09).at[3:7].set(
+        jnp.array([math.cos(a), 0.0, math.sin(a), 0.0]))
+    s = s._replace(data=s.data.replace(qpos=qpos))
+    s = fns["step"](s, jnp.asarray(HOME))
+    up_z = 1 - 2 * (s.quat[1] ** 2 + s.quat[2] ** 2)
+    assert float(s.height) > 0.07 and float(up_z) > 0.5
     assert bool(s.fallen)
 
 

@@ -129,6 +129,46 @@ def test_obstacles_scene():
         assert abs(abs(zaxis[1]) - 1.0) < 1e-6
 
 
+def _open_loop_gait(m, p, seconds):
+    """Run a sinusoidal open-loop gait in C MuJoCo from ``home``; returns final trunk x.
+
+    p (18,): frequency Hz; fore (8) and hind (8) parameters (J1 amplitude, J1 offset,
+    J3 amplitude, J3 offset from home, J3 phase, J2 amplitude, J2 offset, J2 phase);
+    phase of the hind pair. Legs LF, RF in antiphase, LH, RH in antiphase.
+    """
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+    offs = [0.0, math.pi, p[17], p[17] + math.pi]
+    nsub = int(round(0.008 / m.opt.timestep))
+    for k in range(int(seconds / 0.008)):
+        c = np.zeros(12)
+        for i in range(4):
+            q = p[1:9] if i < 2 else p[9:17]
+            th = 2 * math.pi * p[0] * k * 0.008 + offs[i]
+            c[3 * i] = q[1] + q[0] * math.sin(th)
+            c[3 * i + 1] = q[6] + q[5] * math.sin(th + q[7])
+            c[3 * i + 2] = HOME[2] + q[3] + q[2] * math.sin(th + q[4])
+        d.ctrl[:] = np.clip(c, lo, hi)
+        for _ in range(nsub):
+            mujoco.mj_step(m, d)
+    assert d.xmat[m.body("trunk").id][8] > 0.5          # did not fall
+    return d.qpos[0]
+
+
+# A shuffling gait found by a small random search on the flat floor: 3.3 Hz, J1 +-0.13 rad,
+# knee lift only +-0.05 rad (feet barely leave the floor); ~20 cm/s on the flat floor.
+SHUFFLE = [3.335, 0.127, -0.22, 0.05, 0.004, -1.099, -0.047, -0.122, -0.823, 0.14, -0.365,
+           0.05, 0.212, -0.072, 0.03, -0.037, 0.77, 1.963]
+
+
+def test_obstacles_stop_shuffling(scene):
+    """Paper: the low obstacles cannot be overcome by fast tiny steps."""
+    obstacles = mujoco.MjModel.from_xml_path(str(MODELS_DIR / "ers7_obstacles.xml"))
+    assert _open_loop_gait(scene, SHUFFLE, 4.0) > 0.5           # walks on the flat floor
+    assert _open_loop_gait(obstacles, SHUFFLE, 4.0) < 0.3       # stuck at the first obstacle
+
+
 # ------------------------------------------------------------------------ sign conventions
 def _feet(m, q):
     """Foot-ball centres (4, 3) in the trunk frame for joint angles q (12,)."""

@@ -132,11 +132,12 @@ def foot_contacts(state: EnvState) -> jax.Array:
     return state.contacts
 
 
-def fall_check(height, quat, trunk_contact, xp=jnp):
-    """The fall criterion shared by the MJX env and host code (numpy with ``xp=np``).
+def fall_check(height, quat, trunk_contact):
+    """The fall criterion shared by the MJX env and host code (works on jax or numpy).
 
-    height: () m; quat: (4,) (w, x, y, z); trunk_contact: () number of trunk contacts.
-    Returns () bool: height < MIN_HEIGHT, or tilt > MAX_TILT_DEG, or trunk touching.
+    height: (...) m; quat: (..., 4) (w, x, y, z); trunk_contact: (...) number of trunk
+    contacts (the ``trunk_contact`` sensor).
+    Returns (...) bool: height < MIN_HEIGHT, or tilt > MAX_TILT_DEG, or trunk touching.
     """
     # z component of the trunk's up vector: R[2, 2] = 1 - 2 (qx^2 + qy^2) for a unit quat.
     up_z = 1.0 - 2.0 * (quat[..., 1] ** 2 + quat[..., 2] ** 2)
