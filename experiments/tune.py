@@ -1,0 +1,141 @@
+#!/usr/bin/env python3
+"""Tune a controller's CPG frequency, posture and amplitudes by machine (OpenAI-ES + Adam),
+the step the paper did by hand (section 3).
+
+    python experiments/tune.py runs/aibo_walk/best.json --out experiments/results/ers7_tuned.json
+    python experiments/tune.py ctrl.json --out OUT.json --iterations 150 --pop 32 --seed 0
+
+Writes OUT.json (neuroevo-controller/1), OUT.cpp (C++ port), OUT.history.json (per
+iteration scores, final parameters, config, speed protocol before / after) and
+OUT.history.png. The speed protocol (neuroevo.evaluate.speed_protocol, 10 trials) is
+measured before and after and printed. Population rollouts: neuroevo.backends
+(--backend auto: MJX on an accelerator, C MuJoCo on a CPU).
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from neuroevo import tune  # noqa: E402
+from neuroevo.evaluate import format_speed_table  # noqa: E402
+from neuroevo.export import (ControllerFormatError, atomic_write_text,  # noqa: E402
+                             load_controller, save_controller, save_cpp)
+
+
+def build_parser():
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("controller", type=Path, help="neuroevo-controller/1 JSON to tune")
+    p.add_argument("--out", type=Path, default=Path("experiments/results/ers7_tuned.json"))
+    p.add_argument("--iterations", type=int, default=150)
+    p.add_argument("--pop", type=int, default=32, help="ES population (even)")
+    p.add_argument("--sigma", type=float, default=0.15, help="ES noise, normalised units")
+    p.add_argument("--lr", type=float, default=0.1, help="Adam learning rate")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--backend", default="auto", choices=("auto", "mjx", "cmujoco"))
+    p.add_argument("--episode", type=float, default=5.0, help="episode length, s")
+    p.add_argument("--runup", type=float, default=1.5, help="flying-start run-up, s")
+    p.add_argument("--episodes", type=int, default=1,
+                   help="episodes per candidate per iteration")
+    p.add_argument("--drift-weight", type=float, default=0.5,
+                   help="penalty per cm/s of sideways speed")
+    p.add_argument("--noise", type=float, default=0.05, help="reset joint noise, rad")
+    p.add_argument("--groups", nargs="+", default=list(tune.DEFAULT_GROUPS),
+                   choices=tune.GROUPS, help="parameter groups (default: %(default)s)")
+    p.add_argument("--scale", action="append", default=[], metavar="GROUP=VALUE",
+                   help="override a group's scale (repeatable)")
+    p.add_argument("--tie", default="none", choices=("none", "pairs"),
+                   help="share parameters between left and right legs")
+    p.add_argument("--weight-decay", type=float, default=0.0)
+    p.add_argument("--select", default="final", choices=("final", "best"))
+    p.add_argument("--trials", type=int, default=10, help="speed protocol trials")
+    p.add_argument("--quiet", action="store_true")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    argv_used = list(argv if argv is not None else sys.argv[1:])
+    scales = {}
+    for s in args.scale:
+        g, _, v = s.partition("=")
+        if g not in tune.GROUPS or not v:
+            print(f"error: --scale {s!r}: expected GROUP=VALUE with GROUP in {tune.GROUPS}",
+                  file=sys.stderr)
+            return 2
+        scales[g] = float(v)
+    from neuroevo.analysis import speed_summary
+    try:
+        ctrl = load_controller(args.controller)
+    except (ControllerFormatError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    before = speed_summary(ctrl, args.trials, 0)
+    print(f"before: {before['mean_speed_cm_s']:.2f} cm/s (top {before['top_speed_cm_s']:.2f}"
+          f", {before['n_success']}/{args.trials} ok, falls {before['falls']}, drift "
+          f"{before['lateral_drift_cm_per_m']} cm/m)", flush=True)
+    tuned, hist = tune.tune(ctrl, iterations=args.iterations, pop_size=args.pop,
+                            sigma=args.sigma, lr=args.lr, seed=args.seed,
+                            backend=args.backend, episode_s=args.episode,
+                            runup_s=args.runup, groups=args.groups, scales=scales,
+                            tie=args.tie, drift_weight=args.drift_weight,
+                            init_noise=args.noise, episodes=args.episodes,
+                            weight_decay=args.weight_decay, select=args.select,
+                            verbose=not args.quiet)
+    from neuroevo.evaluate import speed_protocol
+    after_full = speed_protocol(tuned, trials=args.trials, seed=0)
+    print(format_speed_table(after_full))
+    after = speed_summary(tuned, args.trials, 0)
+    command = " ".join(["python", "experiments/tune.py"] + argv_used)
+    tuned["metadata"]["tuned"]["command"] = command
+    tuned["metadata"]["tuned"]["speed_before_cm_s"] = before["mean_speed_cm_s"]
+    tuned["metadata"]["tuned"]["speed_after_cm_s"] = after["mean_speed_cm_s"]
+    out = args.out
+    save_controller(tuned, out)
+    save_cpp(out, out.with_suffix(".cpp"))
+    hist.update({"command": command, "speed_before": before, "speed_after": after,
+                 "source": str(args.controller), "total_wall_s": time.perf_counter() - t0})
+    hpath = out.with_suffix(".history.json")
+    atomic_write_text(hpath, json.dumps(hist, indent=1) + "\n")
+    plot_history(hist, out.with_suffix(".history.png"))
+    print(f"speed protocol: before {before['mean_speed_cm_s']:.2f} cm/s -> after "
+          f"{after['mean_speed_cm_s']:.2f} cm/s (top {after['top_speed_cm_s']:.2f}), "
+          f"falls {after['falls']}/{args.trials}, drift {after['lateral_drift_cm_per_m']} "
+          f"cm/m; CPG {hist['freq_hz_before']} -> {hist['freq_hz_after']} Hz; tuning "
+          f"{hist['wall_s']:.0f} s")
+    print(f"wrote {out}, {out.with_suffix('.cpp')}, {hpath}")
+    return 0
+
+
+def plot_history(hist, path):
+    from neuroevo import plots
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    rows = hist["rows"]
+    it = [r["iteration"] for r in rows]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].plot(it, [r["center_score"] for r in rows], label="centre (score)")
+    ax[0].plot(it, [r["max_score"] for r in rows], alpha=0.6, label="best sample")
+    sp = [r.get("center_speed_cm_s") for r in rows]
+    ax[0].plot(it, [np.nan if v is None else v for v in sp], "--", label="centre speed")
+    lo = min([r["center_score"] for r in rows] + [0.0])
+    ax[0].set_ylim(max(lo, -5.0), None)
+    ax[0].set_xlabel("ES iteration")
+    ax[0].set_ylabel("cm/s (flying start, episode)")
+    ax[0].legend(fontsize=8)
+    fall = [r.get("mean_fallen") for r in rows]
+    ax[1].plot(it, [np.nan if v is None else v for v in fall], color="C3")
+    ax[1].set_xlabel("ES iteration")
+    ax[1].set_ylabel("fraction of samples fallen")
+    fig.suptitle(f"tuning: CPG {hist['freq_hz_before']:.2f} -> {hist['freq_hz_after']:.2f} Hz"
+                 if hist.get("freq_hz_after") else "tuning")
+    return plots._save(fig, path)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

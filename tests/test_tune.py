@@ -1,0 +1,152 @@
+"""Tests of neuroevo.tune: controller <-> genome, parameter space, OpenAI-ES + Adam
+(on a synthetic objective, no physics), and a tiny physics tuning run."""
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from neuroevo import cpg, export, modules, rollout, tune
+from neuroevo.envs import ers7
+
+
+@pytest.fixture(scope="module")
+def seed_ctrl():
+    lay = modules.RobotLayout()
+    net = modules.assemble(modules.seed_leg_genome("fore", lay.leg),
+                           modules.seed_leg_genome("hind", lay.leg),
+                           modules.coordination_genome(2.2))
+    return export.genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
+                                       ers7.default_io(), modules.initial_activation(lay),
+                                       metadata={"origin": "seed"})
+
+
+def test_round_trip_exact(seed_ctrl):
+    g, spec = tune.controller_to_genome(seed_ctrl)
+    assert g.weights.dtype == np.float32 and g.bias.shape == (len(seed_ctrl["neurons"]),)
+    assert int(g.syn_mask.sum()) == len(seed_ctrl["synapses"])  # zero weights kept
+    assert tune.genome_to_controller_dict(g, spec, seed_ctrl) == seed_ctrl
+
+
+def test_round_trip_reordered_io_and_padding(seed_ctrl):
+    d = copy.deepcopy(seed_ctrl)
+    d["inputs"] = d["inputs"][::-1]
+    d["outputs"] = d["outputs"][5:] + d["outputs"][:5]
+    g, spec = tune.controller_to_genome(d, capacity=40)
+    assert g.bias.shape == (40,) and not g.alive[32:].any()
+    # the spec is in JOINT_NAMES order whatever the file order
+    c = export.as_controller(d)
+    names = [c.names[i] for i in np.asarray(spec.output_index)]
+    assert names[:3] == ["LF_M1", "LF_M2", "LF_M3"] and names[-1] == "RH_M3"
+    assert tune.genome_to_controller_dict(g, spec, d) == d
+
+
+def test_rollout_tick_matches_reference_tick(seed_ctrl):
+    """The genome + spec through rollout.controller_tick == export.controller_tick."""
+    import jax.numpy as jnp
+
+    c = export.as_controller(seed_ctrl)
+    g, spec = tune.controller_to_genome(c)
+    rng = np.random.default_rng(0)
+    a_ref, a_jax = c.a0.copy(), jnp.asarray(spec.initial_activation)
+    sens_idx = [c.input_sensor.index(f"{j}_pos") for j in ers7.JOINT_NAMES]
+    act_idx = [c.output_actuator.index(j) for j in ers7.JOINT_NAMES]
+    for _ in range(20):
+        q = ers7.HOME + rng.uniform(-0.3, 0.3, 12)
+        s = np.empty(12)
+        s[sens_idx] = q
+        a_ref, u_ref = export.controller_tick(c, a_ref, s)
+        a_jax, u = rollout.controller_tick(g, a_jax, jnp.asarray(q, jnp.float32), spec)
+        np.testing.assert_allclose(np.asarray(u), u_ref[act_idx], atol=2e-5)
+
+
+def test_param_space(seed_ctrl):
+    sp = tune.ParamSpace(seed_ctrl)
+    groups = set(sp.group_of)
+    assert groups == {"freq", "posture", "drive", "sensor", "conn_bias", "feedback"}
+    assert sp.dim == 1 + 12 + 12 + 4 + 4 + 4
+    z = np.zeros(sp.dim)
+    assert sp.controller(z) == {**seed_ctrl}  # theta = 0 is the controller itself
+    g0 = sp.genomes(z[None])
+    np.testing.assert_allclose(g0.weights[0], sp.genome.weights, atol=1e-6)
+    # frequency: theta_f = (1.8 - 2.2) / 0.2 = -2 -> ring at 1.8 Hz
+    th = z.copy()
+    th[sp.names.index("freq_hz")] = -2.0
+    th[sp.names.index("bias:LH_M2")] = 1.0
+    assert sp.frequency(th) == pytest.approx(1.8)
+    d = sp.controller(th)
+    info = tune.ring_info(d)
+    assert info["freq_hz"] == pytest.approx(1.8, abs=1e-3)
+    ring = np.asarray(sp.genomes(th[None]).weights[0])[np.ix_(info["index"], info["index"])]
+    np.testing.assert_allclose(ring, cpg.ring_weights(1.8, 125.0, 1.05), atol=1e-5)
+    c = export.as_controller(d)
+    assert c.bias[c.names.index("LH_M2")] == pytest.approx(sp.scales["posture"])
+    # tied parameters
+    spt = tune.ParamSpace(seed_ctrl, tie="pairs")
+    assert spt.dim < sp.dim and "bias:F_M1" in spt.names
+    with pytest.raises(ValueError, match="unknown parameter group"):
+        tune.ParamSpace(seed_ctrl, groups=("nope",))
+
+
+def test_centered_ranks():
+    r = tune.centered_ranks([3.0, -1.0, 10.0, 0.0])
+    np.testing.assert_allclose(r, [1 / 6, -0.5, 0.5, -1 / 6])
+
+
+def test_es_adam_converges_on_quadratic():
+    target = np.array([0.8, -0.5, 0.3, 0.0, -1.0, 0.6])
+    calls = []
+
+    def objective(thetas, key):
+        calls.append(thetas.shape)
+        return -np.sum((thetas - target) ** 2, axis=1)
+
+    theta, rows = tune.es_optimize(objective, np.zeros(6), iterations=150, pop_size=20,
+                                   sigma=0.1, lr=0.05, seed=3)
+    assert calls[0] == (21, 6)  # pop + centre
+    assert np.linalg.norm(theta - target) < 0.1
+    assert rows[-1]["center_score"] > -0.01 and rows[0]["center_score"] < -2
+    theta2, _ = tune.es_optimize(objective, np.zeros(6), iterations=150, pop_size=20,
+                                 sigma=0.1, lr=0.05, seed=3)
+    np.testing.assert_array_equal(theta, theta2)
+    with pytest.raises(ValueError, match="even"):
+        tune.es_optimize(objective, np.zeros(6), 1, pop_size=5)
+
+
+def test_tune_with_injected_objective(seed_ctrl):
+    """tune() end to end without physics: drive the CPG to 1.8 Hz and LF_M1 bias to 0.3."""
+    sp = tune.ParamSpace(seed_ctrl, groups=("freq", "posture"))
+    kf, kb = sp.names.index("freq_hz"), sp.names.index("bias:LF_M1")
+
+    def objective(thetas, key):
+        v = sp.values(thetas)
+        return -((v[:, kf] - 1.8) ** 2 + (v[:, kb] - 0.3) ** 2)
+
+    d, hist = tune.tune(seed_ctrl, iterations=120, pop_size=16, sigma=0.2, lr=0.1,
+                        seed=1, groups=("freq", "posture"), objective=objective)
+    assert hist["freq_hz_after"] == pytest.approx(1.8, abs=0.03)
+    assert hist["params"]["bias:LF_M1"] == pytest.approx(0.3, abs=0.03)
+    c = export.controller_from_dict(d)
+    assert tune.ring_info(c)["freq_hz"] == pytest.approx(1.8, abs=0.03)
+    assert d["metadata"]["origin"] == "seed" and "tuned" in d["metadata"]
+
+
+def test_tune_physics_tiny_deterministic(seed_ctrl, tmp_path):
+    kw = dict(iterations=2, pop_size=4, sigma=0.2, lr=0.1, seed=7, episode_s=0.32,
+              runup_s=0.16, backend="cmujoco", drift_weight=0.5)
+    d1, h1 = tune.tune(seed_ctrl, **kw)
+    d2, h2 = tune.tune(seed_ctrl, **kw)
+    assert h1["theta"] == h2["theta"]
+    assert d1 == {**d2, "metadata": {**d2["metadata"],
+                                     "tuned": {**d2["metadata"]["tuned"],
+                                               "wall_s": d1["metadata"]["tuned"]["wall_s"]}}}
+    assert np.any(np.asarray(h1["theta"]) != 0)
+    assert len(h1["rows"]) == 2 and "center_speed_cm_s" in h1["rows"][0]
+    p = export.save_controller(d1, tmp_path / "t.json")
+    c = export.load_controller(p)
+    assert c.n == len(seed_ctrl["neurons"])
+    json.dumps(h1)  # JSON-ready
+    export.save_cpp(c, tmp_path / "t.cpp")
+    assert "class Ers7Controller" in (tmp_path / "t.cpp").read_text()
