@@ -1,0 +1,344 @@
+"""Co-evolution of the leg and coordination modules (paper section 2, ENS3.md section 6).
+
+Three populations, one per module kind, evolve at the same time: ``"fore"`` and
+``"hind"`` (leg modules, :func:`modules.seed_leg_genome`) and ``"coord"`` (the CPG
+coordination module, :func:`modules.coordination_genome`). Each is a padded array of
+``P`` slots with an alive mask (ENS3.md section 4), with its own variation and selection
+settings (:class:`PopulationState`). One generation::
+
+    pairing = pairing(state, k1, scheme)            # who is evaluated with whom, (E,)
+    batch   = assemble_batch(state, pairing)        # (E, ...) robot networks
+    F       = rollout(batch, ...)                   # eq. 2 composite fitness, (E,)
+    state   = tell(state, k2, F, pairing)           # fitness per individual, ENS3
+                                                    # selection + variation per population
+
+Pairing schemes (:func:`pairing`)
+---------------------------------
+* ``"best"`` (default, recommended): every alive individual of every population is
+  evaluated once, together with the current best individuals of the other two
+  populations (the best of the previous generation, which is kept unmutated and
+  re-evaluated, ENS3.md section 4). ``E = sum of the slots``. Each individual is judged
+  with the strongest partners available, so its fitness measures its own contribution
+  and not the luck of a random team; the champion team is re-evaluated every generation.
+  This is the stronger scheme and the default.
+* ``"index"`` (ISEE): the k-th alive individuals of all populations form team k. Sizes
+  differ (ENS3 sizes fluctuate), so the smaller populations are reused cyclically, i.e.
+  synchronised to the largest alive size. ``E = max slots``. An individual that takes
+  part in several teams gets the best of their fitnesses (ISEE would evaluate copies and
+  let them compete separately; the max is what the best copy contributes). Cheapest,
+  but an individual's fitness depends on random partners.
+* ``"random"`` (``"random-k"``, e.g. ``"random-3"``; plain ``"random"`` uses ``k``):
+  every alive individual is evaluated in ``k`` teams with partners drawn uniformly from
+  the alive individuals of the other populations; it gets the max over its ``k``
+  evaluations. ``E = k * sum of the slots``.
+
+In every scheme each entry refers to an alive slot of each population; entries whose
+``valid`` is False (dead focus slots, padding) point at alive slots too (the best) so
+they assemble into real networks, and they are ignored by :func:`tell`. Only the
+evaluations an individual is the *focus* of are credited to it (``Pairing.focus``), so
+a best individual partnering others does not collect the max over many teams.
+
+Fitness assignment and bookkeeping (:func:`tell`)
+-------------------------------------------------
+An individual's fitness is the max of the composite fitnesses of the valid, finite
+evaluations credited to it ("index": the one, or max over its cyclic repeats); an alive
+individual without any such evaluation (e.g. a diverged simulation) gets
+``selection.WORST_FITNESS``, which the selection module excludes from ranking. Then per
+population: the selection fitness ``s`` (ENS3.md section 4, costs), the best of the
+generation by ``s`` becomes ``best_genome`` / ``best_index`` (the partner of the next
+"best" pairing; it always survives unmutated, ENS3.md section 4), Poisson selection and
+variation with the population's own params.
+
+Everything here is pure JAX; ``jax.jit(tell)`` is one compiled generation, and all
+params are traced arrays in the state, so changing them never recompiles.
+"""
+from __future__ import annotations
+
+import re
+from typing import Mapping, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from neuroevo import modules, network, selection, variation
+from neuroevo.network import Genome
+
+#: Population names, in the order used for keys and ``Pairing.focus``.
+POPULATIONS = ("fore", "hind", "coord")
+#: Default pairing scheme (see the module docstring).
+DEFAULT_SCHEME = "best"
+SCHEMES = ("best", "index", "random")
+
+__all__ = ["POPULATIONS", "DEFAULT_SCHEME", "SCHEMES", "PopulationState", "CoevoState",
+           "Pairing", "init_population", "init_state", "pairing", "pairing_indices",
+           "n_evaluations", "assemble_batch", "assign_fitness", "tell"]
+
+
+class PopulationState(NamedTuple):
+    """One population of ``P`` slots (genomes of capacity ``N``).
+
+    genomes: Genome with leading axis (P,).
+    alive: (P,) bool.
+    fitness: (P,) float32, the composite fitness last assigned to the slot's individual
+      (survivors keep theirs); NaN where not evaluated yet (new offspring, dead slots,
+      initial population).
+    var_params: variation.VariationParams of this population.
+    sel_params: selection.SelectionParams of this population.
+    best_genome: Genome (single), the best of the last evaluated generation by selection
+      fitness (the seed before the first generation); equals ``genomes[best_index]``.
+    best_fitness: () float32, its composite fitness (NaN before the first generation).
+    best_index: () int32, the (alive, unmutated) slot holding ``best_genome``.
+    """
+
+    genomes: Genome
+    alive: jax.Array
+    fitness: jax.Array
+    var_params: variation.VariationParams
+    sel_params: selection.SelectionParams
+    best_genome: Genome
+    best_fitness: jax.Array
+    best_index: jax.Array
+
+
+class CoevoState(NamedTuple):
+    """populations: dict name -> PopulationState (names :data:`POPULATIONS`);
+    generation: () int32, number of completed :func:`tell` calls."""
+
+    populations: dict
+    generation: jax.Array
+
+
+class Pairing(NamedTuple):
+    """E evaluations (teams). Index arrays are slot indices into each population.
+
+    fore, hind, coord: (E,) int32, always alive slots.
+    focus: (E,) int32, the population credited with the evaluation's fitness (index in
+      :data:`POPULATIONS`), or -1: every member is credited ("index").
+    valid: (E,) bool, False for padding / dead focus slots (ignored by :func:`tell`).
+    """
+
+    fore: jax.Array
+    hind: jax.Array
+    coord: jax.Array
+    focus: jax.Array
+    valid: jax.Array
+
+
+def pairing_indices(p: Pairing) -> dict:
+    """``{"fore": (E,), "hind": (E,), "coord": (E,)}`` slot indices of a Pairing."""
+    return {name: getattr(p, name) for name in POPULATIONS}
+
+
+def _take(tree, idx):
+    return jax.tree.map(lambda x: jnp.take(jnp.asarray(x), idx, axis=0), tree)
+
+
+# --------------------------------------------------------------------------- init
+
+#: (P,) keys, one genome, params -> P mutated copies (compiled once per shape).
+_mutate_copies = jax.jit(jax.vmap(variation.mutate, in_axes=(0, None, None)))
+
+
+def init_population(key: jax.Array, seed_genome: Genome, slots: int, initial_size: int,
+                    var_params: variation.VariationParams,
+                    sel_params: selection.SelectionParams) -> PopulationState:
+    """A population of ``slots`` slots: ``initial_size`` alive copies of the seed, the
+    first kept exact, the others mutated once (``variation.mutate``); the remaining
+    slots are dead (exact seed copies, so every slot holds a valid genome).
+
+    seed_genome: one Genome (numpy or jax) of capacity N. slots, initial_size: Python
+    ints, ``1 <= initial_size <= slots``.
+    """
+    slots, initial_size = int(slots), int(initial_size)
+    if slots < 1:
+        raise ValueError(f"slots must be >= 1, got {slots}")
+    if not 1 <= initial_size <= slots:
+        raise ValueError(f"initial_size must be in [1, slots = {slots}], got {initial_size}")
+    seed = network.as_jax(seed_genome)
+    keys = jax.random.split(key, slots)
+    mutated = _mutate_copies(keys, seed, var_params)
+    k = jnp.arange(slots)
+    use_mut = (k >= 1) & (k < initial_size)
+
+    def pick(m, s):
+        c = use_mut.reshape((slots,) + (1,) * s.ndim)
+        return jnp.where(c, m.astype(s.dtype), s[None])
+
+    genomes = jax.tree.map(pick, mutated, seed)
+    return PopulationState(
+        genomes=genomes,
+        alive=k < initial_size,
+        fitness=jnp.full((slots,), jnp.nan, jnp.float32),
+        var_params=var_params,
+        sel_params=sel_params,
+        best_genome=seed,
+        best_fitness=jnp.asarray(jnp.nan, jnp.float32),
+        best_index=jnp.asarray(0, jnp.int32),
+    )
+
+
+def init_state(populations: Mapping[str, PopulationState]) -> CoevoState:
+    """The co-evolution state from the three populations (keys :data:`POPULATIONS`)."""
+    missing = set(POPULATIONS) - set(populations)
+    extra = set(populations) - set(POPULATIONS)
+    if missing or extra:
+        raise ValueError(f"populations must be exactly {POPULATIONS}; missing "
+                         f"{sorted(missing)}, unknown {sorted(extra)}")
+    return CoevoState(populations={n: populations[n] for n in POPULATIONS},
+                      generation=jnp.asarray(0, jnp.int32))
+
+
+# --------------------------------------------------------------------------- pairing
+
+def _parse_scheme(scheme: str, k: int) -> tuple[str, int]:
+    m = re.fullmatch(r"random-(\d+)", scheme)
+    if m:
+        scheme, k = "random", int(m.group(1))
+    if scheme not in SCHEMES:
+        raise ValueError(f"pairing scheme must be one of {SCHEMES} or 'random-<k>', "
+                         f"got {scheme!r}")
+    if scheme == "random" and int(k) < 1:
+        raise ValueError(f"random pairing needs k >= 1 partners, got {k}")
+    return scheme, int(k)
+
+
+def n_evaluations(state: CoevoState, scheme: str = DEFAULT_SCHEME, k: int = 2) -> int:
+    """E, the (static) number of evaluations of :func:`pairing` for this state."""
+    scheme, k = _parse_scheme(scheme, k)
+    slots = [state.populations[n].alive.shape[-1] for n in POPULATIONS]
+    return {"index": max(slots), "best": sum(slots), "random": k * sum(slots)}[scheme]
+
+
+def _alive_order(alive: jax.Array):
+    """Alive slots first (in slot order), and the alive count."""
+    order = jnp.argsort(~alive, stable=True).astype(jnp.int32)
+    return order, jnp.sum(alive).astype(jnp.int32)
+
+
+def pairing(state: CoevoState, key: jax.Array, scheme: str = DEFAULT_SCHEME,
+            k: int = 2) -> Pairing:
+    """Who is evaluated with whom (module docstring). ``scheme`` and ``k`` are static.
+
+    Returns a :class:`Pairing` of E evaluations: "best" ``E = sum P``, "index"
+    ``E = max P``, "random" ``E = k * sum P``. Within "best" and "random" the entries
+    are grouped by focus population (fore, hind, coord), then by slot (then repeat).
+    ``key`` is only used by "random".
+    """
+    scheme, k = _parse_scheme(scheme, k)
+    pops = [state.populations[n] for n in POPULATIONS]
+    slots = [p.alive.shape[-1] for p in pops]
+    best = [jnp.asarray(p.best_index, jnp.int32) for p in pops]
+
+    if scheme == "index":
+        E = max(slots)
+        e = jnp.arange(E, dtype=jnp.int32)
+        idx, counts = [], []
+        for p in pops:
+            order, n = _alive_order(p.alive)
+            idx.append(order[e % jnp.maximum(n, 1)])
+            counts.append(n)
+        n_max = jnp.max(jnp.stack(counts))
+        return Pairing(*idx, focus=jnp.full((E,), -1, jnp.int32), valid=e < n_max)
+
+    reps = 1 if scheme == "best" else k
+    keys = jax.random.split(key, len(pops))
+    cols = [[] for _ in pops]
+    focus, valid = [], []
+    for f, pf in enumerate(pops):
+        P = slots[f]
+        own = jnp.repeat(jnp.arange(P, dtype=jnp.int32), reps)          # (P * reps,)
+        ok = jnp.repeat(pf.alive, reps)
+        own = jnp.where(ok, own, best[f])
+        kq = jax.random.split(keys[f], len(pops))
+        for q, pq in enumerate(pops):
+            if q == f:
+                cols[q].append(own)
+            elif scheme == "best":
+                cols[q].append(jnp.full((P * reps,), best[q], jnp.int32))
+            else:
+                order, n = _alive_order(pq.alive)
+                r = jax.random.randint(kq[q], (P * reps,), 0, jnp.maximum(n, 1))
+                cols[q].append(order[r])
+        focus.append(jnp.full((P * reps,), f, jnp.int32))
+        valid.append(ok)
+    idx = [jnp.concatenate(c) for c in cols]
+    return Pairing(*idx, focus=jnp.concatenate(focus), valid=jnp.concatenate(valid))
+
+
+# --------------------------------------------------------------------------- assembly
+
+def assemble_batch(state: CoevoState, p: Pairing) -> Genome:
+    """The E robot networks of a pairing: ``vmap(modules.assemble)`` of the paired
+    genomes. Returns Genome with leading axis (E,), capacity ``4 Nl + 4``."""
+    g = {n: _take(state.populations[n].genomes, getattr(p, n)) for n in POPULATIONS}
+    return jax.vmap(modules.assemble)(g["fore"], g["hind"], g["coord"])
+
+
+# --------------------------------------------------------------------------- tell
+
+def assign_fitness(state: CoevoState, composite_fitness: jax.Array, p: Pairing) -> dict:
+    """Each individual's fitness from the evaluations it was credited with.
+
+    composite_fitness: (E,) eq. 2 fitness of the E teams of ``p``. Returns
+    ``{name: (P,) float32}``: the max over the valid, finite evaluations credited to the
+    slot (``Pairing.focus``); ``selection.WORST_FITNESS`` for alive slots without one
+    and for dead slots.
+    """
+    F = jnp.asarray(composite_fitness, jnp.float32)
+    ok = jnp.asarray(p.valid, bool) & jnp.isfinite(F)
+    out = {}
+    for i, name in enumerate(POPULATIONS):
+        pop = state.populations[name]
+        P = pop.alive.shape[-1]
+        idx = getattr(p, name)
+        credit = ok & ((p.focus < 0) | (p.focus == i))
+        best = jnp.full((P,), -jnp.inf, jnp.float32).at[idx].max(
+            jnp.where(credit, F, -jnp.inf))
+        has = jnp.zeros((P,), bool).at[idx].max(credit)
+        out[name] = jnp.where(has & pop.alive, best, selection.WORST_FITNESS).astype(
+            jnp.float32)
+    return out
+
+
+def _tell_population(pop: PopulationState, key: jax.Array, fit: jax.Array
+                     ) -> PopulationState:
+    """Selection fitness, best, ENS3 selection and variation of one population."""
+    s = selection.selection_fitness(fit, pop.genomes, pop.sel_params)
+    k_sel, k_var = jax.random.split(key)
+    sel = selection.select(k_sel, s, pop.alive, pop.sel_params)
+    genomes = selection.apply_selection(k_var, pop.genomes, sel, variation.mutate,
+                                        pop.var_params)
+    # The best of the generation always survives unmutated (ENS3.md section 4): locate
+    # the surviving copy with the highest parent s (robust to the slot layout).
+    survivor = sel.alive & ~sel.is_offspring
+    parent_s = jnp.take(s, sel.parent_index)
+    best_new = jnp.argmax(jnp.where(survivor, parent_s, -jnp.inf)).astype(jnp.int32)
+    best_old = sel.parent_index[best_new]
+    fitness = jnp.where(survivor, jnp.take(fit, sel.parent_index), jnp.nan)
+    return PopulationState(
+        genomes=genomes,
+        alive=sel.alive,
+        fitness=fitness.astype(jnp.float32),
+        var_params=pop.var_params,
+        sel_params=pop.sel_params,
+        best_genome=_take(genomes, best_new),
+        best_fitness=fit[best_old].astype(jnp.float32),
+        best_index=best_new,
+    )
+
+
+def tell(state: CoevoState, key: jax.Array, composite_fitness: jax.Array,
+         p: Pairing) -> CoevoState:
+    """One generation after the evaluations: fitness assignment, then ENS3 selection and
+    variation in every population with its own params (module docstring).
+
+    state: CoevoState; key: PRNG key (split per population in :data:`POPULATIONS`
+    order); composite_fitness: (E,) eq. 2 fitness of the teams of ``p``. Pure and
+    jittable as a whole (``jax.jit(tell)``); same inputs give bit-identical results.
+    """
+    fits = assign_fitness(state, composite_fitness, p)
+    keys = jax.random.split(key, len(POPULATIONS))
+    pops = {n: _tell_population(state.populations[n], keys[i], fits[n])
+            for i, n in enumerate(POPULATIONS)}
+    return CoevoState(populations=pops,
+                      generation=(jnp.asarray(state.generation) + 1).astype(jnp.int32))

@@ -1,0 +1,375 @@
+"""Leg and coordination modules and their assembly into one robot network.
+
+Paper section 2 and ENS3.md section 6: one leg module genome per leg *kind* (both fore
+legs run the fore module, both hind legs the hind module) and one coordination module
+(the SO(2) CPG ring of :mod:`neuroevo.cpg`); the three are co-evolved
+(:mod:`neuroevo.coevolution`) and assembled into one flat padded network of
+:class:`neuroevo.network.Genome` form that runs with eq. 1 (:func:`network.step`).
+
+Leg module (capacity ``Nl = 7 + max_hidden``, :class:`LegLayout`)::
+
+    slot 0-2  S1-S3  INPUT   CONSISTENT  joint-angle sensor buffers (no bias, no inputs)
+    slot 3-5  M1-M3  OUTPUT  CONSISTENT  motors; bias = posture (evolvable, never deleted)
+    slot 6    C      HIDDEN  CONSISTENT  connector to the coordination module
+    slot 7..  H7..   free hidden slots for evolution
+
+Inputs are CONSISTENT (not STATIC) so that evolution may attach outgoing synapses to
+them; having no bias and receiving no synapses they have nothing else to mutate.
+
+Coordination module (capacity 8, :func:`coordination_genome`)::
+
+    slot 0-3  C1-C4   HIDDEN CONSISTENT  connector proxies; their biases are the
+                                         connector biases of Table 1
+    slot 4-7  CPG5-8  HIDDEN CONSISTENT  the SO(2) ring (paper neurons 5-8); biases
+                                         evolvable (Table 1 column ba), ring STATIC
+
+CPG output k drives leg ``CPG_LEG_ORDER[k]`` (C1 = RH, C2 = RF, C3 = LH, C4 = LF, the
+paper's order). With the ring of :mod:`neuroevo.cpg` output k+1 leads output k by a
+quarter period, so the drive signals peak in the order LF, LH, RF, RH; with the seed
+legs (same drive sign, OPEN-R J1 convention) the legs reach forward in the order RH, RF,
+LH, LF, a lateral-sequence walk (see :func:`seed_leg_genome`).
+
+Robot network (capacity ``4 Nl + 4``, :class:`RobotLayout`): leg block b (``LEGS``
+order LF, RF, LH, RH) at ``b Nl .. b Nl + Nl - 1``, the CPG at ``4 Nl .. 4 Nl + 3``. Each
+leg's connector takes its bias from the coordination genome, and the coordination
+genome's synapses (CPG -> C drive, C -> CPG feedback, and any evolution inserts between
+those eight neurons) are placed between the CPG neurons and the legs' connectors.
+
+The left and right legs of a pair run identical networks: with the OPEN-R convention
+equal angles on both sides are mirror-image motions (ERS7.md), so no sign flip is needed.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from neuroevo import cpg
+from neuroevo.network import (CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, STATIC, Genome,
+                              empty_genome)
+
+#: Robot leg order (docs/ARCHITECTURE.md).
+LEGS = ("LF", "RF", "LH", "RH")
+#: Leg driven by CPG output k (= connector proxy C(k+1)), the paper's order.
+CPG_LEG_ORDER = ("RH", "RF", "LH", "LF")
+#: Leg kind of each leg in LEGS order.
+LEG_KIND = ("fore", "fore", "hind", "hind")
+
+# Leg module slots.
+SENSOR_SLOTS = (0, 1, 2)
+MOTOR_SLOTS = (3, 4, 5)
+CONNECTOR_SLOT = 6
+FIRST_FREE_SLOT = 7
+#: Capacity of the coordination module.
+COORD_CAPACITY = 8
+#: Table 1 column "bo": biases of the originally used CPG, neurons 5-8 (C1-C4 were 0).
+TABLE1_ORIGINAL_CPG_BIAS = (0.01, 0.0, 0.0, 0.0)
+
+# Seed leg structure (see seed_leg_genome).
+SEED_DRIVE = 2.0   # |C -> M1|
+SEED_LIFT = 2.0    # |M1 -> M3| = |S1 -> M3|
+SEED_SWAY = 0.2    # C -> M2
+
+
+@dataclasses.dataclass(frozen=True)
+class LegLayout:
+    """Shape of a leg module: ``capacity = 7 + max_hidden`` (Python ints, hashable)."""
+
+    max_hidden: int = 5
+
+    def __post_init__(self):
+        if not isinstance(self.max_hidden, (int, np.integer)) or int(self.max_hidden) < 0:
+            raise ValueError(
+                f"max_hidden must be a non-negative integer, got {self.max_hidden!r}")
+        object.__setattr__(self, "max_hidden", int(self.max_hidden))
+
+    @property
+    def capacity(self) -> int:
+        return FIRST_FREE_SLOT + self.max_hidden
+
+    @classmethod
+    def from_capacity(cls, capacity: int) -> "LegLayout":
+        capacity = int(capacity)
+        if capacity < FIRST_FREE_SLOT:
+            raise ValueError(
+                f"leg module capacity must be >= {FIRST_FREE_SLOT} (3 inputs, 3 outputs, "
+                f"connector), got {capacity}")
+        return cls(capacity - FIRST_FREE_SLOT)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Slot names: S1-S3, M1-M3, C, H7, H8, ..."""
+        return (("S1", "S2", "S3", "M1", "M2", "M3", "C")
+                + tuple(f"H{k}" for k in range(FIRST_FREE_SLOT, self.capacity)))
+
+
+def _as_leg_layout(layout) -> LegLayout:
+    if isinstance(layout, LegLayout):
+        return layout
+    if isinstance(layout, RobotLayout):
+        return layout.leg
+    return LegLayout.from_capacity(layout)
+
+
+def _base_leg_genome(layout: LegLayout) -> Genome:
+    g = empty_genome(layout.capacity)
+    for s in SENSOR_SLOTS:
+        g.alive[s], g.role[s], g.neuron_mode[s] = True, INPUT, CONSISTENT
+    for m in MOTOR_SLOTS:
+        g.alive[m], g.role[m], g.neuron_mode[m] = True, OUTPUT, CONSISTENT
+    c = CONNECTOR_SLOT
+    g.alive[c], g.role[c], g.neuron_mode[c] = True, HIDDEN, CONSISTENT
+    return g
+
+
+def _add_synapse(g: Genome, src: int, tgt: int, w: float, mode: int) -> None:
+    g.weights[tgt, src] = w
+    g.syn_mask[tgt, src] = True
+    g.syn_mode[tgt, src] = mode
+
+
+def seed_leg_genome(kind: str, layout: LegLayout | int = LegLayout()) -> Genome:
+    """The initial leg module of the run (numpy ``Genome`` of ``layout.capacity``).
+
+    The paper started evolution from leg structures that "caused a pendulum like
+    movement of the legs which was triggered by sensory input". Ours (``s = +1`` for the
+    fore module, ``s = -1`` for the hind module)::
+
+        C  -> M1   2.0       CONSISTENT  CPG drive of the fore/aft swing (never lost)
+        M1 -> M3   s * 2.0   DYNAMIC     } knee lift reflex: M3 ~ 2 s (o_M1 - S1)
+        S1 -> M3  -s * 2.0   DYNAMIC     }
+        C  -> M2   0.2       DYNAMIC     small sideways sway in phase with the swing
+
+    all biases 0 (home posture). Rationale:
+
+    * Drive sign. OPEN-R (ERS7.md): J1 positive swings a fore leg forward and a hind leg
+      backward. With the same drive sign on both kinds a leg's forward extreme comes at
+      connector phase 0 (fore) or pi (hind); with the ring's phase order (output k+1
+      leads k by 90 deg) the legs then reach forward in the order RH, RF, LH, LF -- the
+      paper's listed order, a lateral-sequence walk, left and right of a pair in
+      antiphase. (Opposite signs would give the diagonal sequence LF, LH, RF, RH.)
+    * Reflex. ``o_M1 = tanh(a_M1)`` is the normalised J1 set point and S1 the normalised
+      measured J1 angle in the same units (docs/ARCHITECTURE.md I/O convention). The
+      servo lags its set point (paper Fig. 3), so ``o_M1 - S1`` is, like the tracking
+      error of a first-order servo, proportional to the J1 velocity, and
+      ``s (o_M1 - S1) > 0`` while the leg swings forward. J3 positive lifts the paw on
+      every leg, so the knee flexes (the foot lifts) during swing and straightens during
+      stance. The swing is the pendulum; the sensor decides when the foot goes up.
+    * Modes. Only the drive is CONSISTENT; the reflex and sway links are DYNAMIC, so
+      evolution may drop them (the paper's final network used almost no sensor).
+
+    The leg module's own connector bias is inert: assembly takes the connector bias
+    from the coordination genome.
+    """
+    if kind not in ("fore", "hind"):
+        raise ValueError(f"kind must be 'fore' or 'hind', got {kind!r}")
+    layout = _as_leg_layout(layout)
+    s = 1.0 if kind == "fore" else -1.0
+    g = _base_leg_genome(layout)
+    S1, _, _ = SENSOR_SLOTS
+    M1, M2, M3 = MOTOR_SLOTS
+    C = CONNECTOR_SLOT
+    _add_synapse(g, C, M1, SEED_DRIVE, CONSISTENT)
+    _add_synapse(g, M1, M3, s * SEED_LIFT, DYNAMIC)
+    _add_synapse(g, S1, M3, -s * SEED_LIFT, DYNAMIC)
+    _add_synapse(g, C, M2, SEED_SWAY, DYNAMIC)
+    return g
+
+
+def coordination_genome(freq_hz: float = 2.2, update_hz: float = 125.0,
+                        alpha: float = 1.05, *, cpg_bias=(0.0, 0.0, 0.0, 0.0),
+                        connector_bias=(0.0, 0.0, 0.0, 0.0),
+                        drive_weight: float = 1.0) -> Genome:
+    """The coordination module (numpy ``Genome`` of capacity 8).
+
+    Slots 0-3: connector proxies C1-C4 (HIDDEN, CONSISTENT; their biases are the legs'
+    connector biases, Table 1, default 0 = column "bo"). Slots 4-7: the SO(2) ring
+    (HIDDEN, CONSISTENT neurons with evolvable biases ``cpg_bias``, default 0; the
+    original CPG of Table 1 had 0.01 on neuron 5, :data:`TABLE1_ORIGINAL_CPG_BIAS`),
+    ring synapses :func:`cpg.ring_weights` STATIC (the paper fixed the CPG's structure and
+    weights: small changes lost the periodicity).
+
+    Synapses between ring and connectors, for k = 0..3:
+
+    * CPG k -> C(k+1), weight ``drive_weight``, STATIC: the drive of leg
+      ``CPG_LEG_ORDER[k]``. Static because it is part of the fixed CPG coupling and its
+      gain is redundant with the leg's CONSISTENT C -> M1 weight, which evolves.
+    * C(k+1) -> CPG k, weight 0.0, CONSISTENT: the feedback the paper evolved (it found
+      ``|w| <= 0.08``). Evolution changes the value; the link is never deleted.
+
+    To reproduce the paper, evolve the coordination population with zero structural
+    insertion rates (ENS3 would otherwise let it insert synapses between these eight
+    CONSISTENT neurons; assembly places any such synapse correctly).
+    """
+    ring = cpg.ring_weights(freq_hz, update_hz, alpha)
+    cpg_bias = np.asarray(cpg_bias, np.float32).reshape(4)
+    connector_bias = np.asarray(connector_bias, np.float32).reshape(4)
+    g = empty_genome(COORD_CAPACITY)
+    g.alive[:] = True
+    g.role[:] = HIDDEN
+    g.neuron_mode[:] = CONSISTENT
+    g.bias[:4] = connector_bias
+    g.bias[4:] = cpg_bias
+    g.weights[4:, 4:] = ring
+    g.syn_mask[4:, 4:] = True
+    g.syn_mode[4:, 4:] = STATIC
+    for k in range(4):
+        _add_synapse(g, 4 + k, k, float(drive_weight), STATIC)   # CPG k -> C(k+1)
+        _add_synapse(g, k, 4 + k, 0.0, CONSISTENT)               # C(k+1) -> CPG k
+    return g
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotLayout:
+    """Index maps of the assembled robot network (hashable; arrays are built on access).
+
+    Attributes (all numpy int arrays of flat robot-network indices):
+      capacity: ``4 Nl + 4``.
+      input_index (12,): S1-S3 of each leg, joint order LF_j1, LF_j2, LF_j3, RF_j1, ...
+      output_index (12,): M1-M3 of each leg, same order.
+      connector_index (4,): connector of each leg, LEGS order.
+      cpg_index (4,): CPG neurons 5-8.
+      coord_index (8,): where coordination slot k lands (C1-C4 -> connectors of
+        CPG_LEG_ORDER, then the CPG).
+      names: neuron names for export ("LF_S1", "LF_M1", "LF_C", "LF_H7", "CPG5", ...).
+    """
+
+    leg: LegLayout = LegLayout()
+
+    @classmethod
+    def from_leg_capacity(cls, capacity: int) -> "RobotLayout":
+        return cls(LegLayout.from_capacity(capacity))
+
+    @property
+    def leg_capacity(self) -> int:
+        return self.leg.capacity
+
+    @property
+    def capacity(self) -> int:
+        return 4 * self.leg.capacity + 4
+
+    def leg_offset(self, leg: str | int) -> int:
+        b = LEGS.index(leg) if isinstance(leg, str) else int(leg)
+        return b * self.leg.capacity
+
+    @property
+    def input_index(self) -> np.ndarray:
+        nl = self.leg.capacity
+        return (np.arange(4)[:, None] * nl + np.asarray(SENSOR_SLOTS)).reshape(-1)
+
+    @property
+    def output_index(self) -> np.ndarray:
+        nl = self.leg.capacity
+        return (np.arange(4)[:, None] * nl + np.asarray(MOTOR_SLOTS)).reshape(-1)
+
+    @property
+    def connector_index(self) -> np.ndarray:
+        return np.arange(4) * self.leg.capacity + CONNECTOR_SLOT
+
+    @property
+    def cpg_index(self) -> np.ndarray:
+        return 4 * self.leg.capacity + np.arange(4)
+
+    @property
+    def coord_index(self) -> np.ndarray:
+        conn = self.connector_index[[LEGS.index(l) for l in CPG_LEG_ORDER]]
+        return np.concatenate([conn, self.cpg_index])
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return (tuple(f"{leg}_{n}" for leg in LEGS for n in self.leg.names)
+                + tuple(f"CPG{k}" for k in range(5, 9)))
+
+
+def _as_robot_layout(layout) -> RobotLayout:
+    if isinstance(layout, RobotLayout):
+        return layout
+    return RobotLayout(_as_leg_layout(layout))
+
+
+def initial_activation(layout: RobotLayout | LegLayout | int = RobotLayout(),
+                       kick_amplitude: float = 0.1) -> np.ndarray:
+    """Start state of the robot network, (capacity,) float32: zeros except the CPG kick.
+
+    ``layout`` is a RobotLayout, a LegLayout or a leg-module capacity.
+    """
+    layout = _as_robot_layout(layout)
+    a = np.zeros((layout.capacity,), np.float32)
+    a[layout.cpg_index] = cpg.kick(kick_amplitude)
+    return a
+
+
+def assemble(fore: Genome, hind: Genome, coord: Genome) -> Genome:
+    """Assemble one robot network from the three module genomes (pure JAX).
+
+    Args:
+      fore, hind: leg module genomes, capacity Nl each (single genomes; ``vmap`` for
+        populations).
+      coord: coordination genome, capacity 8.
+    Returns:
+      Genome of capacity ``4 Nl + 4`` (layout :class:`RobotLayout`):
+
+      * leg block b (LEGS order) is a copy of the fore (LF, RF) or hind (LH, RH) genome;
+      * CPG neurons 4Nl..4Nl+3 are coordination slots 4-7 (bias, alive, role, mode);
+      * each connector keeps the leg's role and mode, is alive if alive in both modules,
+        and takes its bias from its coordination proxy C_k (leg CPG_LEG_ORDER[k]);
+      * the coordination synapses go to ``coord_index``. Only the connector self-loops can
+        be present in both a leg and the coordination genome; there the two parallel
+        synapses are merged into one with the summed weight (same eq. 1 effect), and
+        the leg's mode is kept.
+
+    Weights of absent synapses are 0 in the result. Protection modes are carried over
+    for information (the assembled network is not varied).
+    """
+    nl = fore.bias.shape[-1]
+    if fore.bias.ndim != 1:
+        raise ValueError("assemble takes single genomes; use jax.vmap for populations")
+    if hind.bias.shape[-1] != nl:
+        raise ValueError(f"fore and hind modules must have the same capacity, "
+                         f"got {nl} and {hind.bias.shape[-1]}")
+    if coord.bias.shape[-1] != COORD_CAPACITY:
+        raise ValueError(f"coordination genome must have capacity {COORD_CAPACITY}, "
+                         f"got {coord.bias.shape[-1]}")
+    layout = RobotLayout(LegLayout.from_capacity(nl))
+    n = layout.capacity
+    blocks = np.arange(4)[:, None] * nl + np.arange(nl)[None, :]   # (4, Nl)
+    rows, cols = blocks[:, :, None], blocks[:, None, :]              # (4, Nl, 1), (4, 1, Nl)
+
+    def legs(x, y):
+        x, y = jnp.asarray(x), jnp.asarray(y)
+        return jnp.stack([x, x, y, y])
+
+    fw = jnp.where(jnp.asarray(fore.syn_mask), jnp.asarray(fore.weights, jnp.float32), 0.0)
+    hw = jnp.where(jnp.asarray(hind.syn_mask), jnp.asarray(hind.weights, jnp.float32), 0.0)
+    weights = jnp.zeros((n, n), jnp.float32).at[rows, cols].set(legs(fw, hw))
+    syn_mask = jnp.zeros((n, n), bool).at[rows, cols].set(legs(fore.syn_mask, hind.syn_mask))
+    syn_mode = jnp.full((n, n), DYNAMIC, jnp.int8).at[rows, cols].set(
+        legs(fore.syn_mode, hind.syn_mode).astype(jnp.int8))
+    bias = jnp.zeros((n,), jnp.float32).at[blocks].set(legs(fore.bias, hind.bias))
+    alive = jnp.zeros((n,), bool).at[blocks].set(legs(fore.alive, hind.alive))
+    role = jnp.full((n,), HIDDEN, jnp.int8).at[blocks].set(
+        legs(fore.role, hind.role).astype(jnp.int8))
+    neuron_mode = jnp.full((n,), DYNAMIC, jnp.int8).at[blocks].set(
+        legs(fore.neuron_mode, hind.neuron_mode).astype(jnp.int8))
+
+    # Coordination module.
+    ci = layout.coord_index
+    cr, cc = ci[:, None], ci[None, :]
+    c_mask = jnp.asarray(coord.syn_mask, bool)
+    c_w = jnp.where(c_mask, jnp.asarray(coord.weights, jnp.float32), 0.0)
+    prev_mask = syn_mask[cr, cc]
+    weights = weights.at[cr, cc].add(c_w)
+    syn_mask = syn_mask.at[cr, cc].set(prev_mask | c_mask)
+    syn_mode = syn_mode.at[cr, cc].set(
+        jnp.where(prev_mask, syn_mode[cr, cc], jnp.asarray(coord.syn_mode, jnp.int8)))
+
+    conn, cpgi = ci[:4], ci[4:]
+    c_bias = jnp.asarray(coord.bias, jnp.float32)
+    c_alive = jnp.asarray(coord.alive, bool)
+    bias = bias.at[ci].set(c_bias)
+    alive = alive.at[conn].set(alive[conn] & c_alive[:4]).at[cpgi].set(c_alive[4:])
+    role = role.at[cpgi].set(jnp.asarray(coord.role, jnp.int8)[4:])
+    neuron_mode = neuron_mode.at[cpgi].set(jnp.asarray(coord.neuron_mode, jnp.int8)[4:])
+    return Genome(weights=weights, syn_mask=syn_mask, syn_mode=syn_mode, bias=bias,
+                  alive=alive, role=role, neuron_mode=neuron_mode)
