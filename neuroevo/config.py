@@ -14,7 +14,7 @@ from pathlib import Path
 
 import yaml
 
-PAIRINGS = ("index", "best", "random")
+PAIRINGS = ("index", "best", "random-2", "random-4")
 BACKENDS = ("auto", "mjx", "cmujoco")
 SQUARES = ("signed", "plain")
 

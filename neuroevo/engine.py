@@ -67,7 +67,9 @@ def _variation_params(cfg: config_lib.RunConfig, kind: str):
             p_delete_neuron=jnp.asarray(0.0, jnp.float32),
             max_hidden=jnp.asarray(0, jnp.int32))
     else:
-        base = base._replace(max_hidden=jnp.asarray(cfg.max_hidden, jnp.int32))
+        # variation counts the connector as a hidden neuron: +1 so that cfg.max_hidden
+        # evolved hidden neurons fit
+        base = base._replace(max_hidden=jnp.asarray(cfg.max_hidden + 1, jnp.int32))
     return base
 
 

@@ -32,8 +32,9 @@ import numpy as np
 from neuroevo import network
 from neuroevo.network import Genome
 
-#: Fitness given to an individual whose simulation diverged (finite, below anything real).
-WORST_FITNESS = -1.0e9
+#: Fitness given to an individual whose simulation diverged (finite, below anything real);
+#: the same value selection uses for "not viable", so such runs never enter ranking or sigma.
+WORST_FITNESS = -1.0e30
 #: Joint movements smaller than this per tick (rad) do not count as a direction (eq. 2's c).
 DIRECTION_DEADBAND = 1.0e-3
 

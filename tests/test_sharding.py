@@ -1,0 +1,54 @@
+"""The population axis sharded over two (forced host) devices gives the single-device result.
+
+Runs in a subprocess because ``--xla_force_host_platform_device_count`` must be set
+before JAX initialises.
+"""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SCRIPT = textwrap.dedent("""
+    import json, jax, jax.numpy as jnp, numpy as np
+    from neuroevo import modules, network, rollout, variation
+    from neuroevo.envs import ers7
+    assert len(jax.devices()) == 2, jax.devices()
+    layout = modules.RobotLayout(modules.LegLayout(max_hidden=1))
+    env = ers7.ERS7Env(scene="ers7_scene.xml", init_noise=0.02)
+    spec = rollout.make_spec(layout, ers7.default_io())
+    fore = network.as_jax(modules.seed_leg_genome("fore", layout.leg))
+    hind = network.as_jax(modules.seed_leg_genome("hind", layout.leg))
+    coord = network.as_jax(modules.coordination_genome(2.2, 125.0, 1.05))
+    params = variation.default_variation_params(max_hidden=1)
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    fores = jax.vmap(lambda k: variation.mutate(k, fore, params))(keys)
+    pop = jax.vmap(modules.assemble, in_axes=(0, None, None))(fores, hind, coord)
+    key = jax.random.PRNGKey(0)
+    single = rollout.make_rollout(env, spec, 25, common_random_numbers=False)
+    r1 = single(pop, key, 0.1)
+    sh = rollout.population_sharding()
+    sharded = rollout.make_rollout(env, spec, 25, common_random_numbers=False, sharding=sh)
+    r2 = sharded(rollout.shard_population(pop, sh), key, 0.1)
+    print(json.dumps({"f1": np.asarray(r1.fitness).tolist(), "f2": np.asarray(r2.fitness).tolist(),
+                      "d1": np.asarray(r1.distance).tolist(), "d2": np.asarray(r2.distance).tolist(),
+                      "shards": len(r2.fitness.sharding.device_set)}))
+""")
+
+
+def test_two_device_sharding_matches_single_device():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
+                         text=True, timeout=600, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["shards"] == 2
+    # same program, split over devices: equal up to float reassociation
+    assert max(abs(a - b) for a, b in zip(res["f1"], res["f2"])) <= 1e-4 * (1 + max(map(abs, res["f1"])))
+    assert max(abs(a - b) for a, b in zip(res["d1"], res["d2"])) <= 1e-5
+    # the population really differs, so the comparison means something
+    assert len(set(round(x, 6) for x in res["d1"])) > 1
