@@ -34,6 +34,10 @@ def build_parser():
     p.add_argument("--pop", type=int, default=32, help="ES population (even)")
     p.add_argument("--sigma", type=float, default=0.15, help="ES noise, normalised units")
     p.add_argument("--lr", type=float, default=0.1, help="Adam learning rate")
+    p.add_argument("--lr-final", type=float, default=None,
+                   help="cosine-decay the learning rate to this value")
+    p.add_argument("--sigma-final", type=float, default=None,
+                   help="decay sigma geometrically to this value")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", default="auto", choices=("auto", "mjx", "cmujoco"))
     p.add_argument("--episode", type=float, default=5.0, help="episode length, s")
@@ -85,6 +89,7 @@ def main(argv=None) -> int:
                             tie=args.tie, drift_weight=args.drift_weight,
                             init_noise=args.noise, episodes=args.episodes,
                             weight_decay=args.weight_decay, select=args.select,
+                            lr_final=args.lr_final, sigma_final=args.sigma_final,
                             verbose=not args.quiet)
     from neuroevo.evaluate import speed_protocol
     after_full = speed_protocol(tuned, trials=args.trials, seed=0)

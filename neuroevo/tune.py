@@ -455,7 +455,8 @@ def _scores(out) -> tuple[np.ndarray, dict]:
 def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16,
                 sigma: float = 0.1, lr: float = 0.05, seed: int = 0, *,
                 weight_decay: float = 0.0, callback: Callable | None = None,
-                select: str = "final"):
+                select: str = "final", lr_final: float | None = None,
+                sigma_final: float | None = None):
     """Maximise ``objective`` with OpenAI-ES + Adam.
 
     objective: ``f(thetas (M, D) float64, key) -> scores (M,)`` or a dict with "score"
@@ -466,6 +467,9 @@ def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16
     sigma: perturbation std (normalised units); lr: Adam step size.
     weight_decay: L2 pull of theta towards 0 (= the original controller), added to the
       ES gradient.
+    lr_final, sigma_final: if given, lr follows a cosine decay from ``lr`` to ``lr_final``
+      over the iterations (optax.cosine_decay_schedule) and sigma decays geometrically
+      from ``sigma`` to ``sigma_final``.
     select: ``"final"`` returns the last centre, ``"best"`` the centre with the best
       score seen (each centre is scored with one iteration's key, so "best" is optimistic).
     callback(row): called after every iteration with the history row.
@@ -486,16 +490,22 @@ def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16
     d = theta.shape[0]
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7E5]))
     base_key = jax.random.PRNGKey(int(seed))
-    opt = optax.adam(lr)
+    n_it = max(int(iterations), 1)
+    sched = lr if lr_final is None else optax.cosine_decay_schedule(
+        float(lr), n_it, alpha=float(lr_final) / float(lr))
+    opt = optax.adam(sched)
+    sig_ratio = 1.0 if sigma_final is None else (float(sigma_final) / float(sigma)) ** (
+        1.0 / max(n_it - 1, 1))
     state = opt.init(jnp.asarray(theta, jnp.float32))
     half = pop_size // 2
     rows = []
     best = (-math.inf, theta.copy(), -1)
     for it in range(int(iterations)):
         t0 = time.perf_counter()
+        sig = float(sigma) * sig_ratio ** it
         eps = rng.standard_normal((half, d))
         eps = np.concatenate([eps, -eps])
-        cand = np.concatenate([theta + sigma * eps, theta[None]])
+        cand = np.concatenate([theta + sig * eps, theta[None]])
         key = jax.random.fold_in(base_key, it)
         scores, extra = _scores(objective(cand, key))
         if scores.shape != (pop_size + 1,):
@@ -505,14 +515,14 @@ def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16
         if s_center > best[0]:
             best = (s_center, theta.copy(), it)
         r = centered_ranks(s_pop)
-        grad = (r @ eps) / (pop_size * sigma) - weight_decay * theta
+        grad = (r @ eps) / (pop_size * sig) - weight_decay * theta
         upd, state = opt.update(jnp.asarray(-grad, jnp.float32), state,
                                 jnp.asarray(theta, jnp.float32))
         theta = theta + np.asarray(upd, np.float64)
         row = {"iteration": it, "center_score": s_center,
                "mean_score": float(s_pop.mean()), "max_score": float(s_pop.max()),
                "min_score": float(s_pop.min()), "grad_norm": float(np.linalg.norm(grad)),
-               "theta_norm": float(np.linalg.norm(theta)),
+               "theta_norm": float(np.linalg.norm(theta)), "sigma": sig,
                "wall_s": time.perf_counter() - t0}
         for k, v in extra.items():
             v = np.asarray(v, np.float64).reshape(-1)
@@ -666,6 +676,7 @@ def tune(ctrl, iterations: int = 40, pop_size: int = 24, sigma: float = 0.15,
          scales: Mapping[str, float] | None = None, tie: str = "none",
          drift_weight: float = 0.2, init_noise: float = 0.05, episodes: int = 1,
          weight_decay: float = 0.0, select: str = "final",
+         lr_final: float | None = None, sigma_final: float | None = None,
          objective: Callable | None = None, nthread: int | None = None,
          callback: Callable | None = None, verbose: bool = False):
     """Tune a controller's continuous parameters with OpenAI-ES + Adam.
@@ -681,7 +692,7 @@ def tune(ctrl, iterations: int = 40, pop_size: int = 24, sigma: float = 0.15,
     groups, scales, tie: the :class:`ParamSpace`.
     objective: replaces the physics objective, ``f(thetas (M, D), key) -> scores``
       (for tests / other criteria); theta is still the ParamSpace's.
-    weight_decay, select: see :func:`es_optimize`.
+    weight_decay, select, lr_final, sigma_final: see :func:`es_optimize`.
 
     Returns (tuned controller dict, history dict with "rows" per iteration, "theta",
     "params" (raw values), "param_names", "config", "wall_s", "freq_hz_before/after").
@@ -707,7 +718,7 @@ def tune(ctrl, iterations: int = 40, pop_size: int = 24, sigma: float = 0.15,
 
     theta, rows = es_optimize(objective, np.zeros(space.dim), iterations, pop_size, sigma,
                               lr, seed, weight_decay=weight_decay, callback=cb,
-                              select=select)
+                              select=select, lr_final=lr_final, sigma_final=sigma_final)
     wall = time.perf_counter() - t0
     config = {"iterations": int(iterations), "pop_size": int(pop_size),
               "sigma": float(sigma), "lr": float(lr), "seed": int(seed),
@@ -716,7 +727,8 @@ def tune(ctrl, iterations: int = 40, pop_size: int = 24, sigma: float = 0.15,
               "scales": {g: space.scales[g] for g in groups}, "tie": tie,
               "drift_weight": float(drift_weight), "init_noise": float(init_noise),
               "episodes": int(episodes), "weight_decay": float(weight_decay),
-              "select": select, "optimizer": "OpenAI-ES (antithetic, centred ranks) + "
+              "select": select, "lr_final": lr_final, "sigma_final": sigma_final,
+              "optimizer": "OpenAI-ES (antithetic, centred ranks) + "
                                              "optax.adam",
               "device": _device_info(used_backend)}
     meta = dict(c.metadata)

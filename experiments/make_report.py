@@ -1,0 +1,333 @@
+#!/usr/bin/env python3
+"""Regenerate docs/reproduction.md and docs/figures/: every number of the paper's section 3
+beside ours, with the commands, seeds and devices used.
+
+    python experiments/make_report.py --evolved runs/aibo_walk/best.json \\
+        --tuned experiments/results/ers7_tuned.json
+
+Runs neuroevo.analysis.analyze on both controllers (figures -> docs/figures/evolved/ and
+docs/figures/tuned/, results -> experiments/results/analysis_{evolved,tuned}.json).
+``--reuse`` skips the analysis of a controller whose analysis JSON already exists for
+the same file content (sha256). If the evolved controller does not exist yet, the seed
+controller (modules.seed_leg_genome / coordination_genome, the start of evolution) stands
+in for it and the report says so.
+"""
+import argparse
+import datetime
+import hashlib
+import json
+import platform
+import shutil
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from neuroevo import analysis  # noqa: E402
+from neuroevo.export import atomic_write_text, load_controller, save_controller  # noqa: E402
+
+P = analysis.PAPER
+
+
+def seed_controller(path: Path) -> Path:
+    from neuroevo import export, modules
+    from neuroevo.envs import ers7
+
+    lay = modules.RobotLayout()
+    net = modules.assemble(modules.seed_leg_genome("fore", lay.leg),
+                           modules.seed_leg_genome("hind", lay.leg),
+                           modules.coordination_genome(2.2))
+    d = export.genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
+                                    ers7.default_io(), modules.initial_activation(lay),
+                                    metadata={"origin": "seed controller (start of "
+                                                        "evolution), 2.2 Hz CPG"})
+    return save_controller(d, path)
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def run_analysis(ctrl_path: Path, fig_dir: Path, json_path: Path, args, log) -> dict:
+    digest = sha256(ctrl_path)
+    if args.reuse and json_path.is_file():
+        old = json.loads(json_path.read_text())
+        if old.get("controller_sha256") == digest and old.get("budget") == budget(args):
+            log(f"[report] reusing {json_path}")
+            return old
+    res = analysis.analyze(ctrl_path, fig_dir, trials=args.trials,
+                           sweep_trials=args.sweep_trials,
+                           posture_trials=args.posture_trials, seed=args.seed, log=log)
+    res["controller_sha256"] = digest
+    res["controller_path"] = rel(ctrl_path)
+    res["budget"] = budget(args)
+    atomic_write_text(json_path, json.dumps(res, indent=1) + "\n")
+    return res
+
+
+def budget(args) -> dict:
+    return {"trials": args.trials, "sweep_trials": args.sweep_trials,
+            "posture_trials": args.posture_trials, "seed": args.seed}
+
+
+def rel(p) -> str:
+    p = Path(p).resolve()
+    try:
+        return str(p.relative_to(REPO))
+    except ValueError:
+        return str(p)
+
+
+def f(x, fmt="{:.2f}", none="n/a"):
+    return none if x is None else fmt.format(x)
+
+
+def speed_cell(s):
+    return (f"{s['mean_speed_cm_s']:.2f} ± {s['std_speed_cm_s']:.2f} cm/s "
+            f"({s['n_success']}/{s['n_trials']} ok)")
+
+
+def duty_cell(a):
+    d = a.get("duty_factor") or {}
+    if d.get("duty_factor") is None:
+        return "n/a"
+    legs = ", ".join(f"{k} {v['mean']:.2f}" for k, v in d["per_leg"].items()
+                     if v["mean"] is not None)
+    return f"{d['duty_factor']:.2f} ± {d['duty_factor_std']:.2f} ({legs})"
+
+
+def lesion_cell(a):
+    le = a.get("lesions") or {}
+    g = le.get("hind_M2_gain_pct")
+    h = (le.get("lesions") or {}).get("hind_M2")
+    if h is None:
+        return "n/a"
+    return (f"{f(g, '{:+.1f}')} % (intact {le['baseline']['mean_speed_cm_s']:.2f}, "
+            f"lesioned {h['mean_speed_cm_s']:.2f} cm/s)")
+
+
+def freq_cell(a):
+    fr = a.get("frequency")
+    if not fr:
+        return "n/a"
+    return (f"best {fr['best_freq_hz']:.1f} Hz ({fr['best_speed_cm_s']:.2f} cm/s); "
+            f"1.8 Hz: {f(fr.get('speed_1.8_cm_s'))}, 2.2 Hz: {f(fr.get('speed_2.2_cm_s'))} "
+            f"cm/s; own {f(fr.get('controller_freq_hz'))} Hz")
+
+
+def sensor_cell(a):
+    i = a.get("inputs")
+    if not i:
+        return "n/a"
+    m = ", ".join(i["matters"]) or "none"
+    return f"{i['n_matter']} of {len(i['connected'])} connected ({m})"
+
+
+def fb_cell(a):
+    w = list((a.get("feedback_weights") or {}).values())
+    if not w:
+        return "n/a"
+    return f"[{min(w):+.3f}, {max(w):+.3f}]"
+
+
+def straight_cell(a):
+    h = a.get("heading") or {}
+    s = a["speed"]
+    return (f"{f(s.get('lateral_drift_cm_per_m'), '{:.1f}')} cm/m lateral, "
+            f"{f(h.get('heading_drift_deg_per_m'), '{:+.1f}')} deg/m heading")
+
+
+def device_info() -> str:
+    import jax
+    import mujoco
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import os
+    return (f"{cpu} x{os.cpu_count()} ({platform.system()} {platform.release()}), "
+            f"python {platform.python_version()}, jax {jax.__version__} "
+            f"({jax.default_backend()}), mujoco {mujoco.__version__}")
+
+
+def _relpath(p: Path, start: Path) -> str:
+    import os
+    return os.path.relpath(Path(p).resolve(), Path(start).resolve())
+
+
+def build_markdown(ev, tu, hist, info, args, md_path: Path) -> str:
+    md_dir = md_path.parent
+    L = []
+    L.append("# Reproduction of the paper's results (section 3)\n")
+    L.append(f"Generated by `experiments/make_report.py` on {info['date']} — do not edit by "
+             "hand; rerun the command below.\n")
+    if info["evolved_placeholder"]:
+        L.append(f"> **Placeholder:** `{info['evolved_requested']}` does not exist yet, so "
+                 "the *seed controller* (the start of evolution) stands in for the evolved "
+                 "controller. Rerun this command once the evolution run has written it.\n")
+    L.append("All our speeds are the project's speed protocol "
+             "(`neuroevo.evaluate.speed_protocol`: C MuJoCo, flat scene, 3 s flying start, "
+             "time for 1 m along the run-up heading, 10 trials with U(±0.05) rad joint "
+             "noise, mean over successful trials). The paper's tuned speeds were measured "
+             "on the real robot; ours are in simulation.\n")
+    L.append("## Paper vs ours\n")
+    L.append("| quantity | paper | ours: evolved | ours: tuned |")
+    L.append("|---|---|---|---|")
+    L.append(f"| speed after evolution (simulation) | {P['speed_after_evolution_cm_s']} cm/s "
+             f"| {speed_cell(ev['speed'])} | |")
+    L.append(f"| speed after tuning, mean | {P['speed_after_tuning_cm_s']} cm/s (robot) | "
+             f"| {speed_cell(tu['speed']) if tu else 'n/a'} |")
+    L.append(f"| speed after tuning, top | {P['top_speed_after_tuning_cm_s']} cm/s (robot) "
+             f"| {ev['speed']['top_speed_cm_s']:.2f} cm/s | "
+             f"{f(tu['speed']['top_speed_cm_s']) + ' cm/s' if tu else 'n/a'} |")
+    L.append(f"| duty factor β | {P['duty_factor']} ± {P['duty_factor_std']} (all legs) | "
+             f"{duty_cell(ev)} | {duty_cell(tu) if tu else 'n/a'} |")
+    L.append(f"| hind-leg M2 (sideways) lesion: speed it adds | +{P['hind_M2_gain_pct']} % | "
+             f"{lesion_cell(ev)} | {lesion_cell(tu) if tu else 'n/a'} |")
+    L.append(f"| best CPG frequency | {P['best_freq_hz']} Hz (initial {P['initial_freq_hz']}"
+             f" Hz) | {freq_cell(ev)} | {freq_cell(tu) if tu else 'n/a'} |")
+    L.append(f"| sensors that matter (input lesions, ≥ 5 % or extra failures) | "
+             f"{P['sensors_used']} (a hind-leg sensor) | {sensor_cell(ev)} | "
+             f"{sensor_cell(tu) if tu else 'n/a'} |")
+    L.append(f"| connector → CPG feedback weights | within [-0.08, 0.08] | {fb_cell(ev)} | "
+             f"{fb_cell(tu) if tu else 'n/a'} |")
+    L.append(f"| straight walking | adjusted by hand | {straight_cell(ev)} | "
+             f"{straight_cell(tu) if tu else 'n/a'} |")
+    L.append(f"| falls in the speed protocol | — | {ev['speed']['falls']}/"
+             f"{ev['speed']['n_trials']} | "
+             f"{str(tu['speed']['falls']) + '/' + str(tu['speed']['n_trials']) if tu else 'n/a'} |")
+    L.append("")
+    if tu:
+        s = tu["speed"]
+        ok_speed = s["mean_speed_cm_s"] >= P["top_speed_after_tuning_cm_s"]
+        drift = s.get("lateral_drift_cm_per_m")
+        ok_drift = drift is not None and drift < 10.0
+        ok_falls = s["falls"] == 0 and s["n_success"] == s["n_trials"]
+        L.append("**Target** (tuned controller: ≥ 47.34 cm/s by the speed protocol, "
+                 "< 10 cm/m lateral drift, no falls in 10 trials): "
+                 f"speed {'met' if ok_speed else 'NOT met'} ({s['mean_speed_cm_s']:.2f}), "
+                 f"drift {'met' if ok_drift else 'NOT met'} ({f(drift, '{:.1f}')}), "
+                 f"falls {'met' if ok_falls else 'NOT met'} ({s['falls']}).\n")
+    L.append("Definitions: duty factor = ground-contact ticks / stride ticks per leg and "
+             "stride (strides = CPG periods), mean ± std over all strides of all legs. "
+             "Lesion = output neuron without incoming synapses and bias 0, i.e. its set "
+             "point stays at the home angle; 'speed it adds' = v_intact / v_lesioned − 1. "
+             "Input lesion = the input neuron's outgoing synapses removed. Frequency sweep "
+             "= the CPG ring rebuilt with `cpg.ring_weights` (biases and feedback kept).\n")
+    if hist:
+        c = hist["config"]
+        L.append("## Tuning (OpenAI-ES + Adam)\n")
+        sb, sa = hist.get("speed_before"), hist.get("speed_after")
+        if sb and sa:
+            L.append(f"Speed protocol before tuning {sb['mean_speed_cm_s']:.2f} cm/s, after "
+                     f"{sa['mean_speed_cm_s']:.2f} cm/s (top {sa['top_speed_cm_s']:.2f}).")
+        L.append(f"CPG frequency {f(hist.get('freq_hz_before'))} → "
+                 f"{f(hist.get('freq_hz_after'))} Hz. {c['iterations']} iterations × "
+                 f"{c['pop_size']} samples (+ centre), σ = {c['sigma']}, Adam lr = {c['lr']}, "
+                 f"seed {c['seed']}, {c['episode_s']} s episodes with {c['runup_s']} s "
+                 f"run-up, groups {', '.join(c['groups'])}, tie {c['tie']}, drift weight "
+                 f"{c['drift_weight']}; {hist['wall_s']:.0f} s wall on {c['device']}.\n")
+        before, after = hist.get("params_before", {}), hist.get("params", {})
+        ch = sorted(((k, before.get(k), v) for k, v in after.items()),
+                    key=lambda t: -abs((t[2] or 0) - (t[1] or 0)))[:12]
+        if ch:
+            L.append("Largest parameter changes:\n")
+            L.append("| parameter | before | after |")
+            L.append("|---|---|---|")
+            for k, b, a in ch:
+                L.append(f"| `{k}` | {f(b, '{:.4f}')} | {f(a, '{:.4f}')} |")
+            L.append("")
+        if info.get("history_png"):
+            L.append(f"![tuning history]({_relpath(info['history_png'], md_dir)})\n")
+    L.append("## Figures\n")
+    for label, a in (("evolved", ev), ("tuned", tu)):
+        if not a:
+            continue
+        L.append(f"### {label}\n")
+        for name, p in (a.get("figures") or {}).items():
+            if Path(p).is_file():
+                L.append(f"![{label} {name}]({_relpath(p, md_dir)})")
+        L.append("")
+    L.append("## How this was made\n")
+    L.append(f"* Report: `{info['command']}`")
+    L.append(f"* Evolved controller: `{info['evolved']}` (sha256 {info['evolved_sha'][:12]}); "
+             f"metadata: `{json.dumps(ev['controller'].get('metadata', {}))[:300]}`")
+    if tu:
+        tm = (tu["controller"].get("metadata") or {}).get("tuned", {})
+        L.append(f"* Tuned controller: `{info['tuned']}` (sha256 {info['tuned_sha'][:12]}); "
+                 f"made by `{tm.get('command', 'experiments/tune.py (command not recorded)')}`"
+                 f", seed {tm.get('seed')}, backend {tm.get('backend')}, device: "
+                 f"{tm.get('device')}")
+    L.append(f"* Analysis: `neuroevo.analysis.analyze`, {args.trials} speed-protocol trials "
+             f"per baseline / lesion, {args.sweep_trials} per frequency point, "
+             f"{args.posture_trials} per posture point, seed {args.seed}; results in "
+             f"`{info['ev_json']}`" + (f" and `{info['tu_json']}`" if tu else "") + ".")
+    L.append(f"* Device: {info['device']}; analysis wall time {info['wall_s']:.0f} s.")
+    L.append("")
+    return "\n".join(L) + "\n"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--evolved", type=Path, default=Path("runs/aibo_walk/best.json"))
+    p.add_argument("--tuned", type=Path, default=Path("experiments/results/ers7_tuned.json"))
+    p.add_argument("--out", type=Path, default=Path("docs/reproduction.md"))
+    p.add_argument("--figures", type=Path, default=Path("docs/figures"))
+    p.add_argument("--results", type=Path, default=Path("experiments/results"))
+    p.add_argument("--trials", type=int, default=10)
+    p.add_argument("--sweep-trials", type=int, default=10)
+    p.add_argument("--posture-trials", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--reuse", action="store_true",
+                   help="reuse analysis JSON of unchanged controllers")
+    p.add_argument("--quiet", action="store_true")
+    args = p.parse_args(argv)
+    log = (lambda *a, **k: None) if args.quiet else print
+    t0 = time.perf_counter()
+    info = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"),
+            "command": " ".join(["python", "experiments/make_report.py"] +
+                                list(argv if argv is not None else sys.argv[1:])),
+            "device": device_info(), "evolved_requested": str(args.evolved)}
+    ev_path = args.evolved
+    info["evolved_placeholder"] = not ev_path.is_file()
+    if info["evolved_placeholder"]:
+        ev_path = seed_controller(args.results / "seed_controller.json")
+        log(f"[report] {args.evolved} not found: using the seed controller {ev_path}")
+    info["evolved"], info["evolved_sha"] = rel(ev_path), sha256(ev_path)
+    load_controller(ev_path)
+    ev_json = args.results / "analysis_evolved.json"
+    info["ev_json"] = rel(ev_json)
+    ev = run_analysis(ev_path, args.figures / "evolved", ev_json, args, log)
+    tu = hist = None
+    if args.tuned.is_file():
+        info["tuned"], info["tuned_sha"] = rel(args.tuned), sha256(args.tuned)
+        tu_json = args.results / "analysis_tuned.json"
+        info["tu_json"] = rel(tu_json)
+        tu = run_analysis(args.tuned, args.figures / "tuned", tu_json, args, log)
+        hp = args.tuned.with_suffix(".history.json")
+        if hp.is_file():
+            hist = json.loads(hp.read_text())
+        png = args.tuned.with_suffix(".history.png")
+        if png.is_file():
+            dst = args.figures / "tuning_history.png"
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(png, dst)
+            info["history_png"] = dst
+    else:
+        log(f"[report] {args.tuned} not found: no tuned column")
+    info["wall_s"] = time.perf_counter() - t0
+    md = build_markdown(ev, tu, hist, info, args, args.out)
+    atomic_write_text(args.out, md)
+    log(f"wrote {args.out} ({info['wall_s']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,151 @@
+"""Tests of neuroevo.analysis (controller transforms exactly, studies at 1-2 trials) and
+the experiments/analyze.py command line."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from neuroevo import analysis as A
+from neuroevo import cpg, export, modules
+from neuroevo.envs import ers7
+from neuroevo.evaluate import REPO_ROOT
+
+# Short protocol for tests: the seed controller walks slowly, so cap the timeout.
+FAST = {"timeout_s": 2.0, "runup_s": 1.0}
+
+
+@pytest.fixture(scope="module")
+def seed_ctrl():
+    lay = modules.RobotLayout()
+    net = modules.assemble(modules.seed_leg_genome("fore", lay.leg),
+                           modules.seed_leg_genome("hind", lay.leg),
+                           modules.coordination_genome(2.2))
+    return export.genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
+                                       ers7.default_io(), modules.initial_activation(lay))
+
+
+def _ticks(d, n=30, seed=0):
+    """n reference ticks with random sensor values; returns (n, n_out) set points."""
+    c = export.as_controller(d)
+    rng = np.random.default_rng(seed)
+    a, out = c.a0.copy(), []
+    for _ in range(n):
+        a, u = export.controller_tick(c, a, rng.uniform(-0.5, 0.5, len(c.input_neuron)))
+        out.append(u)
+    return c, np.array(out)
+
+
+def test_resolve_outputs(seed_ctrl):
+    assert A.resolve_outputs(seed_ctrl, "hind_M2") == ["LH_M2", "RH_M2"]
+    assert A.resolve_outputs(seed_ctrl, ["hind_J2"]) == ["LH_M2", "RH_M2"]
+    assert A.resolve_outputs(seed_ctrl, ["LF_j1", "LF_M1", "RF_M3"]) == ["LF_M1", "RF_M3"]
+    with pytest.raises(ValueError, match="unknown output"):
+        A.resolve_outputs(seed_ctrl, "LF_M9")
+
+
+@pytest.mark.parametrize("mode", ["neuron", "actuator"])
+def test_with_lesion_holds_home(seed_ctrl, mode):
+    d = A.with_lesion(seed_ctrl, "hind_M2", mode=mode)
+    c, u = _ticks(d)
+    _, u0 = _ticks(seed_ctrl)
+    k = [c.output_actuator.index(a) for a in ("LH_j2", "RH_j2")]
+    np.testing.assert_array_equal(u[:, k], np.broadcast_to(c.output_offset[k], u[:, k].shape))
+    other = [i for i in range(12) if i not in k]
+    np.testing.assert_allclose(u[:, other], u0[:, other])  # M2 feeds nothing in the seed
+    assert d["metadata"]["analysis"][-1]["outputs"] == ["LH_M2", "RH_M2"]
+    assert seed_ctrl.get("metadata") is None  # input untouched
+
+
+def test_lesion_m1_modes_differ(seed_ctrl):
+    """Neuron lesion of M1 also silences the seed's M1 -> M3 reflex; actuator lesion not."""
+    _, un = _ticks(A.with_lesion(seed_ctrl, "LF_M1", "neuron"))
+    _, ua = _ticks(A.with_lesion(seed_ctrl, "LF_M1", "actuator"))
+    _, u0 = _ticks(seed_ctrl)
+    np.testing.assert_allclose(un[:, 0], ua[:, 0])  # J1 held at home in both
+    np.testing.assert_allclose(ua[:, 2], u0[:, 2])  # knee as before
+    assert np.abs(un[:, 2] - u0[:, 2]).max() > 1e-3
+
+
+def test_with_input_lesion(seed_ctrl):
+    info = A.input_neurons(seed_ctrl)
+    assert info["LH_j1_pos"][2] == ["LH_M3"] and info["LH_j2_pos"][2] == []
+    d = A.with_input_lesion(seed_ctrl, ["LH_j1_pos", "RF_S1"])
+    info2 = A.input_neurons(d)
+    assert info2["LH_j1_pos"][2] == [] and info2["RF_j1_pos"][2] == []
+    assert info2["LF_j1_pos"][2] == ["LF_M3"]
+    assert len(d["synapses"]) == len(seed_ctrl["synapses"]) - 2
+
+
+def test_with_cpg_frequency(seed_ctrl):
+    d = A.with_cpg_frequency(seed_ctrl, 1.8)
+    idx, alpha, phi, f = A.cpg_ring(d)
+    assert f == pytest.approx(1.8, abs=1e-3) and alpha == pytest.approx(1.05, abs=1e-6)
+    c = export.as_controller(d)
+    np.testing.assert_allclose(c.W[np.ix_(idx, idx)], cpg.ring_weights(1.8, 125, 1.05),
+                               atol=1e-7)
+    c0 = export.as_controller(seed_ctrl)
+    mask = np.ones_like(c.W, bool)
+    mask[np.ix_(idx, idx)] = False
+    np.testing.assert_array_equal(c.W[mask], c0.W[mask])
+    back = export.as_controller(A.with_cpg_frequency(d, 2.2))
+    np.testing.assert_allclose(back.W, c0.W, atol=1e-6)
+
+
+def test_with_posture(seed_ctrl):
+    d = A.with_posture(seed_ctrl, {"fore_J1": 0.1, "RH_M3": -0.2})
+    c = export.as_controller(d)
+    for nm, v in (("LF_M1", 0.1), ("RF_M1", 0.1), ("RH_M3", -0.2), ("LH_M3", 0.0)):
+        assert c.bias[c.names.index(nm)] == pytest.approx(v)
+
+
+def test_close_gaps():
+    x = np.array([0, 1, 1, 0, 1, 0, 0, 0, 1, 0, 0], bool)
+    np.testing.assert_array_equal(A._close_gaps(x, 2).astype(int),
+                                  [0, 1, 1, 1, 1, 0, 0, 0, 1, 0, 0])
+
+
+def test_duty_factor(seed_ctrl, tmp_path):
+    r = A.duty_factor(seed_ctrl, seconds=3.0, skip_s=1.0, trials=1,
+                      plot_path=tmp_path / "gait.png")
+    assert 0.0 <= r["duty_factor"] <= 1.0 and r["n_strides"] >= 3
+    assert r["stride_s"] == pytest.approx(1 / 2.2, rel=0.1)
+    assert set(r["per_leg"]) == set(ers7.LEGS) and (tmp_path / "gait.png").is_file()
+    json.dumps(r)
+
+
+def test_studies_tiny(seed_ctrl, tmp_path):
+    les = A.lesion_study(seed_ctrl, ["hind_M2"], trials=1, protocol=FAST)
+    assert "hind_M2_gain_pct" in les and les["lesions"]["hind_M2"]["n_trials"] == 1
+    inp = A.input_lesions(seed_ctrl, trials=1, baseline=les["baseline"], protocol=FAST)
+    assert len(inp["connected"]) == 4 and "all_inputs_lesioned" in inp
+    assert not inp["per_sensor"]["LF_j2_pos"]["connected"]
+    fs = A.frequency_sweep(seed_ctrl, [1.8, 2.2], trials=1, plot_path=tmp_path / "f.png",
+                           protocol=FAST)
+    assert fs["freq_hz"] == [1.8, 2.2] and "speed_1.8_cm_s" in fs and \
+        (tmp_path / "f.png").is_file()
+    ps = A.posture_sweep(seed_ctrl, ["fore_J1"], [-0.1, 0.0], trials=1,
+                         plot_path=tmp_path / "p.png", protocol=FAST)
+    assert len(ps["sweeps"]["fore_J1"]["mean_speed_cm_s"]) == 2
+    hd = A.heading_drift(seed_ctrl, trials=1, runup_s=1.0, walk_s=2.0,
+                         protocol=les["baseline"])
+    assert hd["heading_drift_deg_per_m"] is None or np.isfinite(hd["heading_drift_deg_per_m"])
+    json.dumps([les, inp, fs, ps, hd])
+
+
+def test_analyze_cli(seed_ctrl, tmp_path):
+    p = export.save_controller(seed_ctrl, tmp_path / "seed.json")
+    out = tmp_path / "an"
+    r = subprocess.run(
+        [sys.executable, str(REPO_ROOT / "experiments" / "analyze.py"), str(p), "--out",
+         str(out), "--trials", "1", "--sweep-trials", "1", "--posture-trials", "1",
+         "--freqs", "2.2", "--posture-deltas", "0", "--lesions", "hind_M2",
+         "--timeout", "1.0", "--skip", "inputs", "heading", "duty_factor"],
+        capture_output=True, text=True, cwd=REPO_ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    res = json.loads((out / "analysis.json").read_text())
+    assert {"speed", "lesions", "frequency", "posture", "figures"} <= set(res)
+    assert (out / "frequency.png").is_file() and (out / "connectors.png").is_file()
