@@ -8,6 +8,8 @@ falls back to the previous one.
 from __future__ import annotations
 
 import logging
+import shutil
+import time
 from pathlib import Path
 
 import jax
@@ -36,12 +38,26 @@ def restore_latest(mgr: ocp.CheckpointManager, like, warn=print):
     A checkpoint that fails to restore is reported through ``warn`` and skipped.
     """
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+    bad = []
+    found = None
     for step in sorted(mgr.all_steps(), reverse=True):
         try:
             out = mgr.restore(step, args=ocp.args.Composite(
                 state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()))
-            return step, out["state"], out["meta"]
+            found = step, out["state"], out["meta"]
+            break
         except Exception as e:  # noqa: BLE001 - any failure means "not usable"
             warn(f"checkpoint at step {step} in {mgr.directory} is unreadable "
                  f"({type(e).__name__}: {str(e)[:200]}); trying the previous one")
-    return None
+            bad.append(step)
+    # Move unreadable checkpoints aside (kept for inspection, never deleted) so that the
+    # resumed run can write those steps again.
+    root = Path(str(mgr.directory))
+    for step in bad:
+        dest = root.parent / f"{root.name}_unreadable" / f"{step}-{int(time.time())}"
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(str(root / str(step)), str(dest))
+        warn(f"moved unreadable checkpoint {step} to {dest}")
+    if bad:
+        mgr.reload()
+    return found

@@ -132,8 +132,11 @@ def foot_contacts(state: EnvState) -> jax.Array:
     return state.contacts
 
 
-def fall_check(height, quat, trunk_contact):
+def fall_check(height, quat, trunk_contact, xp=None):
     """The fall criterion shared by the MJX env and host code (works on jax or numpy).
+
+    ``xp`` (the array module) is accepted for call sites that name it; the expression
+    below is the same for numpy and jax arrays.
 
     height: (...) m; quat: (..., 4) (w, x, y, z); trunk_contact: (...) number of trunk
     contacts (the ``trunk_contact`` sensor).

@@ -1,0 +1,150 @@
+"""The evolution run: run folder, resume after a kill, corrupt checkpoints, run-time settings."""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from neuroevo import config, engine, export
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def tiny(run_dir, **kw):
+    return config.from_preset("tiny", run_dir=str(run_dir), progress=False, backend="cmujoco", **kw)
+
+
+def read_log(run_dir):
+    return [json.loads(x) for x in (Path(run_dir) / "log.jsonl").read_text().splitlines()]
+
+
+def strip_times(rows):
+    return [{k: v for k, v in r.items() if k not in ("wall_seconds", "sim_seconds")} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("full")
+    cfg = tiny(d, generations=4, checkpoint_every=1)
+    summary = engine.run(cfg, log=lambda *a: None)
+    return d, cfg, summary
+
+
+def test_run_folder_contents(full_run):
+    d, cfg, summary = full_run
+    for name in ("config.yaml", "settings.yaml", "log.jsonl", "best.json", "best.cpp",
+                 "summary.json", "speed.json", "plots/fitness.png", "plots/connectors.png",
+                 "plots/rf_m1_s1.png", "plots/gait.png"):
+        assert (d / name).exists(), name
+    assert config.load_config(d / "config.yaml") == cfg
+    rows = read_log(d)
+    assert [r["generation"] for r in rows] == [0, 1, 2, 3]
+    assert all(np.isfinite(r["best_fitness"]) for r in rows)
+    # the best-so-far column never decreases
+    bsf = [r["best_so_far"] for r in rows]
+    assert bsf == sorted(bsf)
+    ctrl = export.load_controller(d / "best.json")
+    assert ctrl.model == "models/ers7_scene.xml"
+    assert ctrl.metadata["fitness"] == pytest.approx(summary["best_fitness"], rel=1e-6)
+    steps = sorted(int(p.name) for p in (d / "checkpoints").iterdir() if p.name.isdigit())
+    assert steps == [2, 3, 4]          # keep_checkpoints = 3
+    assert summary["speed_successes"] >= 0 and "speed_mean_cm_s" in summary
+
+
+def test_resume_after_stop_matches_uninterrupted(full_run, tmp_path):
+    d_full, cfg_full, summary_full = full_run
+    d = tmp_path / "resumed"
+    cfg = tiny(d, generations=4, checkpoint_every=1)
+    part = engine.run(cfg, stop_after=2, log=lambda *a: None)
+    assert part["stopped_at"] == 2
+    summary = engine.run(cfg, resume=True, log=lambda *a: None)
+    assert strip_times(read_log(d)) == strip_times(read_log(d_full))
+    assert summary["best_fitness"] == summary_full["best_fitness"]
+    a = json.loads((d / "best.json").read_text())
+    b = json.loads((d_full / "best.json").read_text())
+    assert a["neurons"] == b["neurons"] and a["synapses"] == b["synapses"]
+
+
+def test_corrupt_latest_checkpoint_falls_back(full_run, tmp_path):
+    d_full, _, _ = full_run
+    d = tmp_path / "corrupt"
+    cfg = tiny(d, generations=4, checkpoint_every=1)
+    engine.run(cfg, stop_after=3, log=lambda *a: None)
+    latest = d / "checkpoints" / "3"
+    assert latest.exists()
+    for p in (latest / "state").rglob("*"):
+        if p.is_file():
+            p.write_bytes(b"garbage")
+    msgs = []
+    summary = engine.run(cfg, resume=True, finish=False, log=msgs.append)
+    assert any("unreadable" in m and "step 3" in m for m in msgs), msgs
+    assert any("continuing at generation 2" in m for m in msgs), msgs
+    # generation 2 was recomputed from checkpoint 2: the result is still the uninterrupted one
+    assert strip_times(read_log(d)) == strip_times(read_log(d_full))
+
+
+def test_refuses_to_overwrite_a_run_without_resume(full_run):
+    d, cfg, _ = full_run
+    with pytest.raises(FileExistsError, match="--resume"):
+        engine.run(cfg, finish=False, log=lambda *a: None)
+
+
+def test_runtime_settings_applied_and_bad_values_rejected(tmp_path):
+    d = tmp_path / "settings"
+    d.mkdir()
+    (d / "settings.yaml").write_text("alpha: 2.5\nfore.sigma_w: 0.3\n")
+    msgs = []
+    cfg = tiny(d, generations=2)
+    engine.run(cfg, finish=False, stop_after=1, log=msgs.append)
+    assert read_log(d)[0]["alpha"] == 2.5
+    assert any("applied settings" in m for m in msgs)
+    (d / "settings.yaml").write_text("alpha: -1\n")
+    msgs.clear()
+    engine.run(cfg, resume=True, finish=False, log=msgs.append)
+    rows = read_log(d)
+    assert rows[-1]["alpha"] == 2.5      # old value kept
+    assert any("settings not applied" in m and "alpha" in m and "settings.yaml" in m for m in msgs), msgs
+
+
+def test_settings_unknown_key_names_file_and_key(tmp_path):
+    from neuroevo import settings
+
+    p = tmp_path / "settings.yaml"
+    p.write_text("hind.sigma_ww: 1\n")
+    with pytest.raises(settings.SettingsError, match=r"settings.yaml.*sigma_ww"):
+        settings.parse_settings(p, engine.POPULATIONS)
+    p.write_text("fore.p_w: 1.5\n")
+    with pytest.raises(settings.SettingsError, match=r"p_w"):
+        settings.parse_settings(p, engine.POPULATIONS)
+
+
+def test_bad_config_is_reported():
+    with pytest.raises(ValueError, match="episode_s"):
+        config.from_preset("tiny", episode_s=-1)
+    with pytest.raises(ValueError, match="preset"):
+        config.from_preset("huge")
+
+
+@pytest.mark.slow
+def test_real_kill_and_resume(full_run, tmp_path):
+    """SIGKILL the CLI mid-run, resume it, and end with the uninterrupted result."""
+    d_full, _, summary_full = full_run
+    d = tmp_path / "killed"
+    args = [sys.executable, str(ROOT / "experiments" / "aibo_walk.py"), "--preset", "tiny",
+            "--run-dir", str(d), "--no-progress", "--backend", "cmujoco", "--generations", "4",
+            "--checkpoint-every", "1"]
+    p = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.time()
+    while not (d / "checkpoints" / "2").exists() and time.time() - t0 < 300 and p.poll() is None:
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    out = subprocess.run(args + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert strip_times(read_log(d)) == strip_times(read_log(d_full))
