@@ -104,7 +104,7 @@ def lesion_cell(a):
     h = (le.get("lesions") or {}).get("hind_M2")
     if h is None:
         return "n/a"
-    return (f"{f(g, '{:+.1f}')} % (intact {le['baseline']['mean_speed_cm_s']:.2f}, "
+    return (f"{f(g, '{:+.1f} %')} (intact {le['baseline']['mean_speed_cm_s']:.2f}, "
             f"lesioned {h['mean_speed_cm_s']:.2f} cm/s)")
 
 
@@ -223,6 +223,8 @@ def build_markdown(ev, tu, hist, info, args, md_path: Path) -> str:
     if hist:
         c = hist["config"]
         L.append("## Tuning (OpenAI-ES + Adam)\n")
+        tm = (tu["controller"].get("metadata") or {}).get("tuned", {})
+        L.append(f"Tuned from `{hist.get('source') or tm.get('from')}`.")
         sb, sa = hist.get("speed_before"), hist.get("speed_after")
         if sb and sa:
             L.append(f"Speed protocol before tuning {sb['mean_speed_cm_s']:.2f} cm/s, after "

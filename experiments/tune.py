@@ -32,9 +32,9 @@ def build_parser():
     p.add_argument("--out", type=Path, default=Path("experiments/results/ers7_tuned.json"))
     p.add_argument("--iterations", type=int, default=150)
     p.add_argument("--pop", type=int, default=32, help="ES population (even)")
-    p.add_argument("--sigma", type=float, default=0.15, help="ES noise, normalised units")
+    p.add_argument("--sigma", type=float, default=0.2, help="ES noise, normalised units")
     p.add_argument("--lr", type=float, default=0.1, help="Adam learning rate")
-    p.add_argument("--lr-final", type=float, default=None,
+    p.add_argument("--lr-final", type=float, default=0.02,
                    help="cosine-decay the learning rate to this value")
     p.add_argument("--sigma-final", type=float, default=None,
                    help="decay sigma geometrically to this value")
@@ -51,7 +51,7 @@ def build_parser():
                    choices=tune.GROUPS, help="parameter groups (default: %(default)s)")
     p.add_argument("--scale", action="append", default=[], metavar="GROUP=VALUE",
                    help="override a group's scale (repeatable)")
-    p.add_argument("--tie", default="none", choices=("none", "pairs"),
+    p.add_argument("--tie", default="pairs", choices=("none", "pairs"),
                    help="share parameters between left and right legs")
     p.add_argument("--weight-decay", type=float, default=0.0)
     p.add_argument("--select", default="final", choices=("final", "best"))
@@ -128,8 +128,8 @@ def plot_history(hist, path):
     ax[0].plot(it, [r["max_score"] for r in rows], alpha=0.6, label="best sample")
     sp = [r.get("center_speed_cm_s") for r in rows]
     ax[0].plot(it, [np.nan if v is None else v for v in sp], "--", label="centre speed")
-    lo = min([r["center_score"] for r in rows] + [0.0])
-    ax[0].set_ylim(max(lo, -5.0), None)
+    hi = max([r["max_score"] for r in rows] + [1.0])
+    ax[0].set_ylim(-5.0, 1.1 * hi)
     ax[0].set_xlabel("ES iteration")
     ax[0].set_ylabel("cm/s (flying start, episode)")
     ax[0].legend(fontsize=8)

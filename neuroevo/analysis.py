@@ -628,9 +628,10 @@ def _fig_signals(c, out_dir: Path, seconds=6.0, seed=0):
     conn = [n for n in names if n.endswith("_C")]
     if conn and r.activation is not None and len(r.activation):
         k0 = int(round(3.0 / r.control_dt))
-        sig = np.tanh(r.activation[k0:, [names.index(n) for n in conn]])
+        k1 = k0 + int(round(1.5 / r.control_dt))
+        sig = np.tanh(r.activation[k0:k1, [names.index(n) for n in conn]])
         figs["connectors"] = str(plots.connector_signals(
-            r.t[1 + k0:], sig, conn, out_dir / "connectors.png",
+            r.t[1 + k0:1 + k0 + len(sig)], sig, conn, out_dir / "connectors.png",
             title="connector neuron outputs (paper Fig. 2, bottom)"))
         if "RF_j1" in c.output_actuator and "RF_j1_pos" in c.input_sensor:
             ko = c.output_actuator.index("RF_j1")

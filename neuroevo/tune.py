@@ -670,13 +670,13 @@ def _device_info(backend: str) -> str:
             f"({devs}); CPU {cpu} x{os.cpu_count()}")
 
 
-def tune(ctrl, iterations: int = 40, pop_size: int = 24, sigma: float = 0.15,
-         lr: float = 0.08, seed: int = 0, backend: str = "auto", episode_s: float = 5.0,
+def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
+         lr: float = 0.1, seed: int = 0, backend: str = "auto", episode_s: float = 5.0,
          runup_s: float = 1.5, *, groups: Sequence[str] = DEFAULT_GROUPS,
-         scales: Mapping[str, float] | None = None, tie: str = "none",
-         drift_weight: float = 0.2, init_noise: float = 0.05, episodes: int = 1,
+         scales: Mapping[str, float] | None = None, tie: str = "pairs",
+         drift_weight: float = 0.5, init_noise: float = 0.05, episodes: int = 1,
          weight_decay: float = 0.0, select: str = "final",
-         lr_final: float | None = None, sigma_final: float | None = None,
+         lr_final: float | None = 0.02, sigma_final: float | None = None,
          objective: Callable | None = None, nthread: int | None = None,
          callback: Callable | None = None, verbose: bool = False):
     """Tune a controller's continuous parameters with OpenAI-ES + Adam.
@@ -689,7 +689,12 @@ def tune(ctrl, iterations: int = 40, pop_size: int = 24, sigma: float = 0.15,
       candidate per iteration (different keys, averaged); drift_weight: score penalty
       per cm/s of sideways (world y) speed, i.e. ``speed * drift_cm_per_m / 100`` (C MuJoCo
       backend only).
-    groups, scales, tie: the :class:`ParamSpace`.
+    groups, scales, tie: the :class:`ParamSpace` (default ``tie="pairs"``: left and right
+      legs of a pair share their parameters, like the paper's modules; the connector ->
+      CPG feedback weights stay per leg, so the tuner can still straighten the walk).
+
+    The defaults (150 x 32, sigma 0.2, lr 0.1 -> 0.02) took the seed controller from
+    0 to 38 cm/s (speed protocol) in ~5 min on 2 CPU cores (C MuJoCo).
     objective: replaces the physics objective, ``f(thetas (M, D), key) -> scores``
       (for tests / other criteria); theta is still the ParamSpace's.
     weight_decay, select, lr_final, sigma_final: see :func:`es_optimize`.

@@ -117,7 +117,7 @@ def test_es_adam_converges_on_quadratic():
 
 def test_tune_with_injected_objective(seed_ctrl):
     """tune() end to end without physics: drive the CPG to 1.8 Hz and LF_M1 bias to 0.3."""
-    sp = tune.ParamSpace(seed_ctrl, groups=("freq", "posture"))
+    sp = tune.ParamSpace(seed_ctrl, groups=("freq", "posture"), tie="none")
     kf, kb = sp.names.index("freq_hz"), sp.names.index("bias:LF_M1")
 
     def objective(thetas, key):
@@ -125,7 +125,8 @@ def test_tune_with_injected_objective(seed_ctrl):
         return -((v[:, kf] - 1.8) ** 2 + (v[:, kb] - 0.3) ** 2)
 
     d, hist = tune.tune(seed_ctrl, iterations=120, pop_size=16, sigma=0.2, lr=0.1,
-                        seed=1, groups=("freq", "posture"), objective=objective)
+                        seed=1, groups=("freq", "posture"), tie="none", lr_final=None,
+                        objective=objective)
     assert hist["freq_hz_after"] == pytest.approx(1.8, abs=0.03)
     assert hist["params"]["bias:LF_M1"] == pytest.approx(0.3, abs=0.03)
     c = export.controller_from_dict(d)
