@@ -12,8 +12,11 @@ Eq. 2 of the paper::
     F = sum_t x(t)^2 - alpha * c
 
 x(t) is the forward (world x) displacement of the trunk at control tick t, c the number
-of direction changes of the leg movements (all 12 joints, measured angles, with a small
-dead band so that sensor jitter does not count). Squared as written, eq. 2 rewards
+of direction changes of the leg movements: of the 12 servo set points the network
+commands (with a small dead band), counted over the whole episode. A robot that falls
+stays where it fell (x frozen, still summed) and its network keeps running on its last
+sensor values, so falling never pays: without this, evolution learns to fall at once
+to stop the direction-change count (seen in a first run). Squared as written, eq. 2 rewards
 walking *backwards* as much as forwards; by default we use the signed square
 ``sign(x) * x^2`` (``square="signed"``); ``square="plain"`` is eq. 2 verbatim.
 
@@ -96,33 +99,44 @@ class FitnessAcc(NamedTuple):
 
     sum_x2: jax.Array       # () sum over ticks of (signed) x(t)^2, m^2
     changes: jax.Array      # () int32, direction changes c
-    last_dir: jax.Array     # (12,) int8, last nonzero movement direction per joint
-    prev_q: jax.Array       # (12,) joint angles at the previous tick
+    last_dir: jax.Array     # (12,) int8, last nonzero movement direction per set point
+    prev_u: jax.Array       # (12,) servo set points at the previous tick, rad
     x0: jax.Array           # () trunk x at t = 0
-    ticks: jax.Array        # () int32, ticks accumulated (not done)
+    x_last: jax.Array       # () trunk x at the last tick before done (fall / divergence)
+    ticks: jax.Array        # () int32, ticks before done
 
 
-def fitness_init(q0: jax.Array, x0: jax.Array) -> FitnessAcc:
+def fitness_init(u0: jax.Array, x0: jax.Array) -> FitnessAcc:
+    """Accumulators at t = 0; ``u0`` (12,) the set points before the first tick (home)."""
+    x0 = jnp.asarray(x0, jnp.float32)
     return FitnessAcc(sum_x2=jnp.zeros((), jnp.float32), changes=jnp.zeros((), jnp.int32),
-                      last_dir=jnp.zeros(q0.shape, jnp.int8), prev_q=q0,
-                      x0=jnp.asarray(x0, jnp.float32), ticks=jnp.zeros((), jnp.int32))
+                      last_dir=jnp.zeros(u0.shape, jnp.int8), prev_u=jnp.asarray(u0, jnp.float32),
+                      x0=x0, x_last=x0, ticks=jnp.zeros((), jnp.int32))
 
 
-def fitness_update(acc: FitnessAcc, q: jax.Array, x: jax.Array, active: jax.Array,
+def fitness_update(acc: FitnessAcc, u: jax.Array, x: jax.Array, active: jax.Array,
                    signed: bool = True) -> FitnessAcc:
-    """Add one tick to the eq. 2 accumulators (only where ``active``)."""
-    dx = x - acc.x0
+    """Add one tick to the eq. 2 accumulators.
+
+    u: (12,) the set points the network commanded this tick (rad); x: trunk x after the
+    tick's physics; active: the world has not fallen or diverged. Once done, the robot
+    stays where it fell (x frozen, still summed every tick), and the direction changes of
+    the set points keep being counted: the network keeps running (its sensor inputs hold
+    their last values), so falling early never saves the alpha * c penalty.
+    """
+    x_cur = jnp.where(active, x, acc.x_last)
+    dx = x_cur - acc.x0
     x2 = dx * jnp.abs(dx) if signed else dx * dx
-    dq = q - acc.prev_q
-    d = jnp.where(dq > DIRECTION_DEADBAND, 1, jnp.where(dq < -DIRECTION_DEADBAND, -1, 0)).astype(jnp.int8)
+    du = u - acc.prev_u
+    d = jnp.where(du > DIRECTION_DEADBAND, 1, jnp.where(du < -DIRECTION_DEADBAND, -1, 0)).astype(jnp.int8)
     change = (d != 0) & (acc.last_dir != 0) & (d != acc.last_dir)
-    new_dir = jnp.where(d != 0, d, acc.last_dir)
     return FitnessAcc(
-        sum_x2=acc.sum_x2 + jnp.where(active, x2, 0.0),
-        changes=acc.changes + jnp.where(active, jnp.sum(change).astype(jnp.int32), 0),
-        last_dir=jnp.where(active, new_dir, acc.last_dir),
-        prev_q=jnp.where(active, q, acc.prev_q),
+        sum_x2=acc.sum_x2 + x2,
+        changes=acc.changes + jnp.sum(change).astype(jnp.int32),
+        last_dir=jnp.where(d != 0, d, acc.last_dir),
+        prev_u=u,
         x0=acc.x0,
+        x_last=x_cur,
         ticks=acc.ticks + active.astype(jnp.int32),
     )
 
@@ -139,11 +153,11 @@ class RolloutResult(NamedTuple):
     ticks: jax.Array                # ticks before done
 
 
-def finish_fitness(acc: FitnessAcc, x_end, fallen, valid, alpha) -> RolloutResult:
+def finish_fitness(acc: FitnessAcc, fallen, valid, alpha) -> RolloutResult:
     """Eq. 2 from the accumulators; non-finite or invalid runs get ``WORST_FITNESS``."""
     f = acc.sum_x2 - alpha * acc.changes.astype(jnp.float32)
     ok = valid & jnp.isfinite(f)
-    dist = jnp.where(ok, x_end - acc.x0, 0.0)
+    dist = jnp.where(ok, acc.x_last - acc.x0, 0.0)
     return RolloutResult(fitness=jnp.where(ok, f, WORST_FITNESS),
                          sum_x2=jnp.where(ok, acc.sum_x2, 0.0),
                          direction_changes=acc.changes, distance=dist,
@@ -207,21 +221,22 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
     def single(genome, key, alpha):
         state = env.reset(key)
         act = spec.initial_activation
-        acc = fitness_init(state.obs, state.x)
+        acc = fitness_init(spec.output_offset, state.x)
 
         def body(carry, _):
-            state, act, acc, x_end = carry
+            state, act, acc, q_in = carry
             done = state.fallen | ~state.valid
-            act, ctrl = controller_tick(genome, act, state.obs, spec)
+            # after a fall the network keeps running on its last sensor values
+            q_in = jnp.where(done, q_in, state.obs)
+            act, ctrl = controller_tick(genome, act, q_in, spec)
             state = env.step(state, ctrl)
             active = ~done & state.valid
-            acc = fitness_update(acc, state.obs, state.x, active, signed)
-            x_end = jnp.where(active, state.x, x_end)
-            return (state, act, acc, x_end), None
+            acc = fitness_update(acc, ctrl, state.x, active, signed)
+            return (state, act, acc, q_in), None
 
-        (state, act, acc, x_end), _ = jax.lax.scan(body, (state, act, acc, state.x), None,
-                                                   length=n_ticks)
-        return finish_fitness(acc, x_end, state.fallen, state.valid, alpha)
+        (state, act, acc, _), _ = jax.lax.scan(body, (state, act, acc, state.obs), None,
+                                               length=n_ticks)
+        return finish_fitness(acc, state.fallen, state.valid, alpha)
 
     @jax.jit
     def fn(genomes, key, alpha):
