@@ -224,15 +224,15 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
         acc = fitness_init(spec.output_offset, state.x)
 
         def body(carry, _):
-            state, act, acc, q_in = carry
+            state, act, acc, q_obs = carry
             done = state.fallen | ~state.valid
-            # after a fall the network keeps running on its last sensor values
-            q_in = jnp.where(done, q_in, state.obs)
-            act, ctrl = controller_tick(genome, act, q_in, spec)
+            act, ctrl = controller_tick(genome, act, q_obs, spec)
             state = env.step(state, ctrl)
             active = ~done & state.valid
             acc = fitness_update(acc, ctrl, state.x, active, signed)
-            return (state, act, acc, q_in), None
+            # the network's sensor inputs freeze once the world is done (fallen/diverged)
+            q_obs = jnp.where(done | ~state.valid, q_obs, state.obs)
+            return (state, act, acc, q_obs), None
 
         (state, act, acc, _), _ = jax.lax.scan(body, (state, act, acc, state.obs), None,
                                                length=n_ticks)

@@ -1,0 +1,110 @@
+#!/usr/bin/env python3
+"""MJX rollout throughput of the ERS-7 with the assembled network in the loop.
+
+Benchmark 1 (CPU) and 4 (GPU, through the device tool) of the benchmarks issue:
+physics steps/s, control ticks/s and simulated robot-seconds per wall-clock second
+against population size; compile and run time separately; peak device memory; and the
+time of one generation's network-free evolution work (pairing + assembly + ENS3
+selection and variation) as a share of the generation.
+
+    python benchmarks/bench_rollout.py                    # CPU, small populations
+    python benchmarks/bench_rollout.py --pops 1024 4096 16384 32768 --ticks 250   # GPU
+    python benchmarks/bench_rollout.py --smoke            # CI: seconds
+"""
+from __future__ import annotations
+
+import argparse
+
+from common import device_info, peak_memory_bytes, save, table, timed
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--pops", type=int, nargs="+", default=[16, 64, 128])
+    ap.add_argument("--ticks", type=int, default=50, help="control ticks (8 ms) per rollout")
+    ap.add_argument("--timestep", type=float, nargs="+", default=[0.002],
+                    help="physics timestep(s) in s; 0.004 = 2 substeps per tick")
+    ap.add_argument("--scene", default="ers7_obstacles.xml")
+    ap.add_argument("--max-hidden", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--smoke", action="store_true")
+    ap.add_argument("--name", default=None, help="result file name (default by platform)")
+    args = ap.parse_args(argv)
+    if args.smoke:
+        args.pops, args.ticks, args.repeats = [4], 10, 1
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from neuroevo import coevolution, modules, network, rollout, selection, variation
+    from neuroevo.envs import ers7
+
+    info = device_info()
+    layout = modules.RobotLayout(modules.LegLayout(max_hidden=args.max_hidden))
+    spec = rollout.make_spec(layout, ers7.default_io())
+    seeds = {"fore": modules.seed_leg_genome("fore", layout.leg),
+             "hind": modules.seed_leg_genome("hind", layout.leg),
+             "coord": modules.coordination_genome(2.2, 125.0, 1.05)}
+    rows = []
+    for dt in args.timestep:
+        env = ers7.ERS7Env(scene=args.scene, init_noise=0.02, timestep=dt)
+        substeps = env.substeps
+        for p in args.pops:
+            # a real, varied population: co-evolution state of p slots, "index" pairing
+            vp = variation.gentle_variation_params(max_hidden=args.max_hidden + 1)
+            sp = selection.default_selection_params(mean_size=max(1.0, p / 2))
+            keys = jax.random.split(jax.random.PRNGKey(0), 3)
+            pops = {n: coevolution.init_population(k, network.as_jax(seeds[n]), p, p, vp, sp)
+                    for k, n in zip(keys, coevolution.POPULATIONS)}
+            state = coevolution.init_state(pops)
+            pair = jax.jit(lambda s, k: coevolution.pairing(s, k, "index"))
+            assemble = jax.jit(coevolution.assemble_batch)
+            tell = jax.jit(coevolution.tell)
+            fn = rollout.make_rollout(env, spec, args.ticks)
+            key = jax.random.PRNGKey(1)
+
+            def generation_overhead(state, key):
+                pr = pair(state, key)
+                batch = assemble(state, pr)
+                return pr, batch
+
+            c0, t_pair, (pr, batch) = timed(generation_overhead, state, key, repeats=args.repeats)
+            c1, t_roll, res = timed(fn, batch, key, jnp.float32(0.5), repeats=args.repeats)
+            c2, t_tell, _ = timed(tell, state, key, res.fitness, pr, repeats=args.repeats)
+            net_fn = jax.jit(lambda g, a, q: rollout.population_tick(g, a, q, spec))
+            a0 = jnp.broadcast_to(spec.initial_activation, (p, layout.capacity))
+            q0 = jnp.zeros((p, 12))
+
+            def net_only(g, a, q):
+                def body(a, _):
+                    a, u = net_fn(g, a, q)
+                    return a, None
+                return jax.lax.scan(body, a, None, length=args.ticks)[0]
+
+            c3, t_net, _ = timed(jax.jit(net_only), batch, a0, q0, repeats=args.repeats)
+            ticks = p * args.ticks
+            overhead = t_pair + t_tell
+            row = dict(timestep=dt, substeps=substeps, pop=p, ticks=args.ticks,
+                       compile_rollout_s=c1 - t_roll, run_rollout_s=t_roll,
+                       physics_steps_per_s=ticks * substeps / t_roll,
+                       ticks_per_s=ticks / t_roll, robot_s_per_s=ticks * 0.008 / t_roll,
+                       net_updates_per_s=ticks / t_net, net_share_of_rollout=t_net / t_roll,
+                       evo_overhead_s=overhead, evo_share_of_generation=overhead / (overhead + t_roll),
+                       diverged=int((~np.asarray(res.valid)).sum()),
+                       falls=int(np.asarray(res.fallen).sum()),
+                       peak_memory_bytes=peak_memory_bytes())
+            rows.append(row)
+            print(table([row], list(row)), flush=True)
+    cols = ["timestep", "pop", "ticks", "compile_rollout_s", "run_rollout_s", "physics_steps_per_s",
+            "ticks_per_s", "robot_s_per_s", "net_share_of_rollout", "evo_share_of_generation",
+            "diverged", "peak_memory_bytes"]
+    print(f"\n{info['device_kind']} ({info['platform']}), jax {info['jax']}, mujoco {info['mujoco']}")
+    print(table(rows, cols))
+    name = args.name or f"rollout_{info['platform']}" + ("_smoke" if args.smoke else "")
+    path = save(name, {"device": info, "args": vars(args), "rows": rows})
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,79 @@
+"""Shared helpers of the benchmark scripts: environment facts, tables, JSON output."""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+RESULTS = ROOT / "benchmarks" / "results"
+
+
+def device_info() -> dict:
+    import jax
+    import mujoco
+
+    d = jax.devices()[0]
+    info = {"platform": d.platform, "device_kind": getattr(d, "device_kind", str(d)),
+            "n_devices": jax.device_count(), "jax": jax.__version__, "mujoco": mujoco.__version__,
+            "python": platform.python_version(), "cpu": platform.processor() or platform.machine(),
+            "cpu_count": os.cpu_count(), "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+    try:
+        import importlib.metadata as md
+        info["mujoco_mjx"] = md.version("mujoco-mjx")
+    except Exception:  # noqa: BLE001
+        pass
+    return info
+
+
+def peak_memory_bytes():
+    import jax
+
+    try:
+        stats = jax.devices()[0].memory_stats()
+        return None if stats is None else int(stats.get("peak_bytes_in_use", 0))
+    except Exception:  # noqa: BLE001
+        return None
+
+
+def table(rows, cols):
+    widths = [max(len(c), *(len(_fmt(r.get(c))) for r in rows)) for c in cols]
+    out = ["  ".join(c.rjust(w) for c, w in zip(cols, widths))]
+    for r in rows:
+        out.append("  ".join(_fmt(r.get(c)).rjust(w) for c, w in zip(cols, widths)))
+    return "\n".join(out)
+
+
+def _fmt(v):
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.4g}" if abs(v) < 1e5 else f"{v:.3e}"
+    return str(v)
+
+
+def save(name, payload, out_dir=None):
+    out = Path(out_dir or os.environ.get("BENCH_OUT") or RESULTS)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{name}.json"
+    path.write_text(json.dumps(payload, indent=2, default=float))
+    return path
+
+
+def timed(fn, *args, repeats=1):
+    """(first-call seconds incl. compile, best steady-state seconds, last output)."""
+    import jax
+
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return first, best, out

@@ -1,0 +1,63 @@
+"""Population-rollout backends: MJX (accelerators) and C MuJoCo (CPUs).
+
+Both backends build the same callable ``fn(genomes, key, alpha) -> rollout.RolloutResult``
+(see :func:`neuroevo.rollout.make_rollout` for the semantics); they differ only in who
+steps the physics:
+
+* ``"mjx"``: :func:`neuroevo.rollout.make_rollout`, one jitted ``vmap`` x ``scan`` over
+  the whole rollout. Fast on a GPU/TPU, slow on a CPU (~15k physics steps/s on 2 cores).
+* ``"cmujoco"``: :func:`neuroevo.backends.cmujoco.make_rollout_cmujoco`, the network tick
+  and eq. 2 in jitted JAX (the same functions), the worlds stepped by C MuJoCo on a
+  thread pool (~10x faster than MJX on a CPU).
+* ``"auto"``: MJX when JAX has an accelerator (``jax.default_backend() != "cpu"``), else
+  C MuJoCo.
+"""
+from __future__ import annotations
+
+import jax
+
+BACKENDS = ("auto", "mjx", "cmujoco")
+
+__all__ = ["BACKENDS", "resolve_backend", "make_population_rollout", "make_rollout_cmujoco"]
+
+
+def resolve_backend(backend: str = "auto") -> str:
+    """``"auto"`` -> ``"mjx"`` if an accelerator is present else ``"cmujoco"``; checks names."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "auto":
+        return "mjx" if jax.default_backend() != "cpu" else "cmujoco"
+    return backend
+
+
+def make_population_rollout(backend: str, env, spec, n_ticks: int, **kw):
+    """The population rollout ``fn(genomes, key, alpha) -> RolloutResult`` of a backend.
+
+    backend: ``"auto"``, ``"mjx"`` or ``"cmujoco"`` (see :func:`resolve_backend`).
+    env: an ``envs.ers7.ERS7Env`` (the C backend also accepts a scene name or path).
+    kw: ``square``, ``common_random_numbers`` for both; ``sharding`` only for MJX;
+    ``nthread``, ``mask_done`` only for C MuJoCo (options of the other backend are
+    rejected, not silently dropped).
+    """
+    name = resolve_backend(backend)
+    if name == "mjx":
+        from neuroevo import rollout
+
+        bad = set(kw) - {"square", "common_random_numbers", "sharding"}
+        if bad:
+            raise TypeError(f"options {sorted(bad)} are not options of the mjx backend")
+        return rollout.make_rollout(env, spec, n_ticks, **kw)
+    from neuroevo.backends.cmujoco import make_rollout_cmujoco
+
+    if "sharding" in kw:
+        if kw["sharding"] is not None:
+            raise TypeError("sharding is an option of the mjx backend only")
+        kw = {k: v for k, v in kw.items() if k != "sharding"}
+    return make_rollout_cmujoco(env, spec, n_ticks, **kw)
+
+
+def make_rollout_cmujoco(*args, **kw):
+    """Lazy alias of :func:`neuroevo.backends.cmujoco.make_rollout_cmujoco`."""
+    from neuroevo.backends.cmujoco import make_rollout_cmujoco as f
+
+    return f(*args, **kw)

@@ -1,0 +1,425 @@
+"""The population rollout of :mod:`neuroevo.rollout` with the physics in C MuJoCo (host).
+
+For CPU users: MJX on a CPU manages ~15k physics steps/s on 2 cores, C MuJoCo ~170k/s.
+:func:`make_rollout_cmujoco` returns ``fn(genomes, key, alpha) -> rollout.RolloutResult``
+with the semantics of :func:`neuroevo.rollout.make_rollout` (same arguments, same result
+dtypes); a drop-in replacement, also reachable through
+:func:`neuroevo.backends.make_population_rollout`.
+
+How one call runs
+-----------------
+* The P worlds live in one :class:`mujoco.batch.Batch` (C threads, persistent pool,
+  ``nthread`` including the caller's). Each control tick steps the worlds that still
+  count ``env.substeps`` physics steps with constant ctrl in ONE C call
+  (``Batch.step(ids, nstep=substeps)``). Measured on this project's 2-core CPU it beats
+  both ``mujoco.rollout.Rollout`` called once per tick (it must record and hand back
+  full state rows, ~1.5x slower) and one ``MjData`` per world in a ``ThreadPoolExecutor``
+  (Python call per world, ~1.6x slower); see ``benchmarks/bench_backends.py``. Results
+  are bit-identical for any thread count (warm start included in the state rows).
+* Between control steps the whole population's network tick is
+  :func:`neuroevo.rollout.population_tick` (eq. 1, jitted once per population size):
+  the same code path as the MJX rollout, in the same tick order (inputs from the joint
+  sensors -> eq. 1 -> set points -> physics).
+* Eq. 2 is computed by the SAME JAX functions as the MJX rollout
+  (:func:`rollout.fitness_init`, :func:`rollout.fitness_update`,
+  :func:`rollout.finish_fitness`), in one jitted ``lax.scan`` over the ticks after the
+  physics is done: the loop only records what ``make_rollout``'s scan body feeds
+  ``fitness_update`` -- the commanded set points (T x P x 12 float32), the trunk x and
+  the ``active`` mask of every tick -- so there is no per-tick dispatch for the fitness,
+  and the accumulation is bit-for-bit the MJX code's given the same inputs. As in the
+  MJX rollout, the network keeps running after its world is done, on frozen sensor
+  inputs (eq. 2 counts the direction changes of its set points over the whole episode).
+* Reset = the env's rule (:meth:`envs.ers7.ERS7Env.reset`): keyframe ``home`` (its
+  float32 values, as MJX holds them), the 12 joint angles plus
+  ``jax.random.uniform(key, (12,), float32, -init_noise, init_noise)`` clipped to the
+  joint ranges, qvel = 0, ctrl = home; with ``common_random_numbers`` one key for the
+  population, else ``jax.random.split(key, P)`` -- the same keys, hence the same initial
+  perturbation, as the MJX rollout.
+* Observation, fall flag and validity as ``ERS7Env.step`` computes them: ``obs`` = the 12
+  ``jointpos`` sensors and the trunk-contact sensor after ``mj_step`` (i.e. computed at
+  the start of the last substep, as ``mjx.step`` leaves them), trunk x / height / quat
+  from the freejoint ``qpos``; ``fallen`` sticky via the env's own
+  :func:`envs.ers7.fall_check` (numpy, in float32 like MJX); ``valid`` sticky: qpos,
+  qvel, sensordata finite and ``|qvel| < 1e4`` (the env's rule), plus C MuJoCo's own
+  instability detection (``mjWARN_BADQPOS/BADQVEL/BADQACC/BADCTRL``: C MuJoCo resets a
+  diverged world to ``qpos0`` instead of producing NaN, so the warning counters are what
+  betrays it), non-finite set points, or a MuJoCo error in that world. Non-finite values
+  never reach the result (``WORST_FITNESS``, distance 0, as the MJX rollout).
+
+Masking (``mask_done=True``, default). Once a world has fallen or diverged its physics
+no longer matters to eq. 2 (x and the network's inputs are frozen; the MJX rollout keeps
+simulating it under a done mask); here it is no longer stepped, and when no world is
+left only the networks run. The one observable difference: MJX reports ``valid=False``
+(-> ``WORST_FITNESS``) for a robot whose simulation diverges *after* it fell (a NaN set
+point after the fall is caught here too, as MJX would); with masking that robot keeps
+its fitness. Pass ``mask_done=False`` to keep stepping fallen worlds (exact MJX
+semantics, slower).
+``fn(..., slot_mask=m)`` (C backend only) skips slots with ``m == False`` (padding, dead
+focus slots: ``coevolution.Pairing.valid``): never stepped, reported ``valid=False``,
+``WORST_FITNESS``, 0 ticks.
+
+MJX vs C MuJoCo. Same model, solver and integrator, but float32 (MJX) vs float64 (C) and
+different collision code, so trajectories drift apart slowly; tests/test_backends.py
+measures the difference (see the tolerances stated there).
+
+The returned callable is not thread-safe (one call at a time); it owns a C thread pool
+per population size it has seen.
+"""
+from __future__ import annotations
+
+import functools
+import os
+import time
+from pathlib import Path
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from neuroevo import network, rollout
+from neuroevo.envs import ers7
+from neuroevo.network import Genome
+
+__all__ = ["make_rollout_cmujoco", "CMujocoRollout", "CONTROLLERS", "INSTABILITY_WARNINGS",
+           "MAX_QVEL"]
+
+#: Implementations of the network tick between control steps (see make_rollout_cmujoco).
+CONTROLLERS = ("jax", "numpy")
+
+#: C MuJoCo warnings that mean "this world diverged" (C MuJoCo then silently resets it).
+INSTABILITY_WARNINGS = (
+    int(mujoco.mjtWarning.mjWARN_BADQPOS),
+    int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    int(mujoco.mjtWarning.mjWARN_BADQACC),
+    int(mujoco.mjtWarning.mjWARN_BADCTRL),
+)
+#: |qvel| bound of ``ERS7Env.step``'s validity rule.
+MAX_QVEL = 1.0e4
+
+
+def _as_env(env_or_scene):
+    if isinstance(env_or_scene, (str, Path)):
+        return ers7.ERS7Env(scene=env_or_scene)
+    for attr in ("mj_model", "substeps", "sensor_adr", "qpos_adr", "jnt_range",
+                 "root_qpos_adr", "trunk_contact_adr", "home_qpos", "home_ctrl",
+                 "init_noise"):
+        if not hasattr(env_or_scene, attr):
+            raise TypeError(f"expected an envs.ers7.ERS7Env or a scene name/path, got "
+                            f"{type(env_or_scene).__name__} (no attribute {attr!r})")
+    return env_or_scene
+
+
+class _Worlds:
+    """P C-MuJoCo worlds in one ``mujoco.batch.Batch`` plus the views the loop reads."""
+
+    def __init__(self, model: mujoco.MjModel, n: int, nthread: int):
+        self.n = n
+        self.batch = mujoco.batch.Batch(model, n, nthread=nthread)
+        b = self.batch
+        self.qpos = b.bind("qpos")          # (P, nq) live views of the state rows
+        self.qvel = b.bind("qvel")
+        self.ctrl = b.bind("ctrl")
+        self.sensordata = b.bind("sensordata")   # (P, nsensordata), refreshed per call
+        self.warning = b.warning            # (P, mjNWARNING, 2) int32, [..., 1] = count
+
+
+class _NumpyTick:
+    """:func:`rollout.population_tick` in numpy float32 for one population (eq. 1).
+
+    The same operations in the same order as ``controller_tick`` / ``network.step``; the
+    synapse masks are applied once per rollout (``network.effective_weights``, the JAX
+    function). Differences to the jitted JAX tick are float32 rounding only (matmul
+    summation order, libm vs XLA tanh): ~1e-7 relative per tick.
+    """
+
+    def __init__(self, genomes: Genome, w_eff, spec_np: rollout.ControllerSpec):
+        self.w = np.ascontiguousarray(np.asarray(w_eff, np.float32))      # (P, N, N)
+        self.bias = np.asarray(genomes.bias, np.float32)
+        self.alive = np.asarray(genomes.alive, bool)
+        self.is_input = np.asarray(genomes.role) == network.INPUT
+        self.input_index = np.asarray(spec_np.input_index, np.intp)
+        self.output_index = np.asarray(spec_np.output_index, np.intp)
+        self.input_scale = np.asarray(spec_np.input_scale, np.float32)
+        self.input_offset = np.asarray(spec_np.input_offset, np.float32)
+        self.output_scale = np.asarray(spec_np.output_scale, np.float32)
+        self.output_offset = np.asarray(spec_np.output_offset, np.float32)
+        self.zero = np.float32(0.0)
+
+    @np.errstate(over="ignore", invalid="ignore")   # overflow -> NaN -> invalid world
+    def __call__(self, act: np.ndarray, q: np.ndarray):
+        a = act.copy()
+        a[:, self.input_index] = self.input_scale * q + self.input_offset
+        o = np.where(self.is_input, a, np.tanh(a))
+        o = np.where(self.alive, o, self.zero)
+        new = self.bias + np.matmul(self.w, o[:, :, None])[:, :, 0]
+        new = np.where(self.is_input, a, new)
+        new = np.where(self.alive, new, self.zero)
+        ctrl = self.output_offset + self.output_scale * np.tanh(new[:, self.output_index])
+        return new, ctrl
+
+
+class CMujocoRollout:
+    """``fn(genomes, key, alpha, *, slot_mask=None) -> rollout.RolloutResult``.
+
+    See the module docstring and :func:`make_rollout_cmujoco`.
+    """
+
+    def __init__(self, env_or_scene, spec: rollout.ControllerSpec, n_ticks: int, *,
+                 square: str = "signed", common_random_numbers: bool = True,
+                 nthread: Optional[int] = None, mask_done: bool = True,
+                 controller: str = "jax"):
+        if controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+        self.controller = controller
+        if square not in ("signed", "plain"):
+            raise ValueError(f"square must be 'signed' or 'plain', got {square!r}")
+        if isinstance(n_ticks, bool) or int(n_ticks) != n_ticks or int(n_ticks) <= 0:
+            raise ValueError(f"n_ticks must be a positive integer, got {n_ticks!r}")
+        nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
+        if nthread < 1:
+            raise ValueError(f"nthread must be >= 1, got {nthread}")
+        env = _as_env(env_or_scene)
+        self.env = env
+        self.spec = spec
+        self.n_ticks = int(n_ticks)
+        self.signed = square == "signed"
+        self.square = square
+        self.common_random_numbers = bool(common_random_numbers)
+        self.nthread = nthread
+        self.mask_done = bool(mask_done)
+        self.model = env.mj_model
+        self.substeps = int(env.substeps)
+        m = self.model
+        if m.nu != 12:
+            raise ValueError(f"expected 12 actuators, the model has {m.nu}")
+        self._key_id = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, ers7.HOME_KEY))
+        self._sensor_adr = np.asarray(env.sensor_adr, np.intp)
+        self._qpos_adr = np.asarray(env.qpos_adr, np.intp)
+        self._root = int(env.root_qpos_adr)
+        self._trunk_contact = int(env.trunk_contact_adr)
+        # Reset state exactly as the MJX env holds it (float32 values of the keyframe).
+        self._home_qpos = np.asarray(env.home_qpos, np.float32).astype(np.float64)
+        self._home_ctrl = np.asarray(env.home_ctrl, np.float32).astype(np.float64)
+        limited = np.asarray(m.actuator_ctrllimited, bool)
+        self._ctrl_lo = np.where(limited, m.actuator_ctrlrange[:, 0], -np.inf)
+        self._ctrl_hi = np.where(limited, m.actuator_ctrlrange[:, 1], np.inf)
+        self._worlds: dict[int, _Worlds] = {}
+        self.timings: dict = {}
+
+        init_noise = float(env.init_noise)
+        qadr = jnp.asarray(env.qpos_adr)
+        jr = jnp.asarray(env.jnt_range, jnp.float32)
+        home32 = jnp.asarray(env.home_qpos, jnp.float32)
+        crn = self.common_random_numbers
+
+        @functools.partial(jax.jit, static_argnums=1)
+        def initial_joints(key, p):
+            """(P, 12) float32 joint angles at reset: ERS7Env.reset's rule, same keys."""
+            keys = jnp.broadcast_to(key, (p,) + key.shape) if crn else jax.random.split(key, p)
+
+            def one(k):
+                q = home32[qadr]
+                if init_noise > 0.0:
+                    noise = jax.random.uniform(k, (12,), jnp.float32, -init_noise, init_noise)
+                    q = jnp.clip(q + noise, jr[:, 0], jr[:, 1])
+                return q
+
+            return jax.vmap(one)(keys)
+
+        self._initial_joints = initial_joints
+
+        @jax.jit
+        def tick(genomes, act, q):
+            return rollout.population_tick(genomes, act, q, spec)
+
+        self._tick = tick
+        self._effective_weights = jax.jit(network.effective_weights)
+        self._np_spec = jax.tree.map(np.asarray, spec)
+        signed = self.signed
+
+        u_home = jnp.asarray(spec.output_offset, jnp.float32)
+
+        @jax.jit
+        def fitness(x0, us, xs, active, fallen, valid, alpha):
+            """Eq. 2 with the MJX rollout's functions, scanned over the recorded ticks.
+
+            us (T, P, 12) commanded set points, xs (T, P) trunk x, active (T, P)."""
+            acc = jax.vmap(rollout.fitness_init, in_axes=(None, 0))(u_home, x0)
+            update = jax.vmap(lambda a, u, x, on: rollout.fitness_update(a, u, x, on, signed))
+
+            def body(acc, inp):
+                u, x, on = inp
+                return update(acc, u, x, on), None
+
+            acc, _ = jax.lax.scan(body, acc, (us, xs, active))
+            return jax.vmap(rollout.finish_fitness, in_axes=(0, 0, 0, None))(
+                acc, fallen, valid, alpha)
+
+        self._fitness = fitness
+
+    # ------------------------------------------------------------------ helpers
+    def worlds(self, p: int) -> _Worlds:
+        """The (cached) batch of ``p`` worlds."""
+        w = self._worlds.get(p)
+        if w is None:
+            w = self._worlds[p] = _Worlds(self.model, p, self.nthread)
+        return w
+
+    def close(self):
+        """Drop the C thread pools (a later call creates them again)."""
+        self._worlds.clear()
+
+    def _observe(self, w: _Worlds):
+        """obs (P,12) f64, x, height (P,) f64, quat (P,4) f64, trunk contact (P,) f64."""
+        sd, qpos, r = w.sensordata, w.qpos, self._root
+        return (sd[:, self._sensor_adr], qpos[:, r], qpos[:, r + 2], qpos[:, r + 3:r + 7],
+                sd[:, self._trunk_contact])
+
+    def _finite(self, w: _Worlds) -> np.ndarray:
+        """(P,) bool: the env's validity rule plus C MuJoCo's instability warnings."""
+        ok = np.isfinite(w.qpos).all(axis=1)
+        ok &= (np.abs(w.qvel) < MAX_QVEL).all(axis=1)       # False for NaN too
+        ok &= np.isfinite(w.sensordata).all(axis=1)
+        ok &= (w.warning[:, INSTABILITY_WARNINGS, 1] == 0).all(axis=1)
+        return ok
+
+    @staticmethod
+    def _fall(height, quat, trunk_contact) -> np.ndarray:
+        # The env's own rule, in float32 as MJX evaluates it.
+        return np.asarray(ers7.fall_check(height.astype(np.float32), quat.astype(np.float32),
+                                          trunk_contact.astype(np.float32)))
+
+    def _step(self, w: _Worlds, ids: Optional[np.ndarray]) -> np.ndarray:
+        """One control tick of physics for ``ids`` (None: all); returns ids that raised."""
+        try:
+            w.batch.step(ids, nstep=self.substeps)
+        except mujoco.batch.SimulationError as e:   # the others ran to completion
+            return np.asarray(e.ids)
+        return np.zeros(0, np.intp)
+
+    # ------------------------------------------------------------------ the rollout
+    def __call__(self, genomes: Genome, key, alpha, *, slot_mask=None, _hook=None):
+        """Evaluate a population (P, ...) of assembled robot networks.
+
+        genomes: Genome with a leading axis P. key: PRNG key (reset noise). alpha: eq. 2
+        weight. slot_mask: optional (P,) bool, False = skip the slot (never stepped,
+        ``valid=False``, ``WORST_FITNESS``). ``_hook(t, worlds)``, for tests: called
+        before the physics of tick t (e.g. to corrupt a world's state).
+        Returns rollout.RolloutResult of (P,) jax arrays.
+        """
+        t_start = time.perf_counter()
+        p = int(genomes.bias.shape[0])
+        T = self.n_ticks
+        w = self.worlds(p)
+        genomes = jax.tree.map(jnp.asarray, genomes)
+
+        # ---- reset (ERS7Env.reset): keyframe, joint noise, forward
+        q_init = np.asarray(self._initial_joints(key, p), np.float64)
+        b = w.batch
+        b.reset(keyframe=self._key_id, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        w.qpos[:] = self._home_qpos
+        w.qpos[:, self._qpos_adr] = q_init
+        w.qvel[:] = 0.0
+        w.ctrl[:] = self._home_ctrl
+        b.forward()
+        obs, x, height, quat, tc = self._observe(w)
+
+        valid = self._finite(w)
+        if slot_mask is not None:
+            slot_mask = np.asarray(slot_mask, bool).reshape(p)
+            valid &= slot_mask
+        fallen = self._fall(height, quat, tc) & valid
+
+        # Records for eq. 2 (the MJX rollout's scan carries the same quantities).
+        q0 = obs.astype(np.float32)
+        x0 = x.astype(np.float32)
+        us = np.zeros((T, p, 12), np.float32)
+        xs = np.zeros((T, p), np.float32)
+        active = np.zeros((T, p), bool)
+
+        n = self.spec.initial_activation.shape[-1]
+        if self.controller == "jax":
+            tick = functools.partial(self._tick, genomes)
+            act = jnp.broadcast_to(jnp.asarray(self.spec.initial_activation, jnp.float32), (p, n))
+        else:
+            tick = _NumpyTick(genomes, self._effective_weights(genomes), self._np_spec)
+            act = np.broadcast_to(np.asarray(self.spec.initial_activation, np.float32), (p, n))
+        q_cur = q0
+        t_reset = time.perf_counter()
+        ticks_run = 0
+        steps_run = 0
+        for t in range(T):
+            done = fallen | ~valid
+            step_mask = ~done if self.mask_done else valid
+            # the network keeps running after a world is done (eq. 2 counts the direction
+            # changes of its set points over the whole episode), on frozen inputs
+            act, ctrl = tick(act, q_cur)
+            # Clamp to ctrlrange as MJX does (C MuJoCo would also clamp a finite value,
+            # but zero the controls on an infinite one); NaN stays NaN.
+            us[t] = np.asarray(ctrl)                  # eq. 2 counts the commanded set points
+            ctrl = np.clip(us[t].astype(np.float64), self._ctrl_lo, self._ctrl_hi)
+            bad_ctrl = ~np.isfinite(ctrl).all(axis=1)
+            if bad_ctrl.any():                       # MJX: NaN set point -> NaN physics
+                valid &= ~bad_ctrl
+                step_mask &= ~bad_ctrl
+                ctrl = np.where(bad_ctrl[:, None], 0.0, ctrl)
+            n_step = int(step_mask.sum())
+            if n_step == 0:      # every world is done: only the networks keep running
+                continue
+            w.ctrl[:] = ctrl
+            if _hook is not None:
+                _hook(t, w)
+            ids = None if n_step == p else np.flatnonzero(step_mask).astype(np.int32)
+            failed = self._step(w, ids)
+            ticks_run += 1
+            steps_run += n_step * self.substeps
+            obs, x, height, quat, tc = self._observe(w)
+            ok = self._finite(w)
+            if failed.size:
+                ok[failed] = False
+            new_valid = valid & np.where(step_mask, ok, True)
+            fell = self._fall(height, quat, tc) & new_valid & step_mask
+            active[t] = ~done & new_valid
+            # sensor inputs freeze once a world is done (as in the MJX rollout)
+            q_cur = np.where((done | ~new_valid)[:, None], q_cur,
+                             obs.astype(np.float32))   # float64 -> float32 (MJX's dtype)
+            xs[t] = x
+            valid = new_valid
+            fallen = fallen | fell
+        t_loop = time.perf_counter()
+        res = self._fitness(x0, us, xs, active, fallen, valid,
+                            jnp.asarray(alpha, jnp.float32))
+        res = jax.block_until_ready(res)
+        t_end = time.perf_counter()
+        self.timings = {"reset_s": t_reset - t_start, "loop_s": t_loop - t_reset,
+                        "fitness_s": t_end - t_loop, "ticks_run": ticks_run,
+                        "physics_steps": steps_run}
+        return res
+
+
+def make_rollout_cmujoco(env_or_scene, spec: rollout.ControllerSpec, n_ticks: int, *,
+                         square: str = "signed", common_random_numbers: bool = True,
+                         nthread: Optional[int] = None,
+                         mask_done: bool = True, controller: str = "jax") -> CMujocoRollout:
+    """The C MuJoCo population rollout: ``fn(genomes, key, alpha) -> RolloutResult``.
+
+    Same arguments and semantics as :func:`neuroevo.rollout.make_rollout` (see the module
+    docstring for the two documented differences: masking of done worlds, ``slot_mask``).
+
+    env_or_scene: an ``envs.ers7.ERS7Env`` (its ``mj_model``, ``substeps``,
+      ``init_noise`` are used) or a scene name / path (``ERS7Env(scene=...)``).
+    spec: :class:`rollout.ControllerSpec`. n_ticks: control ticks of ``env.dt``.
+    square: ``"signed"`` or ``"plain"`` (eq. 2). common_random_numbers: one reset key for
+    the population (else ``jax.random.split(key, P)``), as the MJX rollout.
+    nthread: C threads (including the caller's), default ``os.cpu_count()``.
+    mask_done: stop stepping fallen / diverged worlds (default True).
+    controller: ``"jax"`` (default): the network tick is the jitted
+      :func:`rollout.population_tick`, the MJX rollout's own code; ``"numpy"``: the same
+      operations in numpy float32 (:class:`_NumpyTick`), no JAX dispatch per tick.
+    """
+    return CMujocoRollout(env_or_scene, spec, n_ticks, square=square,
+                          common_random_numbers=common_random_numbers, nthread=nthread,
+                          mask_done=mask_done, controller=controller)
