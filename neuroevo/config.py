@@ -34,7 +34,7 @@ class RunConfig:
     eval_scene: str = "ers7_scene.xml"       # flat scene of the speed protocol / export
     episode_s: float = 6.0                   # simulated seconds per evaluation
     init_noise: float = 0.02                 # rad, uniform joint perturbation at reset
-    alpha: float = 0.5                       # eq. 2 weight of the direction changes
+    alpha: float = 0.05                      # eq. 2 weight of the direction changes
     square: str = "signed"                   # "signed" x|x| or "plain" x^2 (eq. 2 verbatim)
     backend: str = "auto"                    # auto: MJX on an accelerator, C MuJoCo on a CPU
     # --- networks ---------------------------------------------------------------

@@ -13,10 +13,11 @@ Eq. 2 of the paper::
 
 x(t) is the forward (world x) displacement of the trunk at control tick t, c the number
 of direction changes of the leg movements: of the 12 servo set points the network
-commands (with a small dead band), counted over the whole episode. A robot that falls
-stays where it fell (x frozen, still summed) and its network keeps running on its last
-sensor values, so falling never pays: without this, evolution learns to fall at once
-to stop the direction-change count (seen in a first run). Squared as written, eq. 2 rewards
+commands (with a small dead band), counted over the whole episode. Once a robot falls
+its x(t) stops adding to the sum, while its network keeps running on its last sensor
+values and its direction changes keep counting, so falling never pays: with the count
+stopped at the fall, evolution learnt to fall at once (seen in a first run), and with
+the fallen robot's x still summed, it learnt to fall forwards. Squared as written, eq. 2 rewards
 walking *backwards* as much as forwards; by default we use the signed square
 ``sign(x) * x^2`` (``square="signed"``); ``square="plain"`` is eq. 2 verbatim.
 
@@ -119,10 +120,11 @@ def fitness_update(acc: FitnessAcc, u: jax.Array, x: jax.Array, active: jax.Arra
     """Add one tick to the eq. 2 accumulators.
 
     u: (12,) the set points the network commanded this tick (rad); x: trunk x after the
-    tick's physics; active: the world has not fallen or diverged. Once done, the robot
-    stays where it fell (x frozen, still summed every tick), and the direction changes of
-    the set points keep being counted: the network keeps running (its sensor inputs hold
-    their last values), so falling early never saves the alpha * c penalty.
+    tick's physics; active: the world has not fallen or diverged. Once done, x(t) no
+    longer adds to the sum (fixed-length rollout with a done mask; ``x_last`` keeps the
+    position of the fall), while the direction changes of the set points keep being
+    counted: the network keeps running (its sensor inputs hold their last values), so
+    falling early never saves the alpha * c penalty.
     """
     x_cur = jnp.where(active, x, acc.x_last)
     dx = x_cur - acc.x0
@@ -131,7 +133,7 @@ def fitness_update(acc: FitnessAcc, u: jax.Array, x: jax.Array, active: jax.Arra
     d = jnp.where(du > DIRECTION_DEADBAND, 1, jnp.where(du < -DIRECTION_DEADBAND, -1, 0)).astype(jnp.int8)
     change = (d != 0) & (acc.last_dir != 0) & (d != acc.last_dir)
     return FitnessAcc(
-        sum_x2=acc.sum_x2 + x2,
+        sum_x2=acc.sum_x2 + jnp.where(active, x2, 0.0),
         changes=acc.changes + jnp.sum(change).astype(jnp.int32),
         last_dir=jnp.where(d != 0, d, acc.last_dir),
         prev_u=u,

@@ -86,7 +86,8 @@ def reference(net, T, fall_at=10**9, signed=True, alpha=0.5):
         x = x + u[0]
         if not done:
             x_last = x
-        sx2 += x_last * abs(x_last) if signed else x_last ** 2
+        if not done:
+            sx2 += x_last * abs(x_last) if signed else x_last ** 2
         du = u - prev_u
         d = np.where(du > rollout.DIRECTION_DEADBAND, 1, np.where(du < -rollout.DIRECTION_DEADBAND, -1, 0))
         changes += int(np.sum((d != 0) & (last_dir != 0) & (d != last_dir)))
