@@ -223,8 +223,21 @@ def build_markdown(ev, tu, hist, info, args, md_path: Path) -> str:
     if hist:
         c = hist["config"]
         L.append("## Tuning (OpenAI-ES + Adam)\n")
-        tm = (tu["controller"].get("metadata") or {}).get("tuned", {})
-        L.append(f"Tuned from `{hist.get('source') or tm.get('from')}`.")
+        meta = tu["controller"].get("metadata") or {}
+        stages = list(meta.get("tuning_stages", [])) + [meta.get("tuned", {})]
+        if len(stages) > 1:
+            L.append(f"The tuned controller was made in {len(stages)} stages:\n")
+            L.append("| stage | from | speed before → after (cm/s) | CPG (Hz) | iterations × "
+                     "samples | wall (s) | command |")
+            L.append("|---|---|---|---|---|---|---|")
+            for k, st in enumerate(stages, 1):
+                L.append(f"| {k} | `{st.get('from')}` | {f(st.get('speed_before_cm_s'))} → "
+                         f"{f(st.get('speed_after_cm_s'))} | {f(st.get('freq_hz_before'))} → "
+                         f"{f(st.get('freq_hz'))} | {st.get('iterations')} × "
+                         f"{st.get('pop_size')} | {f(st.get('wall_s'), '{:.0f}')} | "
+                         f"`{st.get('command', '')}` |")
+            L.append("\nThe last stage in detail:\n")
+        L.append(f"Tuned from `{hist.get('source') or stages[-1].get('from')}`.")
         sb, sa = hist.get("speed_before"), hist.get("speed_after")
         if sb and sa:
             L.append(f"Speed protocol before tuning {sb['mean_speed_cm_s']:.2f} cm/s, after "
@@ -300,7 +313,9 @@ def main(argv=None) -> int:
     ev_path = args.evolved
     info["evolved_placeholder"] = not ev_path.is_file()
     if info["evolved_placeholder"]:
-        ev_path = seed_controller(args.results / "seed_controller.json")
+        ev_path = args.results / "seed_controller.json"
+        if not ev_path.is_file():
+            seed_controller(ev_path)
         log(f"[report] {args.evolved} not found: using the seed controller {ev_path}")
     info["evolved"], info["evolved_sha"] = rel(ev_path), sha256(ev_path)
     load_controller(ev_path)

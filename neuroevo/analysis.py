@@ -450,15 +450,21 @@ def frequency_sweep(ctrl, freqs: Iterable[float] | None = None, trials: int = 10
                     protocol: Mapping | None = None) -> dict:
     """Speed (speed protocol) against CPG frequency.
 
-    freqs: Hz, default 1.4, 1.6, ..., 2.6 (contains the paper's 1.8 and 2.2 Hz). The
-    controller's own frequency is marked in the plot. Returns the grid, the summaries,
+    freqs: Hz, default 1.4, 1.6, ..., 2.6 (contains the paper's 1.8 and 2.2 Hz), extended
+    in 0.2 Hz steps to 0.2 Hz above the controller's own frequency, plus that frequency.
+    The controller's own frequency is marked in the plot. Returns the grid, the summaries,
     ``best_freq_hz`` and ``speed_1.8_cm_s`` / ``speed_2.2_cm_s`` where on the grid.
     """
     from neuroevo import plots
 
-    freqs = np.round(np.arange(1.4, 2.61, 0.2), 3) if freqs is None else \
-        np.asarray(list(freqs), np.float64)
     ring = cpg_ring(ctrl)
+    if freqs is None:
+        own = None if ring is None or ring[3] is None else float(ring[3])
+        top = max(2.6, (own or 0.0) + 0.2)
+        freqs = np.round(np.arange(1.4, top + 1e-6, 0.2), 3)
+        if own is not None and not np.isclose(freqs, own, atol=0.02).any():
+            freqs = np.sort(np.r_[freqs, round(own, 2)])
+    freqs = np.asarray(list(freqs), np.float64)
     protocol = dict(protocol or {})
     rows = []
     for f in freqs:

@@ -737,6 +737,8 @@ def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
                                              "optax.adam",
               "device": _device_info(used_backend)}
     meta = dict(c.metadata)
+    if "tuned" in meta:  # tuning an already tuned controller: keep the earlier stages
+        meta["tuning_stages"] = list(meta.get("tuning_stages", [])) + [meta.pop("tuned")]
     meta["tuned"] = {"from": c.source, "freq_hz": space.frequency(theta),
                      "freq_hz_before": space.frequency(np.zeros(space.dim)),
                      "final_center_score": rows[-1]["center_score"] if rows else None,
