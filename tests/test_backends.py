@@ -8,16 +8,19 @@ reset key per individual (``common_random_numbers=False``, so the per-world rese
 of both backends must agree).
 
 MEASURED MJX-vs-C differences (jax 0.10.2 CPU float32 MJX vs C MuJoCo 4.0.1 float64,
-this population, 150 ticks; validity, falls and fall ticks identical for all 8):
+this population, 150 ticks, eq. 2 as of rollout.py 68241dd: set-point direction changes
+over the whole episode, x frozen after a fall; validity, falls and fall ticks identical
+for all 8):
 
-* the 6 ordinary controllers (indices SMOOTH: 43 .. 372 direction changes, 2 fallers):
-  |dF| <= 7.6e-6 (|F| 21 .. 186), |d sum_x2| <= 6.7e-6 m^2, |d distance| <= 2.3e-6 m,
+* the 6 ordinary controllers (indices SMOOTH: 31 .. 379 direction changes, 2 fallers):
+  |dF| <= 1.9e-5 (|F| 15 .. 190), |d sum_x2| <= 2.0e-5 m^2, |d distance| <= 2.3e-6 m,
   direction changes identical, same ranking. Tolerances (>= 20x): FITNESS_ATOL =
   SUM_X2_ATOL = 5e-4, DISTANCE_ATOL = 5e-5 m, direction changes equal, ranking equal.
 * the random dense network (index CHAOTIC; N(0, 1) weights, a chaotic recurrent net)
   amplifies the float32 (MJX) / float64 (C) rounding difference exponentially, like any
-  chaotic system: |dF| = 11.9 (5.8 %), direction changes 409 vs 433, distances 7.6 vs
-  2.3 cm. Only validity, falls, fall ticks and F to CHAOTIC_RTOL = 15 % are asserted.
+  chaotic system: |dF| = 13.4 (2.0 %), direction changes 1335 vs 1362, distances 7.6 vs
+  2.3 cm. Only validity, falls, fall ticks and F and c to CHAOTIC_RTOL = 15 % are
+  asserted.
 * the NaN network: WORST_FITNESS, valid False, after 1 tick, in both.
 
 Longer episodes drift further apart (contacts and such networks are chaotic): over 750
