@@ -51,6 +51,12 @@ class RunConfig:
     cost_synapse: float = 0.5                # c_S per synapse
     variation: str = "gentle"                # "gentle" (ISEE shipped configs) or "isee"
     coord_weight_limit: float = 0.08         # |w| bound of the connector -> CPG feedback
+    # --- tuning stage (paper section 3, by machine: OpenAI-ES + optax.adam) -------
+    tune_iterations: int = 150               # 0 = no tuning stage
+    tune_pop: int = 32                       # ES samples per iteration (even)
+    tune_sigma: float = 0.2
+    tune_lr: float = 0.1
+    tune_episode_s: float = 5.0
     # --- bookkeeping ------------------------------------------------------------
     checkpoint_every: int = 10
     keep_checkpoints: int = 3
@@ -83,6 +89,11 @@ class RunConfig:
         need(self.checkpoint_every >= 1, "checkpoint_every", ">= 1")
         need(self.keep_checkpoints >= 2, "keep_checkpoints", ">= 2 (a corrupt latest falls back)")
         need(self.speed_trials >= 1, "speed_trials", ">= 1")
+        need(self.tune_iterations >= 0, "tune_iterations", ">= 0 (0: no tuning stage)")
+        need(self.tune_pop >= 2 and self.tune_pop % 2 == 0, "tune_pop", "an even number >= 2")
+        need(self.tune_sigma > 0, "tune_sigma", "> 0")
+        need(self.tune_lr > 0, "tune_lr", "> 0")
+        need(self.tune_episode_s > 2.0, "tune_episode_s", "> 2 s (1.5 s run-up + timing)")
         return self
 
     @property
@@ -99,10 +110,12 @@ PRESETS: dict[str, dict] = {
     "cpu": {},
     # a smoke run for CI and tests: seconds, not minutes
     "tiny": dict(generations=3, episode_s=1.0, slots=6, mean_size=3.0, initial_size=3,
-                 max_hidden=2, checkpoint_every=1, speed_trials=2),
+                 max_hidden=2, checkpoint_every=1, speed_trials=2, tune_iterations=1,
+                 tune_pop=4, tune_episode_s=2.5),
     # one GPU: big populations, long episodes (MJX backend)
     "gpu": dict(generations=400, episode_s=10.0, slots=2048, mean_size=1024.0,
-                initial_size=1024, max_hidden=6, checkpoint_every=20),
+                initial_size=1024, max_hidden=6, checkpoint_every=20, tune_iterations=300,
+                tune_pop=512),
     # the paper's budget: 4320 generations of an ENS3 population of about 70, 10 s each
     "paper": dict(generations=4320, episode_s=10.0, slots=128, mean_size=50.0,
                   initial_size=50, max_hidden=6, checkpoint_every=100, variation="gentle"),

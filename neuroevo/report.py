@@ -45,18 +45,75 @@ def controller_figures(ctrl_path, out_dir, seconds=4.0, prefix="") -> dict:
     return {k: str(v) for k, v in files.items()}
 
 
+def _speed(path, cfg, run_dir, name, log):
+    log(f"measuring {path} by the C MuJoCo speed protocol ({cfg.speed_trials} trials)...")
+    sp = evaluate.speed_protocol(path, trials=cfg.speed_trials, seed=cfg.seed)
+    export.atomic_write_text(Path(run_dir) / f"{name}.json",
+                             json.dumps(sp, indent=2, default=float))
+    log(evaluate.format_speed_table(sp))
+    return sp
+
+
+def tune_best(exp, evolved_path, run_dir, log=print) -> Path:
+    """The tuning stage: OpenAI-ES + optax.adam over the evolved controller's continuous
+    parameters (CPG frequency, posture, drive weights, feedback), on the flat scene."""
+    from neuroevo import tune
+
+    cfg = exp.cfg
+    bar = None
+    if cfg.progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=cfg.tune_iterations, unit="it", desc="tuning", dynamic_ncols=True)
+
+    def cb(row):
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(score=f"{row['center_score']:.1f}")
+
+    tuned, history = tune.tune(evolved_path, iterations=cfg.tune_iterations, pop_size=cfg.tune_pop,
+                               sigma=cfg.tune_sigma, lr=cfg.tune_lr, seed=cfg.seed,
+                               backend=exp.backend, episode_s=cfg.tune_episode_s, callback=cb)
+    if bar is not None:
+        bar.close()
+    path = export.save_controller(tuned, Path(run_dir) / "tuned.json")
+    export.save_cpp(export.load_controller(path), Path(run_dir) / "tuned.cpp")
+    export.atomic_write_text(Path(run_dir) / "tune_history.json",
+                             json.dumps(history, indent=1, default=float))
+    return path
+
+
 def finish_run(exp, state, run_dir, log=print) -> dict:
-    """Export, speed protocol and figures at the end of ``engine.run``."""
+    """Export, tuning stage, speed protocol and figures at the end of ``engine.run``.
+
+    ``best.json`` is the evolved controller (the paper's 39.56 cm/s stage); with
+    ``tune_iterations > 0`` also ``tuned.json`` (the paper's hand-tuned stage, by machine).
+    """
+    cfg = exp.cfg
     run_dir = Path(run_dir)
     path = export_best(exp, state, run_dir)
     rows = [json.loads(x) for x in (run_dir / "log.jsonl").read_text().splitlines() if x.strip()]
     files = {"controller": str(path), "cpp": str(path.with_suffix(".cpp")),
              "fitness_plot": str(plots.fitness_curve(rows, run_dir / "plots" / "fitness.png"))}
     files |= controller_figures(path, run_dir / "plots")
-    log(f"measuring {path} by the C MuJoCo speed protocol ({exp.cfg.speed_trials} trials)...")
-    sp = evaluate.speed_protocol(path, trials=exp.cfg.speed_trials, seed=exp.cfg.seed)
-    (run_dir / "speed.json").write_text(json.dumps(sp, indent=2, default=float))
-    log(evaluate.format_speed_table(sp))
-    return {"speed_mean_cm_s": sp["mean_speed_cm_s"], "speed_top_cm_s": sp["top_speed_cm_s"],
-            "speed_successes": sp["n_success"], "speed_falls": sp["falls"],
-            "lateral_drift_cm_per_m": sp["lateral_drift_cm_per_m"], "files": files}
+    sp = _speed(path, cfg, run_dir, "speed", log)
+    out = {"evolved_speed_mean_cm_s": sp["mean_speed_cm_s"],
+           "evolved_speed_top_cm_s": sp["top_speed_cm_s"],
+           "evolved_speed_successes": sp["n_success"], "evolved_speed_falls": sp["falls"],
+           "evolved_lateral_drift_cm_per_m": sp["lateral_drift_cm_per_m"]}
+    final, final_sp = path, sp
+    if cfg.tune_iterations > 0:
+        log(f"tuning stage: {cfg.tune_iterations} ES iterations x {cfg.tune_pop} samples")
+        tpath = tune_best(exp, path, run_dir, log=log)
+        tsp = _speed(tpath, cfg, run_dir, "tuned_speed", log)
+        files |= {"tuned_controller": str(tpath), "tuned_cpp": str(tpath.with_suffix(".cpp"))}
+        files |= controller_figures(tpath, run_dir / "plots", prefix="tuned_")
+        out |= {"tuned_speed_mean_cm_s": tsp["mean_speed_cm_s"],
+                "tuned_speed_top_cm_s": tsp["top_speed_cm_s"],
+                "tuned_speed_successes": tsp["n_success"], "tuned_speed_falls": tsp["falls"],
+                "tuned_lateral_drift_cm_per_m": tsp["lateral_drift_cm_per_m"]}
+        final, final_sp = tpath, tsp
+    return out | {"final_controller": str(final), "speed_mean_cm_s": final_sp["mean_speed_cm_s"],
+                  "speed_top_cm_s": final_sp["top_speed_cm_s"],
+                  "speed_successes": final_sp["n_success"], "speed_falls": final_sp["falls"],
+                  "lateral_drift_cm_per_m": final_sp["lateral_drift_cm_per_m"], "files": files}

@@ -39,7 +39,8 @@ def full_run(tmp_path_factory):
 def test_run_folder_contents(full_run):
     d, cfg, summary = full_run
     for name in ("config.yaml", "settings.yaml", "log.jsonl", "best.json", "best.cpp",
-                 "summary.json", "speed.json", "plots/fitness.png", "plots/connectors.png",
+                 "summary.json", "speed.json", "tuned.json", "tuned.cpp", "tuned_speed.json",
+                 "tune_history.json", "plots/fitness.png", "plots/connectors.png",
                  "plots/rf_m1_s1.png", "plots/gait.png"):
         assert (d / name).exists(), name
     assert config.load_config(d / "config.yaml") == cfg
