@@ -95,8 +95,13 @@ class Experiment:
         self.spec = rollout.make_spec(self.layout, self.io)
         self.env = ers7.ERS7Env(scene=cfg.scene, init_noise=cfg.init_noise)
         self.backend = backends.resolve_backend(cfg.backend)
+        # MJX: the population axis is split over all local devices (one device: the same
+        # code path with a trivial mesh); across hosts call jax.distributed.initialize()
+        # first and the mesh spans every process's devices.
+        self.sharding = rollout.population_sharding() if self.backend == "mjx" else None
+        kw = {"sharding": self.sharding} if self.sharding is not None else {}
         self.rollout = backends.make_population_rollout(
-            self.backend, self.env, self.spec, cfg.n_ticks, square=cfg.square)
+            self.backend, self.env, self.spec, cfg.n_ticks, square=cfg.square, **kw)
         scheme = cfg.pairing
         self.pair = jax.jit(lambda s, k: coevolution.pairing(s, k, scheme))
         self.assemble = jax.jit(coevolution.assemble_batch)
@@ -133,11 +138,17 @@ class Experiment:
         evo = state.evo
         pairing = self.pair(evo, k_pair)
         batch = self.assemble(evo, pairing)
-        t0 = time.perf_counter()
-        res = self.rollout(batch, k_eval, state.alpha)
-        res = jax.tree.map(np.asarray, res)
-        t_sim = time.perf_counter() - t0
         valid = np.asarray(pairing.valid)
+        t0 = time.perf_counter()
+        if self.sharding is not None:
+            n = valid.shape[0]
+            batch, _ = rollout.pad_population(batch, self.sharding.mesh.size)
+            res = self.rollout(rollout.shard_population(batch, self.sharding), k_eval, state.alpha)
+            res = jax.tree.map(lambda x: np.asarray(x)[:n], res)
+        else:   # C MuJoCo: invalid pairing entries (dead slots) are not simulated at all
+            res = jax.tree.map(np.asarray, self.rollout(batch, k_eval, state.alpha,
+                                                        slot_mask=valid))
+        t_sim = time.perf_counter() - t0
         fit = np.where(valid, res.fitness, -np.inf)
         i = int(np.argmax(fit))
         best = state.best

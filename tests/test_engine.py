@@ -149,3 +149,14 @@ def test_real_kill_and_resume(full_run, tmp_path):
     out = subprocess.run(args + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert strip_times(read_log(d)) == strip_times(read_log(d_full))
+
+
+def test_mjx_backend_through_the_sharded_path(tmp_path):
+    """The engine's MJX path (population sharded over the local devices, padded to a
+    multiple of them) runs and gives finite results."""
+    cfg = config.from_preset("tiny", run_dir=str(tmp_path / "mjx"), progress=False,
+                             backend="mjx", generations=1, episode_s=0.4)
+    summary = engine.run(cfg, finish=False, log=lambda *a: None)
+    rows = read_log(tmp_path / "mjx")
+    assert len(rows) == 1 and np.isfinite(rows[0]["best_fitness"])
+    assert summary["backend"] == "mjx"
