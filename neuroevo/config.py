@@ -58,6 +58,8 @@ class RunConfig:
     tune_lr: float = 0.1
     tune_episode_s: float = 5.0
     # --- bookkeeping ------------------------------------------------------------
+    time_budget_min: float = 0.0             # stop evolving after this many minutes (0: off;
+                                             # the generation count then depends on speed)
     checkpoint_every: int = 10
     keep_checkpoints: int = 3
     speed_trials: int = 10
@@ -87,6 +89,7 @@ class RunConfig:
         need(self.variation in ("gentle", "isee"), "variation", ("gentle", "isee"))
         need(self.coord_weight_limit > 0, "coord_weight_limit", "> 0")
         need(self.checkpoint_every >= 1, "checkpoint_every", ">= 1")
+        need(self.time_budget_min >= 0, "time_budget_min", ">= 0 minutes (0: no budget)")
         need(self.keep_checkpoints >= 2, "keep_checkpoints", ">= 2 (a corrupt latest falls back)")
         need(self.speed_trials >= 1, "speed_trials", ">= 1")
         need(self.tune_iterations >= 0, "tune_iterations", ">= 0 (0: no tuning stage)")

@@ -284,9 +284,14 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
                             syn=f"{m['fore_synapses_mean']:.0f}/{m['hind_synapses_mean']:.0f}")
         elif gen % 10 == 0:
             log(json.dumps(m))
-        if (gen + 1) % cfg.checkpoint_every == 0 or gen + 1 == cfg.generations:
+        over_budget = cfg.time_budget_min > 0 and \
+            time.perf_counter() - t_start > 60.0 * cfg.time_budget_min
+        if (gen + 1) % cfg.checkpoint_every == 0 or gen + 1 == cfg.generations or over_budget:
             checkpoint.save(mgr, gen + 1, state, {"next_generation": gen + 1})
         done_here += 1
+        if over_budget:
+            log(f"time budget of {cfg.time_budget_min} min reached after generation {gen}")
+            break
         if stop_after is not None and done_here >= stop_after:
             break
     if bar is not None:
@@ -297,6 +302,7 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
                "best_generation": int(state.best.generation),
                "best_mjx_or_c_distance_m": float(state.best.distance),
                "backend": exp.backend}
+    summary["generations_run"] = start + done_here
     if stop_after is not None and gen + 1 < cfg.generations:
         return summary | {"stopped_at": gen + 1}
     if finish:
