@@ -1,0 +1,113 @@
+"""README.md stays true: its marked Python examples run, its command-line flags exist.
+
+* Every ```python block preceded by an ``<!-- test -->`` line is executed in a fresh
+  subprocess with the repository root as working directory; any exception fails.
+* Every ``--flag`` on a ``python experiments/X.py ...`` or ``python benchmarks/X.py ...``
+  command line of a ```bash block must appear in that script's ``--help``; every
+  inline-code ``--flag`` of the main-job section must be a flag of
+  ``experiments/aibo_walk.py``.
+"""
+import os
+import re
+import subprocess
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+TEXT = README.read_text()
+
+BLOCK = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```", re.S | re.M)
+
+
+def blocks():
+    """(language, code, marked, line number) of every fenced block."""
+    out = []
+    for m in BLOCK.finditer(TEXT):
+        before = TEXT[:m.start()].rstrip().splitlines()
+        marked = bool(before) and before[-1].strip() == "<!-- test -->"
+        out.append((m.group(1), m.group(2), marked, TEXT[:m.start()].count("\n") + 1))
+    return out
+
+
+EXAMPLES = [(code, line) for lang, code, marked, line in blocks() if lang == "python" and marked]
+
+
+def _env():
+    env = dict(os.environ)
+    # share the test session's persistent compilation cache (tests/conftest.py)
+    env.setdefault("JAX_COMPILATION_CACHE_DIR",
+                   os.environ.get("NEUROEVO_JAX_CACHE", str(ROOT / ".jax_cache")))
+    env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def test_readme_has_examples():
+    assert len(EXAMPLES) >= 4, "README lost its tested examples"
+
+
+@pytest.mark.parametrize("code,line", EXAMPLES, ids=[f"line{l}" for _, l in EXAMPLES])
+def test_readme_example_runs(code, line):
+    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=_env(),
+                       capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, (f"README example at line {line} failed:\n{code}\n"
+                               f"--- stdout ---\n{p.stdout[-3000:]}\n--- stderr ---\n{p.stderr[-5000:]}")
+
+
+@lru_cache(maxsize=None)
+def script_flags(script: str) -> frozenset:
+    p = subprocess.run([sys.executable, script, "--help"], cwd=ROOT, env=_env(),
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, f"{script} --help failed:\n{p.stderr[-3000:]}"
+    return frozenset(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", p.stdout))
+
+
+FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
+COMMAND = re.compile(r"python\s+((?:experiments|benchmarks)/\w+\.py)([^#\n]*)")
+
+
+def command_lines():
+    out = []
+    for lang, code, _, line in blocks():
+        if lang != "bash":
+            continue
+        for m in COMMAND.finditer(code):
+            out.append((m.group(1), FLAG.findall(m.group(2)), line))
+    return out
+
+
+def test_command_line_flags_exist():
+    cmds = command_lines()
+    assert any(s == "experiments/aibo_walk.py" for s, _, _ in cmds)
+    bad = [(s, f, line) for s, flags, line in cmds for f in flags if f not in script_flags(s)]
+    assert not bad, f"README uses flags its scripts do not have: {bad}"
+
+
+def test_main_job_section_flags_exist():
+    sec = re.search(r"^## 2\. The main job\n(.*?)^## ", TEXT, re.S | re.M)
+    assert sec, "README lost its main-job section"
+    # strip fenced blocks (checked per script above), keep prose and tables
+    prose = BLOCK.sub("", sec.group(1))
+    mentioned = set()
+    for code in re.findall(r"`([^`\n]+)`", prose):
+        if "experiments/" in code and "aibo_walk" not in code:
+            continue
+        mentioned |= set(FLAG.findall(code))
+    assert "--resume" in mentioned and "--episode-s" in mentioned
+    missing = sorted(mentioned - script_flags("experiments/aibo_walk.py"))
+    assert not missing, f"README's main-job section names flags aibo_walk.py lacks: {missing}"
+
+
+def test_top_commands_verbatim():
+    """The two commands of the top section (CI runs the second one, .ci/run)."""
+    setup_main = ('python3 -m venv .venv && . .venv/bin/activate && pip install -q -e . '
+                  '&& python experiments/aibo_walk.py')
+    setup_test = ('python3 -m venv .venv && . .venv/bin/activate && pip install -q -e ".[dev]" '
+                  '&& python -m pytest -q')
+    assert setup_main in TEXT and setup_test in TEXT
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert setup_test in ci
