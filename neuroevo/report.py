@@ -34,14 +34,14 @@ def controller_figures(ctrl_path, out_dir, seconds=4.0, prefix="") -> dict:
     conn = [names.index(f"{leg}_C") for leg in ("RH", "RF", "LH", "LF")]
     out = Path(out_dir)
     files = {}
-    files["connectors"] = plots.connector_signals(
+    files[f"{prefix}connectors"] = plots.connector_signals(
         t, np.tanh(rec.activation[:, conn]), [f"C{k + 1} ({leg})" for k, leg in
                                               enumerate(("RH", "RF", "LH", "LF"))],
         out / f"{prefix}connectors.png")
     j = ers7.JOINT_NAMES.index("RF_j1")
-    files["m1_s1"] = plots.setpoint_vs_sensor(t, rec.ctrl[:, j], rec.sensors[:, j],
+    files[f"{prefix}m1_s1"] = plots.setpoint_vs_sensor(t, rec.ctrl[:, j], rec.sensors[:, j],
                                               out / f"{prefix}rf_m1_s1.png")
-    files["gait"] = plots.gait_diagram(t, rec.contact, ers7.LEGS, out / f"{prefix}gait.png")
+    files[f"{prefix}gait"] = plots.gait_diagram(t, rec.contact, ers7.LEGS, out / f"{prefix}gait.png")
     return {k: str(v) for k, v in files.items()}
 
 
