@@ -51,6 +51,11 @@ class RunConfig:
     cost_synapse: float = 0.5                # c_S per synapse
     variation: str = "gentle"                # "gentle" (ISEE shipped configs) or "isee"
     coord_weight_limit: float = 0.08         # |w| bound of the connector -> CPG feedback
+    # leg-module overrides of the variation preset (None: the preset's value)
+    leg_p_w: float | None = None             # per-synapse weight mutation probability
+    leg_sigma_w: float | None = None         # weight mutation width
+    leg_p_b: float | None = None             # per-neuron bias mutation probability
+    leg_sigma_b: float | None = None         # bias mutation width (output bias = posture)
     # --- tuning stage (paper section 3, by machine: OpenAI-ES + optax.adam) -------
     tune_iterations: int = 150               # 0 = no tuning stage
     tune_pop: int = 32                       # ES samples per iteration (even)
@@ -88,6 +93,12 @@ class RunConfig:
         need(self.cost_synapse >= 0, "cost_synapse", ">= 0")
         need(self.variation in ("gentle", "isee"), "variation", ("gentle", "isee"))
         need(self.coord_weight_limit > 0, "coord_weight_limit", "> 0")
+        for name in ("leg_p_w", "leg_p_b"):
+            v = getattr(self, name)
+            need(v is None or 0 <= v <= 1, name, "0 .. 1 or unset")
+        for name in ("leg_sigma_w", "leg_sigma_b"):
+            v = getattr(self, name)
+            need(v is None or v > 0, name, "> 0 or unset")
         need(self.checkpoint_every >= 1, "checkpoint_every", ">= 1")
         need(self.time_budget_min >= 0, "time_budget_min", ">= 0 minutes (0: no budget)")
         need(self.keep_checkpoints >= 2, "keep_checkpoints", ">= 2 (a corrupt latest falls back)")
@@ -161,7 +172,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
                                 default=None)
         else:
-            typ = {"int": int, "float": float, "str": str}.get(str(f.type), str)
+            typ = {"int": int, "float": float, "str": str,
+                   "float | None": float}.get(str(f.type), str)
             parser.add_argument(flag, dest=f.name, type=typ, default=None,
                                 help=f"(default {f.default!r})")
 

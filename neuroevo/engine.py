@@ -70,6 +70,10 @@ def _variation_params(cfg: config_lib.RunConfig, kind: str):
         # variation counts the connector as a hidden neuron: +1 so that cfg.max_hidden
         # evolved hidden neurons fit
         base = base._replace(max_hidden=jnp.asarray(cfg.max_hidden + 1, jnp.int32))
+        for field, value in (("p_w", cfg.leg_p_w), ("sigma_w", cfg.leg_sigma_w),
+                             ("p_b", cfg.leg_p_b), ("sigma_b", cfg.leg_sigma_b)):
+            if value is not None:
+                base = base._replace(**{field: jnp.asarray(value, jnp.float32)})
     return base
 
 
@@ -144,7 +148,7 @@ class Experiment:
             n = valid.shape[0]
             batch, _ = rollout.pad_population(batch, self.sharding.mesh.size)
             res = self.rollout(rollout.shard_population(batch, self.sharding), k_eval, state.alpha)
-            res = jax.tree.map(lambda x: np.asarray(x)[:n], res)
+            res = jax.tree.map(lambda x: x[:n], rollout.gather_population(res))
         else:   # C MuJoCo: invalid pairing entries (dead slots) are not simulated at all
             res = jax.tree.map(np.asarray, self.rollout(batch, k_eval, state.alpha,
                                                         slot_mask=valid))

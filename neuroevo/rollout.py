@@ -186,7 +186,23 @@ def shard_population(tree, sharding=None):
     if lead % n_dev:
         raise ValueError(f"population size {lead} is not a multiple of the {n_dev} devices "
                          f"of the mesh; pad it (neuroevo.rollout.pad_population)")
-    return jax.device_put(tree, sharding)
+    if jax.process_count() == 1:
+        return jax.device_put(tree, sharding)
+    # Several processes (jax.distributed): every process holds the same full population
+    # (same seed, same program); each puts its own devices' shards.
+    def put(x):
+        x = np.asarray(x)
+        return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
+    return jax.tree.map(put, tree)
+
+
+def gather_population(tree):
+    """Host numpy copy of (possibly multi-process sharded) population results."""
+    if jax.process_count() == 1:
+        return jax.tree.map(np.asarray, tree)
+    from jax.experimental import multihost_utils
+
+    return jax.tree.map(np.asarray, multihost_utils.process_allgather(tree, tiled=True))
 
 
 def pad_population(tree, multiple: int):
