@@ -1,0 +1,84 @@
+"""The benchmark scripts' ``--smoke`` runs: they finish, write JSON with the expected keys
+and finite, positive throughputs. Each runs in a subprocess writing into a tmp dir
+(``BENCH_OUT``, or ``--out`` for bench_backends), sharing the tests' persistent JAX
+compilation cache (conftest.py) through JAX's environment variables, so that repeated
+runs do not pay XLA compile time again (tens of seconds on a 2-core CPU otherwise).
+"""
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+
+
+def _run(script, tmp_path, cache, *extra):
+    env = dict(os.environ, BENCH_OUT=str(tmp_path), JAX_COMPILATION_CACHE_DIR=cache,
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
+               JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+    proc = subprocess.run([sys.executable, str(BENCH / script), "--smoke", *extra],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc.stdout
+
+
+def _positive(x):
+    return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
+
+
+def test_bench_evolution_smoke(tmp_path, jax_compilation_cache):
+    out = _run("bench_evolution.py", tmp_path, jax_compilation_cache)
+    assert "net_updates_per_s" in out
+    d = json.loads((tmp_path / "evolution_cpu_smoke.json").read_text())
+    assert d["benchmark"] == "bench_evolution"
+    assert len(d["load_average_before_after"]) == 2
+    assert d["device"]["cpu_model"] and d["complete"]
+    (row,) = d["rows"]
+    assert row["pop"] == 8 and row["leg_capacity"] == 10 and row["capacity"] == 44
+    assert row["evaluations"] == 3 * 8           # "best" pairing: E = 3 P
+    for k in ("net_updates_per_s", "net_macs_per_s", "net_run_s", "evo_run_s", "pair_run_s",
+              "assemble_run_s", "tell_run_s", "evo_generations_per_s", "net_compile_s",
+              "evo_compile_s", "tell_compile_s"):
+        assert _positive(row[k]), (k, row[k])
+    assert row["net_finite"]
+    assert math.isclose(row["evo_run_s"],
+                        row["pair_run_s"] + row["assemble_run_s"] + row["tell_run_s"])
+    assert all(a >= 1 for a in row["alive_after_tell"])
+
+
+def test_bench_cpu_limit_smoke(tmp_path, jax_compilation_cache):
+    out = _run("bench_cpu_limit.py", tmp_path, jax_compilation_cache)
+    assert "MJX-on-CPU vs C MuJoCo limit" in out
+    d = json.loads((tmp_path / "cpu_limit_smoke.json").read_text())
+    assert d["benchmark"] == "bench_cpu_limit"
+    assert d["args"]["scene"] == "ers7_obstacles.xml"
+    assert len(d["load_average_before_after"]) == 2
+    (row,) = d["rows"]
+    assert row["pop"] == 4 and row["ticks"] == 10
+    assert row["physics_steps"] == 4 * 10 * d["substeps"]
+    for k in ("c_limit_steps_per_s", "c_batch_steps_per_s", "c_backend_steps_per_s",
+              "mjx_cpu_steps_per_s", "mjx_robot_s_per_s", "mjx_over_c_limit",
+              "c_backend_over_c_limit", "c_backend_over_mjx", "c_backend_loop_s"):
+        assert _positive(row[k]), (k, row[k])
+    assert row["mjx_compile_s"] >= 0
+    assert row["replay_max_abs_qpos_diff"] == 0.0     # same worlds, same steps
+
+
+def test_bench_backends_smoke(tmp_path, jax_compilation_cache):
+    path = tmp_path / "backends.json"
+    _run("bench_backends.py", tmp_path, jax_compilation_cache, "--out", str(path))
+    d = json.loads(path.read_text())
+    assert d["benchmark"] == "bench_backends" and d["config"]["smoke"]
+    assert len(d["load_average_before_after"]) == 2
+    assert [r["population"] for r in d["results"]] == [4, 8]
+    for r in d["results"]:
+        for name in ("cmujoco", "bare_rollout", "bare_batch", "cmujoco_numpy_tick"):
+            for v in r["rates"][name].values():
+                assert _positive(v), (name, v)
+        assert max(r["same_worlds_max_abs_qpos_diff"].values()) == 0.0
+        assert _positive(r["ratios"]["cmujoco_over_bare_rollout"])
