@@ -30,6 +30,7 @@ then waits; also in a fresh process with nothing but the MJX rollout, and also w
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import time
 
@@ -93,8 +94,10 @@ def main(argv=None):
     for p in args.pops:
         genomes, layout = bench_backends.population(p, args.max_hidden)
         spec = rollout.make_spec(layout, ers7.default_io())
+        extra = {k: v for k, v in (("scene", args.scene), ("max_hidden", args.max_hidden))
+                 if k in inspect.signature(bench_backends.bench_one).parameters}
         r = bench_backends.bench_one(env, spec, genomes, p, args.ticks, args.reps, nthread,
-                                     do_mjx=True, scene=args.scene, max_hidden=args.max_hidden)
+                                     do_mjx=True, **extra)
         if "mjx" not in r["run_s"]:
             raise SystemExit(f"P={p}: {r.get('mjx_error', 'no MJX result')}")
         raw.append(r)
