@@ -3,10 +3,11 @@
 Compares, for each population size P, on the same cores and the same worlds:
 
 * ``cmujoco``: :func:`neuroevo.backends.cmujoco.make_rollout_cmujoco`, the controller in
-  the loop (eq. 1 tick in jitted JAX between control steps, eq. 2 afterwards), with
-  ``mask_done=False`` so that every world is stepped every tick (the same physics
-  workload as the baselines; the default ``mask_done=True`` is reported too, with the
-  physics steps it actually ran);
+  the loop (eq. 1 tick between control steps, by default in numpy; eq. 2 afterwards in
+  jitted JAX), with ``mask_done=False`` so that every world is stepped every tick (the
+  same physics workload as the baselines); also with ``controller="jax"`` (the jitted
+  ``rollout.population_tick``) and with the default ``mask_done=True`` (reported with
+  the physics steps it actually ran);
 * ``bare rollout``: ``mujoco.rollout.Rollout(nthread).rollout`` replaying the very set
   points the closed-loop run produced (open loop, one call for all P x T x substeps
   steps, full state and sensor recording, which ``mujoco.rollout`` always does);
@@ -16,8 +17,16 @@ Compares, for each population size P, on the same cores and the same worlds:
 
 Both replays must end in the closed-loop run's final state (checked: "same worlds and
 steps"). Compile/first-call time and run time are reported separately; run times are the
-best of ``--reps`` runs, interleaved across backends so that load from other processes
-hits all of them alike (the load average is recorded).
+best of ``--reps`` runs, interleaved across the C variants so that load from other
+processes hits all of them alike (the load average is recorded), with the process CPU
+time of the best run beside it. MJX runs in a fresh subprocess per population (its own
+compile, best of ``--reps``), killed and retried when it hangs: on this machine the
+MJX-on-CPU rollout at P = 128 (not 16 or 64) several times hung for good inside XLA, all
+threads asleep in ``block_until_ready``, also in a fresh process that had created no C
+MuJoCo thread pool (not root-caused; jax 0.10.2 / mujoco-mjx 3.17.0).
+The table also times three ways of stepping the worlds once per control tick, physics
+only (``Batch.step``, ``Rollout`` per tick, ``MjData`` per world in a thread pool):
+the choice the backend made.
 
 Physics steps/s = P * T * substeps / run time; control ticks/s = P * T / run time;
 robot-seconds/s = P * T * dt / run time (simulated seconds per wall second).
@@ -103,6 +112,80 @@ def rates(p, T, substeps, dt, seconds):
             "robot_seconds_per_s": p * T * dt / seconds}
 
 
+def mjx_worker(p, T, reps, scene, max_hidden):
+    """(Subprocess) MJX-on-CPU rollout of the benchmark population: first call, best run."""
+    env = ers7.ERS7Env(scene=scene, init_noise=0.02)
+    genomes, layout = population(p, max_hidden)
+    spec = rollout.make_spec(layout, ers7.default_io())
+    key = jax.random.PRNGKey(0)
+    t0 = time.perf_counter()
+    fm = rollout.make_rollout(env, spec, T)
+    r = jax.block_until_ready(fm(genomes, key, 0.5))
+    first = time.perf_counter() - t0
+    best, best_cpu = np.inf, np.inf
+    for _ in range(reps):
+        c0, t0 = time.process_time(), time.perf_counter()
+        jax.block_until_ready(fm(genomes, key, 0.5))
+        dt = time.perf_counter() - t0
+        if dt < best:
+            best, best_cpu = dt, time.process_time() - c0
+    return {"first_call_s": first, "run_s": best, "run_cpu_s": best_cpu,
+            "fitness": np.asarray(r.fitness).tolist(), "load_average": list(os.getloadavg())}
+
+
+def _cpu_ticks(pid):
+    """utime + stime of a process (clock ticks) from /proc, or None off Linux."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return int(fields[11]) + int(fields[12])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def run_mjx_worker(p, T, reps, scene, max_hidden, timeout_s=900, idle_s=45, tries=3):
+    """Run :func:`mjx_worker` in a fresh process, killed and retried (``tries`` times in
+    all) if it runs past ``timeout_s`` or uses < 2 % of a core for ``idle_s`` (the hang
+    of the module docstring: every thread asleep). Returns its dict, or None."""
+    import subprocess
+    import tempfile
+
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--_mjx-worker",
+           json.dumps([p, T, reps, scene, max_hidden])]
+    for attempt in range(tries):
+        with tempfile.TemporaryFile("w+") as fout, tempfile.TemporaryFile("w+") as ferr:
+            proc = subprocess.Popen(cmd, stdout=fout, stderr=ferr, text=True)
+            t0 = time.perf_counter()
+            hz = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+            w_cpu, w_start = _cpu_ticks(proc.pid), t0      # idle-detection window
+            why = None
+            while proc.poll() is None:
+                time.sleep(1.0)
+                now, cpu = time.perf_counter(), _cpu_ticks(proc.pid)
+                if now - t0 > timeout_s:
+                    why = f"ran past {timeout_s} s"
+                elif cpu is not None and w_cpu is not None and now - w_start > idle_s:
+                    # a hung XLA process still wakes a timer thread now and then
+                    if (cpu - w_cpu) / hz < 0.02 * (now - w_start):
+                        why = f"hung (< 2 % of a core for {idle_s} s)"
+                    w_cpu, w_start = cpu, now
+                if why:
+                    proc.kill()
+                    proc.wait()
+                    break
+            fout.seek(0)
+            ferr.seek(0)
+            stdout, stderr = fout.read(), ferr.read()
+        if why is None:
+            for line in stdout.splitlines()[::-1]:
+                if line.startswith("MJX_RESULT "):
+                    res = json.loads(line[len("MJX_RESULT "):])
+                    res["tries"] = attempt + 1
+                    return res
+            why = f"failed (rc {proc.returncode}): {stderr[-1500:]}"
+        print(f"MJX worker P={p}, try {attempt + 1}: {why}", file=sys.stderr, flush=True)
+    return None
+
+
 def bench_stepping(m, init_rows, controls, sub, nthread, reps):
     """Physics only, one C call per control tick (what a closed loop needs), three ways:
     ``mujoco.batch.Batch.step`` (the backend's choice), ``mujoco.rollout.Rollout`` per
@@ -174,7 +257,7 @@ def bench_stepping(m, init_rows, controls, sub, nthread, reps):
     return out
 
 
-def bench_one(env, spec, genomes, p, T, reps, nthread, do_mjx):
+def bench_one(env, spec, genomes, p, T, reps, nthread, do_mjx, scene, max_hidden):
     key = jax.random.PRNGKey(0)
     sub, dt = env.substeps, env.dt
     m = env.mj_model
@@ -197,11 +280,11 @@ def bench_one(env, spec, genomes, p, T, reps, nthread, do_mjx):
     final_qpos = w.qpos.copy()
     assert fc.timings["ticks_run"] == T, "a world diverged: no common workload"
 
-    # default (masked) C backend; the numpy network tick
+    # default (masked) C backend; the jitted JAX network tick (controller='jax')
     fcm = cmujoco.make_rollout_cmujoco(env, spec, T, nthread=nthread)
     fcm(genomes, key, 0.5)
     fcn = cmujoco.make_rollout_cmujoco(env, spec, T, nthread=nthread, mask_done=False,
-                                       controller="numpy")
+                                       controller="jax")
     t0 = time.perf_counter()
     fcn(genomes, key, 0.5)
     cn_first = time.perf_counter() - t0
@@ -251,25 +334,26 @@ def bench_one(env, spec, genomes, p, T, reps, nthread, do_mjx):
     bare_batch()
     same_batch = float(np.max(np.abs(bq - final_qpos)))
 
-    fm = None
-    mjx_first = None
-    if do_mjx:
-        t0 = time.perf_counter()
-        fm = rollout.make_rollout(env, spec, T)
-        rm = jax.block_until_ready(fm(genomes, key, 0.5))
-        mjx_first = time.perf_counter() - t0
+    mjx = run_mjx_worker(p, T, reps, scene, max_hidden) if do_mjx else None
+    mjx_first = mjx["first_call_s"] if mjx else None
+    if mjx:
         out["mjx_vs_c_max_abs_fitness_diff"] = float(np.max(np.abs(
-            np.asarray(rm.fitness) - np.asarray(res.fitness))))
+            np.asarray(mjx["fitness"]) - np.asarray(res.fitness))))
+        out["mjx_vs_c_same_ranking"] = bool(np.array_equal(
+            np.argsort(-np.asarray(mjx["fitness"]), kind="stable"),
+            np.argsort(-np.asarray(res.fitness), kind="stable")))
+        out["mjx_load_average"] = mjx["load_average"]
+        out["mjx_worker_tries"] = mjx["tries"]
+    elif do_mjx:
+        out["mjx_error"] = "MJX worker failed, hung or timed out on every try (see stderr)"
 
     cases = {
         "cmujoco": lambda: jax.block_until_ready(fc(genomes, key, 0.5)),
         "bare_rollout": bare_rollout,
         "bare_batch": bare_batch,
-        "cmujoco_numpy_tick": lambda: jax.block_until_ready(fcn(genomes, key, 0.5)),
+        "cmujoco_jax_tick": lambda: jax.block_until_ready(fcn(genomes, key, 0.5)),
         "cmujoco_masked": lambda: jax.block_until_ready(fcm(genomes, key, 0.5)),
     }
-    if fm is not None:
-        cases["mjx"] = lambda: jax.block_until_ready(fm(genomes, key, 0.5))
     best = {k: np.inf for k in cases}
     cpu = {k: np.inf for k in cases}      # process CPU time (all threads) of the best run
     for _ in range(reps):                  # interleaved: load hits every backend alike
@@ -282,6 +366,8 @@ def bench_one(env, spec, genomes, p, T, reps, nthread, do_mjx):
             if dt_wall < best[name]:
                 best[name], cpu[name] = dt_wall, dt_cpu
     masked_steps = fcm.timings["physics_steps"]
+    if mjx:
+        best["mjx"], cpu["mjx"] = mjx["run_s"], mjx["run_cpu_s"]
     roll.close()
     step_alt = bench_stepping(m, init_rows, controls, sub, nthread, reps)
     out["physics_only_per_tick_s"] = step_alt
@@ -289,8 +375,11 @@ def bench_one(env, spec, genomes, p, T, reps, nthread, do_mjx):
 
     out["same_worlds_max_abs_qpos_diff"] = {"bare_rollout": same_rollout,
                                             "bare_batch": same_batch}
-    out["compile_or_first_call_s"] = {"cmujoco": c_first, "cmujoco_numpy_tick": cn_first,
+    out["compile_or_first_call_s"] = {"cmujoco": c_first, "cmujoco_jax_tick": cn_first,
                                       "mjx": mjx_first}
+    out["compile_s_estimate"] = {   # first call minus a steady-state call
+        k: (v - best[k]) if v is not None else None
+        for k, v in out["compile_or_first_call_s"].items()}
     out["run_s"] = {k: float(v) for k, v in best.items()}
     out["run_cpu_s"] = {k: float(v) for k, v in cpu.items()}
     out["rates"] = {k: rates(p, T, sub, dt, v) for k, v in best.items()}
@@ -300,8 +389,8 @@ def bench_one(env, spec, genomes, p, T, reps, nthread, do_mjx):
     out["ratios"] = {
         "cmujoco_over_bare_rollout": best["bare_rollout"] / c,
         "cmujoco_over_bare_batch": best["bare_batch"] / c,
-        "cmujoco_numpy_tick_over_bare_rollout": best["bare_rollout"] / best["cmujoco_numpy_tick"],
-        "cmujoco_numpy_tick_over_bare_batch": best["bare_batch"] / best["cmujoco_numpy_tick"],
+        "cmujoco_jax_tick_over_bare_rollout": best["bare_rollout"] / best["cmujoco_jax_tick"],
+        "cmujoco_jax_tick_over_bare_batch": best["bare_batch"] / best["cmujoco_jax_tick"],
         "cmujoco_over_mjx": (best["mjx"] / c) if "mjx" in best else None,
         "cmujoco_over_mjx_cpu_time": (cpu["mjx"] / cpu["cmujoco"]) if "mjx" in cpu else None,
     }
@@ -312,7 +401,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--pops", default="16,64,128", help="population sizes, comma separated")
     ap.add_argument("--ticks", type=int, default=125, help="control ticks per rollout (1/125 s)")
-    ap.add_argument("--reps", type=int, default=3, help="timed runs per backend (best kept)")
+    ap.add_argument("--reps", type=int, default=5, help="timed runs per backend (best kept)")
     ap.add_argument("--nthread", type=int, default=None, help="C threads (default: all CPUs)")
     ap.add_argument("--scene", default="ers7_scene.xml")
     ap.add_argument("--max-hidden", type=int, default=3)
@@ -321,7 +410,12 @@ def main(argv=None):
     ap.add_argument("--smoke", action="store_true",
                     help="tiny run for CI (P = 4, 8; 25 ticks; 1 rep; no MJX): < 1 minute")
     ap.add_argument("--out", default=None, help="JSON output path")
+    ap.add_argument("--_mjx-worker", dest="mjx_worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.mjx_worker:
+        res = mjx_worker(*json.loads(args.mjx_worker))
+        print("MJX_RESULT " + json.dumps(res), flush=True)
+        return res
 
     if args.smoke:
         pops, T, reps = [4, 8], 25, 1
@@ -340,7 +434,8 @@ def main(argv=None):
     for p in pops:
         genomes, layout = population(p, args.max_hidden)
         spec = rollout.make_spec(layout, ers7.default_io())
-        rows.append(bench_one(env, spec, genomes, p, T, reps, nthread, do_mjx))
+        rows.append(bench_one(env, spec, genomes, p, T, reps, nthread, do_mjx, args.scene,
+                              args.max_hidden))
         print(f"P={p}: done ({time.perf_counter() - t_start:.0f} s)", file=sys.stderr, flush=True)
 
     report = {
@@ -372,7 +467,7 @@ def main(argv=None):
     print("-" * len(hdr))
     for r in rows:
         p = r["population"]
-        for k in ("cmujoco", "cmujoco_numpy_tick", "cmujoco_masked", "bare_batch",
+        for k in ("cmujoco", "cmujoco_jax_tick", "cmujoco_masked", "bare_batch",
                   "bare_rollout", "mjx"):
             if k not in r["rates"]:
                 continue
@@ -380,7 +475,7 @@ def main(argv=None):
             first = r["compile_or_first_call_s"].get(k)
             first = f"{first:12.2f}" if first is not None else f"{'':>12}"
             name = {"cmujoco_masked": "cmujoco (masked)",
-                    "cmujoco_numpy_tick": "cmujoco (np tick)"}.get(k, k)
+                    "cmujoco_jax_tick": "cmujoco (jax tick)"}.get(k, k)
             note = ""
             if k == "cmujoco_masked":
                 # steps actually run (fallen worlds are not stepped): its own rate
@@ -396,8 +491,8 @@ def main(argv=None):
               if ra["cmujoco_over_mjx"] else "n/a")
         print(f"{'':>5} ratios: cmujoco / bare rollout {ra['cmujoco_over_bare_rollout']:.2f}x, "
               f"/ bare batch {ra['cmujoco_over_bare_batch']:.2f}x, / mjx {mj}; "
-              f"np tick / bare rollout {ra['cmujoco_numpy_tick_over_bare_rollout']:.2f}x, "
-              f"/ bare batch {ra['cmujoco_numpy_tick_over_bare_batch']:.2f}x")
+              f"jax tick / bare rollout {ra['cmujoco_jax_tick_over_bare_rollout']:.2f}x, "
+              f"/ bare batch {ra['cmujoco_jax_tick_over_bare_batch']:.2f}x")
     print(f"\nwrote {out_path}")
     return report
 

@@ -8,12 +8,12 @@ reset key per individual (``common_random_numbers=False``, so the per-world rese
 of both backends must agree).
 
 MEASURED MJX-vs-C differences (jax 0.10.2 CPU float32 MJX vs C MuJoCo 4.0.1 float64,
-this population, 150 ticks, eq. 2 as of rollout.py 68241dd: set-point direction changes
-over the whole episode, x frozen after a fall; validity, falls and fall ticks identical
-for all 8):
+this population, 150 ticks, eq. 2 as of rollout.py baa79d7: set-point direction changes
+over the whole episode, x summed only until the fall; validity, falls and fall ticks
+identical for all 8):
 
 * the 6 ordinary controllers (indices SMOOTH: 31 .. 379 direction changes, 2 fallers):
-  |dF| <= 1.9e-5 (|F| 15 .. 190), |d sum_x2| <= 2.0e-5 m^2, |d distance| <= 2.3e-6 m,
+  |dF| <= 7.6e-6 (|F| 15 .. 190), |d sum_x2| <= 6.7e-6 m^2, |d distance| <= 2.3e-6 m,
   direction changes identical, same ranking. Tolerances (>= 20x): FITNESS_ATOL =
   SUM_X2_ATOL = 5e-4, DISTANCE_ATOL = 5e-5 m, direction changes equal, ranking equal.
 * the random dense network (index CHAOTIC; N(0, 1) weights, a chaotic recurrent net)
@@ -24,13 +24,16 @@ for all 8):
 * the NaN network: WORST_FITNESS, valid False, after 1 tick, in both.
 
 Longer episodes drift further apart (contacts and such networks are chaotic): over 750
-ticks (6 s, 16 individuals of seed + mutants, 3 keys, flat and obstacle scenes) we
-measured |dF| <= 3.0 (<= 2.1 % relative; a few direction changes near the 1e-3 rad dead
-band, alpha each), |d distance| <= 4.7 mm, still identical falls, fall ticks and ranking.
-The same tiers apply to the C backend's numpy network tick against its JAX tick (float32
-rounding of the network alone: libm vs XLA tanh, matmul summation order), with a looser
-distance tolerance NUMPY_TICK_DISTANCE_ATOL: MJX and the C backend run the bit-identical
-jitted JAX tick, so there the physics is the only difference.
+ticks (6 s, 16 individuals of seed + weight/bias mutants, 3 keys each on the flat and the
+obstacle scene) we measured |dF| <= 1.22 (<= 0.13 % relative; up to 2 direction changes
+near the 1e-3 rad dead band, alpha each), |d sum_x2| <= 0.22, |d distance| <= 4.7 mm,
+still identical falls, fall ticks and ranking.
+These numbers are for the C backend with ``controller="jax"``: MJX and the C backend then
+run the bit-identical jitted JAX network tick, so the physics is the only difference.
+The default ``controller="numpy"`` adds float32 rounding of the network (libm vs XLA
+tanh, matmul summation order): against MJX (and against the JAX tick) the same tiers
+hold with a looser distance tolerance NUMPY_TICK_DISTANCE_ATOL (measured vs MJX: ordinary
+controllers |dF| <= 7.6e-6, |d distance| <= 6.1e-5 m; the chaotic one |dF| = 4.0).
 """
 from __future__ import annotations
 
@@ -52,8 +55,8 @@ FITNESS_ATOL = 5e-4
 SUM_X2_ATOL = 5e-4
 DISTANCE_ATOL = 5e-5
 CHAOTIC_RTOL = 0.15
-#: numpy vs JAX network tick in the C backend: measured |d distance| <= 6.1e-5 m (the
-#: strong weight mutant amplifies libm-vs-XLA tanh rounding), |dF| <= 7.6e-6.
+#: The default numpy network tick (vs the JAX tick, and vs MJX): measured |d distance| <=
+#: 6.1e-5 m (the strong weight mutant amplifies libm-vs-XLA tanh rounding), |dF| <= 7.6e-6.
 NUMPY_TICK_DISTANCE_ATOL = 5e-4
 SMOOTH = [0, 1, 2, 3, 4, 5]  # seed, bias mutant, 2 fallers, weight mutants s = 0.3, 1.0
 CHAOTIC = [6]                # random dense network
@@ -110,13 +113,25 @@ def setup():
 @pytest.fixture(scope="module")
 def c_fn(setup):
     env, spec, _, _ = setup
-    return cmujoco.make_rollout_cmujoco(env, spec, T, common_random_numbers=False)
+    """The C backend with the jitted JAX network tick: the MJX rollout's own eq. 1 code, so
+    physics is the only difference to MJX."""
+    return cmujoco.make_rollout_cmujoco(env, spec, T, common_random_numbers=False,
+                                        controller="jax")
 
 
 @pytest.fixture(scope="module")
 def c_result(setup, c_fn):
     _, _, genomes, key = setup
     return jax.tree.map(np.asarray, c_fn(genomes, key, ALPHA))
+
+
+@pytest.fixture(scope="module")
+def c_numpy_result(setup):
+    """The C backend as configured by default (numpy network tick)."""
+    env, spec, genomes, key = setup
+    fn = cmujoco.make_rollout_cmujoco(env, spec, T, common_random_numbers=False)
+    assert fn.controller == "numpy"
+    return jax.tree.map(np.asarray, fn(genomes, key, ALPHA))
 
 
 @pytest.fixture(scope="module")
@@ -168,10 +183,16 @@ def test_fitness_matches_mjx(c_result, mjx_result):
     _assert_close(c_result, mjx_result)
 
 
-def test_ranking_matches_mjx(c_result, mjx_result):
+def test_default_numpy_tick_matches_mjx(c_numpy_result, mjx_result):
+    _assert_close(c_numpy_result, mjx_result, distance_atol=NUMPY_TICK_DISTANCE_ATOL)
+
+
+@pytest.mark.parametrize("which", ["jax_tick", "numpy_tick"])
+def test_ranking_matches_mjx(c_result, c_numpy_result, mjx_result, which):
     """Same ranking of the non-chaotic individuals (SMOOTH and the NaN network)."""
+    c = c_result if which == "jax_tick" else c_numpy_result
     idx = np.array(SMOOTH + [NAN_INDEX])
-    np.testing.assert_array_equal(np.argsort(-c_result.fitness[idx], kind="stable"),
+    np.testing.assert_array_equal(np.argsort(-c.fitness[idx], kind="stable"),
                                   np.argsort(-mjx_result.fitness[idx], kind="stable"))
 
 
@@ -193,22 +214,20 @@ def test_deterministic(setup, c_fn, c_result):
     _equal(jax.tree.map(np.asarray, c_fn(genomes, key, ALPHA)), c_result)
 
 
-def test_thread_count_and_numpy_controller(setup, c_result):
+def test_thread_count_and_numpy_controller(setup, c_result, c_numpy_result):
     """1 thread gives bit-identical results; the numpy network tick agrees to float32."""
     env, spec, genomes, key = setup
-    one = cmujoco.make_rollout_cmujoco(env, spec, T, common_random_numbers=False, nthread=1)
+    one = cmujoco.make_rollout_cmujoco(env, spec, T, common_random_numbers=False, nthread=1,
+                                       controller="jax")
     _equal(jax.tree.map(np.asarray, one(genomes, key, ALPHA)), c_result)
-    npc = cmujoco.make_rollout_cmujoco(env, spec, T, common_random_numbers=False,
-                                       controller="numpy")
-    _assert_close(jax.tree.map(np.asarray, npc(genomes, key, ALPHA)), c_result,
-                  distance_atol=NUMPY_TICK_DISTANCE_ATOL)
+    _assert_close(c_numpy_result, c_result, distance_atol=NUMPY_TICK_DISTANCE_ATOL)
 
 
 def test_mask_done_changes_nothing_here(setup, c_result):
     """Not stepping fallen worlds gives the same results (no post-fall divergence)."""
     env, spec, genomes, key = setup
     full = cmujoco.make_rollout_cmujoco(env, spec, T, common_random_numbers=False,
-                                        mask_done=False)
+                                        mask_done=False, controller="jax")
     _equal(jax.tree.map(np.asarray, full(genomes, key, ALPHA)), c_result)
 
 
@@ -237,7 +256,7 @@ def test_nonfinite_world_gets_worst_fitness(setup, c_fn, c_result, mask_done):
     the other worlds are untouched."""
     env, spec, genomes, key = setup
     fn = c_fn if mask_done else cmujoco.make_rollout_cmujoco(
-        env, spec, T, common_random_numbers=False, mask_done=False)
+        env, spec, T, common_random_numbers=False, mask_done=False, controller="jax")
 
     def corrupt(t, w):
         if t == 20:

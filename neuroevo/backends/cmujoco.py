@@ -11,15 +11,24 @@ How one call runs
 * The P worlds live in one :class:`mujoco.batch.Batch` (C threads, persistent pool,
   ``nthread`` including the caller's). Each control tick steps the worlds that still
   count ``env.substeps`` physics steps with constant ctrl in ONE C call
-  (``Batch.step(ids, nstep=substeps)``). Measured on this project's 2-core CPU it beats
-  both ``mujoco.rollout.Rollout`` called once per tick (it must record and hand back
-  full state rows, ~1.5x slower) and one ``MjData`` per world in a ``ThreadPoolExecutor``
-  (Python call per world, ~1.6x slower); see ``benchmarks/bench_backends.py``. Results
-  are bit-identical for any thread count (warm start included in the state rows).
-* Between control steps the whole population's network tick is
-  :func:`neuroevo.rollout.population_tick` (eq. 1, jitted once per population size):
-  the same code path as the MJX rollout, in the same tick order (inputs from the joint
-  sensors -> eq. 1 -> set points -> physics).
+  (``Batch.step(ids, nstep=substeps)``). Measured on this project's 2-core CPU at low
+  load (physics only, one call per tick, P = 16 / 64): 156k / 165k steps/s, against
+  100k / 133k for ``mujoco.rollout.Rollout`` called once per tick (it must record and
+  hand back full state rows) and 107k / 132k for one ``MjData`` per world in a
+  ``ThreadPoolExecutor`` (a Python call per world); under heavy load from other
+  processes the three come out alike (``benchmarks/bench_backends.py`` times all three).
+  Results are bit-identical for any thread count (warm start is in the state rows).
+* Between control steps the whole population's network tick runs in the MJX rollout's
+  tick order (inputs from the joint sensors -> eq. 1 -> set points -> physics), either
+  as :func:`neuroevo.rollout.population_tick` itself (``controller="jax"``, jitted once
+  per population size: the same eq. 1 code path as MJX, bit for bit) or, by default, as
+  the same operations in numpy float32 (``controller="numpy"``, :class:`_NumpyTick`,
+  the synapse masks applied once per call by ``network.effective_weights``). Measured
+  inside the loop (2-core Xeon): the jitted tick costs 118 us per control tick at P = 16
+  and 234 us at P = 64, almost all JAX dispatch, against 32 and 73 us in numpy, i.e. up
+  to ~25 % of the physics at small P; the two differ by float32 rounding
+  (libm vs XLA tanh, summation order), which only chaotic networks amplify (see
+  tests/test_backends.py for the measured differences).
 * Eq. 2 is computed by the SAME JAX functions as the MJX rollout
   (:func:`rollout.fitness_init`, :func:`rollout.fitness_update`,
   :func:`rollout.finish_fitness`), in one jitted ``lax.scan`` over the ticks after the
@@ -170,7 +179,7 @@ class CMujocoRollout:
     def __init__(self, env_or_scene, spec: rollout.ControllerSpec, n_ticks: int, *,
                  square: str = "signed", common_random_numbers: bool = True,
                  nthread: Optional[int] = None, mask_done: bool = True,
-                 controller: str = "jax"):
+                 controller: str = "numpy"):
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         self.controller = controller
@@ -273,24 +282,24 @@ class CMujocoRollout:
         self._worlds.clear()
 
     def _observe(self, w: _Worlds):
-        """obs (P,12) f64, x, height (P,) f64, quat (P,4) f64, trunk contact (P,) f64."""
-        sd, qpos, r = w.sensordata, w.qpos, self._root
-        return (sd[:, self._sensor_adr], qpos[:, r], qpos[:, r + 2], qpos[:, r + 3:r + 7],
-                sd[:, self._trunk_contact])
+        """obs (P, 12) f64 joint sensors; root (P, 7) f32 trunk x, y, z, quat (w, x, y, z)
+        from the freejoint qpos; trunk-contact sensor (P,) f32."""
+        sd, r = w.sensordata, self._root
+        return (sd[:, self._sensor_adr], w.qpos[:, r:r + 7].astype(np.float32),
+                sd[:, self._trunk_contact].astype(np.float32))
 
     def _finite(self, w: _Worlds) -> np.ndarray:
         """(P,) bool: the env's validity rule plus C MuJoCo's instability warnings."""
         ok = np.isfinite(w.qpos).all(axis=1)
         ok &= (np.abs(w.qvel) < MAX_QVEL).all(axis=1)       # False for NaN too
         ok &= np.isfinite(w.sensordata).all(axis=1)
-        ok &= (w.warning[:, INSTABILITY_WARNINGS, 1] == 0).all(axis=1)
+        ok &= ~w.warning[:, INSTABILITY_WARNINGS, 1].any(axis=1)
         return ok
 
     @staticmethod
-    def _fall(height, quat, trunk_contact) -> np.ndarray:
+    def _fall(root, trunk_contact) -> np.ndarray:
         # The env's own rule, in float32 as MJX evaluates it.
-        return np.asarray(ers7.fall_check(height.astype(np.float32), quat.astype(np.float32),
-                                          trunk_contact.astype(np.float32)))
+        return np.asarray(ers7.fall_check(root[:, 2], root[:, 3:7], trunk_contact))
 
     def _step(self, w: _Worlds, ids: Optional[np.ndarray]) -> np.ndarray:
         """One control tick of physics for ``ids`` (None: all); returns ids that raised."""
@@ -325,17 +334,17 @@ class CMujocoRollout:
         w.qvel[:] = 0.0
         w.ctrl[:] = self._home_ctrl
         b.forward()
-        obs, x, height, quat, tc = self._observe(w)
+        obs, root, tc = self._observe(w)
 
         valid = self._finite(w)
         if slot_mask is not None:
             slot_mask = np.asarray(slot_mask, bool).reshape(p)
             valid &= slot_mask
-        fallen = self._fall(height, quat, tc) & valid
+        fallen = self._fall(root, tc) & valid
 
         # Records for eq. 2 (the MJX rollout's scan carries the same quantities).
         q0 = obs.astype(np.float32)
-        x0 = x.astype(np.float32)
+        x0 = root[:, 0].copy()
         us = np.zeros((T, p, 12), np.float32)
         xs = np.zeros((T, p), np.float32)
         active = np.zeros((T, p), bool)
@@ -351,44 +360,48 @@ class CMujocoRollout:
         t_reset = time.perf_counter()
         ticks_run = 0
         steps_run = 0
+        ctrl64 = np.empty((p, 12))
         for t in range(T):
             done = fallen | ~valid
-            step_mask = ~done if self.mask_done else valid
+            step_mask = ~done if self.mask_done else valid.copy()
             # the network keeps running after a world is done (eq. 2 counts the direction
             # changes of its set points over the whole episode), on frozen inputs
             act, ctrl = tick(act, q_cur)
+            us[t] = ctrl                              # eq. 2 counts the commanded set points
             # Clamp to ctrlrange as MJX does (C MuJoCo would also clamp a finite value,
-            # but zero the controls on an infinite one); NaN stays NaN.
-            us[t] = np.asarray(ctrl)                  # eq. 2 counts the commanded set points
-            ctrl = np.clip(us[t].astype(np.float64), self._ctrl_lo, self._ctrl_hi)
-            bad_ctrl = ~np.isfinite(ctrl).all(axis=1)
-            if bad_ctrl.any():                       # MJX: NaN set point -> NaN physics
-                valid &= ~bad_ctrl
+            # but zero all controls on an infinite one); NaN stays NaN.
+            np.clip(us[t], self._ctrl_lo, self._ctrl_hi, out=ctrl64)
+            if not np.isfinite(ctrl64).all():         # MJX: NaN set point -> NaN physics
+                bad_ctrl = ~np.isfinite(ctrl64).all(axis=1)
+                valid = valid & ~bad_ctrl
                 step_mask &= ~bad_ctrl
-                ctrl = np.where(bad_ctrl[:, None], 0.0, ctrl)
-            n_step = int(step_mask.sum())
+                ctrl64[bad_ctrl] = 0.0
+            n_step = int(np.count_nonzero(step_mask))
             if n_step == 0:      # every world is done: only the networks keep running
                 continue
-            w.ctrl[:] = ctrl
+            w.ctrl[:] = ctrl64
             if _hook is not None:
                 _hook(t, w)
             ids = None if n_step == p else np.flatnonzero(step_mask).astype(np.int32)
             failed = self._step(w, ids)
             ticks_run += 1
             steps_run += n_step * self.substeps
-            obs, x, height, quat, tc = self._observe(w)
+            obs, root, tc = self._observe(w)
             ok = self._finite(w)
             if failed.size:
                 ok[failed] = False
-            new_valid = valid & np.where(step_mask, ok, True)
-            fell = self._fall(height, quat, tc) & new_valid & step_mask
-            active[t] = ~done & new_valid
+            new_valid = valid & (ok | ~step_mask)
+            fell = self._fall(root, tc) & new_valid & step_mask
+            on = ~done & new_valid
+            active[t] = on
+            xs[t] = root[:, 0]
             # sensor inputs freeze once a world is done (as in the MJX rollout)
-            q_cur = np.where((done | ~new_valid)[:, None], q_cur,
-                             obs.astype(np.float32))   # float64 -> float32 (MJX's dtype)
-            xs[t] = x
+            if on.all():
+                q_cur = obs.astype(np.float32)        # float64 -> float32 (MJX's dtype)
+            else:
+                q_cur = np.where(on[:, None], obs.astype(np.float32), q_cur)
             valid = new_valid
-            fallen = fallen | fell
+            fallen |= fell
         t_loop = time.perf_counter()
         res = self._fitness(x0, us, xs, active, fallen, valid,
                             jnp.asarray(alpha, jnp.float32))
@@ -403,7 +416,7 @@ class CMujocoRollout:
 def make_rollout_cmujoco(env_or_scene, spec: rollout.ControllerSpec, n_ticks: int, *,
                          square: str = "signed", common_random_numbers: bool = True,
                          nthread: Optional[int] = None,
-                         mask_done: bool = True, controller: str = "jax") -> CMujocoRollout:
+                         mask_done: bool = True, controller: str = "numpy") -> CMujocoRollout:
     """The C MuJoCo population rollout: ``fn(genomes, key, alpha) -> RolloutResult``.
 
     Same arguments and semantics as :func:`neuroevo.rollout.make_rollout` (see the module
@@ -416,9 +429,13 @@ def make_rollout_cmujoco(env_or_scene, spec: rollout.ControllerSpec, n_ticks: in
     the population (else ``jax.random.split(key, P)``), as the MJX rollout.
     nthread: C threads (including the caller's), default ``os.cpu_count()``.
     mask_done: stop stepping fallen / diverged worlds (default True).
-    controller: ``"jax"`` (default): the network tick is the jitted
-      :func:`rollout.population_tick`, the MJX rollout's own code; ``"numpy"``: the same
-      operations in numpy float32 (:class:`_NumpyTick`), no JAX dispatch per tick.
+    controller: the network tick between control steps. ``"numpy"`` (default): the
+      operations of :func:`rollout.population_tick` in numpy float32
+      (:class:`_NumpyTick`), no JAX dispatch per tick; ``"jax"``: the jitted
+      :func:`rollout.population_tick` itself, the MJX rollout's own code (bit-identical
+      network to MJX). Measured per tick on the 2-core CPU: 32 vs 118 us at P = 16,
+      73 vs 234 us at P = 64 (JAX dispatch dominates), which is 4-20 % of the physics;
+      see the module docstring.
     """
     return CMujocoRollout(env_or_scene, spec, n_ticks, square=square,
                           common_random_numbers=common_random_numbers, nthread=nthread,
