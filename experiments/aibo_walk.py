@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """The paper's experiment: co-evolve fore- and hind-leg modules with a fixed SO(2) CPG
-for the Sony Aibo ERS-7 in the low-obstacle scene, then measure the best controller by
-the C MuJoCo speed protocol.
+for the Sony Aibo ERS-7 in the low-obstacle scene; then tune the best controller's
+continuous parameters by machine (OpenAI-ES + optax.adam, ``--tune-iterations``, 0 to
+skip; the paper tuned by hand); measure both by the C MuJoCo speed protocol.
 
     python experiments/aibo_walk.py                      # 2-core CPU default (< 15 min)
     python experiments/aibo_walk.py --preset gpu         # one GPU, big populations

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Measure a controller's walking speed with the project's speed protocol (C MuJoCo).
 
-    python experiments/measure_speed.py runs/a/best_controller.json
+    python experiments/measure_speed.py runs/a/best.json
     python experiments/measure_speed.py ctrl.json --trials 10 --seed 0 --json out.json
 
 Protocol (neuroevo.evaluate.speed_protocol): 10 trials from the ``home`` keyframe with
