@@ -57,7 +57,7 @@ def summarize(r: dict) -> dict:
         mjx_over_c_batch=run["bare_batch"] / run["mjx"],
         c_backend_over_c_limit=r["ratios"]["cmujoco_over_bare_rollout"],
         c_backend_over_mjx=r["ratios"]["cmujoco_over_mjx"],
-        c_backend_np_tick_over_c_limit=r["ratios"]["cmujoco_numpy_tick_over_bare_rollout"],
+        c_backend_jax_tick_over_c_limit=r["ratios"]["cmujoco_jax_tick_over_bare_rollout"],
         # the C backend's own clock: reset, tick loop (network + physics + observation),
         # eq. 2; the loop minus the physics-only per-tick time is the Python/network cost
         c_backend_reset_s=bd["reset_s"], c_backend_loop_s=bd["loop_s"],

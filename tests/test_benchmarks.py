@@ -77,7 +77,7 @@ def test_bench_backends_smoke(tmp_path, jax_compilation_cache):
     assert len(d["load_average_before_after"]) == 2
     assert [r["population"] for r in d["results"]] == [4, 8]
     for r in d["results"]:
-        for name in ("cmujoco", "bare_rollout", "bare_batch", "cmujoco_numpy_tick"):
+        for name in ("cmujoco", "bare_rollout", "bare_batch", "cmujoco_jax_tick"):
             for v in r["rates"][name].values():
                 assert _positive(v), (name, v)
         assert max(r["same_worlds_max_abs_qpos_diff"].values()) == 0.0
