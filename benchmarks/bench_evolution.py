@@ -47,9 +47,7 @@ def coevo_state(p: int, max_hidden: int, seed: int = 0):
     from neuroevo import coevolution, modules, network, selection, variation
 
     leg = modules.LegLayout(max_hidden=max_hidden)
-    seeds = {"fore": modules.seed_leg_genome("fore", leg),
-             "hind": modules.seed_leg_genome("hind", leg),
-             "coord": modules.coordination_genome(2.2, 125.0, 1.05)}
+    seeds = modules.seed_genomes(leg)
     vp = variation.gentle_variation_params(max_hidden=max_hidden)
     sp = selection.default_selection_params(mean_size=max(1.0, p / 2))
     keys = jax.random.split(jax.random.PRNGKey(seed), len(coevolution.POPULATIONS))

@@ -43,9 +43,7 @@ def main(argv=None):
     info = device_info()
     layout = modules.RobotLayout(modules.LegLayout(max_hidden=args.max_hidden))
     spec = rollout.make_spec(layout, ers7.default_io())
-    seeds = {"fore": modules.seed_leg_genome("fore", layout.leg),
-             "hind": modules.seed_leg_genome("hind", layout.leg),
-             "coord": modules.coordination_genome(2.2, 125.0, 1.05)}
+    seeds = modules.seed_genomes(layout.leg)
     rows = []
     for dt in args.timestep:
         env = ers7.ERS7Env(scene=args.scene, init_noise=0.02, timestep=dt)

@@ -32,17 +32,10 @@ P = analysis.PAPER
 
 
 def seed_controller(path: Path) -> Path:
-    from neuroevo import export, modules
-    from neuroevo.envs import ers7
+    from neuroevo import export
 
-    lay = modules.RobotLayout()
-    net = modules.assemble(modules.seed_leg_genome("fore", lay.leg),
-                           modules.seed_leg_genome("hind", lay.leg),
-                           modules.coordination_genome(2.2))
-    d = export.genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
-                                    ers7.default_io(), modules.initial_activation(lay),
-                                    metadata={"origin": "seed controller (start of "
-                                                        "evolution), 2.2 Hz CPG"})
+    d = export.seed_controller(metadata={"origin": "seed controller (start of "
+                                                   "evolution), 2.2 Hz CPG"})
     return save_controller(d, path)
 
 

@@ -116,11 +116,7 @@ class Experiment:
         cfg = self.cfg
         key = jax.random.PRNGKey(cfg.seed)
         kf, kh, kc = jax.random.split(jax.random.fold_in(key, 10_000_019), 3)
-        seeds = {
-            "fore": modules.seed_leg_genome("fore", self.leg_layout),
-            "hind": modules.seed_leg_genome("hind", self.leg_layout),
-            "coord": modules.coordination_genome(cfg.cpg_freq_hz, 125.0, cfg.cpg_alpha),
-        }
+        seeds = modules.seed_genomes(self.leg_layout, cfg.cpg_freq_hz, 125.0, cfg.cpg_alpha)
         pops = {}
         for k, name in zip((kf, kh, kc), POPULATIONS):
             pops[name] = coevolution.init_population(

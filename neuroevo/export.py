@@ -653,3 +653,19 @@ def save_cpp(ctrl, path, class_name: str = "Ers7Controller") -> Path:
 # Names used in docs/ARCHITECTURE.md.
 to_controller_json = genome_to_controller
 to_cpp = controller_to_cpp
+
+
+def seed_controller(layout=None, freq_hz: float = 2.2, metadata: Mapping | None = None) -> dict:
+    """The seed robot network (seed leg modules + the CPG at ``freq_hz``, the start of
+    evolution) as a ``neuroevo-controller/1`` dict with the ERS-7 default I/O maps."""
+    import jax
+
+    from neuroevo import modules
+    from neuroevo.envs import ers7
+
+    lay = modules.RobotLayout() if layout is None else layout
+    s = modules.seed_genomes(lay.leg, freq_hz)
+    net = jax.tree.map(np.asarray, modules.assemble(s["fore"], s["hind"], s["coord"]))
+    return genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
+                                ers7.default_io(), modules.initial_activation(lay),
+                                metadata=metadata)

@@ -373,3 +373,11 @@ def assemble(fore: Genome, hind: Genome, coord: Genome) -> Genome:
     neuron_mode = neuron_mode.at[cpgi].set(jnp.asarray(coord.neuron_mode, jnp.int8)[4:])
     return Genome(weights=weights, syn_mask=syn_mask, syn_mode=syn_mode, bias=bias,
                   alive=alive, role=role, neuron_mode=neuron_mode)
+
+
+def seed_genomes(layout: LegLayout | int = LegLayout(), freq_hz: float = 2.2,
+                 update_hz: float = 125.0, alpha: float = 1.05) -> dict:
+    """The three starting genomes of co-evolution (numpy): ``{"fore", "hind", "coord"}``
+    = :func:`seed_leg_genome` of each kind and :func:`coordination_genome`."""
+    return {"fore": seed_leg_genome("fore", layout), "hind": seed_leg_genome("hind", layout),
+            "coord": coordination_genome(freq_hz, update_hz, alpha)}

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from neuroevo import analysis as A
-from neuroevo import cpg, export, modules
+from neuroevo import cpg, export
 from neuroevo.envs import ers7
 from neuroevo.evaluate import REPO_ROOT
 
@@ -20,12 +20,7 @@ FAST = {"timeout_s": 2.0, "runup_s": 1.0}
 
 @pytest.fixture(scope="module")
 def seed_ctrl():
-    lay = modules.RobotLayout()
-    net = modules.assemble(modules.seed_leg_genome("fore", lay.leg),
-                           modules.seed_leg_genome("hind", lay.leg),
-                           modules.coordination_genome(2.2))
-    return export.genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
-                                       ers7.default_io(), modules.initial_activation(lay))
+    return export.seed_controller()
 
 
 def _ticks(d, n=30, seed=0):

@@ -137,17 +137,9 @@ def test_foot_contacts_match_contact_sensors():
 
 def test_seed_robot_network_runs():
     """The real pipeline: seed modules -> assemble -> export -> C MuJoCo."""
-    import jax
+    from neuroevo.export import seed_controller
 
-    from neuroevo import modules
-    from neuroevo.export import genome_to_controller
-    lay = modules.RobotLayout()
-    g = modules.assemble(modules.seed_leg_genome("fore", lay.leg),
-                         modules.seed_leg_genome("hind", lay.leg),
-                         modules.coordination_genome())
-    d = genome_to_controller(jax.tree.map(np.asarray, g), lay.names, lay.input_index,
-                             lay.output_index, ers7.default_io(),
-                             modules.initial_activation(lay), metadata={"seed": 0})
+    d = seed_controller(metadata={"seed": 0})
     r = run_controller(d, seconds=2.0, record=True)
     assert r.ctrl.shape == (250, 12) and np.isfinite(r.xy).all()
     assert np.ptp(r.ctrl[:, 0]) > 0.1

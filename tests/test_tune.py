@@ -8,19 +8,13 @@ import json
 import numpy as np
 import pytest
 
-from neuroevo import cpg, export, modules, rollout, tune
+from neuroevo import cpg, export, rollout, tune
 from neuroevo.envs import ers7
 
 
 @pytest.fixture(scope="module")
 def seed_ctrl():
-    lay = modules.RobotLayout()
-    net = modules.assemble(modules.seed_leg_genome("fore", lay.leg),
-                           modules.seed_leg_genome("hind", lay.leg),
-                           modules.coordination_genome(2.2))
-    return export.genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
-                                       ers7.default_io(), modules.initial_activation(lay),
-                                       metadata={"origin": "seed"})
+    return export.seed_controller(metadata={"origin": "seed"})
 
 
 def test_round_trip_exact(seed_ctrl):
