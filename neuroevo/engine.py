@@ -227,10 +227,12 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
     cfg_path = run_dir / "config.yaml"
     if resume and cfg_path.exists():
         saved = config_lib.load_config(cfg_path)
-        if {**saved.to_dict(), "progress": cfg.progress} != {**cfg.to_dict(), "progress": saved.progress}:
-            diff = {k: (v, cfg.to_dict()[k]) for k, v in saved.to_dict().items() if cfg.to_dict()[k] != v}
+        new = cfg.to_dict()
+        diff = {k: (v, new[k]) for k, v in saved.to_dict().items()
+                if k != "progress" and new[k] != v}
+        if diff:
             log(f"note: resuming with the run folder's config; ignoring differing flags {diff}")
-            cfg = config_lib.RunConfig(**{**saved.to_dict(), "progress": cfg.progress})
+        cfg = config_lib.RunConfig(**{**saved.to_dict(), "progress": cfg.progress})
     config_lib.save_config(cfg, cfg_path)
 
     exp = Experiment(cfg)

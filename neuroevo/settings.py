@@ -102,8 +102,7 @@ def apply_settings(state, alpha, parsed: dict):
                 p = p._replace(var_params=p.var_params._replace(
                     **{field: jnp.asarray(value, jnp.asarray(old).dtype)}))
             pops[name] = p
-    return state._replace(populations=type(state.populations)(pops)
-                          if not isinstance(state.populations, dict) else pops), alpha
+    return state._replace(populations=pops), alpha
 
 
 def write_template(run_dir, alpha, state) -> Path:
