@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from neuroevo import tune  # noqa: E402
 from neuroevo.evaluate import format_speed_table  # noqa: E402
 from neuroevo.export import (ControllerFormatError, atomic_write_text,  # noqa: E402
-                             load_controller, save_controller, save_cpp)
+                             load_controller, repo_relative, save_controller, save_cpp)
 
 
 def build_parser():
@@ -95,7 +95,7 @@ def main(argv=None) -> int:
     after_full = speed_protocol(tuned, trials=args.trials, seed=0)
     print(format_speed_table(after_full))
     after = speed_summary(tuned, args.trials, 0)
-    command = " ".join(["python", "experiments/tune.py"] + argv_used)
+    command = " ".join(["python", "experiments/tune.py"] + [repo_relative(a) if Path(a).is_absolute() else a for a in argv_used])
     tuned["metadata"]["tuned"]["command"] = command
     tuned["metadata"]["tuned"]["speed_before_cm_s"] = before["mean_speed_cm_s"]
     tuned["metadata"]["tuned"]["speed_after_cm_s"] = after["mean_speed_cm_s"]
@@ -103,7 +103,7 @@ def main(argv=None) -> int:
     save_controller(tuned, out)
     save_cpp(out, out.with_suffix(".cpp"))
     hist.update({"command": command, "speed_before": before, "speed_after": after,
-                 "source": str(args.controller), "total_wall_s": time.perf_counter() - t0})
+                 "source": repo_relative(args.controller), "total_wall_s": time.perf_counter() - t0})
     hpath = out.with_suffix(".history.json")
     atomic_write_text(hpath, json.dumps(hist, indent=1) + "\n")
     plot_history(hist, out.with_suffix(".history.png"))

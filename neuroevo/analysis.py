@@ -669,7 +669,7 @@ def analyze(ctrl, out_dir, trials: int = 10, sweep_trials: int = 10,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     log = log or (lambda *a, **k: None)
-    res = {"controller": {"source": c.source, "n_neurons": c.n,
+    res = {"controller": {"source": export.repo_relative(c.source), "n_neurons": c.n,
                           "n_synapses": c.n_synapses, "metadata": c.metadata}}
     ring = cpg_ring(c)
     res["controller"]["cpg_freq_hz"] = None if ring is None else ring[3]

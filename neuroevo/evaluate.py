@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 
 from neuroevo.envs import ers7
-from neuroevo.export import Controller, as_controller, controller_tick
+from neuroevo.export import Controller, as_controller, controller_tick, repo_relative
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -438,7 +438,7 @@ def speed_protocol(ctrl_or_path, trials: int = 10, seed: int = 0, runup_s: float
     try:
         model_rel = str(b.model_path.resolve().relative_to(REPO_ROOT))
     except ValueError:
-        model_rel = str(b.model_path)
+        model_rel = repo_relative(b.model_path)
     return {
         "mean_speed_cm_s": float(v_ok.mean()) if len(ok) else 0.0,
         "std_speed_cm_s": float(v_ok.std()) if len(ok) else 0.0,
@@ -460,7 +460,7 @@ def speed_protocol(ctrl_or_path, trials: int = 10, seed: int = 0, runup_s: float
                      "n_substeps": b.n_substeps, "timestep_s": float(b.model.opt.timestep),
                      "fall_height_m": ers7.MIN_HEIGHT,
                      "fall_tilt_deg": ers7.MAX_TILT_DEG},
-        "controller": {"source": ctrl.source, "model": ctrl.model,
+        "controller": {"source": repo_relative(ctrl.source), "model": ctrl.model,
                        "n_neurons": ctrl.n, "n_synapses": ctrl.n_synapses,
                        "metadata": ctrl.metadata},
     }

@@ -739,7 +739,7 @@ def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
     meta = dict(c.metadata)
     if "tuned" in meta:  # tuning an already tuned controller: keep the earlier stages
         meta["tuning_stages"] = list(meta.get("tuning_stages", [])) + [meta.pop("tuned")]
-    meta["tuned"] = {"from": c.source, "freq_hz": space.frequency(theta),
+    meta["tuned"] = {"from": export.repo_relative(c.source), "freq_hz": space.frequency(theta),
                      "freq_hz_before": space.frequency(np.zeros(space.dim)),
                      "final_center_score": rows[-1]["center_score"] if rows else None,
                      "wall_s": wall, **{k: v for k, v in config.items()
