@@ -354,3 +354,51 @@ def test_missing_names_error(tmp_path):
       </worldbody><actuator><motor joint="LF_j1" name="LF_j1"/></actuator></mujoco>""")
     with pytest.raises(ValueError, match=r"not_an_aibo\.xml.*joints.*LF_j2.*RH_j3"):
         ers7.ERS7Env(str(xml))
+
+
+# ----------------------------------------------------- servo speed under load (issue 12)
+def test_servo_speed_beyond_vmax_follows_dc_line():
+    """An aiding load L drives a saturated joint past the no-load speed along the DC
+    motor's torque-speed line, v = VMAX (1 + L / TMAX) (the motor brakes); the model's
+    documented behaviour beyond 286 deg/s (models/ers7.xml, 'Review')."""
+    m = held_model(gravity=False)
+    dof = m.jnt_dofadr[m.joint("LF_j1").id]
+    for load in (0.0, 0.05):
+        d = mujoco.MjData(m)
+        d.ctrl[0] = 2.2
+        vmax = 0.0
+        for _ in range(int(0.25 / m.opt.timestep)):
+            d.qfrc_applied[dof] = load
+            mujoco.mj_step(m, d)
+            vmax = max(vmax, d.qvel[dof])
+        assert vmax == pytest.approx(VMAX * (1 + load / TMAX), rel=0.01)
+
+
+def test_tuned_gait_peak_joint_speed(scene):
+    """Committed tuned gait, flat scene, 4 s: J1 is back-driven past VMAX by at most 20 %
+    (measured 14-17 %), with the motor braking (net torque against the motion); J2, J3 stay within 2 % of VMAX."""
+    from neuroevo import evaluate, export
+    c = export.as_controller(ers7.MODELS_DIR.parent / "experiments/results/ers7_tuned.json")
+    b = evaluate.bind_controller(c)
+    m = b.model
+    ep = evaluate._Episode(b, c, 0.05, np.random.default_rng(0))
+    dof = m.jnt_dofadr[m.actuator_trnid[:12, 0]]
+    peak = np.zeros(12)
+    brake = []   # net motor torque along the motion while overspeeding
+    for k in range(500):
+        s = ep.d.sensordata[b.sensor_adr]
+        ep.a, u = export.controller_tick(c, ep.a, s)
+        ep.d.ctrl[b.actuator_id] = u
+        for _ in range(b.n_substeps):
+            mujoco.mj_step(m, ep.d)
+            v = ep.d.qvel[dof]
+            if k >= 125:
+                peak = np.maximum(peak, np.abs(v))
+                over = np.abs(v) > 1.01 * VMAX
+                net = ep.d.actuator_force[:12] + ep.d.qfrc_passive[dof]
+                brake.extend(net[over] * np.sign(v[over]))
+    assert not ep.pose()[5]
+    assert np.mean(brake) < -0.03                 # the load drives, the motor brakes
+    j1 = np.arange(0, 12, 3)
+    assert peak[j1].max() <= 1.2 * VMAX, peak
+    assert np.delete(peak, j1).max() <= 1.02 * VMAX, peak
