@@ -214,13 +214,44 @@ def pad_population(tree, multiple: int):
     return jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), tree), lead
 
 
+def _is_typed_key(key) -> bool:
+    return jax.dtypes.issubdtype(getattr(key, "dtype", None), jax.dtypes.prng_key)
+
+
+def population_keys(key, p: int, common_random_numbers: bool = True):
+    """The (P, ...) per-row reset keys of a population rollout.
+
+    key: either ONE PRNG key (raw uint32 ``(2,)`` or a typed key ``()``): with
+    ``common_random_numbers`` it is broadcast to all P rows (every row the same draws,
+    EvoJAX style), else ``jax.random.split(key, p)``; or an array of per-row keys
+    (``(P, 2)`` uint32 as from ``jax.random.split``, or ``(P,)`` typed keys): row i uses
+    ``key[i]`` whatever ``common_random_numbers`` says. Works on jax values and inside jit
+    (the distinction is by shape, static). Raises ValueError for another shape.
+    """
+    key = jnp.asarray(key) if not _is_typed_key(key) else key
+    single = 0 if _is_typed_key(key) else 1
+    tail = () if single == 0 else (2,)
+    if key.ndim == single and key.shape == tail:
+        if common_random_numbers:
+            return jnp.broadcast_to(key, (p,) + key.shape)
+        return jax.random.split(key, p)
+    if key.ndim == single + 1 and key.shape[1:] == tail:
+        if key.shape[0] != p:
+            raise ValueError(f"per-row keys: got {key.shape[0]} keys for a population of {p}")
+        return key
+    raise ValueError(f"key must be one PRNG key (shape (2,) uint32 or a typed key) or "
+                     f"(P, 2) per-row keys, got shape {key.shape}")
+
+
 def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "signed",
                  common_random_numbers: bool = True, sharding=None):
     """Build the jitted population rollout for an MJX environment.
 
     Returns ``fn(genomes, key, alpha) -> RolloutResult`` with genomes (P, ...) assembled
     robot networks, ``key`` a PRNG key (with ``common_random_numbers`` one reset key for
-    the whole population, EvoJAX style), ``alpha`` the traced eq. 2 weight. ``n_ticks``
+    the whole population, EvoJAX style, else split into P keys) or an array of per-row
+    keys (P, 2) (row i uses ``key[i]``; see :func:`population_keys`), ``alpha`` the traced
+    eq. 2 weight. ``n_ticks``
     control ticks of 1/125 s. With ``sharding`` (see :func:`population_sharding`) the
     population axis is split over devices; P must then be a multiple of the device count.
     """
@@ -257,13 +288,17 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
         return finish_fitness(acc, state.fallen, state.valid, alpha)
 
     @jax.jit
-    def fn(genomes, key, alpha):
-        p = genomes.bias.shape[0]
-        keys = jnp.broadcast_to(key, (p,) + key.shape) if common_random_numbers \
-            else jax.random.split(key, p)
+    def run(genomes, keys, alpha):
         genomes = constrain(genomes)
         keys = constrain(keys)
         out = jax.vmap(single, in_axes=(0, 0, None))(genomes, keys, jnp.asarray(alpha, jnp.float32))
         return constrain(out)
 
+    def fn(genomes, key, alpha):
+        # The keys are expanded to (P, 2) outside the jitted function, so one key and
+        # per-row keys share one compiled program (and give the same bits).
+        keys = population_keys(key, genomes.bias.shape[0], common_random_numbers)
+        return run(genomes, keys, alpha)
+
+    fn.jitted = run   # the compiled part, for inspection (e.g. ``fn.jitted._cache_size()``)
     return fn

@@ -135,10 +135,15 @@ def c_numpy_result(setup):
 
 
 @pytest.fixture(scope="module")
-def mjx_result(setup):
-    env, spec, genomes, key = setup
-    fn = rollout.make_rollout(env, spec, T, common_random_numbers=False)
-    return jax.tree.map(np.asarray, fn(genomes, key, ALPHA))
+def mjx_fn(setup):
+    env, spec, _, _ = setup
+    return rollout.make_rollout(env, spec, T, common_random_numbers=False)
+
+
+@pytest.fixture(scope="module")
+def mjx_result(setup, mjx_fn):
+    _, _, genomes, key = setup
+    return jax.tree.map(np.asarray, mjx_fn(genomes, key, ALPHA))
 
 
 def _no_nan(res):
@@ -206,6 +211,58 @@ def test_population_is_informative(c_result):
     assert c_result.fallen[ok].any() and not c_result.fallen[ok].all()
     assert (c_result.fitness[ok] > rollout.WORST_FITNESS).all()
     assert len(np.unique(c_result.fitness[ok])) == ok.sum()
+
+
+# ------------------------------------------------------------------ per-row reset keys
+def test_population_keys():
+    key = jax.random.PRNGKey(3)
+    np.testing.assert_array_equal(rollout.population_keys(key, 4, True),
+                                  np.broadcast_to(np.asarray(key), (4, 2)))
+    np.testing.assert_array_equal(rollout.population_keys(key, 4, False),
+                                  jax.random.split(key, 4))
+    rows = jax.random.split(key, 4)
+    for crn in (True, False):
+        np.testing.assert_array_equal(rollout.population_keys(rows, 4, crn), rows)
+    with pytest.raises(ValueError, match="3 keys for a population of 4"):
+        rollout.population_keys(rows[:3], 4)
+    with pytest.raises(ValueError, match="per-row keys"):
+        rollout.population_keys(jnp.zeros((4, 3), jnp.uint32), 4)
+
+
+def test_per_row_keys_reproduce_single_key(setup, c_fn, c_result, mjx_fn, mjx_result):
+    """Per-row keys equal to what one key expands to give bit-identical results (both
+    backends): split keys for common_random_numbers=False, the broadcast key for True."""
+    env, spec, genomes, key = setup
+    rows = jax.random.split(key, P)
+    _equal(jax.tree.map(np.asarray, c_fn(genomes, rows, ALPHA)), c_result)
+    _equal(jax.tree.map(np.asarray, mjx_fn(genomes, rows, ALPHA)), mjx_result)
+    assert mjx_fn.jitted._cache_size() == 1      # one program for both key forms
+    crn = cmujoco.make_rollout_cmujoco(env, spec, 40)
+    _equal(jax.tree.map(np.asarray, crn(genomes, key, ALPHA)),
+           jax.tree.map(np.asarray, crn(genomes, jnp.broadcast_to(key, (P, 2)), ALPHA)))
+
+
+def test_per_row_keys_same_key_same_result(setup):
+    """Two rows with the same genome and key are identical; the same genome with another
+    key differs (the key reaches the reset noise)."""
+    env, spec, genomes, key = setup
+    same = jax.tree.map(lambda x: jnp.broadcast_to(x[0], (4,) + x.shape[1:]), genomes)
+    k = jax.random.split(jax.random.PRNGKey(5), 3)
+    rows = jnp.stack([k[0], k[1], k[0], k[2]])
+    fn = cmujoco.make_rollout_cmujoco(env, spec, 40)   # crn=True is overridden by rows
+    r = jax.tree.map(np.asarray, fn(same, rows, ALPHA))
+    for name in r._fields:
+        assert getattr(r, name)[0] == getattr(r, name)[2], name
+    assert np.unique(r.distance[[0, 1, 3]]).size == 3
+
+
+def test_per_row_keys_mjx_matches_c(setup, c_fn, mjx_fn):
+    """MJX and C agree for arbitrary per-row keys (not a split of one key; one repeated)."""
+    _, _, genomes, _ = setup
+    rows = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(99), i % 5) for i in range(P)])
+    c = jax.tree.map(np.asarray, c_fn(genomes, rows, ALPHA))
+    m = jax.tree.map(np.asarray, mjx_fn(genomes, rows, ALPHA))
+    _assert_close(c, m)
 
 
 # ------------------------------------------------------------------ C backend alone

@@ -42,7 +42,8 @@ How one call runs
   float32 values, as MJX holds them), the 12 joint angles plus
   ``jax.random.uniform(key, (12,), float32, -init_noise, init_noise)`` clipped to the
   joint ranges, qvel = 0, ctrl = home; with ``common_random_numbers`` one key for the
-  population, else ``jax.random.split(key, P)`` -- the same keys, hence the same initial
+  population, else ``jax.random.split(key, P)``, or per-row keys (P, 2) passed by the
+  caller (:func:`rollout.population_keys`) -- the same keys, hence the same initial
   perturbation, as the MJX rollout.
 * Observation, fall flag and validity as ``ERS7Env.step`` computes them: ``obs`` = the 12
   ``jointpos`` sensors and the trunk-contact sensor after ``mj_step`` (i.e. computed at
@@ -227,7 +228,7 @@ class CMujocoRollout:
         @functools.partial(jax.jit, static_argnums=1)
         def initial_joints(key, p):
             """(P, 12) float32 joint angles at reset: ERS7Env.reset's rule, same keys."""
-            keys = jnp.broadcast_to(key, (p,) + key.shape) if crn else jax.random.split(key, p)
+            keys = rollout.population_keys(key, p, crn)
 
             def one(k):
                 q = home32[qadr]
@@ -313,7 +314,8 @@ class CMujocoRollout:
     def __call__(self, genomes: Genome, key, alpha, *, slot_mask=None, _hook=None):
         """Evaluate a population (P, ...) of assembled robot networks.
 
-        genomes: Genome with a leading axis P. key: PRNG key (reset noise). alpha: eq. 2
+        genomes: Genome with a leading axis P. key: PRNG key (reset noise), or per-row
+        keys (P, 2) (row i uses ``key[i]``, :func:`rollout.population_keys`). alpha: eq. 2
         weight. slot_mask: optional (P,) bool, False = skip the slot (never stepped,
         ``valid=False``, ``WORST_FITNESS``). ``_hook(t, worlds)``, for tests: called
         before the physics of tick t (e.g. to corrupt a world's state).
