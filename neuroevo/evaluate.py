@@ -21,6 +21,13 @@ end -- the same in MJX), :func:`neuroevo.export.controller_tick`, write ``data.c
 ``ers7.MIN_HEIGHT``, tilted beyond ``ers7.MAX_TILT_DEG``, or the trunk capsule touching
 the ground), the criterion of training.
 
+Latency (issue 12, the real robot's OPEN-R pipeline), in control ticks: with a command
+delay of k ticks the set point computed at tick t reaches the servo at tick t + k (until
+then the servo holds the ``home`` keyframe's ctrl); with a sensor delay of k ticks the
+network at tick t reads the joint angles tick t - k read (before the first tick: the
+reading of tick 0). ``mj_model``: run on a modified compiled model (e.g.
+``randomization.apply_mjmodel``) instead of compiling the MJCF.
+
 Everything is deterministic: no global state, randomness only from seeded numpy
 Generators (trial ``i`` of a protocol with seed ``s`` uses ``SeedSequence(s).spawn``'s
 child ``i``, independent of the number of trials and of threading).
@@ -88,19 +95,24 @@ def _name_id(m, objtype, name, what, source):
     return i
 
 
-def bind_controller(ctrl, model_path=None) -> SimBinding:
+def bind_controller(ctrl, model_path=None, mj_model=None) -> SimBinding:
     """Compile the MJCF (``model_path`` or the controller's ``model``) and resolve the
     controller's sensors / actuators, the trunk, the feet and the ``home`` keyframe.
 
     Raises if a name is missing, a sensor is not scalar, or ``1 / update_hz`` is not an
-    integer multiple of the model timestep.
+    integer multiple of the model timestep. ``mj_model``: an already compiled (e.g.
+    modified) model to use instead of compiling the file (the path is then only a label).
     """
     ctrl = as_controller(ctrl)
-    path = resolve_model_path(ctrl, model_path)
-    try:
-        m = mujoco.MjModel.from_xml_path(str(path))
-    except Exception as e:
-        raise ValueError(f"cannot load MJCF model {path}: {e}") from e
+    if mj_model is not None:
+        path = Path(model_path) if model_path is not None else REPO_ROOT / ctrl.model
+        m = mj_model
+    else:
+        path = resolve_model_path(ctrl, model_path)
+        try:
+            m = mujoco.MjModel.from_xml_path(str(path))
+        except Exception as e:
+            raise ValueError(f"cannot load MJCF model {path}: {e}") from e
     src = ctrl.source
     S = mujoco.mjtObj
 
@@ -156,6 +168,12 @@ def bind_controller(ctrl, model_path=None) -> SimBinding:
         env_geom_mask=env_geom_mask, home_key=int(home), n_substeps=n_sub, control_dt=dt)
 
 
+def _delay(k) -> int:
+    if int(k) != k or k < 0:
+        raise ValueError(f"latency must be a whole number of ticks >= 0, got {k!r}")
+    return int(k)
+
+
 _BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                  mujoco.mjtWarning.mjWARN_BADQACC)
 
@@ -164,8 +182,10 @@ class _Episode:
     """One simulated run: reset in ``__init__``, one control tick per :meth:`tick`."""
 
     def __init__(self, b: SimBinding, ctrl: Controller, noise: float,
-                 rng: np.random.Generator):
+                 rng: np.random.Generator, command_delay: int = 0, sensor_delay: int = 0):
         self.b, self.ctrl = b, ctrl
+        self.cmd_delay, self.sens_delay = _delay(command_delay), _delay(sensor_delay)
+        self.cmd_queue, self.sens_queue = [], []
         m = b.model
         self.d = mujoco.MjData(m)
         mujoco.mj_resetDataKeyframe(m, self.d, b.home_key)
@@ -209,8 +229,17 @@ class _Episode:
     def tick(self, record: dict | None = None):
         m, d, b = self.b.model, self.d, self.b
         s = d.sensordata[b.sensor_adr]
+        if self.sens_delay:  # reading of tick k - delay (tick 0's before the first)
+            self.sens_queue.append(s.copy())
+            s = self.sens_queue[max(0, len(self.sens_queue) - 1 - self.sens_delay)]
+            del self.sens_queue[:-self.sens_delay - 1]
         self.a, u = controller_tick(self.ctrl, self.a, s)
-        d.ctrl[b.actuator_id] = u
+        if self.cmd_delay:   # set point of tick k - delay; the keyframe ctrl before
+            self.cmd_queue.append(u)
+            if len(self.cmd_queue) > self.cmd_delay:
+                d.ctrl[b.actuator_id] = self.cmd_queue.pop(0)
+        else:
+            d.ctrl[b.actuator_id] = u
         mujoco.mj_step(m, d, b.n_substeps)
         self.k += 1
         if not self.diverged and any(d.warning[w].number for w in _BAD_WARNINGS):
@@ -257,7 +286,8 @@ class RunResult:
 def run_controller(ctrl, model_path=None, seconds: float = 10.0,
                    init_qpos_noise: float = 0.0, seed: int = 0, record: bool = False,
                    stop_on_fall: bool = False, rng: np.random.Generator | None = None,
-                   binding: SimBinding | None = None) -> RunResult:
+                   binding: SimBinding | None = None, command_delay_ticks: int = 0,
+                   sensor_delay_ticks: int = 0, mj_model=None) -> RunResult:
     """Run a controller (Controller, dict or JSON path) in C MuJoCo for ``seconds``.
 
     Reset to keyframe ``home``; the actuated hinge joints get ``U(-init_qpos_noise,
@@ -265,15 +295,18 @@ def run_controller(ctrl, model_path=None, seconds: float = 10.0,
     unless ``rng`` is given); then ``round(seconds * update_hz)`` control ticks.
     ``stop_on_fall`` ends the run at the first fallen sample. ``binding``: a
     :func:`bind_controller` result to reuse (skips compiling the MJCF; ``model_path`` is
-    then ignored). See :class:`RunResult` for the outputs.
+    then ignored). ``command_delay_ticks``, ``sensor_delay_ticks``, ``mj_model``: latency
+    and a modified model (module docstring). See :class:`RunResult` for the outputs;
+    ``ctrl`` records the network's set points (before the command delay).
     """
     ctrl = as_controller(ctrl)
     if not (seconds >= 0 and math.isfinite(seconds)):
         raise ValueError(f"seconds must be a finite number >= 0, got {seconds!r}")
-    b = binding if binding is not None else bind_controller(ctrl, model_path)
+    b = binding if binding is not None else bind_controller(ctrl, model_path, mj_model)
     n_ticks = int(round(seconds * ctrl.update_hz))
     ep = _Episode(b, ctrl, float(init_qpos_noise),
-                  rng if rng is not None else np.random.default_rng(seed))
+                  rng if rng is not None else np.random.default_rng(seed),
+                  command_delay_ticks, sensor_delay_ticks)
     rec = {"sensors": [], "contact": [], "ctrl": [], "activation": []} if record else None
     poses = [ep.pose()]
     while ep.k < n_ticks and not (stop_on_fall and poses[-1][5]):
@@ -312,10 +345,11 @@ def _circular_mean(angles) -> float:
 
 
 def _speed_trial(b: SimBinding, ctrl: Controller, index: int, seq: np.random.SeedSequence,
-                 runup_s, distance_m, noise_rad, timeout_s, heading_window_s) -> dict:
+                 runup_s, distance_m, noise_rad, timeout_s, heading_window_s,
+                 command_delay=0, sensor_delay=0) -> dict:
     """One trial of :func:`speed_protocol` (see there)."""
     rng = np.random.default_rng(seq)
-    ep = _Episode(b, ctrl, noise_rad, rng)
+    ep = _Episode(b, ctrl, noise_rad, rng, command_delay, sensor_delay)
     hz = ctrl.update_hz
     n_runup = int(round(runup_s * hz))
     n_window = max(1, int(round(heading_window_s * hz)))
@@ -379,7 +413,8 @@ def _speed_trial(b: SimBinding, ctrl: Controller, index: int, seq: np.random.See
 def speed_protocol(ctrl_or_path, trials: int = 10, seed: int = 0, runup_s: float = 3.0,
                    distance_m: float = 1.0, noise_rad: float = 0.05,
                    timeout_s: float = 20.0, model_path=None, workers: int = 2,
-                   heading_window_s: float = 1.0) -> dict:
+                   heading_window_s: float = 1.0, command_delay_ticks: int = 0,
+                   sensor_delay_ticks: int = 0, mj_model=None) -> dict:
     """The project's walking-speed measurement (paper: one metre from a flying start,
     10 runs, speed = mean of the runs), in C MuJoCo on the flat scene.
 
@@ -405,6 +440,10 @@ def speed_protocol(ctrl_or_path, trials: int = 10, seed: int = 0, runup_s: float
       successful trials, None if none), ``trials`` (per-trial detail), ``protocol``
       (the settings used) and ``controller`` (source, model, metadata).
 
+    ``command_delay_ticks``, ``sensor_delay_ticks`` (latency, 8 ms ticks) and ``mj_model``
+    (a modified compiled model, e.g. ``randomization.apply_mjmodel``'s): see the module
+    docstring; the defaults are the nominal protocol.
+
     ``workers`` threads run trials in parallel (MuJoCo releases the GIL in ``mj_step``);
     results do not depend on it.
     """
@@ -418,9 +457,10 @@ def speed_protocol(ctrl_or_path, trials: int = 10, seed: int = 0, runup_s: float
     for name, v in (("distance_m", distance_m), ("timeout_s", timeout_s)):
         if not (v > 0 and math.isfinite(v)):
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-    b = bind_controller(ctrl, model_path)
+    b = bind_controller(ctrl, model_path, mj_model)
     seqs = np.random.SeedSequence(int(seed)).spawn(int(trials))
-    args = (runup_s, distance_m, noise_rad, timeout_s, heading_window_s)
+    args = (runup_s, distance_m, noise_rad, timeout_s, heading_window_s,
+            _delay(command_delay_ticks), _delay(sensor_delay_ticks))
 
     def one(i):
         return _speed_trial(b, ctrl, i, seqs[i], *args)
@@ -459,7 +499,10 @@ def speed_protocol(ctrl_or_path, trials: int = 10, seed: int = 0, runup_s: float
                      "model": model_rel, "update_hz": ctrl.update_hz,
                      "n_substeps": b.n_substeps, "timestep_s": float(b.model.opt.timestep),
                      "fall_height_m": ers7.MIN_HEIGHT,
-                     "fall_tilt_deg": ers7.MAX_TILT_DEG},
+                     "fall_tilt_deg": ers7.MAX_TILT_DEG,
+                     "command_delay_ticks": int(command_delay_ticks),
+                     "sensor_delay_ticks": int(sensor_delay_ticks),
+                     "modified_model": mj_model is not None},
         "controller": {"source": repo_relative(ctrl.source), "model": ctrl.model,
                        "n_neurons": ctrl.n, "n_synapses": ctrl.n_synapses,
                        "metadata": ctrl.metadata},

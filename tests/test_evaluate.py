@@ -213,3 +213,53 @@ def test_divergence_is_detected(tmp_path, monkeypatch):
     ep.d.qvel[0] = np.nan
     ep.tick()
     assert ep.diverged
+
+
+# ------------------------------------------------------------ latency, modified model
+
+def test_command_delay_shifts_set_points():
+    """Command delay k: the set point of tick t reaches the servo at tick t + k (home
+    keyframe ctrl before); open loop, so the delayed run's physics is the nominal run's
+    shifted by k ticks of held home."""
+    from neuroevo.evaluate import _Episode
+    ctrl = controller_from_dict(cpg_controller(drive=1.0))
+    b = bind_controller(ctrl)
+    ep = _Episode(b, ctrl, 0.0, np.random.default_rng(0), command_delay=3)
+    home = ep.d.ctrl.copy()
+    rec = {"sensors": [], "ctrl": [], "activation": [], "contact": []}
+    applied = []
+    for _ in range(10):
+        ep.tick(rec)
+        applied.append(ep.d.ctrl[b.actuator_id].copy())
+    for t in range(10):
+        want = home[b.actuator_id] if t < 3 else rec["ctrl"][t - 3]
+        np.testing.assert_array_equal(applied[t], want)
+    with pytest.raises(ValueError, match="whole number of ticks"):
+        run_controller(ctrl, seconds=0.1, command_delay_ticks=1.5)
+
+
+def test_sensor_delay_reads_old_angles():
+    """Sensor delay k: the network at tick t reads tick t - k's reading (tick 0's before).
+    Open loop (the inputs drive nothing), so the physics is unchanged."""
+    ctrl = cpg_controller(drive=1.0)
+    a = run_controller(ctrl, seconds=0.5, record=True, seed=2, init_qpos_noise=0.05)
+    b = run_controller(ctrl, seconds=0.5, record=True, seed=2, init_qpos_noise=0.05,
+                       sensor_delay_ticks=4)
+    np.testing.assert_array_equal(a.xy, b.xy)
+    np.testing.assert_array_equal(b.sensors[4:], a.sensors[:-4])
+    np.testing.assert_array_equal(b.sensors[:4], np.broadcast_to(a.sensors[0], (4, 12)))
+    p = speed_protocol(ctrl, trials=1, runup_s=0.2, timeout_s=0.2, sensor_delay_ticks=4,
+                       command_delay_ticks=2)["protocol"]
+    assert (p["sensor_delay_ticks"], p["command_delay_ticks"]) == (4, 2)
+
+
+def test_modified_model():
+    """mj_model: the protocol runs on the given compiled model (here: weaker motors)."""
+    ctrl = cpg_controller(drive=1.0, lift=1.0)
+    kw = dict(trials=1, seed=3, runup_s=1.0, distance_m=0.04, timeout_s=4.0, workers=1)
+    nominal = speed_protocol(ctrl, **kw)
+    m = mujoco.MjModel.from_xml_path(str(REPO_ROOT / SCENE))
+    assert speed_protocol(ctrl, mj_model=m, **kw)["trials"] == nominal["trials"]
+    m.actuator_forcerange[:] *= 0.3
+    weak = speed_protocol(ctrl, mj_model=m, **kw)
+    assert weak["trials"] != nominal["trials"] and weak["protocol"]["modified_model"]
