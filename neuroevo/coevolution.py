@@ -71,7 +71,7 @@ SCHEMES = ("best", "index", "random")
 
 __all__ = ["POPULATIONS", "DEFAULT_SCHEME", "SCHEMES", "PopulationState", "CoevoState",
            "Pairing", "init_population", "init_state", "pairing", "pairing_indices",
-           "n_evaluations", "assemble_batch", "assign_fitness", "tell"]
+           "n_evaluations", "assemble_batch", "assign_fitness", "running_fitness", "tell"]
 
 
 class PopulationState(NamedTuple):
@@ -88,6 +88,8 @@ class PopulationState(NamedTuple):
       fitness (the seed before the first generation); equals ``genomes[best_index]``.
     best_fitness: () float32, its composite fitness (NaN before the first generation).
     best_index: () int32, the (alive, unmutated) slot holding ``best_genome``.
+    evaluations: (P,) int32, how many evaluations ``fitness`` averages (0 for new
+      offspring and dead slots; see :func:`tell`, ``sel_params.memory``).
     """
 
     genomes: Genome
@@ -98,6 +100,7 @@ class PopulationState(NamedTuple):
     best_genome: Genome
     best_fitness: jax.Array
     best_index: jax.Array
+    evaluations: jax.Array
 
 
 class CoevoState(NamedTuple):
@@ -174,6 +177,7 @@ def init_population(key: jax.Array, seed_genome: Genome, slots: int, initial_siz
         best_genome=seed,
         best_fitness=jnp.asarray(jnp.nan, jnp.float32),
         best_index=jnp.asarray(0, jnp.int32),
+        evaluations=jnp.zeros((slots,), jnp.int32),
     )
 
 
@@ -300,9 +304,33 @@ def assign_fitness(state: CoevoState, composite_fitness: jax.Array, p: Pairing) 
     return out
 
 
-def _tell_population(pop: PopulationState, key: jax.Array, fit: jax.Array
+def running_fitness(pop: PopulationState, new: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Combine this generation's fitness ``new`` (P,) with a survivor's earlier ones.
+
+    A survivor (alive, with ``evaluations > 0``) that is re-evaluated gets the running
+    mean of its evaluations, ``f + (new - f) / min(n + 1, memory)``: the exact mean of
+    up to ``memory`` draws, then a moving average that still follows a changed context
+    (the partners of "best" pairing change). New offspring, and any slot whose new draw
+    is not viable (diverged: ``WORST_FITNESS``), take ``new`` as it is. With
+    ``sel_params.memory == 1`` (ISEE) the result is ``new``, bit for bit.
+    Returns (fitness (P,) float32, evaluations (P,) int32).
+    """
+    new = jnp.asarray(new, jnp.float32)
+    viable = new > 0.5 * selection.WORST_FITNESS
+    n = pop.evaluations
+    have = pop.alive & viable & (n > 0) & jnp.isfinite(pop.fitness)
+    mem = pop.sel_params.memory
+    w = 1.0 / jnp.minimum(n.astype(jnp.float32) + 1.0, jnp.maximum(mem, 1.0))
+    avg = jnp.where(have & (mem > 1.0), pop.fitness + (new - pop.fitness) * w, new)
+    count = jnp.where(have, n + 1, jnp.where(viable & pop.alive, 1, 0)).astype(jnp.int32)
+    return avg.astype(jnp.float32), count
+
+
+def _tell_population(pop: PopulationState, key: jax.Array, new_fit: jax.Array
                      ) -> PopulationState:
-    """Selection fitness, best, ENS3 selection and variation of one population."""
+    """Running fitness, selection fitness, best, ENS3 selection and variation of one
+    population."""
+    fit, count = running_fitness(pop, new_fit)
     s = selection.selection_fitness(fit, pop.genomes, pop.sel_params)
     k_sel, k_var = jax.random.split(key)
     sel = selection.select(k_sel, s, pop.alive, pop.sel_params)
@@ -315,6 +343,7 @@ def _tell_population(pop: PopulationState, key: jax.Array, fit: jax.Array
     best_new = jnp.argmax(jnp.where(survivor, parent_s, -jnp.inf)).astype(jnp.int32)
     best_old = sel.parent_index[best_new]
     fitness = jnp.where(survivor, jnp.take(fit, sel.parent_index), jnp.nan)
+    evaluations = jnp.where(survivor, jnp.take(count, sel.parent_index), 0)
     return PopulationState(
         genomes=genomes,
         alive=sel.alive,
@@ -324,12 +353,14 @@ def _tell_population(pop: PopulationState, key: jax.Array, fit: jax.Array
         best_genome=_take(genomes, best_new),
         best_fitness=fit[best_old].astype(jnp.float32),
         best_index=best_new,
+        evaluations=evaluations.astype(jnp.int32),
     )
 
 
 def tell(state: CoevoState, key: jax.Array, composite_fitness: jax.Array,
          p: Pairing) -> CoevoState:
-    """One generation after the evaluations: fitness assignment, then ENS3 selection and
+    """One generation after the evaluations: fitness assignment (combined with a
+    survivor's earlier evaluations by :func:`running_fitness`), then ENS3 selection and
     variation in every population with its own params (module docstring).
 
     state: CoevoState; key: PRNG key (split per population in :data:`POPULATIONS`

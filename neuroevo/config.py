@@ -43,6 +43,12 @@ class RunConfig:
     cpg_alpha: float = 1.05                  # SO(2) gain
     # --- evolution (ENS3) -------------------------------------------------------
     pairing: str = "best"                    # co-evolution pairing, see coevolution.py
+    islands: int = 1                         # I independent island sets (evolution.py)
+    migrate_every: int = 10                  # M: ring migration of each island's best team
+    starts: int = 1                          # K perturbed starts averaged per evaluation
+    confirm_starts: int = 4                  # Kc fresh starts confirming a new best record
+    memory: float = 1.0                      # evaluations a survivor's fitness averages
+    scan_generations: int = 1                # MJX: generations per device call (lax.scan)
     slots: int = 24                          # slot capacity of each population
     mean_size: float = 8.0                   # N-bar of ENS3 selection
     initial_size: int = 8
@@ -86,6 +92,12 @@ class RunConfig:
         need(1.0 < self.cpg_alpha <= 1.3, "cpg_alpha", "(1, 1.3]")
         need(self.pairing in PAIRINGS, "pairing", PAIRINGS)
         need(self.slots >= 2, "slots", ">= 2")
+        need(1 <= self.islands <= 4096, "islands", "1 .. 4096")
+        need(self.migrate_every >= 0, "migrate_every", ">= 0 generations (0: never)")
+        need(1 <= self.starts <= 64, "starts", "1 .. 64")
+        need(1 <= self.confirm_starts <= 256, "confirm_starts", "1 .. 256")
+        need(1.0 <= self.memory <= 1e6, "memory", "1 .. 1e6 evaluations")
+        need(1 <= self.scan_generations <= 1000, "scan_generations", "1 .. 1000")
         need(1 <= self.initial_size <= self.slots, "initial_size", f"1 .. slots ({self.slots})")
         need(0 < self.mean_size <= self.slots, "mean_size", f"(0, slots = {self.slots}]")
         need(self.gamma >= 0, "gamma", ">= 0")

@@ -1,12 +1,12 @@
 """The evolution run: generations, logs, run-time settings, checkpoints, export.
 
-One generation (all of it pure and jitted except the host bookkeeping)::
-
-    key_g = fold_in(key(seed), g)                      # so a resumed run repeats exactly
-    pairing  = coevolution.pairing(state, k1, scheme)  # who is evaluated with whom
-    batch    = coevolution.assemble_batch(state, pairing)   # (E, ...) robot networks
-    result   = rollout(batch, k2, alpha)               # eq. 2, MJX or C MuJoCo
-    state    = coevolution.tell(state, k3, result.fitness, pairing)  # ENS3 sel. + var.
+One generation is one device program (:mod:`neuroevo.evolution`): pairing, assembly,
+the rollout of every team of every island over K common starts (plus the last
+candidate on fresh starts), the best-record update, ENS3 tell and the ring migration;
+on MJX jitted as a whole (``scan_generations`` of them per host round trip), on the C
+backend as jitted ``prepare`` / ``finish`` around the host rollout. The host only reads
+``settings.yaml``, logs and checkpoints. Keys are ``fold_in(key(seed), g)``, so a
+resumed run repeats the uninterrupted one exactly.
 
 A run folder holds ``config.yaml`` (resolved), ``settings.yaml`` (edit while it runs),
 ``log.jsonl`` (one line per generation), ``checkpoints/`` (orbax), ``best.json`` and
@@ -19,36 +19,20 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo import checkpoint, coevolution, config as config_lib, modules, network, rollout
+from neuroevo import checkpoint, config as config_lib, evolution, modules, network, rollout
 from neuroevo import selection, settings as settings_lib, variation
 from neuroevo.envs import ers7
 
 POPULATIONS = ("fore", "hind", "coord")
 
 
-class BestRecord(NamedTuple):
-    """The best composite evaluated so far (by eq. 2 fitness F)."""
-
-    fore: network.Genome
-    hind: network.Genome
-    coord: network.Genome
-    fitness: jax.Array      # ()
-    distance: jax.Array     # () m
-    generation: jax.Array   # () int32
-
-
-class RunState(NamedTuple):
-    """Everything a checkpoint holds (all arrays)."""
-
-    evo: coevolution.CoevoState
-    best: BestRecord
-    alpha: jax.Array        # () eq. 2 alpha currently in force
+# The run state and its best record live with the device program (neuroevo.evolution).
+BestRecord = evolution.BestRecord
+RunState = evolution.RunState
 
 
 def _variation_params(cfg: config_lib.RunConfig, kind: str):
@@ -80,7 +64,8 @@ def _variation_params(cfg: config_lib.RunConfig, kind: str):
 def _selection_params(cfg: config_lib.RunConfig, kind: str):
     cost_n, cost_s = (0.0, 0.0) if kind == "coord" else (cfg.cost_neuron, cfg.cost_synapse)
     return selection.default_selection_params(cost_neuron=cost_n, cost_synapse=cost_s,
-                                              gamma=cfg.gamma, mean_size=cfg.mean_size)
+                                              gamma=cfg.gamma, mean_size=cfg.mean_size,
+                                              memory=cfg.memory)
 
 
 @dataclass
@@ -106,84 +91,60 @@ class Experiment:
         kw = {"sharding": self.sharding} if self.sharding is not None else {}
         self.rollout = backends.make_population_rollout(
             self.backend, self.env, self.spec, cfg.n_ticks, square=cfg.square, **kw)
-        scheme = cfg.pairing
-        self.pair = jax.jit(lambda s, k: coevolution.pairing(s, k, scheme))
-        self.assemble = jax.jit(coevolution.assemble_batch)
-        self.tell = jax.jit(coevolution.tell)
+        n_dev = self.sharding.mesh.size if self.sharding is not None else 1
+        self.plan = evolution.Plan(islands=cfg.islands, starts=cfg.starts,
+                                   confirm_starts=cfg.confirm_starts,
+                                   migrate_every=cfg.migrate_every, scheme=cfg.pairing,
+                                   pad_multiple=n_dev, seed=cfg.seed)
+        if self.backend == "mjx":
+            # one device program per generation (several with scan_generations > 1)
+            self.step = evolution.make_generation(self.plan, self.rollout)
+            self.scan = max(1, int(cfg.scan_generations))
+            self.step_many = (evolution.make_generation(self.plan, self.rollout, scan=self.scan)
+                              if self.scan > 1 else None)
+        else:
+            self.step = evolution.make_host_generation(self.plan, self.rollout)
+            self.scan, self.step_many = 1, None
 
     # ------------------------------------------------------------------ state
     def initial_state(self) -> RunState:
         cfg = self.cfg
         key = jax.random.PRNGKey(cfg.seed)
-        kf, kh, kc = jax.random.split(jax.random.fold_in(key, 10_000_019), 3)
         seeds = modules.seed_genomes(self.leg_layout, cfg.cpg_freq_hz, 125.0, cfg.cpg_alpha)
-        pops = {}
-        for k, name in zip((kf, kh, kc), POPULATIONS):
-            pops[name] = coevolution.init_population(
-                k, network.as_jax(seeds[name]), cfg.slots, cfg.initial_size,
-                _variation_params(cfg, name), _selection_params(cfg, name))
-        evo = coevolution.init_state(pops)
-        best = BestRecord(fore=network.as_jax(seeds["fore"]), hind=network.as_jax(seeds["hind"]),
-                          coord=network.as_jax(seeds["coord"]),
-                          fitness=jnp.asarray(rollout.WORST_FITNESS, jnp.float32),
-                          distance=jnp.zeros((), jnp.float32),
-                          generation=jnp.asarray(-1, jnp.int32))
-        return RunState(evo=evo, best=best, alpha=jnp.asarray(cfg.alpha, jnp.float32))
+        evo = evolution.init_islands(
+            jax.random.fold_in(key, 10_000_019), seeds, cfg.islands, cfg.slots,
+            cfg.initial_size, {n: _variation_params(cfg, n) for n in POPULATIONS},
+            {n: _selection_params(cfg, n) for n in POPULATIONS})
+        return evolution.init_run_state(evo, seeds, cfg.alpha)
 
     # ------------------------------------------------------------- generation
+    def _host_metrics(self, m: dict, t_sim: float) -> dict:
+        m["best_speed_cm_s"] = 100.0 * m["best_distance_m"] / self.cfg.episode_s \
+            if m["best_distance_m"] is not None else None
+        m["sim_seconds"] = round(t_sim, 4)
+        return m
+
     def generation(self, state: RunState, gen: int):
         """Run generation ``gen``; returns (new state, metrics dict)."""
-        key = jax.random.fold_in(jax.random.PRNGKey(self.cfg.seed), gen)
-        k_pair, k_eval, k_tell = jax.random.split(key, 3)
-        evo = state.evo
-        pairing = self.pair(evo, k_pair)
-        batch = self.assemble(evo, pairing)
-        valid = np.asarray(pairing.valid)
         t0 = time.perf_counter()
-        if self.sharding is not None:
-            n = valid.shape[0]
-            batch, _ = rollout.pad_population(batch, self.sharding.mesh.size)
-            res = self.rollout(rollout.shard_population(batch, self.sharding), k_eval, state.alpha)
-            res = jax.tree.map(lambda x: x[:n], rollout.gather_population(res))
-        else:   # C MuJoCo: invalid pairing entries (dead slots) are not simulated at all
-            res = jax.tree.map(np.asarray, self.rollout(batch, k_eval, state.alpha,
-                                                        slot_mask=valid))
-        t_sim = time.perf_counter() - t0
-        fit = np.where(valid, res.fitness, -np.inf)
-        i = int(np.argmax(fit))
-        best = state.best
-        if fit[i] > float(best.fitness):
-            idx = coevolution.pairing_indices(pairing)
-            best = BestRecord(
-                fore=jax.tree.map(lambda x: x[int(idx["fore"][i])], evo.populations["fore"].genomes),
-                hind=jax.tree.map(lambda x: x[int(idx["hind"][i])], evo.populations["hind"].genomes),
-                coord=jax.tree.map(lambda x: x[int(idx["coord"][i])], evo.populations["coord"].genomes),
-                fitness=jnp.asarray(fit[i], jnp.float32), distance=jnp.asarray(res.distance[i], jnp.float32),
-                generation=jnp.asarray(gen, jnp.int32))
-        evo = self.tell(evo, k_tell, jnp.asarray(res.fitness), pairing)
-        ok = valid & (res.fitness > rollout.WORST_FITNESS)
-        metrics = {
-            "generation": gen,
-            "evaluations": int(valid.sum()),
-            "best_fitness": float(fit[i]),
-            "mean_fitness": float(res.fitness[ok].mean()) if ok.any() else None,
-            "best_distance_m": float(res.distance[i]),
-            "best_speed_cm_s": float(100.0 * res.distance[i] / self.cfg.episode_s),
-            "best_direction_changes": int(res.direction_changes[i]),
-            "falls": int((res.fallen & valid).sum()),
-            "diverged": int((~res.valid & valid).sum()),
-            "alpha": float(state.alpha),
-            "best_so_far": float(best.fitness),
-            "sim_seconds": round(t_sim, 4),
-        }
-        for name in POPULATIONS:
-            p = evo.populations[name]
-            alive = np.asarray(p.alive)
-            metrics[f"{name}_size"] = int(alive.sum())
-            if name != "coord":
-                metrics[f"{name}_hidden_mean"] = float(np.asarray(network.count_hidden(p.genomes))[alive].mean())
-                metrics[f"{name}_synapses_mean"] = float(np.asarray(network.count_synapses(p.genomes))[alive].mean())
-        return RunState(evo=evo, best=best, alpha=state.alpha), metrics
+        state, m = self.step(state, jnp.asarray(gen, jnp.int32))
+        m = evolution.metrics_to_host(jax.block_until_ready(m))
+        return state, self._host_metrics(m, time.perf_counter() - t0)
+
+    def generations(self, state: RunState, gen: int):
+        """Run ``self.scan`` generations from ``gen`` in one device call (MJX with
+        ``scan_generations > 1``); returns (state, [metrics of each])."""
+        t0 = time.perf_counter()
+        state, m = self.step_many(state, jnp.asarray(gen, jnp.int32))
+        m = jax.block_until_ready(m)
+        dt = (time.perf_counter() - t0) / self.scan
+        return state, [self._host_metrics(evolution.metrics_to_host(m, i), dt)
+                       for i in range(self.scan)]
+
+    def confirm_last(self, state: RunState, next_gen: int) -> RunState:
+        """Confirm the last generation's candidate before the run's export."""
+        return evolution.confirm_last(state, self.plan, next_gen, self.rollout,
+                                      host=self.backend != "mjx")
 
     # --------------------------------------------------------------- export
     def best_network(self, best: BestRecord) -> network.Genome:
@@ -263,7 +224,8 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
         bar = tqdm(total=cfg.generations, initial=start, unit="gen", dynamic_ncols=True)
     t_start = time.perf_counter()
     done_here = 0
-    for gen in range(start, cfg.generations):
+    gen = start
+    while gen < cfg.generations:
         # run-time settings, read between generations (ISEE style)
         try:
             parsed = settings_lib.parse_settings(settings_path, POPULATIONS)
@@ -276,23 +238,32 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
             if str(e) != applied.get("__error__"):
                 log(f"generation {gen}: settings not applied, old values kept: {e}")
             applied = {**applied, "__error__": str(e)}
-        state, m = exp.generation(state, gen)
-        m["wall_seconds"] = round(time.perf_counter() - t_start, 3)
-        _write_jsonl(log_path, [m])
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(best=f"{m['best_fitness']:.4g}", mean=f"{(m['mean_fitness'] or 0):.4g}",
-                            speed=f"{m['best_speed_cm_s']:.1f}cm/s",
-                            syn=f"{m['fore_synapses_mean']:.0f}/{m['hind_synapses_mean']:.0f}")
-        elif gen % 10 == 0:
-            log(json.dumps(m))
+        if exp.step_many is not None and gen + exp.scan <= cfg.generations:
+            state, rows = exp.generations(state, gen)
+        else:
+            state, m = exp.generation(state, gen)
+            rows = [m]
+        for m in rows:
+            m["wall_seconds"] = round(time.perf_counter() - t_start, 3)
+        _write_jsonl(log_path, rows)
+        for m in rows:
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(best=f"{(m['best_fitness'] or 0):.4g}",
+                                mean=f"{(m['mean_fitness'] or 0):.4g}",
+                                kept=f"{m['best_so_far']:.4g}",
+                                speed=f"{(m['best_speed_cm_s'] or 0):.1f}cm/s")
+            elif m["generation"] % 10 == 0:
+                log(json.dumps(m))
+        first, gen = gen, gen + len(rows)
         over_budget = cfg.time_budget_min > 0 and \
             time.perf_counter() - t_start > 60.0 * cfg.time_budget_min
-        if (gen + 1) % cfg.checkpoint_every == 0 or gen + 1 == cfg.generations or over_budget:
-            checkpoint.save(mgr, gen + 1, state, {"next_generation": gen + 1})
-        done_here += 1
+        crossed = gen // cfg.checkpoint_every > first // cfg.checkpoint_every
+        if crossed or gen == cfg.generations or over_budget:
+            checkpoint.save(mgr, gen, state, {"next_generation": gen})
+        done_here += len(rows)
         if over_budget:
-            log(f"time budget of {cfg.time_budget_min} min reached after generation {gen}")
+            log(f"time budget of {cfg.time_budget_min} min reached after generation {gen - 1}")
             break
         if stop_after is not None and done_here >= stop_after:
             break
@@ -305,9 +276,14 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
                "best_mjx_or_c_distance_m": float(state.best.distance),
                "backend": exp.backend}
     summary["generations_run"] = start + done_here
-    if stop_after is not None and gen + 1 < cfg.generations:
-        return summary | {"stopped_at": gen + 1}
+    if stop_after is not None and gen < cfg.generations:
+        return summary | {"stopped_at": gen}
     if finish:
+        state = exp.confirm_last(state, gen)
+        summary |= {"best_fitness": float(state.best.fitness),
+                    "best_fitness_spread": float(state.best.spread),
+                    "best_generation": int(state.best.generation),
+                    "best_mjx_or_c_distance_m": float(state.best.distance)}
         from neuroevo import report
 
         summary |= report.finish_run(exp, state, run_dir, log=log)

@@ -20,23 +20,35 @@ def _save(fig, path):
     return path
 
 
+def _col(rows, key):
+    """A log column as floats (None / missing / the -1e30 'no value yet' -> NaN)."""
+    out = np.array([np.nan if r.get(key) is None else r[key] for r in rows], float)
+    return np.where(out > -1e29, out, np.nan)
+
+
 def fitness_curve(rows, path):
-    """Best and mean eq. 2 fitness, and best speed, against generation."""
+    """Eq. 2 fitness against generation: the generation's best team and the population
+    mean (each the mean over the K starts, with the spread across starts shaded), and
+    the run's kept best, by its confirmed value on fresh starts; right: the best team's
+    speed."""
     g = np.array([r["generation"] for r in rows])
-    best = np.array([r["best_fitness"] for r in rows], float)
-    mean = np.array([np.nan if r.get("mean_fitness") is None else r["mean_fitness"] for r in rows], float)
-    speed = np.array([r.get("best_speed_cm_s", np.nan) for r in rows], float)
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
-    ax[0].plot(g, best, label="best of generation")
-    ax[0].plot(g, mean, label="mean", alpha=0.7)
+    for key, label, c in (("best_fitness", "best of generation", "C0"),
+                          ("mean_fitness", "population mean", "C1")):
+        y = _col(rows, key)
+        ax[0].plot(g, y, color=c, label=label, lw=1)
+        sd = _col(rows, key.replace("fitness", "spread"))
+        if np.isfinite(sd).any():
+            ax[0].fill_between(g, y - sd, y + sd, color=c, alpha=0.2, lw=0)
     if rows and "best_so_far" in rows[0]:
-        ax[0].plot(g, [r["best_so_far"] for r in rows], "k--", lw=1, label="best so far")
+        ax[0].plot(g, _col(rows, "best_so_far"), "k--", lw=1.2,
+                   label="kept best (confirmed on fresh starts)")
     ax[0].set_xlabel("generation")
     ax[0].set_ylabel("fitness F (eq. 2)")
-    ax[0].legend()
-    ax[1].plot(g, speed, color="C2")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(g, _col(rows, "best_speed_cm_s"), color="C2")
     ax[1].set_xlabel("generation")
-    ax[1].set_ylabel("best individual's mean speed (cm/s)")
+    ax[1].set_ylabel("best team's mean speed (cm/s)")
     ax[1].set_title("evolution scene, whole episode")
     return _save(fig, path)
 

@@ -76,23 +76,29 @@ class SelectionParams(NamedTuple):
     cost_synapse: jax.Array  # c_S, cost per present synapse between alive neurons
     gamma: jax.Array         # birth gamma (selection pressure; 0 = uniform)
     mean_size: jax.Array     # N̄, expected number of offspring per generation
+    memory: jax.Array        # evaluations a survivor's fitness averages (1 = last draw,
+                             # ISEE; see coevolution.tell: running mean, then a moving
+                             # average with weight 1/memory)
 
 
 _SEL_KINDS = {"cost_neuron": "cost", "cost_synapse": "cost", "gamma": "gamma",
-              "mean_size": "size"}
+              "mean_size": "size", "memory": "memory"}
 _SEL_RANGES = {
     "cost": (0.0, math.inf, "[0, inf)"),
     "gamma": (0.0, math.inf, "[0, inf)"),
     "size": (0.0, math.inf, "(0, inf)"),
+    "memory": (1.0, math.inf, "[1, inf)"),
 }
 #: ISEE defaults (ENS3.md §4).
-ISEE_SELECTION_DEFAULTS = dict(cost_neuron=2.5, cost_synapse=4.5, gamma=0.55, mean_size=50.0)
+ISEE_SELECTION_DEFAULTS = dict(cost_neuron=2.5, cost_synapse=4.5, gamma=0.55, mean_size=50.0,
+                               memory=1.0)
 
 
 def default_selection_params(**overrides) -> SelectionParams:
-    """ISEE defaults of ENS3.md §4 (c_N 2.5, c_S 4.5, gamma 0.55, N̄ 50) with validated
-    ``overrides`` (host function). Raises ValueError for an unknown field, a negative or
-    NaN cost or gamma, or a mean_size that is not > 0 and finite."""
+    """ISEE defaults of ENS3.md §4 (c_N 2.5, c_S 4.5, gamma 0.55, N̄ 50, memory 1: the last
+    evaluation decides) with validated ``overrides`` (host function). Raises ValueError
+    for an unknown field, a negative or NaN cost or gamma, a mean_size that is not > 0
+    and finite, or a memory below 1."""
     unknown = sorted(set(overrides) - set(_SEL_KINDS))
     if unknown:
         raise ValueError(f"unknown SelectionParams field(s) {unknown}; valid fields: "

@@ -83,7 +83,8 @@ def apply_settings(state, alpha, parsed: dict):
     """Return (state, alpha) with the parsed settings applied to each population's params.
 
     ``state.populations`` maps names to ``PopulationState`` with ``var_params`` and
-    ``sel_params``; values keep their dtype and shape, so nothing recompiles.
+    ``sel_params``; values keep their dtype and shape (a stacked island state has a
+    leading island axis: every island gets the value), so nothing recompiles.
     """
     pops = dict(state.populations)
     for (pop, field), value in parsed.items():
@@ -96,13 +97,20 @@ def apply_settings(state, alpha, parsed: dict):
             if field in p.sel_params._fields:
                 old = getattr(p.sel_params, field)
                 p = p._replace(sel_params=p.sel_params._replace(
-                    **{field: jnp.asarray(value, jnp.asarray(old).dtype)}))
+                    **{field: jnp.full(jnp.shape(old), value, jnp.asarray(old).dtype)}))
             else:
                 old = getattr(p.var_params, field)
                 p = p._replace(var_params=p.var_params._replace(
-                    **{field: jnp.asarray(value, jnp.asarray(old).dtype)}))
+                    **{field: jnp.full(jnp.shape(old), value, jnp.asarray(old).dtype)}))
             pops[name] = p
     return state._replace(populations=pops), alpha
+
+
+def _first(x) -> float:
+    """A parameter's value (of island 0 in a stacked island state)."""
+    import numpy as np
+
+    return float(np.ravel(np.asarray(x))[0])
 
 
 def write_template(run_dir, alpha, state) -> Path:
@@ -115,8 +123,8 @@ def write_template(run_dir, alpha, state) -> Path:
              f"# alpha: {float(alpha)}"]
     for name, p in dict(state.populations).items():
         for f in p.sel_params._fields:
-            lines.append(f"# {name}.{f}: {float(getattr(p.sel_params, f))}")
+            lines.append(f"# {name}.{f}: {_first(getattr(p.sel_params, f))}")
         for f in p.var_params._fields:
-            lines.append(f"# {name}.{f}: {float(getattr(p.var_params, f))}")
+            lines.append(f"# {name}.{f}: {_first(getattr(p.var_params, f))}")
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -1,0 +1,423 @@
+"""One generation of island-model ENS3 co-evolution as a device program.
+
+A run holds ``I`` independent *islands*, each a complete co-evolution
+(:class:`coevolution.CoevoState`: its own fore, hind and coord populations), stacked on
+a leading island axis and ``vmap``-ped. One generation (:func:`prepare`, the rollout,
+:func:`finish`; on MJX all three in one jitted :func:`make_generation`)::
+
+    key_g = fold_in(PRNGKey(seed), g)            # a resumed run repeats exactly
+    pairing = vmap(coevolution.pairing)          # (I, E) teams per island
+    batch   = vmap(coevolution.assemble_batch)   # (I * E, ...) robot networks
+    rows    = every team x K starts               # common random numbers: the K start
+              + the last candidate x Kc starts   #   keys are the same for every team;
+                                                 #   Kc fresh keys to confirm the best
+    result  = rollout(rows, row_keys, alpha)     # eq. 2 per row, one call
+    F_team  = mean of its K rows (WORST_FITNESS if any start diverged)
+    evo     = vmap(coevolution.tell)             # ENS3 selection + variation; survivors
+                                                 #   keep a running mean (sel memory)
+    best    = the candidate if its confirmed F beats the record
+    every M generations: ring migration          # island i's best team -> island i+1
+
+Noise-robust evaluation (why): a gait's eq. 2 fitness depends strongly on the start
+(the 0.02 rad joint perturbation decides whether a marginal gait falls), so one draw
+per individual makes selection follow luck and the kept best a lucky draw (winner's
+curse). Averaging K common starts compares individuals on the same starts; the running
+mean of survivors accumulates evidence; and the run's best record is replaced only by a
+team whose mean over ``Kc`` *fresh* starts (never used for selection) beats it. The
+record's ``fitness`` is that confirmed value, ``spread`` its standard deviation across
+the fresh starts.
+
+The candidate of generation g is confirmed in generation g + 1's rollout (same call,
+``Kc`` extra rows), so the device runs one program per generation; the last
+generation's candidate is confirmed by :func:`confirm_last` (the engine calls it at the
+end of a run).
+"""
+from __future__ import annotations
+
+from typing import Callable, Mapping, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from neuroevo import coevolution, modules, network, rollout, selection
+from neuroevo.coevolution import POPULATIONS
+from neuroevo.network import Genome
+
+__all__ = ["Plan", "Candidate", "BestRecord", "RunState", "Rows", "init_islands",
+           "init_run_state", "prepare", "finish", "migrate", "make_generation",
+           "make_host_generation", "confirm_last", "n_rows", "metrics_to_host"]
+
+_VIABLE = 0.5 * rollout.WORST_FITNESS
+
+
+class Plan(NamedTuple):
+    """The static shape of a generation (Python values: they fix the compiled code).
+
+    islands: I. starts: K starts per team evaluation. confirm_starts: Kc fresh starts
+    for the candidate. migrate_every: M generations between ring migrations (0 = never).
+    scheme: co-evolution pairing (``coevolution.pairing``). pad_multiple: the row count
+    is padded to a multiple of this (the MJX mesh size). seed: the run's seed.
+    """
+
+    islands: int = 1
+    starts: int = 1
+    confirm_starts: int = 4
+    migrate_every: int = 0
+    scheme: str = coevolution.DEFAULT_SCHEME
+    pad_multiple: int = 1
+    seed: int = 0
+
+
+class Candidate(NamedTuple):
+    """The best team of the last generation, to be confirmed on fresh starts."""
+
+    fore: Genome
+    hind: Genome
+    coord: Genome
+    fitness: jax.Array      # () its K-start mean F in the generation it was found
+    generation: jax.Array   # () int32, -1 = no candidate yet
+
+
+class BestRecord(NamedTuple):
+    """The run's best team, by confirmed fitness (mean eq. 2 over fresh starts)."""
+
+    fore: Genome
+    hind: Genome
+    coord: Genome
+    fitness: jax.Array      # () confirmed mean F over confirm_starts fresh starts
+    spread: jax.Array       # () std of F across those starts
+    distance: jax.Array     # () mean distance over those starts, m
+    estimate: jax.Array     # () its K-start mean F in the generation it was found
+    generation: jax.Array   # () int32, the generation it was found (-1: the seed)
+
+
+class RunState(NamedTuple):
+    """Everything a checkpoint holds (all arrays)."""
+
+    evo: coevolution.CoevoState     # every leaf with a leading island axis (I, ...)
+    best: BestRecord
+    candidate: Candidate
+    alpha: jax.Array                # () eq. 2 alpha in force
+
+
+class Rows(NamedTuple):
+    """The rollout input of one generation (R rows)."""
+
+    genomes: Genome         # (R, ...) assembled robot networks
+    keys: jax.Array         # (R, 2) reset keys
+    mask: jax.Array         # (R,) bool: rows that count (False: padding, dead slots,
+                            #   no candidate yet); the C backend does not simulate them
+    pairing: coevolution.Pairing    # (I, E) per island
+
+
+# --------------------------------------------------------------------------- init
+
+def _stack(trees):
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
+
+
+def init_islands(key: jax.Array, seeds: Mapping[str, Genome], islands: int, slots: int,
+                 initial_size: int, var_params: Mapping, sel_params: Mapping
+                 ) -> coevolution.CoevoState:
+    """``islands`` independent co-evolution states stacked on a leading axis.
+
+    seeds, var_params, sel_params: dicts keyed by population name. Island i's
+    populations are initialised from ``fold_in(key, i)`` (island 0 of a one-island run
+    is the single-population run of ``coevolution.init_state``).
+    """
+    states = []
+    for i in range(int(islands)):
+        ki = key if islands == 1 else jax.random.fold_in(key, i)
+        ks = jax.random.split(ki, len(POPULATIONS))
+        pops = {n: coevolution.init_population(ks[j], network.as_jax(seeds[n]), slots,
+                                               initial_size, var_params[n], sel_params[n])
+                for j, n in enumerate(POPULATIONS)}
+        states.append(coevolution.init_state(pops))
+    return _stack(states)
+
+
+def init_run_state(evo: coevolution.CoevoState, seeds: Mapping[str, Genome],
+                   alpha: float) -> RunState:
+    """The run state before generation 0: record and candidate hold the seed team."""
+    g = {n: network.as_jax(seeds[n]) for n in POPULATIONS}
+    best = BestRecord(**g, fitness=jnp.asarray(rollout.WORST_FITNESS, jnp.float32),
+                      spread=jnp.zeros((), jnp.float32), distance=jnp.zeros((), jnp.float32),
+                      estimate=jnp.asarray(rollout.WORST_FITNESS, jnp.float32),
+                      generation=jnp.asarray(-1, jnp.int32))
+    cand = Candidate(**g, fitness=jnp.asarray(rollout.WORST_FITNESS, jnp.float32),
+                     generation=jnp.asarray(-1, jnp.int32))
+    return RunState(evo=evo, best=best, candidate=cand, alpha=jnp.asarray(alpha, jnp.float32))
+
+
+# --------------------------------------------------------------------------- keys
+
+def _keys(plan: Plan, gen):
+    key = jax.random.fold_in(jax.random.PRNGKey(plan.seed), gen)
+    k_pair, k_eval, k_conf, k_tell = jax.random.split(key, 4)
+    return k_pair, k_eval, k_conf, k_tell
+
+
+def n_teams(evo: coevolution.CoevoState, plan: Plan) -> int:
+    """E, teams per island (static)."""
+    one = jax.tree.map(lambda x: x[0], evo)
+    return coevolution.n_evaluations(one, plan.scheme)
+
+
+def n_rows(evo: coevolution.CoevoState, plan: Plan) -> int:
+    """R, rows of one generation's rollout (padded)."""
+    r = plan.islands * n_teams(evo, plan) * plan.starts + plan.confirm_starts
+    return r + (-r) % plan.pad_multiple
+
+
+# --------------------------------------------------------------------------- prepare
+
+def _flat(tree, lead: int):
+    return jax.tree.map(lambda x: x.reshape((lead,) + x.shape[2:]), tree)
+
+
+def prepare(state: RunState, gen, plan: Plan) -> Rows:
+    """Pairing, assembly and the rollout rows of generation ``gen`` (pure, jittable)."""
+    k_pair, k_eval, k_conf, _ = _keys(plan, gen)
+    I, K, Kc = plan.islands, plan.starts, plan.confirm_starts
+    evo = state.evo
+    pair = jax.vmap(lambda s, k: coevolution.pairing(s, k, plan.scheme))(
+        evo, jax.random.split(k_pair, I))
+    teams = jax.vmap(coevolution.assemble_batch)(evo, pair)            # (I, E, ...)
+    E = pair.valid.shape[1]
+    teams = _flat(teams, I * E)
+    genomes = jax.tree.map(lambda x: jnp.repeat(x, K, axis=0), teams)  # row = t * K + k
+    start_keys = jax.random.split(k_eval, K)
+    keys = jnp.tile(start_keys, (I * E, 1))
+    mask = jnp.repeat(pair.valid.reshape(-1), K)
+    c = state.candidate
+    cand = modules.assemble(c.fore, c.hind, c.coord)
+    genomes = jax.tree.map(
+        lambda a, b: jnp.concatenate([a, jnp.broadcast_to(b, (Kc,) + b.shape).astype(a.dtype)]),
+        genomes, cand)
+    keys = jnp.concatenate([keys, jax.random.split(k_conf, Kc)])
+    mask = jnp.concatenate([mask, jnp.full((Kc,), c.generation >= 0)])
+    pad = (-mask.shape[0]) % plan.pad_multiple
+    if pad:
+        genomes = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[:1], pad, 0)]), genomes)
+        keys = jnp.concatenate([keys, jnp.repeat(keys[:1], pad, 0)])
+        mask = jnp.concatenate([mask, jnp.zeros((pad,), bool)])
+    return Rows(genomes=genomes, keys=keys, mask=mask, pairing=pair)
+
+
+# --------------------------------------------------------------------------- finish
+
+def _mean_std(f, ok):
+    """Mean and std over the last axis; WORST_FITNESS (and std 0) where any is not ok."""
+    good = jnp.all(ok, axis=-1)
+    fz = jnp.where(ok, f, 0.0)
+    m = jnp.mean(fz, axis=-1)
+    sd = jnp.sqrt(jnp.maximum(jnp.mean(fz * fz, axis=-1) - m * m, 0.0))
+    return jnp.where(good, m, rollout.WORST_FITNESS), jnp.where(good, sd, 0.0), good
+
+
+def _pick(pops, island, pairing, e):
+    """The three module genomes of team e of an island."""
+    return {n: jax.tree.map(lambda x: x[island, getattr(pairing, n)[island, e]],
+                            pops[n].genomes) for n in POPULATIONS}
+
+
+def migrate(evo: coevolution.CoevoState) -> coevolution.CoevoState:
+    """Ring migration: island i receives island (i - 1) mod I's best team (the best
+    genome of each of its populations). The migrant takes the first dead slot of each
+    population, or if none is dead the last slot (after ENS3 selection the last slot is
+    the lowest-ranked offspring; the best is slot 0). It arrives unevaluated
+    (fitness NaN, 0 evaluations) and alive."""
+    pops = {}
+    for n in POPULATIONS:
+        p = evo.populations[n]
+        incoming = jax.tree.map(lambda x: jnp.roll(x, 1, axis=0), p.best_genome)
+
+        def put(alive, genomes, fitness, count, best_index, mig):
+            P = alive.shape[0]
+            t = jnp.where(jnp.all(alive), P - 1, jnp.argmax(~alive)).astype(jnp.int32)
+            t = jnp.where(t == best_index, (t + P - 1) % P, t)
+            genomes = jax.tree.map(lambda g, m: g.at[t].set(m.astype(g.dtype)), genomes, mig)
+            return (alive.at[t].set(True), genomes, fitness.at[t].set(jnp.nan),
+                    count.at[t].set(0))
+
+        alive, genomes, fitness, count = jax.vmap(put)(p.alive, p.genomes, p.fitness,
+                                                       p.evaluations, p.best_index, incoming)
+        pops[n] = p._replace(alive=alive, genomes=genomes, fitness=fitness, evaluations=count)
+    return evo._replace(populations=pops)
+
+
+def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState, dict]:
+    """Fitness per team, ENS3 tell per island, best record, migration, metrics."""
+    _, _, _, k_tell = _keys(plan, gen)
+    I, K, Kc = plan.islands, plan.starts, plan.confirm_starts
+    pair = rows.pairing
+    E = pair.valid.shape[1]
+    T = I * E
+    f = jnp.asarray(res.fitness, jnp.float32)
+    ok_row = jnp.asarray(res.valid, bool) & (f > _VIABLE) & rows.mask
+    F, sd, good = _mean_std(f[:T * K].reshape(T, K), ok_row[:T * K].reshape(T, K))
+    dist = jnp.mean(jnp.asarray(res.distance, jnp.float32)[:T * K].reshape(T, K), axis=-1)
+    chg = jnp.mean(jnp.asarray(res.direction_changes, jnp.float32)[:T * K].reshape(T, K), -1)
+    team_valid = pair.valid.reshape(-1)
+    scored = team_valid & good
+
+    evo = state.evo
+    pops_before = evo.populations
+    new_evo = jax.vmap(coevolution.tell)(evo, jax.random.split(k_tell, I), F.reshape(I, E), pair)
+
+    # candidate: the generation's best team by its K-start mean
+    Fs = jnp.where(scored, F, -jnp.inf)
+    t = jnp.argmax(Fs)
+    has = jnp.any(scored)
+    team = _pick(pops_before, t // E, pair, t % E)
+    old = state.candidate
+    cand = Candidate(**{n: jax.tree.map(lambda a, b: jnp.where(has, a.astype(b.dtype), b),
+                                        team[n], getattr(old, n)) for n in POPULATIONS},
+                     fitness=jnp.where(has, F[t], rollout.WORST_FITNESS).astype(jnp.float32),
+                     generation=jnp.where(has, jnp.asarray(gen, jnp.int32), -1).astype(jnp.int32))
+
+    # confirmation of the previous candidate on Kc fresh starts
+    cf, csd, cgood = _mean_std(f[T * K:T * K + Kc], ok_row[T * K:T * K + Kc])
+    cdist = jnp.mean(jnp.asarray(res.distance, jnp.float32)[T * K:T * K + Kc])
+    confirmed = (old.generation >= 0) & cgood
+    better = confirmed & (cf > state.best.fitness)
+    b = state.best
+    best = BestRecord(
+        **{n: jax.tree.map(lambda a, c: jnp.where(better, a, c), getattr(old, n),
+                           getattr(b, n)) for n in POPULATIONS},
+        fitness=jnp.where(better, cf, b.fitness), spread=jnp.where(better, csd, b.spread),
+        distance=jnp.where(better, cdist, b.distance),
+        estimate=jnp.where(better, old.fitness, b.estimate),
+        generation=jnp.where(better, old.generation, b.generation).astype(jnp.int32))
+
+    if I > 1 and plan.migrate_every > 0:
+        do = (jnp.asarray(gen) + 1) % plan.migrate_every == 0
+        moved = migrate(new_evo)
+        new_evo = jax.tree.map(lambda a, c: jnp.where(do, a, c), moved, new_evo)
+        migrated = do
+    else:
+        migrated = jnp.asarray(False)
+
+    n_scored = jnp.maximum(jnp.sum(scored), 1)
+    valid_rows = rows.mask
+    island_F = jnp.max(jnp.where(scored, F, -jnp.inf).reshape(I, E), axis=1)
+    metrics = {
+        "generation": jnp.asarray(gen, jnp.int32),
+        "evaluations": jnp.sum(team_valid).astype(jnp.int32),
+        "rollout_rows": jnp.sum(valid_rows).astype(jnp.int32),
+        "best_fitness": jnp.where(has, F[t], jnp.nan),
+        "best_spread": jnp.where(has, sd[t], jnp.nan),
+        "mean_fitness": jnp.where(has, jnp.sum(jnp.where(scored, F, 0.0)) / n_scored, jnp.nan),
+        "mean_spread": jnp.where(has, jnp.sum(jnp.where(scored, sd, 0.0)) / n_scored, jnp.nan),
+        "best_distance_m": dist[t],
+        "best_speed_cm_s": 100.0 * dist[t],          # divided by the episode length on host
+        "best_direction_changes": chg[t],
+        "falls": jnp.sum(jnp.asarray(res.fallen, bool) & valid_rows).astype(jnp.int32),
+        "diverged": jnp.sum(~jnp.asarray(res.valid, bool) & valid_rows).astype(jnp.int32),
+        "alpha": state.alpha,
+        "confirmed_fitness": jnp.where(confirmed, cf, jnp.nan),
+        "confirmed_spread": jnp.where(confirmed, csd, jnp.nan),
+        "confirmed_generation": old.generation,
+        "best_so_far": best.fitness,
+        "best_so_far_spread": best.spread,
+        "best_so_far_generation": best.generation,
+        "island_best_fitness": jnp.where(jnp.isfinite(island_F), island_F, jnp.nan),
+        "migrated": migrated,
+    }
+    for n in POPULATIONS:
+        p = new_evo.populations[n]
+        alive = p.alive
+        metrics[f"{n}_size"] = jnp.sum(alive).astype(jnp.int32)
+        if n != "coord":
+            na = jnp.maximum(jnp.sum(alive), 1)
+            metrics[f"{n}_hidden_mean"] = jnp.sum(
+                jnp.where(alive, network.count_hidden(p.genomes), 0)) / na
+            metrics[f"{n}_synapses_mean"] = jnp.sum(
+                jnp.where(alive, network.count_synapses(p.genomes), 0)) / na
+    return RunState(evo=new_evo, best=best, candidate=cand, alpha=state.alpha), metrics
+
+
+# --------------------------------------------------------------------------- programs
+
+def make_generation(plan: Plan, rollout_fn: Callable, scan: int = 1):
+    """The whole generation as ONE jitted device program (MJX path).
+
+    ``rollout_fn(genomes (R, ...), keys (R, 2), alpha) -> RolloutResult`` must be
+    traceable (``rollout.make_rollout``). Returns ``fn(state, gen) -> (state, metrics)``;
+    with ``scan > 1``, ``fn`` runs generations ``gen .. gen + scan - 1`` in one
+    ``lax.scan`` and returns metrics stacked on a leading axis.
+    """
+    def one(state, gen):
+        rows = prepare(state, gen, plan)
+        res = rollout_fn(rows.genomes, rows.keys, state.alpha)
+        return finish(state, gen, plan, rows, res)
+
+    if scan <= 1:
+        return jax.jit(one)
+
+    @jax.jit
+    def many(state, gen0):
+        gens = jnp.asarray(gen0, jnp.int32) + jnp.arange(scan, dtype=jnp.int32)
+        return jax.lax.scan(one, state, gens)
+
+    return many
+
+
+def make_host_generation(plan: Plan, rollout_fn: Callable):
+    """The generation with a host rollout (C MuJoCo): jitted ``prepare`` and ``finish``
+    around ``rollout_fn(genomes, keys, alpha, slot_mask=mask)``. Same results as
+    :func:`make_generation` given the same rollout results."""
+    prep = jax.jit(lambda s, g: prepare(s, g, plan))
+    fin = jax.jit(lambda s, g, rows, res: finish(s, g, plan, rows, res))
+
+    def fn(state, gen):
+        rows = prep(state, gen)
+        res = rollout_fn(rows.genomes, rows.keys, state.alpha, slot_mask=np.asarray(rows.mask))
+        res = jax.tree.map(jnp.asarray, res)
+        return fin(state, gen, rows, res)
+
+    return fn
+
+
+def confirm_last(state: RunState, plan: Plan, gen: int, rollout_fn: Callable,
+                 host: bool) -> RunState:
+    """Confirm the last generation's candidate (on the Kc fresh starts generation
+    ``gen`` would use) and update the record; the populations are untouched."""
+    c = state.candidate
+    if int(c.generation) < 0:
+        return state
+    _, _, k_conf, _ = _keys(plan, gen)
+    Kc = plan.confirm_starts
+    net = modules.assemble(c.fore, c.hind, c.coord)
+    n = Kc + (-Kc) % plan.pad_multiple
+    genomes = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), net)
+    keys = jax.random.split(k_conf, Kc)
+    keys = jnp.concatenate([keys, jnp.repeat(keys[:1], n - Kc, 0)])
+    res = rollout_fn(genomes, keys, state.alpha, **({"slot_mask": np.arange(n) < Kc} if host else {}))
+    f = jnp.asarray(res.fitness, jnp.float32)[:Kc]
+    ok = jnp.asarray(res.valid, bool)[:Kc] & (f > _VIABLE)
+    cf, csd, cgood = _mean_std(f, ok)
+    if not bool(cgood) or float(cf) <= float(state.best.fitness):
+        return state
+    b = BestRecord(fore=c.fore, hind=c.hind, coord=c.coord, fitness=cf, spread=csd,
+                   distance=jnp.mean(jnp.asarray(res.distance, jnp.float32)[:Kc]),
+                   estimate=c.fitness, generation=c.generation)
+    return state._replace(best=b)
+
+
+def metrics_to_host(m: dict, index=None) -> dict:
+    """Device metrics -> JSON-able Python values (``index``: one of a scanned stack)."""
+    out = {}
+    for k, v in m.items():
+        v = np.asarray(v if index is None else v[index])
+        if v.ndim:
+            out[k] = [None if not np.isfinite(x) else float(x) for x in v.tolist()]
+        elif v.dtype == bool:
+            out[k] = bool(v)
+        elif np.issubdtype(v.dtype, np.integer):
+            out[k] = int(v)
+        else:
+            x = float(v)
+            out[k] = x if np.isfinite(x) else None
+    return out
