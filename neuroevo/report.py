@@ -1,13 +1,67 @@
 """End of a run: export the best controller, measure it, draw the run's figures."""
 from __future__ import annotations
 
+import dataclasses
 import json
+import shlex
 from pathlib import Path
 
 import numpy as np
 
 from neuroevo import evaluate, export, plots
 from neuroevo.envs import ers7
+
+
+def run_command(cfg) -> str:
+    """The ``experiments/aibo_walk.py`` command line that makes a run with config ``cfg``:
+    every field that differs from ``RunConfig``'s defaults (the ``cpu`` preset) as a flag;
+    ``progress`` is left out (it changes no result)."""
+    from neuroevo.config import RunConfig
+
+    args = ["python", "experiments/aibo_walk.py"]
+    for f in dataclasses.fields(RunConfig):
+        v = getattr(cfg, f.name)
+        if f.name == "progress" or v == f.default:
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(v, bool):
+            args.append(flag if v else "--no-" + flag[2:])
+        else:
+            args += [flag, shlex.quote(export.repo_relative(v) if f.name == "run_dir"
+                                       else str(v))]
+    return " ".join(args)
+
+
+def device_description(backend: str) -> str:
+    """The machine a result was made on: backend, JAX devices, CPU model and count."""
+    import os
+    import platform
+
+    import jax
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in fh
+                        if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    devs = ", ".join(sorted({d.device_kind for d in jax.devices()}))
+    return (f"backend {backend}; jax {jax.__version__} on {jax.default_backend()} ({devs}); "
+            f"CPU {cpu} x{os.cpu_count()}")
+
+
+def _shown(p, run_dir) -> str:
+    """A path as written into the summary: repo-relative inside the repository, else
+    relative to the run folder (no machine's absolute paths in results)."""
+    p, run_dir = Path(p), Path(run_dir)
+    try:
+        p.resolve().relative_to(export.REPO_ROOT)
+        return export.repo_relative(p)
+    except ValueError:
+        try:
+            return p.resolve().relative_to(run_dir.resolve()).as_posix()
+        except ValueError:
+            return export.repo_relative(p)
 
 
 def export_best(exp, state, run_dir, name="best") -> Path:
@@ -19,7 +73,8 @@ def export_best(exp, state, run_dir, name="best") -> Path:
         np.asarray(exp.spec.initial_activation), model=f"models/{cfg.eval_scene}",
         metadata={"generation": int(state.best.generation), "fitness": float(state.best.fitness),
                   "seed": cfg.seed, "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
-                  "backend": exp.backend})
+                  "backend": exp.backend, "command": run_command(cfg),
+                  "device": device_description(exp.backend)})
     path = export.save_controller(d, Path(run_dir) / f"{name}.json")
     export.save_cpp(export.load_controller(path), Path(run_dir) / f"{name}.cpp")
     return path
@@ -46,7 +101,8 @@ def controller_figures(ctrl_path, out_dir, seconds=4.0, prefix="") -> dict:
 
 
 def _speed(path, cfg, run_dir, name, log):
-    log(f"measuring {path} by the C MuJoCo speed protocol ({cfg.speed_trials} trials)...")
+    log(f"measuring {_shown(path, run_dir)} by the C MuJoCo speed protocol "
+        f"({cfg.speed_trials} trials)...")
     sp = evaluate.speed_protocol(path, trials=cfg.speed_trials, seed=cfg.seed)
     export.atomic_write_text(Path(run_dir) / f"{name}.json",
                              json.dumps(sp, indent=2, default=float))
@@ -83,6 +139,36 @@ def tune_best(exp, evolved_path, run_dir, log=print) -> Path:
     return path
 
 
+#: Videos of the main job: at most this many seconds (no longer than the episode), 640x480.
+VIDEO_SECONDS, VIDEO_SIZE = 6.0, (640, 480)
+
+
+def render_videos(run_dir, names, seconds=VIDEO_SECONDS, log=print) -> dict:
+    """``<name>.mp4`` of each ``<name>.json`` in ``run_dir`` (``neuroevo.render``, one
+    child process; see there). Never raises: when rendering is not available here, one
+    line says so. Returns ``{"<name>_video": path}`` of the videos written."""
+    from neuroevo import render
+
+    run_dir = Path(run_dir)
+    jobs = [(run_dir / f"{n}.json", run_dir / f"{n}.mp4") for n in names]
+    try:
+        res = render.render_videos_subprocess(jobs, seconds=seconds, width=VIDEO_SIZE[0],
+                                              height=VIDEO_SIZE[1])
+    except Exception as e:  # noqa: BLE001 (a video must never fail the run)
+        res = [(False, f"{type(e).__name__}: {e}")] * len(jobs)
+    files = {}
+    for n, (_, mp4), (ok, msg) in zip(names, jobs, res):
+        if ok:
+            files[f"{n}_video"] = _shown(mp4, run_dir)
+    if files:
+        log(f"videos: {', '.join(Path(p).name for p in files.values())} ({seconds:g} s each, "
+            f"longer ones: experiments/replay.py)")
+    failed = [(n, msg) for n, (ok, msg) in zip(names, res) if not ok]
+    if failed:
+        log(f"no video of {', '.join(n + '.json' for n, _ in failed)}: {failed[0][1]}")
+    return files
+
+
 def finish_run(exp, state, run_dir, log=print) -> dict:
     """Export, tuning stage, speed protocol and figures at the end of ``engine.run``.
 
@@ -96,6 +182,7 @@ def finish_run(exp, state, run_dir, log=print) -> dict:
     files = {"controller": str(path), "cpp": str(path.with_suffix(".cpp")),
              "fitness_plot": str(plots.fitness_curve(rows, run_dir / "plots" / "fitness.png"))}
     files |= controller_figures(path, run_dir / "plots")
+    videos = ["best"]
     sp = _speed(path, cfg, run_dir, "speed", log)
     out = {"evolved_speed_mean_cm_s": sp["mean_speed_cm_s"],
            "evolved_speed_top_cm_s": sp["top_speed_cm_s"],
@@ -108,12 +195,19 @@ def finish_run(exp, state, run_dir, log=print) -> dict:
         tsp = _speed(tpath, cfg, run_dir, "tuned_speed", log)
         files |= {"tuned_controller": str(tpath), "tuned_cpp": str(tpath.with_suffix(".cpp"))}
         files |= controller_figures(tpath, run_dir / "plots", prefix="tuned_")
+        videos.append("tuned")
         out |= {"tuned_speed_mean_cm_s": tsp["mean_speed_cm_s"],
                 "tuned_speed_top_cm_s": tsp["top_speed_cm_s"],
                 "tuned_speed_successes": tsp["n_success"], "tuned_speed_falls": tsp["falls"],
                 "tuned_lateral_drift_cm_per_m": tsp["lateral_drift_cm_per_m"]}
         final, final_sp = tpath, tsp
-    return out | {"final_controller": str(final), "speed_mean_cm_s": final_sp["mean_speed_cm_s"],
+    # best.mp4 / tuned.mp4: at most VIDEO_SECONDS, no longer than an evolution episode
+    files |= render_videos(run_dir, videos, min(VIDEO_SECONDS, max(1.0, cfg.episode_s)), log)
+    files = {k: _shown(v, run_dir) for k, v in files.items()}
+    # (run_dir also overrides engine.run's summary entry: no absolute paths in results)
+    return out | {"run_dir": export.repo_relative(run_dir),
+                  "final_controller": _shown(final, run_dir),
+                  "speed_mean_cm_s": final_sp["mean_speed_cm_s"],
                   "speed_top_cm_s": final_sp["top_speed_cm_s"],
                   "speed_successes": final_sp["n_success"], "speed_falls": final_sp["falls"],
                   "lateral_drift_cm_per_m": final_sp["lateral_drift_cm_per_m"], "files": files}
