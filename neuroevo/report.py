@@ -132,6 +132,7 @@ def tune_best(exp, evolved_path, run_dir, log=print) -> Path:
                                backend=exp.backend, episode_s=cfg.tune_episode_s, callback=cb)
     if bar is not None:
         bar.close()
+    tuned["metadata"]["tuned"]["command"] = run_command(cfg)  # the stage's own command
     path = export.save_controller(tuned, Path(run_dir) / "tuned.json")
     export.save_cpp(export.load_controller(path), Path(run_dir) / "tuned.cpp")
     export.atomic_write_text(Path(run_dir) / "tune_history.json",
