@@ -6,6 +6,7 @@ import json
 import shutil
 import subprocess
 from collections import namedtuple
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -313,3 +314,138 @@ def test_cpp_text_names_sensors_and_actuators():
         assert name in src
     with pytest.raises(ValueError, match="identifier"):
         controller_to_cpp(c, class_name="9bad name")
+
+
+# ---------------------------------------------------------------------------- C ABI
+
+C_MAIN = r"""
+#include <stdio.h>
+
+void neuroevo_reset(void);
+void neuroevo_step(const double* inputs, double* outputs);
+
+int main(void) {
+  int T = 0, n_in = 0, n_out = 0, t, k;
+  double s[256], u[256];
+  if (scanf("%d %d %d", &T, &n_in, &n_out) != 3 || n_in > 256 || n_out > 256) return 2;
+  neuroevo_reset();
+  for (t = 0; t < T; ++t) {
+    if (t == T / 2) neuroevo_reset();
+    for (k = 0; k < n_in; ++k)
+      if (scanf("%lf", &s[k]) != 1) return 3;
+    neuroevo_step(s, u);
+    for (k = 0; k < n_out; ++k) printf("%.17g ", u[k]);
+    printf("\n");
+  }
+  return 0;
+}
+"""
+
+C_ABI_TOL = 1e-12   # double all the way; measured ~1e-15 (summation order only)
+_HAVE_C = shutil.which("gcc") is not None and shutil.which("g++") is not None
+_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _build_c_caller(tmp_path, cpp_path, extra_cpp_flags=()):
+    """gcc-compile the C caller, g++-compile the controller, link; (returncode, exe, log)."""
+    (tmp_path / "main.c").write_text(C_MAIN)
+    steps = [["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-c",
+              str(tmp_path / "main.c"), "-o", str(tmp_path / "main.o")],
+             ["g++", "-std=c++11", "-O2", "-Wall", "-Wextra", "-Werror", *extra_cpp_flags,
+              "-x", "c++", "-c", str(cpp_path), "-o", str(tmp_path / "ctrl.o")],
+             ["g++", str(tmp_path / "main.o"), str(tmp_path / "ctrl.o"), "-o",
+              str(tmp_path / "caller")]]
+    for cmd in steps:
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+        if r.returncode:
+            return r.returncode, None, f"{' '.join(cmd)}\n{r.stderr}"
+    return 0, tmp_path / "caller", ""
+
+
+def _reference(c, S):
+    """numpy reference outputs of ``S`` (T, n_in), with the reset at T // 2 of C_MAIN."""
+    T = len(S)
+    ref = np.zeros((T, len(c.output_neuron)))
+    a = c.a0
+    for t in range(T):
+        if t == T // 2:
+            a = c.a0
+        a, ref[t] = controller_tick(c, a, S[t])
+    return ref
+
+
+@pytest.mark.skipif(not _HAVE_C, reason="gcc/g++ not installed: cannot compile the C caller "
+                    "and the generated C++ controller")
+@pytest.mark.parametrize("which", ["random0", "random3", "ers7_tuned"])
+def test_c_abi_matches_reference_tick(tmp_path, which):
+    """A C translation unit (gcc) calls neuroevo_reset / neuroevo_step of the generated
+    C++ (g++); its outputs match the numpy reference tick to 1e-12."""
+    if which == "ers7_tuned":
+        c = load_controller(_ROOT / "experiments" / "results" / "ers7_tuned.json")
+        rng = np.random.default_rng(7)
+        # joint angles around the home posture, like the robot's sensors
+        S = c.output_offset[None, :] + rng.normal(0, 0.3, (300, len(c.input_neuron)))
+    else:
+        seed = int(which[-1])
+        c = controller_from_dict(make_dict(seed))
+        rng = np.random.default_rng(seed)
+        S = rng.normal(0, 0.5, (300, len(c.input_neuron)))
+    cpp = save_cpp(c, tmp_path / "controller.cpp")
+    rc, exe, log = _build_c_caller(tmp_path, cpp)
+    assert rc == 0, log
+    T = len(S)
+    stdin = f"{T} {S.shape[1]} {len(c.output_neuron)}\n" + "\n".join(
+        " ".join(repr(float(x)) for x in row) for row in S)
+    r = subprocess.run([str(exe)], input=stdin, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = np.array([[float(x) for x in line.split()] for line in r.stdout.strip().splitlines()])
+    ref = _reference(c, S)
+    assert out.shape == ref.shape
+    err = np.abs(out - ref).max()
+    print(f"C ABI vs numpy ({which}): max |set point diff| over {T} ticks = {err:.3g}")
+    assert err < C_ABI_TOL, err
+    assert np.abs(np.diff(ref, axis=0)).max() > 1e-3  # the sequence is not trivial
+
+
+@pytest.mark.skipif(not _HAVE_C, reason="gcc/g++ not installed")
+def test_c_abi_can_be_left_out(tmp_path):
+    """-DNEUROEVO_NO_C_ABI removes the two symbols (the link of the C caller fails)."""
+    cpp = save_cpp(controller_from_dict(make_dict(0)), tmp_path / "controller.cpp")
+    rc, _, log = _build_c_caller(tmp_path, cpp, ["-DNEUROEVO_NO_C_ABI"])
+    assert rc != 0 and "neuroevo_step" in log, log
+
+
+def test_c_abi_text_and_relative_source(tmp_path):
+    c = load_controller(_ROOT / "experiments" / "results" / "ers7_tuned.json")
+    src = controller_to_cpp(c)
+    assert 'extern "C" void neuroevo_reset(void)' in src
+    assert 'extern "C" void neuroevo_step(const double* inputs, double* outputs)' in src
+    assert "// Source: experiments/results/ers7_tuned.json;" in src  # repo-relative
+    outside = tmp_path / "elsewhere" / "ctrl.json"
+    save_controller(c, outside)
+    assert "// Source: ctrl.json;" in controller_to_cpp(load_controller(outside))
+    assert str(tmp_path) not in controller_to_cpp(load_controller(outside))
+
+
+def test_repo_relative():
+    from neuroevo.export import REPO_ROOT, repo_relative
+    assert repo_relative(REPO_ROOT / "experiments" / "results" / "x.json") == \
+        "experiments/results/x.json"
+    assert repo_relative("/somewhere/else/run/best.json") == "best.json"
+    assert repo_relative("<dict>") == "<dict>"
+
+
+def test_committed_cpp_files_are_regenerated():
+    """Every committed experiments/results/**/*.cpp is save_cpp of its .json (so each has
+    the C ABI and a repo-relative source line)."""
+    r = subprocess.run(["git", "ls-files", "experiments/results"], cwd=_ROOT,
+                       capture_output=True, text=True)
+    if r.returncode:
+        pytest.skip("not a git checkout")
+    cpps = [p for p in r.stdout.split() if p.endswith(".cpp")]
+    assert cpps
+    for rel in cpps:
+        j = (_ROOT / rel).with_suffix(".json")
+        assert j.is_file(), f"{rel} has no {j.name} beside it"
+        want = controller_to_cpp(load_controller(j))
+        assert (_ROOT / rel).read_text() == want, f"{rel} is stale: rerun export.save_cpp"

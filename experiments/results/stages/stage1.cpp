@@ -168,4 +168,28 @@ class Ers7Controller {
   double o_[kNumNeurons + 1];
 };
 
+// ---- C ABI ---------------------------------------------------------------------------
+// For callers in C (or any language with a C FFI), backed by ONE static instance of
+// Ers7Controller; declare them on the calling side as
+//   void neuroevo_reset(void);
+//   void neuroevo_step(const double* inputs, double* outputs);
+// neuroevo_reset(): activations back to the initial activation (call before the first
+//   step; the instance also starts there).
+// neuroevo_step(inputs, outputs): one control tick, to be called at 125 Hz.
+//   inputs:  12 doubles, the sensor values in the order listed above
+//            (joint angles in rad: LF_j1, LF_j2, LF_j3, RF_j1, RF_j2, RF_j3, LH_j1, LH_j2, LH_j3, RH_j1, RH_j2, RH_j3);
+//   outputs: 12 doubles written, the servo set points in the order listed above
+//            (set points in rad: LF_j1, LF_j2, LF_j3, RF_j1, RF_j2, RF_j3, LH_j1, LH_j2, LH_j3, RH_j1, RH_j2, RH_j3).
+// Define NEUROEVO_NO_C_ABI before including this file to leave these two out (e.g. when
+// it is included in several translation units or two controllers share one program).
+#ifndef NEUROEVO_NO_C_ABI
+namespace {
+Ers7Controller neuroevo_c_abi_instance_;
+}  // namespace
+extern "C" void neuroevo_reset(void) { neuroevo_c_abi_instance_.reset(); }
+extern "C" void neuroevo_step(const double* inputs, double* outputs) {
+  neuroevo_c_abi_instance_.tick(inputs, outputs);
+}
+#endif  // NEUROEVO_NO_C_ABI
+
 #endif  // ERS7CONTROLLER_H_
