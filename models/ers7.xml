@@ -1,7 +1,8 @@
 <!--
   Sony Aibo ERS-7, MJCF model for MuJoCo / MJX (neuroevo).
 
-  Numbers: the project notes ERS7.md (shared material, not in this repository; SONY, TEK, WB, UNSW sources). SI units, angles in rad.
+  Numbers: the project notes ERS7.md (shared material, not in this repository; SONY,
+  TEK, WB, UNSW sources). SI units, angles in rad.
   Frame: trunk origin on the centre line midway between the fore and hind J1 axes, at
   J1 height; x forward, y left, z up.
 

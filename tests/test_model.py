@@ -1,4 +1,5 @@
-"""The ERS-7 MJCF (models/ers7*.xml) against the project notes ERS7.md (shared material), in C MuJoCo (fast).
+"""The ERS-7 MJCF (models/ers7*.xml) against the project notes ERS7.md (shared material),
+in C MuJoCo (fast).
 
 Covers: names and order, masses, limits, foot radius, OPEN-R sign conventions and
 mirror symmetry, the servo calibration (speed / torque limits, 2.2 Hz lag of paper
