@@ -1,0 +1,127 @@
+#!/usr/bin/env python3
+"""Which evolution settings climb? Run named variants of the main job side by side.
+
+Every variant is ``engine.run`` of the CPU preset with a few fields changed, evolution
+only (no tuning stage), a fixed wall-clock budget, then the C MuJoCo speed protocol of
+its evolved controller. Each variant runs in its own process pinned to its own
+``--cores`` CPU cores (C MuJoCo threads = that count), so on a 16-core machine 7
+variants run at once, each on what a 2-core laptop has. Printed and saved
+(``benchmarks/results/<name>.json``): per variant the generations run, the population
+mean of eq. 2 over the first and the last tenth of the run, the kept (confirmed) best,
+and the protocol speed.
+
+    python benchmarks/sweep_evolution.py --budget-min 6 --name sweep_cpu
+    python benchmarks/sweep_evolution.py --variants base k2m4 --budget-min 1 --smoke
+
+The variants are defined in VARIANTS below (each a dict of RunConfig overrides), so the
+settings behind every row of benchmarks/RESULTS.md are in this file.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import RESULTS, device_info, save, table  # noqa: E402
+
+GENTLE_SMALL = dict(leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1)
+
+VARIANTS: dict[str, dict] = {
+    # the algorithm as on main before this change: one start, last draw decides
+    "base": dict(starts=1, memory=1.0),
+    # noise-robust evaluation alone
+    "k2m4": dict(starts=2, memory=4.0),
+    # + stronger selection
+    "k2m4g2": dict(starts=2, memory=4.0, gamma=2.0),
+    # + smaller variation steps of the leg modules
+    "k2m4g2s": dict(starts=2, memory=4.0, gamma=2.0, **GENTLE_SMALL),
+    # + two islands of the same total size, ring migration every 10 generations
+    "isl2": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
+                 initial_size=6, migrate_every=10, **GENTLE_SMALL),
+    # three starts, shorter episodes (same cost per generation as k2 at 6 s)
+    "k3e4": dict(starts=3, memory=4.0, gamma=2.0, episode_s=4.0, **GENTLE_SMALL),
+    # stronger selection and longer memory
+    "k2m8g3s": dict(starts=2, memory=8.0, gamma=3.0, **GENTLE_SMALL),
+}
+
+
+def _one(args):
+    name, overrides, budget_min, cores, out_dir, seed, smoke = args
+    if cores:
+        try:
+            os.sched_setaffinity(0, cores)
+        except (AttributeError, OSError):
+            pass
+    n = len(cores) if cores else (os.cpu_count() or 1)
+    os.cpu_count = lambda: n          # the C backend's thread count follows the pinning
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    from neuroevo import config, engine
+
+    base = dict(run_dir=str(Path(out_dir) / name), seed=seed, progress=False,
+                backend="cmujoco", tune_iterations=0, time_budget_min=budget_min,
+                generations=100_000, checkpoint_every=1_000_000)
+    if smoke:
+        base |= dict(episode_s=1.0, speed_trials=2, slots=6, mean_size=3.0, initial_size=3)
+    cfg = config.from_preset("cpu", **{**base, **overrides})
+    t0 = time.perf_counter()
+    summary = engine.run(cfg, log=lambda *a: None)
+    wall = time.perf_counter() - t0
+    rows = [json.loads(x) for x in (Path(cfg.run_dir) / "log.jsonl").read_text().splitlines()]
+    means = [r["mean_fitness"] for r in rows if r.get("mean_fitness") is not None]
+    k = max(1, len(means) // 10)
+    first = sum(means[:k]) / k if means else None
+    last = sum(means[-k:]) / k if means else None
+    return {"variant": name, "overrides": overrides, "generations": len(rows),
+            "wall_s": round(wall, 1),
+            "gen_per_min": round(60 * len(rows) / max(rows[-1]["wall_seconds"], 1e-9), 2),
+            "mean_first_tenth": first, "mean_last_tenth": last,
+            "kept_best_confirmed": summary["best_fitness"],
+            "kept_best_spread": summary.get("best_fitness_spread"),
+            "kept_best_generation": summary["best_generation"],
+            "evolved_speed_cm_s": summary.get("evolved_speed_mean_cm_s"),
+            "evolved_falls": summary.get("evolved_speed_falls"),
+            "log": [{k2: r.get(k2) for k2 in ("generation", "mean_fitness", "best_fitness",
+                                               "best_so_far", "wall_seconds")} for r in rows]}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--budget-min", type=float, default=6.0,
+                    help="evolution wall-clock budget per variant (minutes)")
+    ap.add_argument("--cores", type=int, default=2, help="CPU cores per variant")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--runs-dir", default="runs/sweep")
+    ap.add_argument("--name", default="sweep_cpu")
+    ap.add_argument("--smoke", action="store_true", help="tiny populations and episodes")
+    args = ap.parse_args(argv)
+    avail = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
+        else list(range(os.cpu_count() or 1))
+    n_par = max(1, len(avail) // args.cores)
+    jobs = []
+    for i, v in enumerate(args.variants):
+        slot = i % n_par
+        cores = set(avail[slot * args.cores:(slot + 1) * args.cores])
+        jobs.append((v, VARIANTS[v], args.budget_min, cores, args.runs_dir, args.seed,
+                     args.smoke))
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(min(n_par, len(jobs))) as pool:
+        out = pool.map(_one, jobs)
+    cols = ["variant", "generations", "gen_per_min", "mean_first_tenth", "mean_last_tenth",
+            "kept_best_confirmed", "kept_best_spread", "kept_best_generation",
+            "evolved_speed_cm_s", "evolved_falls"]
+    print(table(out, cols))
+    payload = {"device": device_info(), "args": vars(args), "results": out,
+               "command": "python benchmarks/sweep_evolution.py " + " ".join(sys.argv[1:])}
+    print("saved", save(args.name + ("_smoke" if args.smoke else ""), payload))
+    return out
+
+
+if __name__ == "__main__":
+    main()
