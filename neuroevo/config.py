@@ -37,6 +37,20 @@ class RunConfig:
     alpha: float = 0.05                      # eq. 2 weight of the direction changes
     square: str = "signed"                   # "signed" x|x| or "plain" x^2 (eq. 2 verbatim)
     backend: str = "auto"                    # auto: MJX on an accelerator, C MuJoCo on a CPU
+    # --- robustness: latency and domain randomisation (neuroevo/randomization.py) ---
+    latency: str = "none"                    # "none" (0, 0) or "openr": command 4, sensor 1 ticks
+    latency_cmd_ticks: int = 0               # + extra command delay, 8 ms ticks
+    latency_sensor_ticks: int = 0            # + extra sensor delay, 8 ms ticks
+    dr: bool = False                         # domain randomisation per evaluation (off: as always)
+    dr_torque: float = 0.2                   # torque limit x U(1 -+ 0.2): battery, wear
+    dr_speed: float = 0.1                    # no-load speed x U(1 -+ 0.1)
+    dr_kp: float = 0.35                      # position gain x U(1 -+ 0.35): uncalibrated
+    dr_armature: float = 0.4                 # rotor inertia x U(1 -+ 0.4): a guess
+    dr_friction: float = 0.5                 # foot-ground friction x U(0.5, 1.5)
+    dr_payload: float = 0.12                 # trunk + U(0, 0.12) x robot mass
+    dr_slope_deg: float = 2.0                # floor pitch and roll U(-2, 2) deg
+    dr_latency_cmd_max: int = 5              # command delay U{fixed .. 5} ticks
+    dr_latency_sensor_max: int = 2           # sensor delay U{fixed .. 2} ticks
     # --- networks ---------------------------------------------------------------
     max_hidden: int = 3                      # evolvable hidden neurons per leg module
     cpg_freq_hz: float = 2.2                 # the paper's initial CPG frequency
@@ -87,6 +101,20 @@ class RunConfig:
         need(self.alpha >= 0, "alpha", ">= 0")
         need(self.square in SQUARES, "square", SQUARES)
         need(self.backend in BACKENDS, "backend", BACKENDS)
+        need(self.latency in ("none", "openr"), "latency", ("none", "openr"))
+        for name in ("latency_cmd_ticks", "latency_sensor_ticks", "dr_latency_cmd_max",
+                     "dr_latency_sensor_max"):   # randomization.MAX_LATENCY_TICKS = 8
+            v = getattr(self, name)
+            need(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 8, name,
+                 "a whole number of ticks 0 .. 8")
+        need((4 if self.latency == "openr" else 0) + self.latency_cmd_ticks <= 8,
+             "latency_cmd_ticks", "0 .. 8 minus the preset's 4 ('openr')")
+        need((1 if self.latency == "openr" else 0) + self.latency_sensor_ticks <= 8,
+             "latency_sensor_ticks", "0 .. 8 minus the preset's 1 ('openr')")
+        for name in ("dr_torque", "dr_speed", "dr_kp", "dr_armature", "dr_friction"):
+            need(0 <= getattr(self, name) < 1, name, "0 <= value < 1 (a +- fraction)")
+        need(0 <= self.dr_payload <= 1, "dr_payload", "0 .. 1 (fraction of the robot mass)")
+        need(0 <= self.dr_slope_deg <= 15, "dr_slope_deg", "0 .. 15 degrees")
         need(0 <= self.max_hidden <= 64, "max_hidden", "0 .. 64")
         need(0.2 <= self.cpg_freq_hz <= 10, "cpg_freq_hz", "0.2 .. 10 Hz")
         need(1.0 < self.cpg_alpha <= 1.3, "cpg_alpha", "(1, 1.3]")
