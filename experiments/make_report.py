@@ -1,9 +1,15 @@
 #!/usr/bin/env python3
 """Regenerate docs/reproduction.md and docs/figures/: every number of the paper's section 3
-beside ours, with the commands, seeds and devices used.
+beside ours, with the commands, seeds and devices used; and README.md's results section.
 
+    python experiments/make_report.py --reuse          # from the committed files alone
     python experiments/make_report.py --evolved runs/aibo_walk/best.json \\
         --tuned experiments/results/ers7_tuned.json
+    python experiments/make_report.py --readme-only    # README.md's results table only
+
+README.md's results section (between ``<!-- results:begin -->`` and ``<!-- results:end -->``)
+is ``neuroevo.report.readme_results()``: every result controller in experiments/results/
+with its speed-protocol result, command, seed and machine.
 
 Runs neuroevo.analysis.analyze on both controllers (figures -> docs/figures/evolved/ and
 docs/figures/tuned/, results -> experiments/results/analysis_{evolved,tuned}.json).
@@ -25,8 +31,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from neuroevo import analysis  # noqa: E402
-from neuroevo.export import atomic_write_text, load_controller, save_controller  # noqa: E402
+from neuroevo import analysis, report  # noqa: E402
+from neuroevo.export import (atomic_write_text, load_controller, repo_relative,  # noqa: E402
+                             save_controller)
 
 P = analysis.PAPER
 
@@ -66,11 +73,7 @@ def budget(args) -> dict:
 
 
 def rel(p) -> str:
-    p = Path(p).resolve()
-    try:
-        return str(p.relative_to(REPO))
-    except ValueError:
-        return str(p)
+    return repo_relative(p)
 
 
 def f(x, fmt="{:.2f}", none="n/a"):
@@ -276,7 +279,9 @@ def build_markdown(ev, tu, hist, info, args, md_path: Path) -> str:
              f"per baseline / lesion, {args.sweep_trials} per frequency point, "
              f"{args.posture_trials} per posture point, seed {args.seed}; results in "
              f"`{info['ev_json']}`" + (f" and `{info['tu_json']}`" if tu else "") + ".")
-    L.append(f"* Device: {info['device']}; analysis wall time {info['wall_s']:.0f} s.")
+    a_wall = sum(float(a.get("wall_s") or 0.0) for a in (ev, tu) if a)
+    L.append(f"* Analyses: {a_wall:.0f} s wall (their own, recorded in their JSON); this "
+             f"report generated on {info['device']}.")
     L.append("")
     return "\n".join(L) + "\n"
 
@@ -284,7 +289,8 @@ def build_markdown(ev, tu, hist, info, args, md_path: Path) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--evolved", type=Path, default=Path("runs/aibo_walk/best.json"))
+    p.add_argument("--evolved", type=Path,
+                   default=Path("experiments/results/default_cpu_run/best.json"))
     p.add_argument("--tuned", type=Path, default=Path("experiments/results/ers7_tuned.json"))
     p.add_argument("--out", type=Path, default=Path("docs/reproduction.md"))
     p.add_argument("--figures", type=Path, default=Path("docs/figures"))
@@ -295,14 +301,23 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--reuse", action="store_true",
                    help="reuse analysis JSON of unchanged controllers")
+    p.add_argument("--readme", type=Path, default=REPO / "README.md",
+                   help="README whose results section is regenerated")
+    p.add_argument("--readme-only", action="store_true",
+                   help="only regenerate README.md's results section (no analysis)")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     log = (lambda *a, **k: None) if args.quiet else print
+    if args.readme_only:
+        changed = report.update_readme(args.readme)
+        log(f"{'updated' if changed else 'unchanged'}: {rel(args.readme)} results section")
+        return 0
     t0 = time.perf_counter()
     info = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"),
-            "command": " ".join(["python", "experiments/make_report.py"] +
-                                list(argv if argv is not None else sys.argv[1:])),
-            "device": device_info(), "evolved_requested": str(args.evolved)}
+            "command": " ".join(["python", "experiments/make_report.py"] + [
+                repo_relative(a) if Path(a).is_absolute() else a
+                for a in (argv if argv is not None else sys.argv[1:])]),
+            "device": device_info(), "evolved_requested": rel(args.evolved)}
     ev_path = args.evolved
     info["evolved_placeholder"] = not ev_path.is_file()
     if info["evolved_placeholder"]:
@@ -336,6 +351,8 @@ def main(argv=None) -> int:
     md = build_markdown(ev, tu, hist, info, args, args.out)
     atomic_write_text(args.out, md)
     log(f"wrote {args.out} ({info['wall_s']:.0f} s)")
+    changed = report.update_readme(args.readme)
+    log(f"{'updated' if changed else 'unchanged'}: {rel(args.readme)} results section")
     return 0
 
 

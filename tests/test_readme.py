@@ -111,3 +111,45 @@ def test_top_commands_verbatim():
     assert setup_main in TEXT and setup_test in TEXT
     ci = (ROOT / ".ci" / "run").read_text()
     assert setup_test in ci
+
+
+# ------------------------------------------------------------- the generated results table
+
+def test_results_section_matches_the_result_files():
+    """README.md's results table is exactly what the committed result files give."""
+    from neuroevo import report
+    assert TEXT.count(report.README_BEGIN) == 1 and TEXT.count(report.README_END) == 1
+    want = report.readme_results(ROOT)
+    assert want in TEXT, ("README.md's results section is stale: run "
+                          "`python experiments/make_report.py --readme-only`\n" + want)
+    assert "ers7_tuned.json" in want and "default_cpu_run/best.json" in want
+
+
+def test_results_section_lists_what_exists(tmp_path):
+    """New result files appear when the table is regenerated (with or without a speed
+    file); absent ones are not listed; update_readme rewrites only the marked section."""
+    import json
+    import shutil
+    from neuroevo import report
+    res = tmp_path / "experiments" / "results"
+    (res / "run").mkdir(parents=True)
+    src = ROOT / "experiments" / "results"
+    shutil.copy(src / "default_cpu_run" / "best.json", res / "run" / "best.json")
+    shutil.copy(src / "default_cpu_run" / "speed.json", res / "run" / "speed.json")
+    t0 = report.readme_results(tmp_path)
+    assert "run/best.json" in t0 and "ers7_cpu" not in t0 and "23.78 / 24.67" in t0
+    shutil.copy(src / "default_cpu_run" / "best.json", res / "ers7_cpu.json")
+    t1 = report.readme_results(tmp_path)
+    assert "experiments/results/ers7_cpu.json" in t1 and "not measured" in t1
+    sp = json.loads((src / "default_cpu_run" / "speed.json").read_text())
+    sp["mean_speed_cm_s"], sp["falls"] = 12.345, 3
+    (res / "ers7_cpu.speed.json").write_text(json.dumps(sp))
+    t2 = report.readme_results(tmp_path)
+    row = next(x for x in t2.splitlines() if "ers7_cpu.json" in x)
+    assert "12.35 / " in row and "| 3 |" in row and "python experiments/aibo_walk.py" in row
+    assert t2.index("ers7_cpu.json") < t2.index("run/best.json")  # top level first
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{report.README_BEGIN}\nold table\n{report.README_END}\noutro\n")
+    assert report.update_readme(readme, tmp_path)
+    assert readme.read_text() == f"intro\n{t2}\noutro\n"
+    assert not report.update_readme(readme, tmp_path)
