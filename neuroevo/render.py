@@ -369,7 +369,7 @@ def _batch(spec: dict) -> int:
             r = render_video(ctrl, out, seconds=spec["seconds"], scene=spec.get("scene"),
                              fps=spec["fps"], width=spec["width"], height=spec["height"],
                              progress=False)
-            msg = (f"wrote {out} ({r['seconds']:.0f} s video, {r['width']}x{r['height']}, "
+            msg = (f"wrote {out} ({r['seconds']:g} s video, {r['width']}x{r['height']}, "
                    f"GL {r['gl_backend']})")
             ok = True
         except Exception as e:  # noqa: BLE001 (reported to the parent, never raised)

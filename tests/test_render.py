@@ -63,6 +63,32 @@ def test_replay_writes_a_readable_mp4(replay_video):
     assert np.abs(frames[-1].astype(float) - frames[0]).mean() > 0.5
 
 
+def test_render_video_in_a_process_that_imported_mujoco_first(tmp_path):
+    """The library call works where mujoco was imported (with no GL backend chosen)
+    before neuroevo.render: the chosen backend is bound to mujoco's renderer then."""
+    code = ("import sys, mujoco\n"
+            "from neuroevo import evaluate, render\n"
+            "try:\n"
+            "    r = render.render_video(sys.argv[1], sys.argv[2], seconds=0.2, fps=20,\n"
+            "                            width=96, height=64, progress=False)\n"
+            "except render.RenderUnavailable as e:\n"
+            "    print(e, file=sys.stderr); sys.exit(render.EXIT_NO_GL)\n"
+            "print(r['frames'], r['gl_backend'])\n")
+    out = tmp_path / "v.mp4"
+    env = _env()
+    if not (env.get("DISPLAY") or env.get("WAYLAND_DISPLAY")):
+        env.pop("MUJOCO_GL", None)
+        env.pop("PYOPENGL_PLATFORM", None)
+    p = subprocess.run([sys.executable, "-c", code, str(TUNED), str(out)], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=600)
+    if p.returncode == render.EXIT_NO_GL:
+        pytest.skip(f"no OpenGL backend for headless rendering: {p.stderr.strip()[-400:]}")
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert p.stdout.split()[0] == "4"
+    frames, _ = _read_video(out)
+    assert frames.shape == (4, 64, 96, 3) and frames.mean() > 20
+
+
 def test_main_job_videos(tmp_path):
     """report.render_videos (what finish_run calls): best.mp4 and tuned.mp4 of a run
     folder, in one child process."""
