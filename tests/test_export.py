@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 import shutil
 import subprocess
 from collections import namedtuple
@@ -435,9 +436,15 @@ def test_repo_relative():
     assert repo_relative("<dict>") == "<dict>"
 
 
+def _without_source_line(src: str) -> str:
+    return "\n".join(x for x in src.splitlines() if not x.startswith("// Source: "))
+
+
 def test_committed_cpp_files_are_regenerated():
     """Every committed experiments/results/**/*.cpp is save_cpp of its .json (so each has
-    the C ABI and a repo-relative source line)."""
+    the C ABI), up to the "// Source:" line (a copied pair, e.g. a run folder's best.json
+    and best.cpp committed as ers7_cpu.json/.cpp, names where it was generated), which
+    must hold no absolute path."""
     r = subprocess.run(["git", "ls-files", "experiments/results"], cwd=_ROOT,
                        capture_output=True, text=True)
     if r.returncode:
@@ -448,4 +455,8 @@ def test_committed_cpp_files_are_regenerated():
         j = (_ROOT / rel).with_suffix(".json")
         assert j.is_file(), f"{rel} has no {j.name} beside it"
         want = controller_to_cpp(load_controller(j))
-        assert (_ROOT / rel).read_text() == want, f"{rel} is stale: rerun export.save_cpp"
+        have = (_ROOT / rel).read_text()
+        assert _without_source_line(have) == _without_source_line(want), \
+            f"{rel} is stale: rerun export.save_cpp({j.name!r}, {Path(rel).name!r})"
+        source = next(x for x in have.splitlines() if x.startswith("// Source: "))
+        assert not re.search(r"(^|[^\w.])/(tmp|home|root|work|Users)/", source), source
