@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import network
+from neuroevo import randomization as _rnd
 from neuroevo.network import Genome
 
 #: Fitness given to an individual whose simulation diverged (finite, below anything real);
@@ -247,11 +248,16 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
                  common_random_numbers: bool = True, sharding=None):
     """Build the jitted population rollout for an MJX environment.
 
-    Returns ``fn(genomes, key, alpha) -> RolloutResult`` with genomes (P, ...) assembled
+    Returns ``fn(genomes, key, alpha, randomization=None) -> RolloutResult`` with genomes (P, ...) assembled
     robot networks, ``key`` a PRNG key (with ``common_random_numbers`` one reset key for
     the whole population, EvoJAX style, else split into P keys) or an array of per-row
     keys (P, 2) (row i uses ``key[i]``; see :func:`population_keys`), ``alpha`` the traced
-    eq. 2 weight. ``n_ticks``
+    eq. 2 weight, ``randomization`` None (off: the rollout of eq. 2 as always) or a
+    :class:`neuroevo.randomization.Ranges` (traced: other values never recompile, another
+    set of non-None fields does): row i draws its robot and latencies with
+    ``randomization.sample(keys[i], ranges)`` (common random numbers: the same draw for
+    the whole population), runs on ``randomization.apply_mjx(env.mjx_model, draw)`` and
+    delays set points / sensor readings by the drawn ticks. ``n_ticks``
     control ticks of 1/125 s. With ``sharding`` (see :func:`population_sharding`) the
     population axis is split over devices; P must then be a multiple of the device count.
     """
@@ -267,38 +273,82 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
             return tree
         return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, sharding), tree)
 
-    def single(genome, key, alpha):
-        state = env.reset(key)
+    idx_cache = []
+
+    def model_indices():
+        if not idx_cache:
+            idx_cache.append(_rnd.indices(env.mj_model))
+        return idx_cache[0]
+
+    u_home = jnp.asarray(getattr(env, "home_ctrl", spec.output_offset), jnp.float32)
+    n_buf = _rnd.MAX_LATENCY_TICKS + 1
+
+    def single(genome, key, alpha, ranges):
+        params = None if ranges is None else _rnd.sample(key, ranges)
+        mkw = {}
+        if _rnd.physical(params):      # static: which Ranges fields are set
+            mkw = {"model": _rnd.apply_mjx(env.mjx_model, params, model_indices())}
+        state = env.reset(key, **mkw)
         act = spec.initial_activation
         acc = fitness_init(spec.output_offset, state.x)
 
-        def body(carry, _):
-            state, act, acc, q_obs = carry
-            done = state.fallen | ~state.valid
-            act, ctrl = controller_tick(genome, act, q_obs, spec)
-            state = env.step(state, ctrl)
-            active = ~done & state.valid
-            acc = fitness_update(acc, ctrl, state.x, active, signed)
-            # the network's sensor inputs freeze once the world is done (fallen/diverged)
-            q_obs = jnp.where(done | ~state.valid, q_obs, state.obs)
-            return (state, act, acc, q_obs), None
+        if not _rnd.has_latency(params):
+            def body(carry, _):
+                state, act, acc, q_obs = carry
+                done = state.fallen | ~state.valid
+                act, ctrl = controller_tick(genome, act, q_obs, spec)
+                state = env.step(state, ctrl, **mkw)
+                active = ~done & state.valid
+                acc = fitness_update(acc, ctrl, state.x, active, signed)
+                # the network's sensor inputs freeze once the world is done (fallen/diverged)
+                q_obs = jnp.where(done | ~state.valid, q_obs, state.obs)
+                return (state, act, acc, q_obs), None
 
-        (state, act, acc, _), _ = jax.lax.scan(body, (state, act, acc, state.obs), None,
-                                               length=n_ticks)
+            (state, act, acc, _), _ = jax.lax.scan(body, (state, act, acc, state.obs), None,
+                                                   length=n_ticks)
+            return finish_fitness(acc, state.fallen, state.valid, alpha)
+
+        # Latency: ring buffers of the last n_buf sensor readings / set points. Slot t % n
+        # holds tick t's; a read of tick t - d < 0 finds the initial fill (the reset
+        # reading, the home set point) because d < n_buf. Delay 0 reads back the value
+        # just written: bit-identical to the branch above.
+        d_cmd = 0 if params.latency_cmd is None else params.latency_cmd
+        d_sen = 0 if params.latency_sensor is None else params.latency_sensor
+        cmd_buf = jnp.broadcast_to(u_home, (n_buf,) + u_home.shape)
+        obs_buf = jnp.broadcast_to(state.obs, (n_buf,) + state.obs.shape)
+
+        def body_lat(carry, t):
+            state, act, acc, q_obs, cmd_buf, obs_buf = carry
+            done = state.fallen | ~state.valid
+            obs_buf = obs_buf.at[t % n_buf].set(q_obs)
+            q_in = obs_buf[(t - d_sen) % n_buf]
+            act, ctrl = controller_tick(genome, act, q_in, spec)
+            cmd_buf = cmd_buf.at[t % n_buf].set(ctrl)
+            state = env.step(state, cmd_buf[(t - d_cmd) % n_buf], **mkw)
+            active = ~done & state.valid
+            acc = fitness_update(acc, ctrl, state.x, active, signed)   # the network's u
+            q_obs = jnp.where(done | ~state.valid, q_obs, state.obs)
+            return (state, act, acc, q_obs, cmd_buf, obs_buf), None
+
+        carry = (state, act, acc, state.obs, cmd_buf, obs_buf)
+        (state, act, acc, _, _, _), _ = jax.lax.scan(
+            body_lat, carry, jnp.arange(n_ticks, dtype=jnp.int32))
         return finish_fitness(acc, state.fallen, state.valid, alpha)
 
     @jax.jit
-    def run(genomes, keys, alpha):
+    def run(genomes, keys, alpha, ranges):
         genomes = constrain(genomes)
         keys = constrain(keys)
-        out = jax.vmap(single, in_axes=(0, 0, None))(genomes, keys, jnp.asarray(alpha, jnp.float32))
+        out = jax.vmap(single, in_axes=(0, 0, None, None))(
+            genomes, keys, jnp.asarray(alpha, jnp.float32), ranges)
         return constrain(out)
 
-    def fn(genomes, key, alpha):
+    def fn(genomes, key, alpha, randomization=None):
         # The keys are expanded to (P, 2) outside the jitted function, so one key and
         # per-row keys share one compiled program (and give the same bits).
         keys = population_keys(key, genomes.bias.shape[0], common_random_numbers)
-        return run(genomes, keys, alpha)
+        ranges = None if randomization is None else _rnd.as_arrays(randomization)
+        return run(genomes, keys, alpha, ranges)
 
     fn.jitted = run   # the compiled part, for inspection (e.g. ``fn.jitted._cache_size()``)
     return fn

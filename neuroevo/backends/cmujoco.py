@@ -90,6 +90,7 @@ import mujoco.batch
 import numpy as np
 
 from neuroevo import network, rollout
+from neuroevo import randomization as _rnd
 from neuroevo.envs import ers7
 from neuroevo.network import Genome
 
@@ -134,6 +135,17 @@ class _Worlds:
         self.ctrl = b.bind("ctrl")
         self.sensordata = b.bind("sensordata")   # (P, nsensordata), refreshed per call
         self.warning = b.warning            # (P, mjNWARNING, 2) int32, [..., 1] = count
+        self.expanded: dict = {}            # model field -> live (P, ...) per-world values
+
+    def set_params(self, model: mujoco.MjModel, params, idx):
+        """Per-world physical parameters (randomization.Params with a leading axis P, or
+        None = nominal). Fields are expanded on first use; expanded fields that
+        ``params`` leaves nominal get the model's values back."""
+        for f in _rnd.model_fields(params):
+            if f not in self.expanded:
+                self.expanded[f] = self.batch.expand(f)
+        if self.expanded:
+            _rnd.write_fields(self.expanded, model, params, idx, batched=True)
 
 
 class _NumpyTick:
@@ -213,6 +225,7 @@ class CMujocoRollout:
         # Reset state exactly as the MJX env holds it (float32 values of the keyframe).
         self._home_qpos = np.asarray(env.home_qpos, np.float32).astype(np.float64)
         self._home_ctrl = np.asarray(env.home_ctrl, np.float32).astype(np.float64)
+        self._home_ctrl32 = np.asarray(env.home_ctrl, np.float32)
         limited = np.asarray(m.actuator_ctrllimited, bool)
         self._ctrl_lo = np.where(limited, m.actuator_ctrlrange[:, 0], -np.inf)
         self._ctrl_hi = np.where(limited, m.actuator_ctrlrange[:, 1], np.inf)
@@ -226,9 +239,14 @@ class CMujocoRollout:
         crn = self.common_random_numbers
 
         @functools.partial(jax.jit, static_argnums=1)
-        def initial_joints(key, p):
+        def row_keys(key, p):
+            return rollout.population_keys(key, p, crn)
+
+        self._row_keys = row_keys
+
+        @jax.jit
+        def initial_joints_rows(keys):
             """(P, 12) float32 joint angles at reset: ERS7Env.reset's rule, same keys."""
-            keys = rollout.population_keys(key, p, crn)
 
             def one(k):
                 q = home32[qadr]
@@ -239,7 +257,10 @@ class CMujocoRollout:
 
             return jax.vmap(one)(keys)
 
-        self._initial_joints = initial_joints
+        self._initial_joints_rows = initial_joints_rows
+        self._initial_joints = lambda key, p: initial_joints_rows(row_keys(key, p))
+        self._rnd_idx = _rnd.indices(m)
+        self.last_params = None     # numpy Params of the last call's draws (or None)
 
         @jax.jit
         def tick(genomes, act, q):
@@ -311,12 +332,17 @@ class CMujocoRollout:
         return np.zeros(0, np.intp)
 
     # ------------------------------------------------------------------ the rollout
-    def __call__(self, genomes: Genome, key, alpha, *, slot_mask=None, _hook=None):
+    def __call__(self, genomes: Genome, key, alpha, randomization=None, *,
+                 slot_mask=None, _hook=None):
         """Evaluate a population (P, ...) of assembled robot networks.
 
         genomes: Genome with a leading axis P. key: PRNG key (reset noise), or per-row
         keys (P, 2) (row i uses ``key[i]``, :func:`rollout.population_keys`). alpha: eq. 2
-        weight. slot_mask: optional (P,) bool, False = skip the slot (never stepped,
+        weight. randomization: None or
+        :class:`neuroevo.randomization.Ranges`, as the MJX rollout: row i's draw is
+        ``randomization.sample(keys[i], ranges)`` (the same jitted function), applied to
+        world i (``mujoco.batch`` per-world model fields) and its delays.
+        slot_mask: optional (P,) bool, False = skip the slot (never stepped,
         ``valid=False``, ``WORST_FITNESS``). ``_hook(t, worlds)``, for tests: called
         before the physics of tick t (e.g. to corrupt a world's state).
         Returns rollout.RolloutResult of (P,) jax arrays.
@@ -327,8 +353,17 @@ class CMujocoRollout:
         w = self.worlds(p)
         genomes = jax.tree.map(jnp.asarray, genomes)
 
-        # ---- reset (ERS7Env.reset): keyframe, joint noise, forward
-        q_init = np.asarray(self._initial_joints(key, p), np.float64)
+        ranges = randomization
+
+        # ---- per-row keys, draws, reset (ERS7Env.reset): keyframe, joint noise, forward
+        rows = self._row_keys(key, p)
+        params = None
+        if ranges is not None:
+            params = jax.tree.map(np.asarray, _rnd.sample_batch(rows, _rnd.as_arrays(ranges)))
+        self.last_params = params
+        w.set_params(self.model, params, self._rnd_idx)
+        lat = _rnd.has_latency(params)
+        q_init = np.asarray(self._initial_joints_rows(rows), np.float64)
         b = w.batch
         b.reset(keyframe=self._key_id, stage=mujoco.mjtStage.mjSTAGE_NONE)
         w.qpos[:] = self._home_qpos
@@ -359,6 +394,10 @@ class CMujocoRollout:
             tick = _NumpyTick(genomes, self._effective_weights(genomes), self._np_spec)
             act = np.broadcast_to(np.asarray(self.spec.initial_activation, np.float32), (p, n))
         q_cur = q0
+        if lat:   # command / sensor delays (randomization.DelayLine: MJX's ring buffers)
+            d_cmd, d_sen = _rnd.latency_ticks(params, p)
+            cmd_line = _rnd.DelayLine(np.broadcast_to(self._home_ctrl32, (p, 12)), d_cmd)
+            obs_line = _rnd.DelayLine(q0, d_sen)
         t_reset = time.perf_counter()
         ticks_run = 0
         steps_run = 0
@@ -368,11 +407,19 @@ class CMujocoRollout:
             step_mask = ~done if self.mask_done else valid.copy()
             # the network keeps running after a world is done (eq. 2 counts the direction
             # changes of its set points over the whole episode), on frozen inputs
-            act, ctrl = tick(act, q_cur)
-            us[t] = ctrl                              # eq. 2 counts the commanded set points
+            if lat:
+                obs_line.push(t, q_cur)
+                act, ctrl = tick(act, obs_line.read(t))
+                us[t] = ctrl                          # eq. 2 counts the commanded set points
+                cmd_line.push(t, us[t])
+                applied = cmd_line.read(t)            # the set point of tick t - delay
+            else:
+                act, ctrl = tick(act, q_cur)
+                us[t] = ctrl                          # eq. 2 counts the commanded set points
+                applied = us[t]
             # Clamp to ctrlrange as MJX does (C MuJoCo would also clamp a finite value,
             # but zero all controls on an infinite one); NaN stays NaN.
-            np.clip(us[t], self._ctrl_lo, self._ctrl_hi, out=ctrl64)
+            np.clip(applied, self._ctrl_lo, self._ctrl_hi, out=ctrl64)
             if not np.isfinite(ctrl64).all():         # MJX: NaN set point -> NaN physics
                 bad_ctrl = ~np.isfinite(ctrl64).all(axis=1)
                 valid = valid & ~bad_ctrl

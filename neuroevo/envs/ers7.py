@@ -285,12 +285,16 @@ class ERS7Env:
         fallen = fall_check(pos[2], quat, data.sensordata[self.trunk_contact_adr])
         return obs, pos, quat, contacts, fallen
 
-    def reset(self, key: jax.Array) -> EnvState:
+    def reset(self, key: jax.Array, model: Optional[mjx.Model] = None) -> EnvState:
         """Pure. key: PRNG key -> EnvState at the ``home`` keyframe (t = 0).
 
         The joint angles get U(-init_noise, init_noise) rad (clipped to the joint ranges);
         qvel = 0; ctrl = the home set points. Sensors are computed by ``mjx.forward``.
+        model: optional ``mjx.Model`` to use instead of ``self.mjx_model`` (same
+        structure, other parameter values: e.g. ``randomization.apply_mjx``'s, one per
+        world under vmap); pass the same model to :meth:`step`.
         """
+        m = self.mjx_model if model is None else model
         qpos = jnp.asarray(self.home_qpos)
         if self.init_noise > 0.0:
             noise = jax.random.uniform(key, (12,), jnp.float32,
@@ -302,18 +306,20 @@ class ERS7Env:
             qvel=jnp.zeros_like(self._data0.qvel),
             ctrl=jnp.asarray(self.home_ctrl),
         )
-        data = mjx.forward(self.mjx_model, data)
+        data = mjx.forward(m, data)
         obs, pos, quat, contacts, fallen = self._observe(data)
         return EnvState(
             data=data, obs=obs, x=pos[0], height=pos[2], quat=quat, fallen=fallen,
             t=jnp.zeros((), jnp.int32), valid=jnp.ones((), bool), contacts=contacts,
         )
 
-    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+    def step(self, state: EnvState, action: jax.Array,
+             model: Optional[mjx.Model] = None) -> EnvState:
         """Pure. One control tick: ``substeps`` physics steps with ``ctrl = action``.
 
         state: EnvState; action: (12,) servo set points, rad (JOINT_NAMES order; clamped to
         the joint software limits by the actuators' ctrlrange). Vmap for populations.
+        model: optional ``mjx.Model`` replacing ``self.mjx_model`` (see :meth:`reset`).
         Raises ValueError at trace time for another action shape.
         Returns the new EnvState; ``fallen`` and ``~valid`` are sticky. If the physics goes
         non-finite (or |qvel| > 1e4), the state stays at the last finite one, valid=False.
@@ -325,8 +331,10 @@ class ERS7Env:
                 f"JOINT_NAMES order; vmap for batches), got {action.shape}")
         data = state.data.replace(ctrl=action.astype(state.data.ctrl.dtype))
 
+        m = self.mjx_model if model is None else model
+
         def substep(d, _):
-            return mjx.step(self.mjx_model, d), None
+            return mjx.step(m, d), None
 
         data, _ = jax.lax.scan(substep, data, None, length=self.substeps)
         ok = (

@@ -1,0 +1,504 @@
+"""Latency and domain randomisation of the ERS-7 (issue 12): ONE definition of the draws.
+
+Every evaluation (one row of a population rollout) draws its physical parameters and
+its latencies from its own reset key, :func:`sample` (pure JAX), so that
+
+* with common random numbers (one key broadcast to the population) every individual of
+  a generation meets the same robot, and a new generation key gives a new robot;
+* the MJX and the C MuJoCo backends use the same draws for the same key (the C backend
+  calls the same jitted :func:`sample` and applies its numbers in numpy, the MJX
+  backend applies them with :func:`apply_mjx` inside its vmap).
+
+What is randomised (all draws uniform, one value per robot, i.e. the same factor for
+all 12 servos; ranges are :class:`Ranges`, (lo, hi) pairs of traced arrays, so changing
+them never recompiles; a field left ``None`` is not randomised and costs nothing):
+
+* ``torque``: factor on the servo torque limit (actuator ``forcerange``, 0.43 N*m).
+* ``speed``: factor on the no-load speed (4.99 rad/s). The MJCF models the servo's
+  torque-speed line by the joint damping d = TMAX / VMAX (back-EMF), so the damping is
+  set to ``d0 * torque / speed``: a weaker motor at the same no-load speed has less
+  damping; battery sag (torque and speed both ~ supply voltage) is torque = speed =
+  the same factor, damping unchanged. This is how "joint damping" is randomised: it is
+  the back-EMF term of the motor model, there is no other joint friction in the MJCF.
+* ``kp``: factor on the position-loop gain (``gainprm[0]`` and ``biasprm[1]``; kv kept).
+* ``armature``: factor on the reflected rotor inertia (``dof_armature`` of the 12 joints).
+* ``friction``: factor on the sliding friction of the foot balls AND of the ground geoms
+  (geoms of the world body: floor, obstacles). MuJoCo uses the larger of the two
+  geoms' coefficients, so scaling the feet alone would do nothing below 1.
+* ``payload``: mass added to the trunk, as a fraction of the robot's total mass
+  (1.618 kg); the trunk inertia scales with its mass (a payload spread like the trunk).
+* ``slope``: floor tilt (rad), pitch and roll drawn independently from (lo, hi): the
+  gravity vector is tilted (g = |g| (-sin p cos r, sin r, -cos p cos r)); positive pitch
+  means walking uphill in +x.
+* ``latency_cmd``, ``latency_sensor``: integer delays in 8 ms control ticks, inclusive
+  ranges, each at most :data:`MAX_LATENCY_TICKS`. Command delay k: the set point the
+  network computes at tick t reaches the servo at tick t + k (before that the servo
+  holds the home set point); sensor delay k: the network at tick t reads the joint
+  angles of tick t - k (before tick k: those of the reset). Eq. 2 still counts the
+  direction changes of the set points the network computes. Same rule as
+  ``neuroevo.evaluate`` (the speed protocol).
+
+Derived model constants (``body_subtreemass``, ``*_invweight0``) are NOT recomputed,
+in either backend (MJX has no ``mj_setConst``), so both simulate the same model; the
+stale inverse weights only change the constraint regularisation by a few per cent.
+
+OPEN-R latency (../shared/ERS7.md: actuator frames of 8 ms, commands sent in blocks of
+4 frames = 32 ms). A frame computed while block n plays can only go out with block
+n + 1, i.e. about 4 frames later; the joint angles of a sensor frame reach the program
+one frame after they were read. :data:`LATENCY_PRESETS` ``"openr"`` = command 4 ticks
+(32 ms), sensor 1 tick (8 ms): a 40 ms loop delay beyond the simulation's ideal
+(where a set point acts during the tick it was computed, on sensors read at its start).
+Modelled as constant delays; the within-block jitter of a real block scheduler (frames
+computed in bursts) is not modelled.
+
+Default ranges (:data:`DEFAULT_RANGES`, the config's ``dr_*`` defaults), and why:
+
+* torque +-20 %: servo torque depends on battery charge (7.4 V Li-ion pack, ~8.4 V full
+  to ~7 V empty: about -15 %), temperature and gear wear; the nominal 0.43 N*m is itself a
+  reading of the paper's "0.43 Ncm". Contains "motor 20 % weaker" (0.8).
+* speed +-10 %: battery (as above) and Sony's per-joint recommended maxima (4.87 rad/s J1,
+  5.28 rad/s J2/J3, i.e. -2.5 % .. +6 % around the 4.99 rad/s used).
+* kp +-35 %: Sony's P/I/D registers have no SI meaning; kp = 6 N*m/rad is a calibration
+  to the paper's Fig. 3 lag, uncertain by tens of per cent. Contains "softer position
+  loop" (0.7).
+* armature +-40 %: the reflected rotor inertia is a guess (no datasheet).
+* friction +-50 % (0.5 .. 1.5): rubber paw pads on carpet (~1) to smooth laminate or a
+  RoboCup field (~0.5). Contains "slippery floor" (0.5).
+* payload 0 .. 12 % of the robot mass: battery variants, head/back attachments,
+  the WB mass guesses. Contains "10 % payload".
+* slope +-2 deg (3.5 %): lab floors are not level.
+* latency: command 0 .. 5 ticks, sensor 0 .. 2 ticks (around the OPEN-R 4 / 1; the lower
+  end keeps the ideal case). Contains "32 ms latency" (command 4).
+"""
+from __future__ import annotations
+
+import copy
+import math
+from typing import NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "MAX_LATENCY_TICKS", "LATENCY_PRESETS", "DEFAULT_RANGES", "Ranges", "Params", "Indices",
+    "indices", "as_arrays", "fixed", "sample", "sample_batch", "apply_mjx", "apply_mjmodel",
+    "write_fields", "model_fields", "from_config", "latency_ticks", "physical",
+    "has_latency", "DelayLine",
+]
+
+#: Longest command or sensor delay, ticks (static: the rollouts' ring buffers hold
+#: MAX_LATENCY_TICKS + 1 entries).
+MAX_LATENCY_TICKS = 8
+
+#: Named (command, sensor) delays in ticks; see the module docstring.
+LATENCY_PRESETS = {"none": (0, 0), "openr": (4, 1)}
+
+#: fold_in constant that separates the randomisation stream from the reset noise, which
+#: uses the row key itself (so the reset noise is unchanged by randomisation).
+_STREAM = 0x0D12
+
+_FLOAT_FIELDS = ("torque", "speed", "kp", "armature", "friction", "payload", "slope")
+_INT_FIELDS = ("latency_cmd", "latency_sensor")
+_PHYSICAL = _FLOAT_FIELDS
+
+
+class Ranges(NamedTuple):
+    """(lo, hi) of every randomised quantity, or None = not randomised (static skip).
+
+    Factors (x nominal): torque, speed, kp, armature, friction. payload: fraction of the
+    robot mass added to the trunk. slope: rad, for pitch and roll each. latency_cmd,
+    latency_sensor: int ticks, inclusive. Use :func:`as_arrays` (or :func:`from_config`)
+    to get traced arrays; which fields are None is part of the compiled program, the
+    values are not.
+    """
+
+    torque: Optional[jax.Array] = None
+    speed: Optional[jax.Array] = None
+    kp: Optional[jax.Array] = None
+    armature: Optional[jax.Array] = None
+    friction: Optional[jax.Array] = None
+    payload: Optional[jax.Array] = None
+    slope: Optional[jax.Array] = None
+    latency_cmd: Optional[jax.Array] = None
+    latency_sensor: Optional[jax.Array] = None
+
+
+class Params(NamedTuple):
+    """One robot's draw (or, with a leading axis, a population's). None = nominal.
+
+    torque, speed, kp, armature, friction: () factors; payload: () fraction of the robot
+    mass; slope: (2,) pitch, roll in rad; latency_cmd, latency_sensor: () int32 ticks.
+    Build single changes by hand, e.g. ``Params(torque=0.8)`` (motor 20 % weaker),
+    ``Params(latency_cmd=4)``, for :func:`apply_mjmodel` / the speed protocol.
+    """
+
+    torque: Optional[jax.Array] = None
+    speed: Optional[jax.Array] = None
+    kp: Optional[jax.Array] = None
+    armature: Optional[jax.Array] = None
+    friction: Optional[jax.Array] = None
+    payload: Optional[jax.Array] = None
+    slope: Optional[jax.Array] = None
+    latency_cmd: Optional[jax.Array] = None
+    latency_sensor: Optional[jax.Array] = None
+
+
+DEFAULT_RANGES = dict(
+    torque=(0.8, 1.2), speed=(0.9, 1.1), kp=(0.65, 1.35), armature=(0.6, 1.4),
+    friction=(0.5, 1.5), payload=(0.0, 0.12),
+    slope=(-math.radians(2.0), math.radians(2.0)),
+    latency_cmd=(0, 5), latency_sensor=(0, 2))
+"""The default ranges (module docstring: why), plain numbers; ``as_arrays(Ranges(**d))``."""
+
+
+def as_arrays(ranges: Ranges) -> Ranges:
+    """Ranges with every set field a (2,) array (float32; int32 for the latencies).
+
+    Raises ValueError for a field that is not a (lo, hi) pair with lo <= hi, a negative
+    factor, or a latency outside 0 .. MAX_LATENCY_TICKS (checked on concrete values)."""
+    out = {}
+    for name in Ranges._fields:
+        v = getattr(ranges, name)
+        if v is None:
+            out[name] = None
+            continue
+        dtype = jnp.int32 if name in _INT_FIELDS else jnp.float32
+        try:
+            a = np.asarray(v, np.float64)
+        except (TypeError, jax.errors.TracerArrayConversionError):
+            out[name] = jnp.asarray(v, dtype)         # traced: trust the caller
+            continue
+        if a.shape != (2,) or not np.isfinite(a).all() or a[0] > a[1]:
+            raise ValueError(f"randomization range {name!r} must be (lo, hi) with lo <= hi, "
+                             f"got {v!r}")
+        if name in _INT_FIELDS and (a[0] < 0 or a[1] > MAX_LATENCY_TICKS
+                                    or (a != np.round(a)).any()):
+            raise ValueError(f"randomization range {name!r}: whole ticks in 0 .. "
+                             f"{MAX_LATENCY_TICKS}, got {v!r}")
+        if name in ("torque", "speed", "kp", "armature", "friction") and a[0] <= 0:
+            raise ValueError(f"randomization range {name!r}: factors must be > 0, got {v!r}")
+        if name == "payload" and a[0] <= -1:
+            raise ValueError(f"randomization range 'payload' must be > -1, got {v!r}")
+        out[name] = jnp.asarray(a, dtype)
+    return Ranges(**out)
+
+
+def fixed(**values) -> Ranges:
+    """Ranges with lo = hi = the given values (a deterministic "draw"), e.g.
+    ``fixed(latency_cmd=4, latency_sensor=1)`` or ``fixed(torque=0.8)``; slope takes
+    one angle (rad) for both pitch and roll range, i.e. pitch = roll = that angle."""
+    return as_arrays(Ranges(**{k: (v, v) for k, v in values.items()}))
+
+
+def physical(x) -> bool:
+    """Whether Ranges / Params ``x`` touches the physics model (static: which fields are set)."""
+    return x is not None and any(getattr(x, n) is not None for n in _PHYSICAL)
+
+
+def has_latency(x) -> bool:
+    """Whether Ranges / Params ``x`` sets a command or sensor delay (static)."""
+    return x is not None and any(getattr(x, n) is not None for n in _INT_FIELDS)
+
+
+def sample(key: jax.Array, ranges: Ranges) -> Params:
+    """Pure JAX: one robot's :class:`Params` from a row key (the single source of draws).
+
+    The stream is ``fold_in(key, _STREAM)`` split into one subkey per Ranges field (in
+    field order, whatever is None), so switching one field on does not change another's
+    draw, and the reset noise (drawn from ``key`` itself) is unaffected.
+    """
+    ks = jax.random.split(jax.random.fold_in(key, _STREAM), len(Ranges._fields))
+    out = {}
+    for k, name in zip(ks, Ranges._fields):
+        r = getattr(ranges, name)
+        if r is None:
+            out[name] = None
+        elif name in _INT_FIELDS:
+            r = jnp.asarray(r, jnp.int32)
+            v = jax.random.randint(k, (), r[0], r[1] + 1, jnp.int32)
+            out[name] = jnp.clip(v, 0, MAX_LATENCY_TICKS)
+        else:
+            r = jnp.asarray(r, jnp.float32)
+            shape = (2,) if name == "slope" else ()
+            out[name] = jax.random.uniform(k, shape, jnp.float32, r[0], r[1])
+    return Params(**out)
+
+
+@jax.jit
+def sample_batch(keys: jax.Array, ranges: Ranges) -> Params:
+    """:func:`sample` for (P, 2) row keys -> Params with a leading axis P (jitted)."""
+    return jax.vmap(sample, in_axes=(0, None))(keys, ranges)
+
+
+# ------------------------------------------------------------------ the model entries
+class Indices(NamedTuple):
+    """Host ids of the model entries randomisation touches (numpy)."""
+
+    act: np.ndarray        # (12,) actuators of the 12 joints
+    dof: np.ndarray        # (12,) their dofs
+    friction_geoms: np.ndarray   # the 4 foot balls and the world body's geoms (ground)
+    trunk: int             # trunk body
+
+
+def _names(m, adr) -> list[str]:
+    raw = m.names
+    return [raw[a:raw.index(b"\0", a)].decode() for a in np.asarray(adr)]
+
+
+def indices(model) -> Indices:
+    """:class:`Indices` of an ``mujoco.MjModel`` or an ``mjx.Model`` (by name)."""
+    from neuroevo.envs import ers7
+
+    def ids(adr, names, what):
+        table = {n: i for i, n in enumerate(_names(model, adr))}
+        missing = [n for n in names if n not in table]
+        if missing:
+            raise ValueError(f"model lacks {what}: {missing}")
+        return np.array([table[n] for n in names], np.int32)
+
+    jnt = ids(model.name_jntadr, ers7.JOINT_NAMES, "joints")
+    act = ids(model.name_actuatoradr, ers7.JOINT_NAMES, "actuators")
+    feet = ids(model.name_geomadr, ers7.FOOT_GEOMS, "foot geoms")
+    (trunk,) = ids(model.name_bodyadr, (ers7.TRUNK_BODY,), "the trunk body")
+    ground = np.flatnonzero(np.asarray(model.geom_bodyid) == 0).astype(np.int32)
+    return Indices(act=act, dof=np.asarray(model.jnt_dofadr)[jnt].astype(np.int32),
+                   friction_geoms=np.concatenate([feet, ground]).astype(np.int32),
+                   trunk=int(trunk))
+
+
+def _nominal(model, idx: Indices, xp) -> dict:
+    """The nominal values of the touched entries (xp arrays)."""
+    a = lambda x: xp.asarray(x)  # noqa: E731
+    return dict(
+        forcerange=a(model.actuator_forcerange)[idx.act],            # (12, 2)
+        damping=a(model.dof_damping)[idx.dof],                       # (12,)
+        gain0=a(model.actuator_gainprm)[idx.act, 0],                 # (12,)
+        bias1=a(model.actuator_biasprm)[idx.act, 1],                 # (12,)
+        armature=a(model.dof_armature)[idx.dof],                     # (12,)
+        friction0=a(model.geom_friction)[idx.friction_geoms, 0],     # (G,)
+        trunk_mass=a(model.body_mass)[idx.trunk],                    # ()
+        total_mass=a(model.body_mass).sum(),                         # ()
+        trunk_inertia=a(model.body_inertia)[idx.trunk],              # (3,)
+        gravity=a(model.opt.gravity),                                # (3,)
+    )
+
+
+def _derive(xp, nom: dict, p: Params) -> dict:
+    """New values of the touched entries: ``{name: array}`` with the shapes of ``nom``
+    plus the leading axes of the Params fields. THE formulas (both backends)."""
+    def c(v, extra=1):                       # scalar/(B,) -> broadcastable, extra axes
+        v = xp.asarray(v)
+        return v.reshape(v.shape + (1,) * extra)
+
+    out = {}
+    if p.torque is not None:
+        out["forcerange"] = nom["forcerange"] * c(p.torque, 2)
+    if p.torque is not None or p.speed is not None:
+        t = 1.0 if p.torque is None else xp.asarray(p.torque)
+        s = 1.0 if p.speed is None else xp.asarray(p.speed)
+        out["damping"] = nom["damping"] * c(t / s)
+    if p.kp is not None:
+        out["gain0"] = nom["gain0"] * c(p.kp)
+        out["bias1"] = nom["bias1"] * c(p.kp)
+    if p.armature is not None:
+        out["armature"] = nom["armature"] * c(p.armature)
+    if p.friction is not None:
+        out["friction0"] = nom["friction0"] * c(p.friction)
+    if p.payload is not None:
+        m_new = nom["trunk_mass"] + xp.asarray(p.payload) * nom["total_mass"]
+        out["trunk_mass"] = m_new
+        out["trunk_inertia"] = nom["trunk_inertia"] * c(m_new / nom["trunk_mass"])
+    if p.slope is not None:
+        s = xp.asarray(p.slope)
+        pitch, roll = s[..., 0], s[..., 1]
+        g = xp.sqrt(xp.sum(nom["gravity"] ** 2))
+        out["gravity"] = g * xp.stack([-xp.sin(pitch) * xp.cos(roll), xp.sin(roll),
+                                       -xp.cos(pitch) * xp.cos(roll)], axis=-1)
+    return out
+
+
+def apply_mjx(mjx_model, params: Params, idx: Optional[Indices] = None):
+    """Pure JAX: the ``mjx.Model`` with one robot's parameters (vmap over params to get a
+    per-world model; only the touched fields get a batch axis). Latency fields are
+    ignored (they are not model properties). ``idx``: :func:`indices` (computed from the
+    model's names when None; pass it to avoid the host work inside a trace)."""
+    if not physical(params):
+        return mjx_model
+    idx = indices(mjx_model) if idx is None else idx
+    m = mjx_model
+    v = _derive(jnp, _nominal(m, idx, jnp), params)
+    rep = {}
+    if "forcerange" in v:
+        rep["actuator_forcerange"] = m.actuator_forcerange.at[idx.act].set(v["forcerange"])
+    if "damping" in v:
+        rep["dof_damping"] = m.dof_damping.at[idx.dof].set(v["damping"])
+    if "gain0" in v:
+        rep["actuator_gainprm"] = m.actuator_gainprm.at[idx.act, 0].set(v["gain0"])
+        rep["actuator_biasprm"] = m.actuator_biasprm.at[idx.act, 1].set(v["bias1"])
+    if "armature" in v:
+        rep["dof_armature"] = m.dof_armature.at[idx.dof].set(v["armature"])
+    if "friction0" in v:
+        rep["geom_friction"] = m.geom_friction.at[idx.friction_geoms, 0].set(v["friction0"])
+    if "trunk_mass" in v:
+        rep["body_mass"] = m.body_mass.at[idx.trunk].set(v["trunk_mass"])
+        rep["body_inertia"] = m.body_inertia.at[idx.trunk].set(v["trunk_inertia"])
+    if "gravity" in v:
+        rep["opt"] = m.opt.replace(gravity=v["gravity"].astype(m.opt.gravity.dtype))
+    return m.replace(**rep)
+
+
+#: (model field, column or None, _derive key) of the C-side writes.
+_WRITES = (
+    ("actuator_forcerange", "act", None, "forcerange"),
+    ("dof_damping", "dof", None, "damping"),
+    ("actuator_gainprm", "act", 0, "gain0"),
+    ("actuator_biasprm", "act", 1, "bias1"),
+    ("dof_armature", "dof", None, "armature"),
+    ("geom_friction", "friction_geoms", 0, "friction0"),
+    ("body_mass", "trunk", None, "trunk_mass"),
+    ("body_inertia", "trunk", None, "trunk_inertia"),
+    ("opt.gravity", None, None, "gravity"),
+)
+
+
+def model_fields(params: Params) -> list[str]:
+    """Names (``mujoco.batch`` spelling: ``opt.gravity``) of the MjModel fields that
+    ``params`` (Params or Ranges: which fields are set) changes."""
+    keys = set()
+    if params is not None:
+        if params.torque is not None:
+            keys.add("forcerange")
+        if params.torque is not None or params.speed is not None:
+            keys.add("damping")
+        if params.kp is not None:
+            keys |= {"gain0", "bias1"}
+        if params.armature is not None:
+            keys.add("armature")
+        if params.friction is not None:
+            keys.add("friction0")
+        if params.payload is not None:
+            keys |= {"trunk_mass", "trunk_inertia"}
+        if params.slope is not None:
+            keys.add("gravity")
+    return [f for f, _, _, k in _WRITES if k in keys]
+
+
+def _model_array(mj_model, field):
+    return mj_model.opt.gravity if field == "opt.gravity" else getattr(mj_model, field)
+
+
+def write_fields(arrays: dict, mj_model, params: Optional[Params],
+                 idx: Optional[Indices] = None, batched: bool = True) -> dict:
+    """numpy: write one or P robots' parameters into model arrays.
+
+    arrays: ``{field: array}`` (names as in :func:`model_fields`), each the MjModel's own
+    array (``batched=False``) or a (P, ...) per-world copy like
+    ``mujoco.batch.Batch.expand``'s (``batched=True``, params fields with a leading
+    axis P). Entries ``params`` leaves nominal are reset to ``mj_model``'s values (so a
+    batch can switch randomisation off again), computed in float64 from ``mj_model``.
+    """
+    idx = indices(mj_model) if idx is None else idx
+    if physical(params):
+        p = Params(*[None if x is None else np.asarray(x, np.float64) for x in params])
+        v = _derive(np, _nominal(mj_model, idx, np), p)
+    else:
+        v = {}
+    lead = (slice(None),) if batched else ()
+    for field, where, col, key in _WRITES:
+        if field not in arrays:
+            continue
+        dst = arrays[field]
+        if key not in v:                # nominal (the whole field: also other entries)
+            dst[...] = _model_array(mj_model, field)
+            continue
+        sel = () if where is None else (getattr(idx, where),)
+        sel = lead + sel + (() if col is None else (col,))
+        dst[sel] = v[key]
+    return arrays
+
+
+def apply_mjmodel(mj_model, params: Params, idx: Optional[Indices] = None):
+    """numpy: a COPY of the ``mujoco.MjModel`` with one robot's parameters (for C MuJoCo
+    and the speed protocol's single changes, e.g. ``apply_mjmodel(m, Params(kp=0.7))``);
+    the argument is not modified. Latency fields are ignored (see :class:`DelayLine`).
+    Derived constants are not recomputed (module docstring), as in the MJX path."""
+    out = copy.copy(mj_model)
+    fields = model_fields(params)
+    write_fields({f: _model_array(out, f) for f in fields}, mj_model, params, idx,
+                 batched=False)
+    return out
+
+
+# ------------------------------------------------------------------ latency
+def latency_ticks(params: Optional[Params], p: int):
+    """(cmd, sensor) (P,) int arrays of the delays in ``params`` (zeros where unset)."""
+    def get(v):
+        if params is None or v is None:
+            return np.zeros(p, np.intp)
+        return np.broadcast_to(np.asarray(v, np.intp), (p,)).copy()
+    return get(None if params is None else params.latency_cmd), \
+        get(None if params is None else params.latency_sensor)
+
+
+class DelayLine:
+    """numpy ring buffer of a per-row delay (host loops: the C backend, the protocol).
+
+    ``DelayLine(init (P, n), delays (P,) ints <= MAX_LATENCY_TICKS)``; at tick t call
+    ``push(t, value (P, n))`` then ``read(t)`` -> (P, n): the value pushed at tick
+    ``t - delay`` (the initial value before tick ``delay``). Delay 0 returns the value
+    just pushed, bit for bit.
+    """
+
+    def __init__(self, init, delays):
+        init = np.asarray(init)
+        self.delays = np.asarray(delays, np.intp)
+        if (self.delays < 0).any() or (self.delays > MAX_LATENCY_TICKS).any():
+            raise ValueError(f"delays must be 0 .. {MAX_LATENCY_TICKS} ticks, got {delays}")
+        self.n = MAX_LATENCY_TICKS + 1
+        self.buf = np.broadcast_to(init, (self.n,) + init.shape).copy()
+        self.rows = np.arange(init.shape[0])
+        self.zero = not self.delays.any()
+
+    def push(self, t: int, value):
+        self.buf[t % self.n] = value
+
+    def read(self, t: int):
+        if self.zero:
+            return self.buf[t % self.n]
+        return self.buf[(t - self.delays) % self.n, self.rows]
+
+
+# ------------------------------------------------------------------ configuration
+def from_config(cfg) -> Optional[Ranges]:
+    """Ranges of a ``config.RunConfig`` (traced arrays), or None = today's program.
+
+    Latency: ``LATENCY_PRESETS[cfg.latency]`` plus ``cfg.latency_cmd_ticks`` /
+    ``cfg.latency_sensor_ticks`` (fixed delays). With ``cfg.dr`` off only a nonzero
+    fixed latency gives Ranges (lo = hi); with ``cfg.dr`` on every ``dr_*`` field > 0
+    gives a range (0 = that quantity not randomised): factors ``1 +- dr_x``, payload
+    ``(0, dr_payload)``, slope ``+- dr_slope_deg``, delays from the fixed ones up to
+    ``max(fixed, dr_latency_cmd_max / dr_latency_sensor_max)``.
+    """
+    c0, s0 = LATENCY_PRESETS[cfg.latency]
+    c = c0 + int(cfg.latency_cmd_ticks)
+    s = s0 + int(cfg.latency_sensor_ticks)
+    if not cfg.dr:
+        if c == 0 and s == 0:
+            return None
+        return fixed(latency_cmd=c, latency_sensor=s)
+    r = {}
+    for name in ("torque", "speed", "kp", "armature", "friction"):
+        w = float(getattr(cfg, f"dr_{name}"))
+        if w > 0:
+            r[name] = (1.0 - w, 1.0 + w)
+    if cfg.dr_payload > 0:
+        r["payload"] = (0.0, float(cfg.dr_payload))
+    if cfg.dr_slope_deg > 0:
+        a = math.radians(float(cfg.dr_slope_deg))
+        r["slope"] = (-a, a)
+    r["latency_cmd"] = (c, max(c, int(cfg.dr_latency_cmd_max)))
+    r["latency_sensor"] = (s, max(s, int(cfg.dr_latency_sensor_max)))
+    if r["latency_cmd"] == (0, 0) and r["latency_sensor"] == (0, 0):
+        del r["latency_cmd"], r["latency_sensor"]
+    return as_arrays(Ranges(**r))

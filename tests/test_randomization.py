@@ -1,0 +1,303 @@
+"""neuroevo.randomization: latency and domain randomisation in both backends.
+
+Population and tolerances: tests/test_backends.py (8 networks, flat scene, 150 ticks).
+Measured MJX vs C under randomisation (jax 0.10.2 CPU, C MuJoCo 4.0.1): with the fixed
+draw FIXED and with DEFAULT_RANGES drawn per row, the 6 ordinary controllers agree to
+|dF| <= 1e-5, |d distance| <= 2.3e-6 m, same falls and fall ticks (the tiers of
+test_backends hold unchanged); the chaotic network differs by 0.5-3.5 % in F.
+"""
+import math
+import sys
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_backends import ALPHA, P, T, _assert_close, _equal, _population  # noqa: E402
+
+from neuroevo import config, network, randomization as R, rollout  # noqa: E402
+from neuroevo.backends import cmujoco  # noqa: E402
+from neuroevo.envs import ers7  # noqa: E402
+from neuroevo.network import INPUT, OUTPUT  # noqa: E402
+
+#: A fixed, non-trivial draw: every physical parameter off nominal, both delays set.
+FIXED = dict(torque=0.85, speed=0.95, kp=0.8, armature=1.2, friction=0.7, payload=0.08,
+             slope=math.radians(1.5), latency_cmd=2, latency_sensor=1)
+#: The identity: zero delays and nominal factors (must change nothing, bit for bit).
+IDENTITY = dict(torque=1.0, speed=1.0, kp=1.0, armature=1.0, friction=1.0, payload=0.0,
+                latency_cmd=0, latency_sensor=0)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    env = ers7.ERS7Env(scene="ers7_scene.xml", init_noise=0.02)
+    genomes, layout = _population()
+    spec = rollout.make_spec(layout, ers7.default_io())
+    return env, spec, genomes, jax.random.PRNGKey(11)
+
+
+@pytest.fixture(scope="module")
+def c_fn(setup):
+    env, spec, _, _ = setup
+    return cmujoco.make_rollout_cmujoco(env, spec, T, common_random_numbers=False,
+                                        controller="jax")
+
+
+@pytest.fixture(scope="module")
+def mjx_fn(setup):
+    env, spec, _, _ = setup
+    return rollout.make_rollout(env, spec, T, common_random_numbers=False)
+
+
+def _np(res):
+    return jax.tree.map(np.asarray, res)
+
+
+# ------------------------------------------------------------------ the draws
+def test_sample_same_key_same_draw_and_ranges():
+    ranges = R.as_arrays(R.Ranges(**R.DEFAULT_RANGES))
+    keys = jax.random.split(jax.random.PRNGKey(0), 500)
+    a = R.sample_batch(keys, ranges)
+    b = R.sample_batch(keys, ranges)
+    for name in R.Params._fields:
+        x = np.asarray(getattr(a, name))
+        np.testing.assert_array_equal(x, np.asarray(getattr(b, name)), err_msg=name)
+        lo, hi = R.DEFAULT_RANGES[name]
+        assert x.min() >= lo and x.max() <= hi, name
+        assert np.unique(x).size > 2, name          # really drawn
+    for name in ("latency_cmd", "latency_sensor"):
+        lo, hi = R.DEFAULT_RANGES[name]
+        assert set(np.unique(getattr(a, name))) == set(range(lo, hi + 1)), name
+    # common random numbers: the broadcast key gives every row the same robot
+    crn = R.sample_batch(jnp.broadcast_to(keys[0], (5, 2)), ranges)
+    for x in crn:
+        assert (np.asarray(x) == np.asarray(x)[0]).all()
+    # switching a field off does not change the draws of the others
+    part = R.sample_batch(keys, ranges._replace(kp=None, latency_cmd=None))
+    assert part.kp is None and part.latency_cmd is None
+    np.testing.assert_array_equal(part.torque, a.torque)
+    np.testing.assert_array_equal(part.latency_sensor, a.latency_sensor)
+
+
+def test_ranges_validation():
+    with pytest.raises(ValueError, match="'torque'.*lo <= hi"):
+        R.as_arrays(R.Ranges(torque=(1.2, 0.8)))
+    with pytest.raises(ValueError, match="'latency_cmd'.*0 .. 8"):
+        R.as_arrays(R.Ranges(latency_cmd=(0, 9)))
+    with pytest.raises(ValueError, match="'kp'.*> 0"):
+        R.as_arrays(R.Ranges(kp=(0.0, 1.0)))
+
+
+def test_from_config_defaults_contain_the_single_changes():
+    assert R.from_config(config.from_preset("cpu")) is None          # off by default
+    for name in ("cpu", "tiny", "gpu", "paper"):
+        assert R.from_config(config.from_preset(name)) is None
+    r = R.from_config(config.from_preset("cpu", latency="openr"))
+    assert not R.physical(r)
+    assert list(map(int, r.latency_cmd)) == [4, 4] and list(map(int, r.latency_sensor)) == [1, 1]
+    r = R.from_config(config.from_preset("cpu", dr=True))
+    inside = lambda name, v: float(r[R.Ranges._fields.index(name)][0]) <= v <= \
+        float(r[R.Ranges._fields.index(name)][1])  # noqa: E731
+    assert inside("torque", 0.8 + 1e-6)            # motor 20 % weaker
+    assert inside("kp", 0.7)                       # softer position loop
+    assert inside("friction", 0.5 + 1e-6)          # slippery floor
+    assert inside("payload", 0.10)                 # 10 % payload
+    assert inside("latency_cmd", 4)                # 32 ms latency
+    assert inside("latency_cmd", 0) and inside("latency_sensor", 1)
+    r = R.from_config(config.from_preset("cpu", dr=True, dr_kp=0.0, latency="openr"))
+    assert r.kp is None and list(map(int, r.latency_cmd)) == [4, 5]
+    with pytest.raises(ValueError, match="latency_sensor_ticks"):
+        config.from_preset("cpu", latency_sensor_ticks=9)
+    with pytest.raises(ValueError, match="dr_torque"):
+        config.from_preset("cpu", dr_torque=1.0)
+
+
+def test_apply_mjmodel_single_change_copy(setup):
+    env = setup[0]
+    m0 = env.mj_model
+    before = m0.actuator_forcerange.copy()
+    m = R.apply_mjmodel(m0, R.Params(torque=0.8))
+    np.testing.assert_array_equal(m0.actuator_forcerange, before)     # not modified
+    np.testing.assert_allclose(m.actuator_forcerange, 0.8 * before)
+    np.testing.assert_allclose(m.dof_damping, m0.dof_damping * np.where(
+        np.isin(np.arange(m0.nv), env.dof_adr), 0.8, 1.0))           # same no-load speed
+    np.testing.assert_array_equal(m.actuator_gainprm, m0.actuator_gainprm)
+    m = R.apply_mjmodel(m0, R.Params(friction=0.5, payload=0.1))
+    feet = env.foot_geom_ids
+    np.testing.assert_allclose(m.geom_friction[feet, 0], 0.5 * m0.geom_friction[feet, 0])
+    np.testing.assert_allclose(m.geom_friction[env.floor_geom_id, 0], 0.5)
+    np.testing.assert_allclose(m.body_mass.sum(), 1.1 * m0.body_mass.sum())
+
+
+def test_delay_line():
+    d = R.DelayLine(np.zeros((3, 2)), [0, 1, 3])
+    out = []
+    for t in range(6):
+        d.push(t, np.full((3, 2), t + 1.0))
+        out.append(d.read(t)[:, 0])
+    np.testing.assert_array_equal(np.array(out).T, [[1, 2, 3, 4, 5, 6], [0, 1, 2, 3, 4, 5],
+                                                    [0, 0, 0, 1, 2, 3]])
+    with pytest.raises(ValueError, match="delays"):
+        R.DelayLine(np.zeros((1, 2)), [9])
+
+
+# ------------------------------------------------------------------ both backends
+def test_same_key_same_applied_model_in_both_backends(setup, c_fn):
+    """The C worlds run on exactly the parameters apply_mjx gives the MJX worlds."""
+    env, _, genomes, key = setup
+    ranges = R.as_arrays(R.Ranges(**R.DEFAULT_RANGES))
+    rows = jax.random.split(jax.random.PRNGKey(4), P)
+    c_fn(genomes, rows, ALPHA, ranges)
+    params = R.sample_batch(rows, ranges)
+    mm = jax.vmap(R.apply_mjx, in_axes=(None, 0, None))(env.mjx_model, params,
+                                                        R.indices(env.mj_model))
+    w = c_fn.worlds(P)
+    for f in R.model_fields(params):
+        mj = np.asarray(mm.opt.gravity if f == "opt.gravity" else getattr(mm, f))
+        np.testing.assert_allclose(w.batch.expanded(f), mj, rtol=2e-6, atol=1e-9, err_msg=f)
+        # ... and the simulations' own models carry them
+        got = w.batch.get_model(3)
+        np.testing.assert_allclose(got.opt.gravity if f == "opt.gravity" else getattr(got, f),
+                                   mj[3], rtol=2e-6, atol=1e-9, err_msg=f)
+    assert len(set(np.asarray(params.torque).tolist())) == P        # per-row draws
+    np.testing.assert_array_equal(c_fn.last_params.latency_cmd, params.latency_cmd)
+
+
+def test_off_and_identity_are_bit_identical(setup, c_fn, mjx_fn):
+    """Randomisation off, and an identity 'draw' (zero delays, unit factors, no payload),
+    give the results of the plain rollout bit for bit; switching off after a randomised
+    call restores the nominal worlds."""
+    _, _, genomes, key = setup
+    ident = R.fixed(**IDENTITY)
+    base_c = _np(c_fn(genomes, key, ALPHA))
+    _equal(_np(c_fn(genomes, key, ALPHA, ident)), base_c)
+    c_fn(genomes, key, ALPHA, R.fixed(**FIXED))
+    _equal(_np(c_fn(genomes, key, ALPHA, None)), base_c)
+    # MJX: the identity runs on a per-world (vmapped) model, which XLA compiles into
+    # other code than the shared model: equal within the MJX-vs-C tolerances, not bit
+    # for bit (zero delays alone are bit-identical: test_latency_hand_checked).
+    base_m = _np(mjx_fn(genomes, key, ALPHA))
+    _assert_close(_np(mjx_fn(genomes, key, ALPHA, R.fixed(**IDENTITY, slope=0.0))), base_m)
+
+
+def test_weaker_motor_lowers_max_force_in_c(setup):
+    env, spec, genomes, _ = setup
+    two = jax.tree.map(lambda x: x[:2], genomes)
+    fn = cmujoco.make_rollout_cmujoco(env, spec, 100)
+    peak = {}
+    for name, rg in (("nominal", None), ("weak", R.fixed(torque=0.6)),
+                     ("drawn", R.as_arrays(R.Ranges(torque=(0.5, 0.7))))):
+        mx = np.zeros(2)
+
+        def hook(t, w):
+            mx[:] = np.maximum(mx, np.abs(w.batch.bind("actuator_force")).max(axis=1))
+
+        fn(two, jax.random.PRNGKey(0), ALPHA, rg, _hook=hook)
+        peak[name] = mx.copy()
+    assert (peak["nominal"] >= 0.43 - 1e-9).all()                 # the gait saturates
+    np.testing.assert_allclose(peak["weak"], 0.6 * 0.43, rtol=1e-6)   # float32 0.6
+    drawn = 0.43 * np.asarray(fn.last_params.torque, np.float64)
+    assert (drawn < 0.7 * 0.43).all()
+    np.testing.assert_allclose(peak["drawn"], drawn, rtol=1e-6)
+
+
+def test_mjx_matches_c_under_randomisation(setup, c_fn, mjx_fn):
+    """A fixed non-trivial draw, and per-row draws from the default ranges: MJX and C
+    agree within test_backends' tolerances; changing the ranges does not recompile."""
+    _, _, genomes, key = setup
+    fixed = R.fixed(**FIXED)
+    c = _np(c_fn(genomes, key, ALPHA, fixed))
+    m = _np(mjx_fn(genomes, key, ALPHA, fixed))
+    _assert_close(c, m)
+    base = _np(c_fn(genomes, key, ALPHA))
+    assert (c.ticks != base.ticks).any() and (c.fitness != base.fitness)[:-1].all()  # it acts
+    n = mjx_fn.jitted._cache_size()
+    default = R.as_arrays(R.Ranges(**R.DEFAULT_RANGES))
+    c2 = _np(c_fn(genomes, key, ALPHA, default))
+    m2 = _np(mjx_fn(genomes, key, ALPHA, default))
+    _assert_close(c2, m2)
+    wide = default._replace(torque=jnp.asarray([0.5, 0.9]), latency_cmd=jnp.asarray([3, 3]))
+    mjx_fn(genomes, key, ALPHA, wide)
+    assert mjx_fn.jitted._cache_size() == n                   # no retrace for new values
+
+
+# ------------------------------------------------------------------ latency by hand
+class ClockState(NamedTuple):
+    obs: jax.Array
+    x: jax.Array
+    fallen: jax.Array
+    valid: jax.Array
+    t: jax.Array
+
+
+class ClockEnv:
+    """obs = the tick count t on every sensor; x advances by the applied set point 0."""
+
+    home_ctrl = np.zeros(12, np.float32)
+
+    def reset(self, key):
+        return ClockState(obs=jnp.zeros(12), x=jnp.zeros(()), fallen=jnp.zeros((), bool),
+                          valid=jnp.ones((), bool), t=jnp.zeros((), jnp.int32))
+
+    def step(self, s, action):
+        t = s.t + 1
+        return ClockState(obs=jnp.full(12, t, jnp.float32), x=s.x + action[0],
+                          fallen=s.fallen, valid=s.valid, t=t)
+
+
+def _reader_net():
+    """Output 0 = tanh(input neuron 13) one eq. 1 step later: u0(t) = tanh(0.01 q_in(t))."""
+    n = 14
+    g = network.empty_genome(n)
+    role = np.full(n, OUTPUT, np.int8)
+    role[13] = INPUT
+    w = np.zeros((n, n), np.float32)
+    m = np.zeros((n, n), bool)
+    w[0, 13], m[0, 13] = 1.0, True
+    return g._replace(weights=w, syn_mask=m, bias=np.zeros(n, np.float32),
+                      alive=np.ones(n, bool), role=role)
+
+
+@pytest.mark.parametrize("d_cmd,d_sen", [(0, 0), (3, 0), (0, 2), (4, 1)])
+def test_latency_hand_checked(d_cmd, d_sen):
+    """The set point computed at tick t reaches the plant at t + d_cmd; the network at
+    tick t reads the sensors of tick max(t - d_sen, 0)."""
+    spec = rollout.ControllerSpec(
+        input_index=jnp.full((12,), 13, jnp.int32), output_index=jnp.arange(12, dtype=jnp.int32),
+        input_scale=jnp.full((12,), 0.01), input_offset=jnp.zeros(12),
+        output_scale=jnp.ones(12), output_offset=jnp.zeros(12),
+        initial_activation=jnp.zeros(14))
+    Tn = 12
+    fn = rollout.make_rollout(ClockEnv(), spec, Tn)
+    pop = network.stack([network.as_jax(_reader_net())] * 2)
+    rg = None if d_cmd == d_sen == 0 else R.fixed(latency_cmd=d_cmd, latency_sensor=d_sen)
+    res = _np(fn(pop, jax.random.PRNGKey(0), 0.0, rg))
+    u = np.tanh(np.float32(0.01) * np.maximum(np.arange(Tn) - d_sen, 0)).astype(np.float32)
+    applied = np.concatenate([np.zeros(d_cmd, np.float32), u[:Tn - d_cmd]])
+    x = np.cumsum(applied, dtype=np.float32)
+    np.testing.assert_allclose(res.distance, x[-1], rtol=1e-6)
+    np.testing.assert_allclose(res.sum_x2, np.sum(x * np.abs(x)), rtol=1e-5)
+    if rg is None:   # zero delays through the latency code path: bit for bit
+        _equal(_np(fn(pop, jax.random.PRNGKey(0), 0.0, R.fixed(latency_cmd=0))), res)
+
+
+def test_c_command_latency_delays_set_points_exactly(setup):
+    """C backend, open loop (sensor inputs scaled by 0): the set points reaching the
+    servos with a delay of k ticks are those of the undelayed run k ticks earlier (home
+    before); the network's own commands, hence eq. 2's direction count, are unchanged."""
+    env, spec, genomes, key = setup
+    spec0 = spec._replace(input_scale=jnp.zeros(12), input_offset=jnp.zeros(12))
+    three = jax.tree.map(lambda x: x[:3], genomes)
+    fn = cmujoco.make_rollout_cmujoco(env, spec0, 30, mask_done=False)
+    got = {}
+    for k in (0, 3):
+        rec = []
+        fn(three, key, ALPHA, R.fixed(latency_cmd=k), _hook=lambda t, w: rec.append(w.ctrl.copy()))
+        got[k] = np.array(rec)
+    np.testing.assert_array_equal(got[3][3:], got[0][:-3])
+    np.testing.assert_array_equal(got[3][:3], np.broadcast_to(env.home_ctrl, (3, 3, 12)))
+    assert not np.array_equal(got[0][1], got[0][0])               # the set points move
