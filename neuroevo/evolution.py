@@ -40,12 +40,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo import coevolution, modules, network, rollout, selection
+from neuroevo import coevolution, modules, network, rollout
 from neuroevo.coevolution import POPULATIONS
 from neuroevo.network import Genome
 
 __all__ = ["Plan", "Candidate", "BestRecord", "RunState", "Rows", "init_islands",
-           "init_run_state", "prepare", "finish", "migrate", "make_generation",
+           "init_run_state", "team_fitness", "prepare", "finish", "migrate", "make_generation",
            "make_host_generation", "confirm_last", "n_rows", "metrics_to_host"]
 
 _VIABLE = 0.5 * rollout.WORST_FITNESS
@@ -207,8 +207,10 @@ def prepare(state: RunState, gen, plan: Plan) -> Rows:
 
 # --------------------------------------------------------------------------- finish
 
-def _mean_std(f, ok):
-    """Mean and std over the last axis; WORST_FITNESS (and std 0) where any is not ok."""
+def team_fitness(f, ok):
+    """A team's fitness from its K starts: f, ok (..., K) -> (mean, std, all ok), each
+    (...,). The mean is ``WORST_FITNESS`` (std 0) where any start is not ok (diverged or
+    not viable): a controller that blows up from some starts is not averaged away."""
     good = jnp.all(ok, axis=-1)
     fz = jnp.where(ok, f, 0.0)
     m = jnp.mean(fz, axis=-1)
@@ -256,7 +258,7 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
     T = I * E
     f = jnp.asarray(res.fitness, jnp.float32)
     ok_row = jnp.asarray(res.valid, bool) & (f > _VIABLE) & rows.mask
-    F, sd, good = _mean_std(f[:T * K].reshape(T, K), ok_row[:T * K].reshape(T, K))
+    F, sd, good = team_fitness(f[:T * K].reshape(T, K), ok_row[:T * K].reshape(T, K))
     dist = jnp.mean(jnp.asarray(res.distance, jnp.float32)[:T * K].reshape(T, K), axis=-1)
     chg = jnp.mean(jnp.asarray(res.direction_changes, jnp.float32)[:T * K].reshape(T, K), -1)
     team_valid = pair.valid.reshape(-1)
@@ -278,7 +280,7 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
                      generation=jnp.where(has, jnp.asarray(gen, jnp.int32), -1).astype(jnp.int32))
 
     # confirmation of the previous candidate on Kc fresh starts
-    cf, csd, cgood = _mean_std(f[T * K:T * K + Kc], ok_row[T * K:T * K + Kc])
+    cf, csd, cgood = team_fitness(f[T * K:T * K + Kc], ok_row[T * K:T * K + Kc])
     cdist = jnp.mean(jnp.asarray(res.distance, jnp.float32)[T * K:T * K + Kc])
     confirmed = (old.generation >= 0) & cgood
     better = confirmed & (cf > state.best.fitness)
@@ -397,7 +399,7 @@ def confirm_last(state: RunState, plan: Plan, gen: int, rollout_fn: Callable,
     res = rollout_fn(genomes, keys, state.alpha, **({"slot_mask": np.arange(n) < Kc} if host else {}))
     f = jnp.asarray(res.fitness, jnp.float32)[:Kc]
     ok = jnp.asarray(res.valid, bool)[:Kc] & (f > _VIABLE)
-    cf, csd, cgood = _mean_std(f, ok)
+    cf, csd, cgood = team_fitness(f, ok)
     if not bool(cgood) or float(cf) <= float(state.best.fitness):
         return state
     b = BestRecord(fore=c.fore, hind=c.hind, coord=c.coord, fitness=cf, spread=csd,
