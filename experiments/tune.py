@@ -10,6 +10,13 @@ iteration scores, final parameters, config, speed protocol before / after) and
 OUT.history.png. The speed protocol (neuroevo.evaluate.speed_protocol, 10 trials) is
 measured before and after and printed. Population rollouts: neuroevo.backends
 (--backend auto: MJX on an accelerator, C MuJoCo on a CPU).
+
+Domain randomisation (issue 12): --dr draws every episode's robot from
+neuroevo.randomization.DEFAULT_RANGES (--dr-range NAME=LO,HI changes or adds a range,
+--dr-off NAME drops one); use --episodes N to average over N robots per iteration
+(common random numbers: the same N robots for every candidate of an iteration). With
+--dr the plausible single changes (neuroevo.analysis.PLAUSIBLE) are measured after
+tuning (speed protocol, --trials trials each) and written to the history.
 """
 import argparse
 import json
@@ -56,6 +63,14 @@ def build_parser():
     p.add_argument("--weight-decay", type=float, default=0.0)
     p.add_argument("--select", default="final", choices=("final", "best"))
     p.add_argument("--trials", type=int, default=10, help="speed protocol trials")
+    p.add_argument("--dr", action="store_true",
+                   help="domain randomisation with randomization.DEFAULT_RANGES")
+    p.add_argument("--dr-range", action="append", default=[], metavar="NAME=LO,HI",
+                   help="set one randomisation range (repeatable; implies --dr)")
+    p.add_argument("--dr-off", action="append", default=[], metavar="NAME",
+                   help="do not randomise NAME (repeatable)")
+    p.add_argument("--nthread", type=int, default=None,
+                   help="C MuJoCo threads (default: the backend's; results do not depend on it)")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -71,6 +86,11 @@ def main(argv=None) -> int:
                   file=sys.stderr)
             return 2
         scales[g] = float(v)
+    try:
+        ranges = dr_ranges(args)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     from neuroevo.analysis import speed_summary
     try:
         ctrl = load_controller(args.controller)
@@ -90,7 +110,8 @@ def main(argv=None) -> int:
                             init_noise=args.noise, episodes=args.episodes,
                             weight_decay=args.weight_decay, select=args.select,
                             lr_final=args.lr_final, sigma_final=args.sigma_final,
-                            verbose=not args.quiet)
+                            verbose=not args.quiet, randomization=ranges,
+                            nthread=args.nthread)
     from neuroevo.evaluate import speed_protocol
     after_full = speed_protocol(tuned, trials=args.trials, seed=0)
     print(format_speed_table(after_full))
@@ -103,7 +124,23 @@ def main(argv=None) -> int:
     save_controller(tuned, out)
     save_cpp(out, out.with_suffix(".cpp"))
     hist.update({"command": command, "speed_before": before, "speed_after": after,
-                 "source": repo_relative(args.controller), "total_wall_s": time.perf_counter() - t0})
+                 "source": repo_relative(args.controller)})
+    if ranges is not None:
+        from neuroevo import analysis
+        grid = [v for v in analysis.robustness_grid() if v["plausible"]]
+        rob = analysis.robustness(tuned, trials=args.trials, n_random=0, grid=grid,
+                                  freq_random=0, freqs=[], log=None)
+        hist["plausible"] = {"rows": [{k: r[k] for k in ("name", "mean_speed_all_cm_s",
+                                                          "n_success", "falls")}
+                                      for r in rob["grid"]], **rob["plausible"]}
+        tuned["metadata"]["tuned"]["plausible_min_speed_cm_s"] = \
+            rob["plausible"]["min_speed_cm_s"]
+        for r in hist["plausible"]["rows"]:
+            print(f"  {r['name']:24s} {r['mean_speed_all_cm_s']:6.2f} cm/s, falls "
+                  f"{r['falls']}")
+        save_controller(tuned, out)
+        save_cpp(out, out.with_suffix(".cpp"))
+    hist["total_wall_s"] = time.perf_counter() - t0
     hpath = out.with_suffix(".history.json")
     atomic_write_text(hpath, json.dumps(hist, indent=1) + "\n")
     plot_history(hist, out.with_suffix(".history.png"))
@@ -114,6 +151,25 @@ def main(argv=None) -> int:
           f"{hist['wall_s']:.0f} s")
     print(f"wrote {out}, {out.with_suffix('.cpp')}, {hpath}")
     return 0
+
+
+def dr_ranges(args):
+    """The randomisation ranges of the flags (dict for tune.tune) or None."""
+    if not (args.dr or args.dr_range):
+        return None
+    from neuroevo import randomization
+    r = dict(randomization.DEFAULT_RANGES)
+    for s in args.dr_range:
+        name, _, v = s.partition("=")
+        lo, _, hi = v.partition(",")
+        if name not in randomization.Ranges._fields or not hi:
+            raise ValueError(f"--dr-range {s!r}: expected NAME=LO,HI with NAME in "
+                             f"{randomization.Ranges._fields}")
+        r[name] = (float(lo), float(hi))
+    for name in args.dr_off:
+        r.pop(name, None)
+    randomization.as_arrays(randomization.Ranges(**r))   # validate
+    return r
 
 
 def plot_history(hist, path):

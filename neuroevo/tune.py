@@ -39,6 +39,14 @@ walked, penalised through the lateral speed ``100 |y(T) - y(T_runup)| / (T - T_r
 cm/s (= speed * drift / 100, well behaved for slow candidates); RolloutResult has no y, so it is read from the C MuJoCo backend's worlds after
 each call (``fn.worlds(P).qpos``, the final states); with the MJX backend drift is not
 available and the penalty is skipped (reported in the history).
+
+Domain randomisation (issue 12, ``randomization``: a :class:`neuroevo.randomization.Ranges`
+or a dict like ``randomization.DEFAULT_RANGES``): every rollout call passes the ranges
+to the backend, which draws one robot per reset key (``randomization.sample``); the ES
+keeps common random numbers, so within an iteration every candidate meets the same
+``episodes`` robots (keys split from the iteration key; the run-up rollout reuses the
+episode's key, hence its robot), and each iteration meets new ones. The score is the
+mean over those robots (a fall on any of them costs ``FALL_SCORE / episodes``).
 """
 from __future__ import annotations
 
@@ -555,7 +563,7 @@ class SpeedObjective:
 
     def __init__(self, space: ParamSpace, backend="auto", episode_s=5.0, runup_s=1.5,
                  drift_weight=0.0, init_noise=0.05, episodes=1, scene="ers7_scene.xml",
-                 nthread=None, env=None):
+                 nthread=None, env=None, randomization=None):
         from neuroevo import backends
         from neuroevo.envs import ers7
 
@@ -579,6 +587,9 @@ class SpeedObjective:
                       if self.n_runup > 0 else None)
         self.has_pose = hasattr(self.full, "worlds")
         self.evaluations = 0
+        self.randomization = _as_ranges(randomization)
+        self._rkw = {} if self.randomization is None else {
+            "randomization": self.randomization}
 
     def _pose(self, fn, p):
         if not self.has_pose:
@@ -592,10 +603,10 @@ class SpeedObjective:
         import jax
         p = int(np.shape(genomes.bias)[0])
         g = jax.tree.map(np.ascontiguousarray, genomes)
-        full = self.full(g, key, 0.0)
+        full = self.full(g, key, 0.0, **self._rkw)
         x1, y1, yaw1 = self._pose(self.full, p) or (None, None, None)
         if self.runup is not None:
-            ru = self.runup(g, key, 0.0)
+            ru = self.runup(g, key, 0.0, **self._rkw)
             d0 = np.asarray(ru.distance, np.float64)
             x0, y0, yaw0 = self._pose(self.runup, p) or (None, None, None)
         else:
@@ -642,6 +653,21 @@ class SpeedObjective:
         return res
 
 
+def _as_ranges(r):
+    """None, a randomization.Ranges or a dict of (lo, hi) -> Ranges of arrays or None."""
+    if r is None:
+        return None
+    from neuroevo import randomization as R
+    return R.as_arrays(r if isinstance(r, R.Ranges) else R.Ranges(**dict(r)))
+
+
+def ranges_dict(r) -> dict | None:
+    """JSON-ready ``{field: [lo, hi]}`` of Ranges / dict (None stays None)."""
+    r = _as_ranges(r)
+    return None if r is None else {k: np.asarray(v).tolist()
+                                   for k, v in r._asdict().items() if v is not None}
+
+
 def make_speed_objective(space: ParamSpace, **kw) -> SpeedObjective:
     """The physics objective of :func:`tune` (keyword arguments: see SpeedObjective)."""
     return SpeedObjective(space, **kw)
@@ -678,7 +704,7 @@ def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
          weight_decay: float = 0.0, select: str = "final",
          lr_final: float | None = 0.02, sigma_final: float | None = None,
          objective: Callable | None = None, nthread: int | None = None,
-         callback: Callable | None = None, verbose: bool = False):
+         callback: Callable | None = None, verbose: bool = False, randomization=None):
     """Tune a controller's continuous parameters with OpenAI-ES + Adam.
 
     ctrl: Controller / dict / JSON path (flat-scene controller of the ERS-7).
@@ -698,6 +724,9 @@ def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
     objective: replaces the physics objective, ``f(thetas (M, D), key) -> scores``
       (for tests / other criteria); theta is still the ParamSpace's.
     weight_decay, select, lr_final, sigma_final: see :func:`es_optimize`.
+    randomization: domain randomisation of the objective (module docstring; Ranges or a
+      dict like ``randomization.DEFAULT_RANGES``; None = the nominal robot); use
+      ``episodes`` > 1 to average over several robots per iteration.
 
     Returns (tuned controller dict, history dict with "rows" per iteration, "theta",
     "params" (raw values), "param_names", "config", "wall_s", "freq_hz_before/after").
@@ -710,7 +739,7 @@ def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
         objective = make_speed_objective(space, backend=backend, episode_s=episode_s,
                                          runup_s=runup_s, drift_weight=drift_weight,
                                          init_noise=init_noise, episodes=episodes,
-                                         nthread=nthread)
+                                         nthread=nthread, randomization=randomization)
         used_backend = objective.backend
 
     def cb(row):
@@ -733,6 +762,7 @@ def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
               "drift_weight": float(drift_weight), "init_noise": float(init_noise),
               "episodes": int(episodes), "weight_decay": float(weight_decay),
               "select": select, "lr_final": lr_final, "sigma_final": sigma_final,
+              "randomization": ranges_dict(randomization),
               "optimizer": "OpenAI-ES (antithetic, centred ranks) + "
                                              "optax.adam",
               "device": _device_info(used_backend)}

@@ -144,3 +144,68 @@ def test_analyze_cli(seed_ctrl, tmp_path):
     res = json.loads((out / "analysis.json").read_text())
     assert {"speed", "lesions", "frequency", "posture", "figures"} <= set(res)
     assert (out / "frequency.png").is_file() and (out / "connectors.png").is_file()
+
+
+# ------------------------------------------------------------------ robustness (issue 12)
+TUNED = REPO_ROOT / "experiments" / "results" / "ers7_tuned.json"
+QUICK = {"runup_s": 1.0, "distance_m": 0.3, "timeout_s": 2.0}
+
+
+def test_robustness_grid_and_variant_model():
+    import mujoco
+    from neuroevo import randomization as R
+    grid = {v["name"]: v for v in A.robustness_grid()}
+    assert set(A.PLAUSIBLE) <= set(grid)
+    assert all(grid[n]["plausible"] for n in A.PLAUSIBLE)
+    assert grid["command latency 32 ms"]["command_delay_ticks"] == 4
+    assert sum(v["plausible"] for v in grid.values()) == len(A.PLAUSIBLE)
+    m0 = mujoco.MjModel.from_xml_path(str(REPO_ROOT / "models" / "ers7_scene.xml"))
+    m = A.variant_model(grid["motor torque -20 %"]["params"])
+    np.testing.assert_allclose(m.actuator_forcerange, 0.8 * m0.actuator_forcerange)
+    ref = R.apply_mjmodel(m0, R.Params(kp=0.5))
+    m = A.variant_model(grid["kp x0.5"]["params"])
+    np.testing.assert_array_equal(m.actuator_gainprm, ref.actuator_gainprm)
+    np.testing.assert_array_equal(m.actuator_biasprm, ref.actuator_biasprm)
+    np.testing.assert_array_equal(A.variant_model({}).actuator_forcerange,
+                                  m0.actuator_forcerange)
+
+
+def test_robustness_tiny(tmp_path):
+    """Two single changes, one random model, a 2-point frequency sweep; each row is the
+    speed protocol on the changed model (checked against a direct call)."""
+    from neuroevo import evaluate
+    grid = [v for v in A.robustness_grid()
+            if v["name"] in ("motor torque -20 %", "command latency 32 ms")]
+    res = A.robustness(TUNED, trials=1, n_random=1, grid=grid, freqs=[2.2, 3.3],
+                       freq_trials=1, freq_random=1, plot_path=tmp_path / "r.png",
+                       protocol=QUICK, log=None)
+    assert [r["name"] for r in res["grid"]] == ["motor torque -20 %",
+                                                "command latency 32 ms"]
+    direct = evaluate.speed_protocol(TUNED, trials=1, mj_model=A.variant_model(
+        grid[0]["params"]), **QUICK)
+    assert res["grid"][0]["speeds"] == direct["speeds"]
+    lat = evaluate.speed_protocol(TUNED, trials=1, command_delay_ticks=4, **QUICK)
+    assert res["grid"][1]["speeds"] == lat["speeds"]
+    assert res["nominal"]["mean_speed_cm_s"] > 30 and len(res["random"]) == 1
+    fr = res["frequency"]
+    assert fr["freq_hz"] == [2.2, 3.3] and len(fr["randomized"]["stride_cm"]) == 2
+    np.testing.assert_allclose(fr["nominal"]["stride_cm"],
+                               np.array(fr["nominal"]["mean_speed_cm_s"]) / [2.2, 3.3])
+    assert res["plausible"]["names"] == ["motor torque -20 %", "command latency 32 ms"]
+    assert (tmp_path / "r.png").is_file()
+    assert "| motor torque -20 % * |" in A.format_robustness(res)
+    json.dumps(res, allow_nan=False)
+
+
+def test_analyze_cli_robustness(tmp_path):
+    r = subprocess.run(
+        [sys.executable, str(REPO_ROOT / "experiments" / "analyze.py"), str(TUNED),
+         "--robustness", "--out", str(tmp_path), "--name", "t", "--robustness-trials", "1",
+         "--random-models", "0", "--freq-random", "0", "--freq-trials", "1",
+         "--freqs", "3.3", "--only", "kp x0.5", "--timeout", "2"],
+        capture_output=True, text=True, cwd=REPO_ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    res = json.loads((tmp_path / "t.json").read_text())
+    assert [g["name"] for g in res["grid"]] == ["kp x0.5"]
+    assert "--robustness" in res["command"] and (tmp_path / "t.png").is_file()
+    assert "| kp x0.5 * |" in r.stdout

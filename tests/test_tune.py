@@ -145,3 +145,25 @@ def test_tune_physics_tiny_deterministic(seed_ctrl, tmp_path):
     json.dumps(h1)  # JSON-ready
     export.save_cpp(c, tmp_path / "t.cpp")
     assert "class Ers7Controller" in (tmp_path / "t.cpp").read_text()
+
+
+def test_objective_randomization(seed_ctrl):
+    """Domain randomisation reaches the backend: a fixed weak-motor 'draw' changes the
+    speeds, random ranges give every candidate of a call the same robot (common random
+    numbers), and tune() records the ranges."""
+    from neuroevo import randomization as R
+    sp = tune.ParamSpace(seed_ctrl, groups=("posture",), tie="pairs")
+    th = np.random.default_rng(0).normal(0, 0.5, (3, sp.dim))
+    kw = dict(backend="cmujoco", episode_s=0.4, runup_s=0.16)
+    import jax
+    key = jax.random.PRNGKey(3)
+    nominal = tune.SpeedObjective(sp, **kw)(th, key)
+    weak = tune.SpeedObjective(sp, randomization=R.fixed(torque=0.3), **kw)
+    assert not np.allclose(weak(th, key)["score"], nominal["score"])
+    rnd = tune.SpeedObjective(sp, randomization=R.DEFAULT_RANGES, **kw)
+    rnd(th, key)
+    tp = rnd.full.last_params.torque
+    assert np.all(tp == tp[0]) and 0.8 <= tp[0] <= 1.2
+    _, hist = tune.tune(seed_ctrl, iterations=1, pop_size=2, groups=("posture",),
+                        randomization={"torque": (0.9, 1.0)}, **kw)
+    assert hist["config"]["randomization"] == {"torque": [pytest.approx(0.9), 1.0]}
