@@ -163,9 +163,11 @@ PRESETS: dict[str, dict] = {
     # default: a 2-core laptop CPU, C MuJoCo backend, < 15 minutes
     "cpu": {},
     # a smoke run for CI and tests: seconds, not minutes
+    # (two islands, two starts and a memory, so that the engine tests cover them)
     "tiny": dict(generations=3, episode_s=1.0, slots=6, mean_size=3.0, initial_size=3,
                  max_hidden=2, checkpoint_every=1, speed_trials=2, tune_iterations=1,
-                 tune_pop=4, tune_episode_s=2.5),
+                 tune_pop=4, tune_episode_s=2.5, islands=2, starts=2, memory=4.0,
+                 migrate_every=2, confirm_starts=2),
     # one GPU: big populations, long episodes (MJX backend)
     "gpu": dict(generations=400, episode_s=10.0, slots=2048, mean_size=1024.0,
                 initial_size=1024, max_hidden=6, checkpoint_every=20, tune_iterations=300,

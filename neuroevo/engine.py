@@ -23,8 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo import checkpoint, config as config_lib, evolution, modules, network, rollout
-from neuroevo import selection, settings as settings_lib, variation
+from neuroevo import checkpoint, config as config_lib, evolution, modules, network, randomization
+from neuroevo import rollout, selection, settings as settings_lib, variation
 from neuroevo.envs import ers7
 
 POPULATIONS = ("fore", "hind", "coord")
@@ -91,6 +91,8 @@ class Experiment:
         kw = {"sharding": self.sharding} if self.sharding is not None else {}
         self.rollout = backends.make_population_rollout(
             self.backend, self.env, self.spec, cfg.n_ticks, square=cfg.square, **kw)
+        # latency and domain randomisation (None: off), traced arguments of the program
+        self.randomization = randomization.from_config(cfg)
         n_dev = self.sharding.mesh.size if self.sharding is not None else 1
         self.plan = evolution.Plan(islands=cfg.islands, starts=cfg.starts,
                                    confirm_starts=cfg.confirm_starts,
@@ -127,7 +129,7 @@ class Experiment:
     def generation(self, state: RunState, gen: int):
         """Run generation ``gen``; returns (new state, metrics dict)."""
         t0 = time.perf_counter()
-        state, m = self.step(state, jnp.asarray(gen, jnp.int32))
+        state, m = self.step(state, jnp.asarray(gen, jnp.int32), self.randomization)
         m = evolution.metrics_to_host(jax.block_until_ready(m))
         return state, self._host_metrics(m, time.perf_counter() - t0)
 
@@ -135,7 +137,7 @@ class Experiment:
         """Run ``self.scan`` generations from ``gen`` in one device call (MJX with
         ``scan_generations > 1``); returns (state, [metrics of each])."""
         t0 = time.perf_counter()
-        state, m = self.step_many(state, jnp.asarray(gen, jnp.int32))
+        state, m = self.step_many(state, jnp.asarray(gen, jnp.int32), self.randomization)
         m = jax.block_until_ready(m)
         dt = (time.perf_counter() - t0) / self.scan
         return state, [self._host_metrics(evolution.metrics_to_host(m, i), dt)
@@ -144,7 +146,8 @@ class Experiment:
     def confirm_last(self, state: RunState, next_gen: int) -> RunState:
         """Confirm the last generation's candidate before the run's export."""
         return evolution.confirm_last(state, self.plan, next_gen, self.rollout,
-                                      host=self.backend != "mjx")
+                                      host=self.backend != "mjx",
+                                      randomization=self.randomization)
 
     # --------------------------------------------------------------- export
     def best_network(self, best: BestRecord) -> network.Genome:

@@ -345,37 +345,41 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
 def make_generation(plan: Plan, rollout_fn: Callable, scan: int = 1):
     """The whole generation as ONE jitted device program (MJX path).
 
-    ``rollout_fn(genomes (R, ...), keys (R, 2), alpha) -> RolloutResult`` must be
-    traceable (``rollout.make_rollout``). Returns ``fn(state, gen) -> (state, metrics)``;
-    with ``scan > 1``, ``fn`` runs generations ``gen .. gen + scan - 1`` in one
-    ``lax.scan`` and returns metrics stacked on a leading axis.
+    ``rollout_fn(genomes (R, ...), keys (R, 2), alpha, randomization) -> RolloutResult``
+    must be traceable (``rollout.make_rollout``). Returns
+    ``fn(state, gen, randomization=None) -> (state, metrics)``; ``randomization`` (a
+    ``randomization.Ranges`` of arrays, or None) is traced, so other ranges never
+    recompile. With ``scan > 1``, ``fn`` runs generations ``gen .. gen + scan - 1`` in
+    one ``lax.scan`` and returns metrics stacked on a leading axis.
     """
-    def one(state, gen):
+    def one(state, gen, rnd):
         rows = prepare(state, gen, plan)
-        res = rollout_fn(rows.genomes, rows.keys, state.alpha)
+        res = rollout_fn(rows.genomes, rows.keys, state.alpha, rnd)
         return finish(state, gen, plan, rows, res)
 
     if scan <= 1:
-        return jax.jit(one)
+        single = jax.jit(one)
+        return lambda state, gen, randomization=None: single(state, gen, randomization)
 
     @jax.jit
-    def many(state, gen0):
+    def many(state, gen0, rnd):
         gens = jnp.asarray(gen0, jnp.int32) + jnp.arange(scan, dtype=jnp.int32)
-        return jax.lax.scan(one, state, gens)
+        return jax.lax.scan(lambda s, g: one(s, g, rnd), state, gens)
 
-    return many
+    return lambda state, gen, randomization=None: many(state, gen, randomization)
 
 
 def make_host_generation(plan: Plan, rollout_fn: Callable):
     """The generation with a host rollout (C MuJoCo): jitted ``prepare`` and ``finish``
-    around ``rollout_fn(genomes, keys, alpha, slot_mask=mask)``. Same results as
-    :func:`make_generation` given the same rollout results."""
+    around ``rollout_fn(genomes, keys, alpha, randomization, slot_mask=mask)``. Same
+    results as :func:`make_generation` given the same rollout results."""
     prep = jax.jit(lambda s, g: prepare(s, g, plan))
     fin = jax.jit(lambda s, g, rows, res: finish(s, g, plan, rows, res))
 
-    def fn(state, gen):
+    def fn(state, gen, randomization=None):
         rows = prep(state, gen)
-        res = rollout_fn(rows.genomes, rows.keys, state.alpha, slot_mask=np.asarray(rows.mask))
+        res = rollout_fn(rows.genomes, rows.keys, state.alpha, randomization,
+                         slot_mask=np.asarray(rows.mask))
         res = jax.tree.map(jnp.asarray, res)
         return fin(state, gen, rows, res)
 
@@ -383,7 +387,7 @@ def make_host_generation(plan: Plan, rollout_fn: Callable):
 
 
 def confirm_last(state: RunState, plan: Plan, gen: int, rollout_fn: Callable,
-                 host: bool) -> RunState:
+                 host: bool, randomization=None) -> RunState:
     """Confirm the last generation's candidate (on the Kc fresh starts generation
     ``gen`` would use) and update the record; the populations are untouched."""
     c = state.candidate
@@ -396,7 +400,8 @@ def confirm_last(state: RunState, plan: Plan, gen: int, rollout_fn: Callable,
     genomes = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), net)
     keys = jax.random.split(k_conf, Kc)
     keys = jnp.concatenate([keys, jnp.repeat(keys[:1], n - Kc, 0)])
-    res = rollout_fn(genomes, keys, state.alpha, **({"slot_mask": np.arange(n) < Kc} if host else {}))
+    kw = {"slot_mask": np.arange(n) < Kc} if host else {}
+    res = rollout_fn(genomes, keys, state.alpha, randomization, **kw)
     f = jnp.asarray(res.fitness, jnp.float32)[:Kc]
     ok = jnp.asarray(res.valid, bool)[:Kc] & (f > _VIABLE)
     cf, csd, cgood = team_fitness(f, ok)

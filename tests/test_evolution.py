@@ -37,7 +37,7 @@ _prepare = jax.jit(evolution.prepare, static_argnums=2)
 def fake_rollout(noise=1.0):
     """fitness = 100 * sum of the network's biases + noise * U(key), rounded to 1/64 so
     that the value does not depend on how XLA fuses the sum; traceable."""
-    def fn(genomes, keys, alpha, slot_mask=None):
+    def fn(genomes, keys, alpha, randomization=None, slot_mask=None):
         base = jnp.round(6400.0 * jnp.sum(genomes.bias, axis=-1)) / 64.0
         u = jax.vmap(lambda k: jax.random.uniform(k))(keys)
         f = base + jnp.round(64.0 * noise * u) / 64.0
@@ -194,9 +194,9 @@ def test_device_program_equals_host_path_and_scan_equals_loop():
     st = _state(islands=2)
     plan = evolution.Plan(islands=2, starts=2, confirm_starts=2, migrate_every=2, seed=4)
     roll = fake_rollout(noise=3.0)
-    dev = evolution.make_generation(plan, lambda g, k, a: roll(g, k, a))
+    dev = evolution.make_generation(plan, roll)
     host = evolution.make_host_generation(plan, roll)
-    many = evolution.make_generation(plan, lambda g, k, a: roll(g, k, a), scan=3)
+    many = evolution.make_generation(plan, roll, scan=3)
     a, b = st, st
     ms = []
     for g in range(3):
