@@ -31,6 +31,8 @@ from common import RESULTS, device_info, save, table  # noqa: E402
 
 GENTLE_SMALL = dict(leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1)
 
+GENTLE_TINY = dict(leg_sigma_w=0.1, leg_p_w=0.2, leg_sigma_b=0.05)
+
 VARIANTS: dict[str, dict] = {
     # the algorithm as on main before this change: one start, last draw decides
     "base": dict(starts=1, memory=1.0),
@@ -40,13 +42,19 @@ VARIANTS: dict[str, dict] = {
     "k2m4g2": dict(starts=2, memory=4.0, gamma=2.0),
     # + smaller variation steps of the leg modules
     "k2m4g2s": dict(starts=2, memory=4.0, gamma=2.0, **GENTLE_SMALL),
-    # + two islands of the same total size, ring migration every 10 generations
-    "isl2": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
-                 initial_size=6, migrate_every=10, **GENTLE_SMALL),
-    # three starts, shorter episodes (same cost per generation as k2 at 6 s)
-    "k3e4": dict(starts=3, memory=4.0, gamma=2.0, episode_s=4.0, **GENTLE_SMALL),
+    # + smaller still
+    "k2m4g2t": dict(starts=2, memory=4.0, gamma=2.0, **GENTLE_TINY),
     # stronger selection and longer memory
     "k2m8g3s": dict(starts=2, memory=8.0, gamma=3.0, **GENTLE_SMALL),
+    # three starts, shorter episodes (same cost per generation as k2 at 6 s)
+    "k3e4": dict(starts=3, memory=4.0, gamma=2.0, episode_s=4.0, **GENTLE_SMALL),
+    # two islands of the same total size, ring migration every 10 generations
+    "isl2": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
+                 initial_size=6, migrate_every=10, **GENTLE_SMALL),
+    # with domain randomisation (servo, ground, payload, latency; default ranges)
+    "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
+    "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
+                    initial_size=6, migrate_every=10, dr=True, **GENTLE_SMALL),
 }
 
 
