@@ -185,7 +185,6 @@ class _Episode:
                  rng: np.random.Generator, command_delay: int = 0, sensor_delay: int = 0):
         self.b, self.ctrl = b, ctrl
         self.cmd_delay, self.sens_delay = _delay(command_delay), _delay(sensor_delay)
-        self.cmd_queue, self.sens_queue = [], []
         m = b.model
         self.d = mujoco.MjData(m)
         mujoco.mj_resetDataKeyframe(m, self.d, b.home_key)
@@ -196,6 +195,11 @@ class _Episode:
                                                   b.perturb_range[:, 1])
         self.d.qvel[:] = 0.0
         mujoco.mj_forward(m, self.d)
+        if self.cmd_delay or self.sens_delay:  # the backends' delay rule (one definition)
+            from neuroevo.randomization import DelayLine
+            self.cmd_line = DelayLine(self.d.ctrl[b.actuator_id][None], [self.cmd_delay])
+            self.sens_line = DelayLine(self.d.sensordata[b.sensor_adr][None],
+                                       [self.sens_delay])
         self.a = ctrl.a0.copy()
         self.k = 0  # ticks done
         self.diverged = False  # MuJoCo hit NaN / huge values (and reset the state)
@@ -229,15 +233,13 @@ class _Episode:
     def tick(self, record: dict | None = None):
         m, d, b = self.b.model, self.d, self.b
         s = d.sensordata[b.sensor_adr]
-        if self.sens_delay:  # reading of tick k - delay (tick 0's before the first)
-            self.sens_queue.append(s.copy())
-            s = self.sens_queue[max(0, len(self.sens_queue) - 1 - self.sens_delay)]
-            del self.sens_queue[:-self.sens_delay - 1]
+        if self.sens_delay:  # reading of tick k - delay (tick 0's before)
+            self.sens_line.push(self.k, s[None])
+            s = self.sens_line.read(self.k)[0].copy()
         self.a, u = controller_tick(self.ctrl, self.a, s)
-        if self.cmd_delay:   # set point of tick k - delay; the keyframe ctrl before
-            self.cmd_queue.append(u)
-            if len(self.cmd_queue) > self.cmd_delay:
-                d.ctrl[b.actuator_id] = self.cmd_queue.pop(0)
+        if self.cmd_delay:   # set point of tick k - delay (the keyframe ctrl before)
+            self.cmd_line.push(self.k, u[None])
+            d.ctrl[b.actuator_id] = self.cmd_line.read(self.k)[0]
         else:
             d.ctrl[b.actuator_id] = u
         mujoco.mj_step(m, d, b.n_substeps)
