@@ -13,7 +13,8 @@ measured before and after and printed. Population rollouts: neuroevo.backends
 
 Domain randomisation (issue 12): --dr draws every episode's robot from
 neuroevo.randomization.DEFAULT_RANGES (--dr-range NAME=LO,HI changes or adds a range,
---dr-off NAME drops one); use --episodes N to average over N robots per iteration
+--dr-off NAME drops one; --dr-nominal makes the first robot the nominal one); use
+--episodes N to average over N robots per iteration
 (common random numbers: the same N robots for every candidate of an iteration). With
 --dr the plausible single changes (neuroevo.analysis.PLAUSIBLE) are measured after
 tuning (speed protocol, --trials trials each) and written to the history.
@@ -69,6 +70,8 @@ def build_parser():
                    help="set one randomisation range (repeatable; implies --dr)")
     p.add_argument("--dr-off", action="append", default=[], metavar="NAME",
                    help="do not randomise NAME (repeatable)")
+    p.add_argument("--dr-nominal", action="store_true",
+                   help="with --dr: the first of the --episodes robots is the nominal one")
     p.add_argument("--nthread", type=int, default=None,
                    help="C MuJoCo threads (default: the backend's; results do not depend on it)")
     p.add_argument("--quiet", action="store_true")
@@ -111,7 +114,7 @@ def main(argv=None) -> int:
                             weight_decay=args.weight_decay, select=args.select,
                             lr_final=args.lr_final, sigma_final=args.sigma_final,
                             verbose=not args.quiet, randomization=ranges,
-                            nthread=args.nthread)
+                            nthread=args.nthread, dr_nominal=args.dr_nominal)
     from neuroevo.evaluate import speed_protocol
     after_full = speed_protocol(tuned, trials=args.trials, seed=0)
     print(format_speed_table(after_full))

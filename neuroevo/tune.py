@@ -46,7 +46,9 @@ to the backend, which draws one robot per reset key (``randomization.sample``); 
 keeps common random numbers, so within an iteration every candidate meets the same
 ``episodes`` robots (keys split from the iteration key; the run-up rollout reuses the
 episode's key, hence its robot), and each iteration meets new ones. The score is the
-mean over those robots (a fall on any of them costs ``FALL_SCORE / episodes``).
+mean over those robots (a fall on any of them costs ``FALL_SCORE / episodes``). With
+``dr_nominal`` the first of the ``episodes`` robots is the nominal one (the score then
+weighs the nominal robot 1 / episodes, the random ones the rest).
 """
 from __future__ import annotations
 
@@ -563,7 +565,7 @@ class SpeedObjective:
 
     def __init__(self, space: ParamSpace, backend="auto", episode_s=5.0, runup_s=1.5,
                  drift_weight=0.0, init_noise=0.05, episodes=1, scene="ers7_scene.xml",
-                 nthread=None, env=None, randomization=None):
+                 nthread=None, env=None, randomization=None, dr_nominal=False):
         from neuroevo import backends
         from neuroevo.envs import ers7
 
@@ -590,6 +592,7 @@ class SpeedObjective:
         self.randomization = _as_ranges(randomization)
         self._rkw = {} if self.randomization is None else {
             "randomization": self.randomization}
+        self.dr_nominal = bool(dr_nominal)
 
     def _pose(self, fn, p):
         if not self.has_pose:
@@ -599,14 +602,15 @@ class SpeedObjective:
         q = np.array(w.qpos[:, r:r + 7], np.float64)
         return q[:, 0], q[:, 1], _yaw(q[:, 3:7])
 
-    def episode(self, genomes, key):
+    def episode(self, genomes, key, randomize=True):
         import jax
         p = int(np.shape(genomes.bias)[0])
         g = jax.tree.map(np.ascontiguousarray, genomes)
-        full = self.full(g, key, 0.0, **self._rkw)
+        rkw = self._rkw if randomize else {}
+        full = self.full(g, key, 0.0, **rkw)
         x1, y1, yaw1 = self._pose(self.full, p) or (None, None, None)
         if self.runup is not None:
-            ru = self.runup(g, key, 0.0, **self._rkw)
+            ru = self.runup(g, key, 0.0, **rkw)
             d0 = np.asarray(ru.distance, np.float64)
             x0, y0, yaw0 = self._pose(self.runup, p) or (None, None, None)
         else:
@@ -639,7 +643,8 @@ class SpeedObjective:
         genomes = self.space.genomes(thetas)
         if self.episodes == 1:
             return self.episode(genomes, key)
-        outs = [self.episode(genomes, k) for k in jax.random.split(key, self.episodes)]
+        outs = [self.episode(genomes, k, randomize=not (i == 0 and self.dr_nominal))
+                for i, k in enumerate(jax.random.split(key, self.episodes))]
         res = {}
         for k in outs[0]:
             v = np.stack([o[k] for o in outs])
@@ -704,7 +709,8 @@ def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
          weight_decay: float = 0.0, select: str = "final",
          lr_final: float | None = 0.02, sigma_final: float | None = None,
          objective: Callable | None = None, nthread: int | None = None,
-         callback: Callable | None = None, verbose: bool = False, randomization=None):
+         callback: Callable | None = None, verbose: bool = False, randomization=None,
+         dr_nominal: bool = False):
     """Tune a controller's continuous parameters with OpenAI-ES + Adam.
 
     ctrl: Controller / dict / JSON path (flat-scene controller of the ERS-7).
@@ -726,7 +732,8 @@ def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
     weight_decay, select, lr_final, sigma_final: see :func:`es_optimize`.
     randomization: domain randomisation of the objective (module docstring; Ranges or a
       dict like ``randomization.DEFAULT_RANGES``; None = the nominal robot); use
-      ``episodes`` > 1 to average over several robots per iteration.
+      ``episodes`` > 1 to average over several robots per iteration; ``dr_nominal``: the
+      first of them is the nominal robot.
 
     Returns (tuned controller dict, history dict with "rows" per iteration, "theta",
     "params" (raw values), "param_names", "config", "wall_s", "freq_hz_before/after").
@@ -739,7 +746,8 @@ def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
         objective = make_speed_objective(space, backend=backend, episode_s=episode_s,
                                          runup_s=runup_s, drift_weight=drift_weight,
                                          init_noise=init_noise, episodes=episodes,
-                                         nthread=nthread, randomization=randomization)
+                                         nthread=nthread, randomization=randomization,
+                                         dr_nominal=dr_nominal)
         used_backend = objective.backend
 
     def cb(row):
@@ -763,6 +771,7 @@ def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
               "episodes": int(episodes), "weight_decay": float(weight_decay),
               "select": select, "lr_final": lr_final, "sigma_final": sigma_final,
               "randomization": ranges_dict(randomization),
+              "dr_nominal": bool(dr_nominal),
               "optimizer": "OpenAI-ES (antithetic, centred ranks) + "
                                              "optax.adam",
               "device": _device_info(used_backend)}

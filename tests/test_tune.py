@@ -164,6 +164,15 @@ def test_objective_randomization(seed_ctrl):
     rnd(th, key)
     tp = rnd.full.last_params.torque
     assert np.all(tp == tp[0]) and 0.8 <= tp[0] <= 1.2
+    # dr_nominal: the first of the episodes' robots is the nominal one
+    mix = tune.SpeedObjective(sp, randomization=R.fixed(torque=0.3), episodes=2,
+                              dr_nominal=True, **kw)
+    k0, k1 = jax.random.split(key, 2)
+    g = sp.genomes(th)
+    want = (tune.SpeedObjective(sp, **kw).episode(g, k0)["score"] +
+            weak.episode(g, k1)["score"]) / 2
+    np.testing.assert_allclose(mix(th, key)["score"], want)
     _, hist = tune.tune(seed_ctrl, iterations=1, pop_size=2, groups=("posture",),
-                        randomization={"torque": (0.9, 1.0)}, **kw)
+                        randomization={"torque": (0.9, 1.0)}, dr_nominal=True, **kw)
     assert hist["config"]["randomization"] == {"torque": [pytest.approx(0.9), 1.0]}
+    assert hist["config"]["dr_nominal"]
