@@ -168,10 +168,14 @@ PRESETS: dict[str, dict] = {
                  max_hidden=2, checkpoint_every=1, speed_trials=2, tune_iterations=1,
                  tune_pop=4, tune_episode_s=2.5, islands=2, starts=2, memory=4.0,
                  migrate_every=2, confirm_starts=2),
-    # one GPU: big populations, long episodes (MJX backend)
-    "gpu": dict(generations=400, episode_s=10.0, slots=2048, mean_size=1024.0,
-                initial_size=1024, max_hidden=6, checkpoint_every=20, tune_iterations=300,
-                tune_pop=512),
+    # one GPU (MJX): 16 islands x 3 populations x 170 slots, "best" pairing (E = 510 teams
+    # per island) x 2 common starts = 16,320 robots per generation, the batch at which
+    # an H100 saturates (benchmarks/RESULTS.md, rollout table: 2.36 M physics steps/s
+    # from 16 k robots on); 4 s episodes, domain randomisation on
+    "gpu": dict(generations=400, episode_s=4.0, islands=16, slots=170, mean_size=56.0,
+                initial_size=56, starts=2, memory=4.0, gamma=2.0, migrate_every=5,
+                confirm_starts=8, leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1, dr=True,
+                max_hidden=3, checkpoint_every=10, tune_iterations=300, tune_pop=512),
     # the paper's budget: 4320 generations of an ENS3 population of about 70, 10 s each
     "paper": dict(generations=4320, episode_s=10.0, slots=128, mean_size=50.0,
                   initial_size=50, max_hidden=6, checkpoint_every=100, variation="gentle"),
