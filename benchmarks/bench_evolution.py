@@ -69,7 +69,7 @@ def bench_one(p, max_hidden, ticks, scheme, repeats):
     key = jax.random.PRNGKey(1)
 
     # ---- network alone: P robot networks ("index" pairing: one team per slot)
-    nets = coevolution.assemble_batch(state, coevolution.pairing(state, key, "index"))
+    nets = coevolution.assemble_batch(state, coevolution.pairing(key, state, "index"))
     a0 = jnp.broadcast_to(spec.initial_activation, (p, layout.capacity))
     q0 = jnp.broadcast_to(spec.output_offset, (p, 12))
 
@@ -84,13 +84,13 @@ def bench_one(p, max_hidden, ticks, scheme, repeats):
     _, t_net, (a_end, _) = timed(net_c, nets, a0, q0, repeats=repeats)
 
     # ---- evolution alone: pairing + assembly + tell (the engine's three jitted calls)
-    pair_c, c_pair = compiled(lambda s, k: coevolution.pairing(s, k, scheme), state, key)
+    pair_c, c_pair = compiled(lambda k, s: coevolution.pairing(k, s, scheme), key, state)
     _, t_pair, pr = timed(pair_c, state, key, repeats=repeats)
     asm_c, c_asm = compiled(coevolution.assemble_batch, state, pr)
     _, t_asm, batch = timed(asm_c, state, pr, repeats=repeats)
     E = int(batch.bias.shape[0])
     fit = jax.random.normal(jax.random.PRNGKey(2), (E,), jnp.float32) * 50.0 + 100.0
-    tell_c, c_tell = compiled(coevolution.tell, state, key, fit, pr)
+    tell_c, c_tell = compiled(coevolution.tell, key, state, fit, pr)
     _, t_tell, new_state = timed(tell_c, state, key, fit, pr, repeats=repeats)
     alive = [int(np.asarray(new_state.populations[n].alive).sum())
              for n in coevolution.POPULATIONS]

@@ -56,14 +56,14 @@ def main(argv=None):
             pops = {n: coevolution.init_population(k, network.as_jax(seeds[n]), p, p, vp, sp)
                     for k, n in zip(keys, coevolution.POPULATIONS)}
             state = coevolution.init_state(pops)
-            pair = jax.jit(lambda s, k: coevolution.pairing(s, k, "index"))
+            pair = jax.jit(lambda k, s: coevolution.pairing(k, s, "index"))
             assemble = jax.jit(coevolution.assemble_batch)
             tell = jax.jit(coevolution.tell)
             fn = rollout.make_rollout(env, spec, args.ticks)
             key = jax.random.PRNGKey(1)
 
             def generation_overhead(state, key):
-                pr = pair(state, key)
+                pr = pair(key, state)
                 batch = assemble(state, pr)
                 return pr, batch
 

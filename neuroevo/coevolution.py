@@ -6,10 +6,10 @@ coordination module, :func:`modules.coordination_genome`). Each is a padded arra
 ``P`` slots with an alive mask (ENS3.md section 4), with its own variation and selection
 settings (:class:`PopulationState`). One generation::
 
-    pairing = pairing(state, k1, scheme)            # who is evaluated with whom, (E,)
+    pairing = pairing(k1, state, scheme)            # who is evaluated with whom, (E,)
     batch   = assemble_batch(state, pairing)        # (E, ...) robot networks
     F       = rollout(batch, ...)                   # eq. 2 composite fitness, (E,)
-    state   = tell(state, k2, F, pairing)           # fitness per individual, ENS3
+    state   = tell(k2, state, F, pairing)           # fitness per individual, ENS3
                                                     # selection + variation per population
 
 Pairing schemes (:func:`pairing`)
@@ -219,7 +219,7 @@ def _alive_order(alive: jax.Array):
     return order, jnp.sum(alive).astype(jnp.int32)
 
 
-def pairing(state: CoevoState, key: jax.Array, scheme: str = DEFAULT_SCHEME,
+def pairing(key: jax.Array, state: CoevoState, scheme: str = DEFAULT_SCHEME,
             k: int = 2) -> Pairing:
     """Who is evaluated with whom (module docstring). ``scheme`` and ``k`` are static.
 
@@ -357,14 +357,14 @@ def _tell_population(pop: PopulationState, key: jax.Array, new_fit: jax.Array
     )
 
 
-def tell(state: CoevoState, key: jax.Array, composite_fitness: jax.Array,
+def tell(key: jax.Array, state: CoevoState, composite_fitness: jax.Array,
          p: Pairing) -> CoevoState:
     """One generation after the evaluations: fitness assignment (combined with a
     survivor's earlier evaluations by :func:`running_fitness`), then ENS3 selection and
     variation in every population with its own params (module docstring).
 
-    state: CoevoState; key: PRNG key (split per population in :data:`POPULATIONS`
-    order); composite_fitness: (E,) eq. 2 fitness of the teams of ``p``. Pure and
+    key: PRNG key (split per population in :data:`POPULATIONS` order); state:
+    CoevoState; composite_fitness: (E,) eq. 2 fitness of the teams of ``p``. Pure and
     jittable as a whole (``jax.jit(tell)``); same inputs give bit-identical results.
     """
     fits = assign_fitness(state, composite_fitness, p)

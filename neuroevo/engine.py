@@ -23,11 +23,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo import checkpoint, config as config_lib, evolution, modules, network, randomization
+from neuroevo import checkpoint, coevolution, config as config_lib, evolution, modules, network, randomization
 from neuroevo import rollout, selection, settings as settings_lib, variation
 from neuroevo.envs import ers7
 
-POPULATIONS = ("fore", "hind", "coord")
+POPULATIONS = coevolution.POPULATIONS
 
 
 # The run state and its best record live with the device program (neuroevo.evolution).
@@ -112,7 +112,8 @@ class Experiment:
     def initial_state(self) -> RunState:
         cfg = self.cfg
         key = jax.random.PRNGKey(cfg.seed)
-        seeds = modules.seed_genomes(self.leg_layout, cfg.cpg_freq_hz, 125.0, cfg.cpg_alpha)
+        seeds = modules.seed_genomes(self.leg_layout, cfg.cpg_freq_hz, float(ers7.CONTROL_HZ),
+                                     cfg.cpg_alpha)
         evo = evolution.init_islands(
             jax.random.fold_in(key, 10_000_019), seeds, cfg.islands, cfg.slots,
             cfg.initial_size, {n: _variation_params(cfg, n) for n in POPULATIONS},

@@ -181,8 +181,8 @@ def prepare(state: RunState, gen, plan: Plan) -> Rows:
     k_pair, k_eval, k_conf, _ = _keys(plan, gen)
     I, K, Kc = plan.islands, plan.starts, plan.confirm_starts
     evo = state.evo
-    pair = jax.vmap(lambda s, k: coevolution.pairing(s, k, plan.scheme))(
-        evo, jax.random.split(k_pair, I))
+    pair = jax.vmap(lambda k, s: coevolution.pairing(k, s, plan.scheme))(
+        jax.random.split(k_pair, I), evo)
     teams = jax.vmap(coevolution.assemble_batch)(evo, pair)            # (I, E, ...)
     E = pair.valid.shape[1]
     teams = _flat(teams, I * E)
@@ -266,7 +266,7 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
 
     evo = state.evo
     pops_before = evo.populations
-    new_evo = jax.vmap(coevolution.tell)(evo, jax.random.split(k_tell, I), F.reshape(I, E), pair)
+    new_evo = jax.vmap(coevolution.tell)(jax.random.split(k_tell, I), evo, F.reshape(I, E), pair)
 
     # candidate: the generation's best team by its K-start mean
     Fs = jnp.where(scored, F, -jnp.inf)

@@ -42,7 +42,7 @@ def toy_fitness(batch):
 
 @jax.jit
 def evaluate(state, key):
-    p = co.pairing(state, key, "best")
+    p = co.pairing(key, state, "best")
     return p, toy_fitness(co.assemble_batch(state, p))
 
 
@@ -68,7 +68,7 @@ def run_loop(state, key, n):
     for g in range(n):
         kp, kt = jax.random.split(jax.random.fold_in(key, g))
         p, F = evaluate(state, kp)
-        state = TELL(state, kt, F, p)
+        state = TELL(kt, state, F, p)
         out.append(state)
     return state, out
 
@@ -131,7 +131,7 @@ def random_alive_state(state, seed):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_best_pairing_covers_each_alive_once(state0, seed):
     st = random_alive_state(state0, seed)
-    p = jax.tree.map(np.asarray, co.pairing(st, jax.random.PRNGKey(seed), "best"))
+    p = jax.tree.map(np.asarray, co.pairing(jax.random.PRNGKey(seed), st, "best"))
     assert p.valid.shape == (3 * SLOTS,) == (co.n_evaluations(st, "best"),)
     for f, name in enumerate(co.POPULATIONS):
         pop = st.populations[name]
@@ -151,7 +151,7 @@ def test_best_pairing_covers_each_alive_once(state0, seed):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_index_pairing(state0, seed):
     st = random_alive_state(state0, seed)
-    p = jax.tree.map(np.asarray, co.pairing(st, jax.random.PRNGKey(0), "index"))
+    p = jax.tree.map(np.asarray, co.pairing(jax.random.PRNGKey(0), st, "index"))
     sizes = {n: len(alive_set(st.populations[n])) for n in co.POPULATIONS}
     n_max = max(sizes.values())
     assert p.valid.shape == (SLOTS,) and int(p.valid.sum()) == n_max
@@ -169,7 +169,7 @@ def test_index_pairing(state0, seed):
 def test_random_pairing(state0):
     st = random_alive_state(state0, 3)
     k = 3
-    p = jax.tree.map(np.asarray, co.pairing(st, jax.random.PRNGKey(5), f"random-{k}"))
+    p = jax.tree.map(np.asarray, co.pairing(jax.random.PRNGKey(5), st, f"random-{k}"))
     assert p.valid.shape == (k * 3 * SLOTS,) == (co.n_evaluations(st, "random", k),)
     for f, name in enumerate(co.POPULATIONS):
         for q in co.POPULATIONS:
@@ -179,18 +179,18 @@ def test_random_pairing(state0):
         assert set(vals.tolist()) == alive_set(st.populations[name]) and np.all(counts == k)
     # partners vary
     assert len(set(p.hind[p.focus == 0].tolist())) > 1
-    p2 = co.pairing(st, jax.random.PRNGKey(5), "random", k=3)
+    p2 = co.pairing(jax.random.PRNGKey(5), st, "random", k=3)
     leaves_equal(p, p2)
 
 
 def test_pairing_bad_scheme(state0):
     with pytest.raises(ValueError, match="scheme"):
-        co.pairing(state0, jax.random.PRNGKey(0), "tournament")
+        co.pairing(jax.random.PRNGKey(0), state0, "tournament")
 
 
 def test_assemble_batch(state0):
     st = random_alive_state(state0, 4)
-    p = jax.jit(lambda s, k: co.pairing(s, k, "random-1"))(st, jax.random.PRNGKey(1))
+    p = jax.jit(lambda s, k: co.pairing(k, s, "random-1"))(st, jax.random.PRNGKey(1))
     batch = jax.jit(co.assemble_batch)(st, p)
     assert batch.weights.shape == (3 * SLOTS, ROBOT.capacity, ROBOT.capacity)
     for e in (0, 17, 40):
@@ -205,7 +205,7 @@ def test_assemble_batch(state0):
 
 def test_assign_fitness_best_and_index(state0):
     st = random_alive_state(state0, 0)
-    p = co.pairing(st, jax.random.PRNGKey(0), "best")
+    p = co.pairing(jax.random.PRNGKey(0), st, "best")
     E = p.valid.shape[0]
     F = jnp.arange(E, dtype=jnp.float32)
     F = F.at[1].set(jnp.nan)
@@ -220,7 +220,7 @@ def test_assign_fitness_best_and_index(state0):
             else:                      # dead, or its only evaluation was NaN
                 assert got[i] == selection.WORST_FITNESS
     # index: max over cyclic repeats
-    p = co.pairing(st, jax.random.PRNGKey(0), "index")
+    p = co.pairing(jax.random.PRNGKey(0), st, "index")
     F = jnp.asarray(np.random.default_rng(0).normal(size=SLOTS), jnp.float32)
     fit = co.assign_fitness(st, F, p)
     for name in co.POPULATIONS:
@@ -264,7 +264,7 @@ def test_tell_deterministic_and_scan_equals_loop(state0):
     def body(state, g):
         kp, kt = jax.random.split(jax.random.fold_in(key, g))
         p, F = evaluate(state, kp)
-        return co.tell(state, kt, F, p), None
+        return co.tell(kt, state, F, p), None
 
     s, _ = jax.jit(lambda s: jax.lax.scan(body, s, jnp.arange(n)))(state0)
     leaves_equal(s, a)                  # lax.scan == Python loop
