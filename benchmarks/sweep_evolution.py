@@ -51,6 +51,8 @@ VARIANTS: dict[str, dict] = {
     # two islands of the same total size, ring migration every 10 generations
     "isl2": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
                  initial_size=6, migrate_every=10, **GENTLE_SMALL),
+    # a faster CPG at the start (the paper: 2.2 Hz; in this model speed rises with it)
+    "k2m4g2s_f3": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, **GENTLE_SMALL),
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
