@@ -28,7 +28,7 @@ class RunConfig:
 
     run_dir: str = "runs/aibo_walk"
     seed: int = 0
-    generations: int = 120
+    generations: int = 200
     # --- task -------------------------------------------------------------------
     scene: str = "ers7_obstacles.xml"        # evolution scene (low obstacles, as the paper)
     eval_scene: str = "ers7_scene.xml"       # flat scene of the speed protocol / export
@@ -53,29 +53,30 @@ class RunConfig:
     dr_latency_sensor_max: int = 2           # sensor delay U{fixed .. 2} ticks
     # --- networks ---------------------------------------------------------------
     max_hidden: int = 3                      # evolvable hidden neurons per leg module
-    cpg_freq_hz: float = 2.2                 # the paper's initial CPG frequency
+    cpg_freq_hz: float = 3.0                 # initial CPG frequency (the paper: 2.2 Hz; in
+                                             # this model speed rises with it, RESULTS.md)
     cpg_alpha: float = 1.05                  # SO(2) gain
     # --- evolution (ENS3) -------------------------------------------------------
     pairing: str = "best"                    # co-evolution pairing, see coevolution.py
     islands: int = 1                         # I independent island sets (evolution.py)
     migrate_every: int = 10                  # M: ring migration of each island's best team
-    starts: int = 1                          # K perturbed starts averaged per evaluation
+    starts: int = 2                          # K perturbed starts averaged per evaluation
     confirm_starts: int = 4                  # Kc fresh starts confirming a new best record
-    memory: float = 1.0                      # evaluations a survivor's fitness averages
+    memory: float = 4.0                      # evaluations a survivor's fitness averages
     scan_generations: int = 1                # MJX: generations per device call (lax.scan)
     slots: int = 24                          # slot capacity of each population
     mean_size: float = 8.0                   # N-bar of ENS3 selection
     initial_size: int = 8
-    gamma: float = 0.55                      # birth gamma
+    gamma: float = 2.0                       # birth gamma (ISEE 0.55: too weak, RESULTS.md)
     cost_neuron: float = 2.5                 # c_N per hidden neuron (selection fitness)
     cost_synapse: float = 0.5                # c_S per synapse
     variation: str = "gentle"                # "gentle" (ISEE shipped configs) or "isee"
     coord_weight_limit: float = 0.08         # |w| bound of the connector -> CPG feedback
     # leg-module overrides of the variation preset (None: the preset's value)
-    leg_p_w: float | None = None             # per-synapse weight mutation probability
-    leg_sigma_w: float | None = None         # weight mutation width
+    leg_p_w: float | None = 0.3              # per-synapse weight mutation probability
+    leg_sigma_w: float | None = 0.2          # weight mutation width
     leg_p_b: float | None = None             # per-neuron bias mutation probability
-    leg_sigma_b: float | None = None         # bias mutation width (output bias = posture)
+    leg_sigma_b: float | None = 0.1          # bias mutation width (output bias = posture)
     # --- tuning stage (paper section 3, by machine: OpenAI-ES + optax.adam) -------
     tune_iterations: int = 150               # 0 = no tuning stage
     tune_pop: int = 32                       # ES samples per iteration (even)
@@ -177,8 +178,12 @@ PRESETS: dict[str, dict] = {
                 confirm_starts=8, leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1, dr=True,
                 max_hidden=3, checkpoint_every=10, tune_iterations=300, tune_pop=512),
     # the paper's budget: 4320 generations of an ENS3 population of about 70, 10 s each
+    # (the paper's settings throughout: one start, the last draw decides, ISEE gamma,
+    # the gentle preset's own mutation widths, the 2.2 Hz CPG)
     "paper": dict(generations=4320, episode_s=10.0, slots=128, mean_size=50.0,
-                  initial_size=50, max_hidden=6, checkpoint_every=100, variation="gentle"),
+                  initial_size=50, max_hidden=6, checkpoint_every=100, variation="gentle",
+                  islands=1, starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2,
+                  leg_p_w=None, leg_sigma_w=None, leg_sigma_b=None),
 }
 
 
