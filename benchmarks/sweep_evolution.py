@@ -33,7 +33,7 @@ GENTLE_SMALL = dict(leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1)
 
 GENTLE_TINY = dict(leg_sigma_w=0.1, leg_p_w=0.2, leg_sigma_b=0.05)
 
-VARIANTS: dict[str, dict] = {
+_VARIANTS: dict[str, dict] = {
     # the algorithm as on main before this change: one start, last draw decides
     "base": dict(starts=1, memory=1.0),
     # noise-robust evaluation alone
@@ -58,6 +58,14 @@ VARIANTS: dict[str, dict] = {
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
                     initial_size=6, migrate_every=10, dr=True, **GENTLE_SMALL),
 }
+
+
+#: What every variant changes is relative to the main job as it was before the noise-robust
+#: evaluation (one start, last draw, ISEE gamma, the gentle widths, the paper's 2.2 Hz);
+#: the cpu preset is now "k2m4g2s_f3".
+OLD = dict(starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2, leg_p_w=None,
+           leg_sigma_w=None, leg_sigma_b=None)
+VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}
 
 
 def _one(args):
