@@ -53,6 +53,13 @@ _VARIANTS: dict[str, dict] = {
                  initial_size=6, migrate_every=10, **GENTLE_SMALL),
     # a faster CPG at the start (the paper: 2.2 Hz; in this model speed rises with it)
     "k2m4g2s_f3": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, **GENTLE_SMALL),
+    # around the 3 Hz variant (the cpu preset)
+    "f3_dr": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, dr=True, **GENTLE_SMALL),
+    "f3_k3e4": dict(starts=3, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, episode_s=4.0,
+                    **GENTLE_SMALL),
+    "f3_isl2": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, islands=2, slots=16,
+                    mean_size=6.0, initial_size=6, migrate_every=10, **GENTLE_SMALL),
+    "f3_m8g3": dict(starts=2, memory=8.0, gamma=3.0, cpg_freq_hz=3.0, **GENTLE_SMALL),
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
