@@ -67,14 +67,14 @@
           motor torque at the joint is tau_act - d * qdot.
         Review (issue 12): an aiding load L (gravity, the body's momentum) drives the joint
           past VMAX along the same line, v = VMAX * (1 + L / TMAX), with the motor braking
-          (generator regime of a DC motor at full PWM). In the committed tuned gait J1
-          peaks at 5.7-5.8 rad/s (+14-17 %, 4-15 % of the time, net motor torque -0.07
+          (generator regime of a DC motor at full PWM). In the tuned gaits J1 peaks at
+          5.5-5.8 rad/s (+10-17 %, 4-15 % of the time, net motor torque -0.06..-0.07
           N*m against the motion); J2, J3 stay <= 4.98. Kept as the default: the
           documented figures (paper: max force, max velocity; Sony: recommended speeds)
           are end points of the line and say nothing about back-driven speed; YARS's hard
           ODE-motor limit needs a nested clip that one MuJoCo actuator cannot express (it
           would be a set-point slew limit in every backend's command path). The paper's
-          Fig. 3 mechanism is present: the tuned gait's fore J1 swings 23 deg at 3.4 Hz
+          Fig. 3 mechanism is present: tuned gait v1's fore J1 swings 23 deg at 3.4 Hz
           and 39 deg at 1.8 Hz for the same 48 deg command. tests/test_model.py checks
           the line beyond VMAX and bounds the gait's peak speed (<= 1.2 VMAX).
       -->
