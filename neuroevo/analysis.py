@@ -840,13 +840,15 @@ def _plot_robustness(res, path):
     col = ["C3" if r["falls"] or (r.get("plausible") and r["mean_speed_all_cm_s"] < 40)
            else ("C1" if r.get("plausible") else "C0") for r in rows]
     ax[0].barh(y, v, color=col)
-    ax[0].set_yticks(y, [r["name"] + (" *" if r.get("plausible") else "") for r in rows],
-                     fontsize=7)
+    zero = np.asarray(v) <= 0
+    ax[0].scatter(np.full(int(zero.sum()), 0.6), y[zero], marker="x", color="C3")
+    labels = [r["name"] + (" *" if r.get("plausible") else "") for r in rows]
     if res["random"]:
         rv = [r["mean_speed_all_cm_s"] for r in res["random"]]
         ax[0].scatter(rv, np.full(len(rv), -1.0), marker="|", s=150, color="k")
         ax[0].set_ylim(-1.8, len(rows) - 0.4)
-        ax[0].text(1, -1.0, f"{len(rv)} random models", va="center", fontsize=7)
+        y, labels = np.r_[y, -1.0], labels + [f"{len(rv)} random models (ticks)"]
+    ax[0].set_yticks(y, labels, fontsize=7)
     ax[0].axvline(40, color="k", ls=":", lw=1)
     ax[0].set_xlabel("speed protocol, cm/s (failed trials = 0)")
     ax[0].set_title("single changes (* plausible: >= 40, no falls)", fontsize=9)
