@@ -24,6 +24,10 @@ walking *backwards* as much as forwards; by default we use the signed square
 The tick order is the controller JSON's (``neuroevo.export``): (1) inputs set to
 ``input_scale * q + input_offset``; (2)-(3) eq. 1 update; (4) set points
 ``output_offset + output_scale * tanh(a_out)``; then physics for 1/125 s.
+With latency (:mod:`neuroevo.randomization`: OPEN-R's delays, or drawn per evaluation)
+the physics gets the set point of tick t - d_cmd (home before) and step (1) reads the
+joint angles of tick t - d_sensor (the reset reading before); eq. 2 still counts the
+set points the network computes.
 """
 from __future__ import annotations
 
@@ -248,14 +252,14 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
                  common_random_numbers: bool = True, sharding=None):
     """Build the jitted population rollout for an MJX environment.
 
-    Returns ``fn(genomes, key, alpha, randomization=None) -> RolloutResult`` with genomes (P, ...) assembled
-    robot networks, ``key`` a PRNG key (with ``common_random_numbers`` one reset key for
+    Returns ``fn(genomes, key, alpha, randomization=None) -> RolloutResult`` with
+    genomes (P, ...) assembled robot networks, ``key`` a PRNG key (with ``common_random_numbers`` one reset key for
     the whole population, EvoJAX style, else split into P keys) or an array of per-row
     keys (P, 2) (row i uses ``key[i]``; see :func:`population_keys`), ``alpha`` the traced
     eq. 2 weight, ``randomization`` None (off: the rollout of eq. 2 as always) or a
     :class:`neuroevo.randomization.Ranges` (traced: other values never recompile, another
     set of non-None fields does): row i draws its robot and latencies with
-    ``randomization.sample(keys[i], ranges)`` (common random numbers: the same draw for
+    ``randomization.sample(keys[i], ranges)`` (``sample_batch``; common random numbers: the same draw for
     the whole population), runs on ``randomization.apply_mjx(env.mjx_model, draw)`` and
     delays set points / sensor readings by the drawn ticks. ``n_ticks``
     control ticks of 1/125 s. With ``sharding`` (see :func:`population_sharding`) the
@@ -283,8 +287,7 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
     u_home = jnp.asarray(getattr(env, "home_ctrl", spec.output_offset), jnp.float32)
     n_buf = _rnd.MAX_LATENCY_TICKS + 1
 
-    def single(genome, key, alpha, ranges):
-        params = None if ranges is None else _rnd.sample(key, ranges)
+    def single(genome, key, alpha, params):
         mkw = {}
         if _rnd.physical(params):      # static: which Ranges fields are set
             mkw = {"model": _rnd.apply_mjx(env.mjx_model, params, model_indices())}
@@ -336,19 +339,25 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
         return finish_fitness(acc, state.fallen, state.valid, alpha)
 
     @jax.jit
-    def run(genomes, keys, alpha, ranges):
+    def run(genomes, keys, alpha, params):
         genomes = constrain(genomes)
         keys = constrain(keys)
-        out = jax.vmap(single, in_axes=(0, 0, None, None))(
-            genomes, keys, jnp.asarray(alpha, jnp.float32), ranges)
+        params = constrain(params)
+        out = jax.vmap(single, in_axes=(0, 0, None, 0))(
+            genomes, keys, jnp.asarray(alpha, jnp.float32), params)
         return constrain(out)
 
     def fn(genomes, key, alpha, randomization=None):
         # The keys are expanded to (P, 2) outside the jitted function, so one key and
-        # per-row keys share one compiled program (and give the same bits).
+        # per-row keys share one compiled program (and give the same bits). The draws
+        # are made by their own jitted call (randomization.sample_batch, as the C
+        # backend does): drawing inside the rollout's program made XLA:CPU's rollout
+        # ~9 % slower (measured, 16 worlds x 150 ticks), drawing outside costs ~1 %.
         keys = population_keys(key, genomes.bias.shape[0], common_random_numbers)
-        ranges = None if randomization is None else _rnd.as_arrays(randomization)
-        return run(genomes, keys, alpha, ranges)
+        params = None
+        if randomization is not None:
+            params = _rnd.sample_batch(keys, _rnd.as_arrays(randomization))
+        return run(genomes, keys, alpha, params)
 
     fn.jitted = run   # the compiled part, for inspection (e.g. ``fn.jitted._cache_size()``)
     return fn

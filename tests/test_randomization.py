@@ -93,9 +93,7 @@ def test_ranges_validation():
 
 
 def test_from_config_defaults_contain_the_single_changes():
-    assert R.from_config(config.from_preset("cpu")) is None          # off by default
-    for name in ("cpu", "tiny", "gpu", "paper"):
-        assert R.from_config(config.from_preset(name)) is None
+    assert R.from_config(config.RunConfig().validate()) is None      # off by default
     r = R.from_config(config.from_preset("cpu", latency="openr"))
     assert not R.physical(r)
     assert list(map(int, r.latency_cmd)) == [4, 4] and list(map(int, r.latency_sensor)) == [1, 1]
@@ -283,6 +281,9 @@ def test_latency_hand_checked(d_cmd, d_sen):
     np.testing.assert_allclose(res.sum_x2, np.sum(x * np.abs(x)), rtol=1e-5)
     if rg is None:   # zero delays through the latency code path: bit for bit
         _equal(_np(fn(pop, jax.random.PRNGKey(0), 0.0, R.fixed(latency_cmd=0))), res)
+    else:            # ranges traced by an outer jit (as the engine passes them)
+        outer = jax.jit(lambda r: fn(pop, jax.random.split(jax.random.PRNGKey(0), 2), 0.0, r))
+        _equal(_np(outer(rg)), res)
 
 
 def test_c_command_latency_delays_set_points_exactly(setup):

@@ -56,6 +56,17 @@ How one call runs
   betrays it), non-finite set points, or a MuJoCo error in that world. Non-finite values
   never reach the result (``WORST_FITNESS``, distance 0, as the MJX rollout).
 
+* Latency and domain randomisation (``fn(genomes, key, alpha, ranges)``, see
+  :mod:`neuroevo.randomization`): the draws are ``randomization.sample_batch(row keys,
+  ranges)`` -- the function the MJX rollout vmaps -- so the same key gives the same robot
+  in both backends. The physical ones are written (float64) into per-world model fields
+  of the batch (``mujoco.batch.Batch.expand``: forcerange, damping, gain/bias, armature,
+  friction, trunk mass/inertia, gravity; expanded on first use, reset to the model's
+  values when a later call leaves them nominal); the delays run through
+  :class:`randomization.DelayLine` ring buffers (set points to the servos, joint angles
+  to the networks), the rule of the MJX rollout. ``fn.last_params``: the last call's
+  draws (numpy, leading axis P) or None. Cost: see benchmarks/bench_randomization.py.
+
 Masking (``mask_done=True``, default). Once a world has fallen or diverged its physics
 no longer matters to eq. 2 (x and the network's inputs are frozen; the MJX rollout keeps
 simulating it under a done mask); here it is no longer stepped, and when no world is
@@ -184,7 +195,7 @@ class _NumpyTick:
 
 
 class CMujocoRollout:
-    """``fn(genomes, key, alpha, *, slot_mask=None) -> rollout.RolloutResult``.
+    """``fn(genomes, key, alpha, randomization=None, *, slot_mask=None) -> RolloutResult``.
 
     See the module docstring and :func:`make_rollout_cmujoco`.
     """
@@ -466,7 +477,8 @@ def make_rollout_cmujoco(env_or_scene, spec: rollout.ControllerSpec, n_ticks: in
                          square: str = "signed", common_random_numbers: bool = True,
                          nthread: Optional[int] = None,
                          mask_done: bool = True, controller: str = "numpy") -> CMujocoRollout:
-    """The C MuJoCo population rollout: ``fn(genomes, key, alpha) -> RolloutResult``.
+    """The C MuJoCo population rollout:
+    ``fn(genomes, key, alpha, randomization=None, *, slot_mask=None) -> RolloutResult``.
 
     Same arguments and semantics as :func:`neuroevo.rollout.make_rollout` (see the module
     docstring for the two documented differences: masking of done worlds, ``slot_mask``).
