@@ -60,6 +60,11 @@ _VARIANTS: dict[str, dict] = {
     "f3_isl2": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, islands=2, slots=16,
                     mean_size=6.0, initial_size=6, migrate_every=10, **GENTLE_SMALL),
     "f3_m8g3": dict(starts=2, memory=8.0, gamma=3.0, cpg_freq_hz=3.0, **GENTLE_SMALL),
+    # the CPG at the tuned gaits' frequency; twice the populations (200 generations each)
+    "f34": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.4, generations=200,
+                **GENTLE_SMALL),
+    "f3_p48": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, slots=48,
+                   mean_size=16.0, initial_size=16, generations=200, **GENTLE_SMALL),
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,

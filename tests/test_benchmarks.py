@@ -82,3 +82,28 @@ def test_bench_backends_smoke(tmp_path, jax_compilation_cache):
                 assert _positive(v), (name, v)
         assert max(r["same_worlds_max_abs_qpos_diff"].values()) == 0.0
         assert _positive(r["ratios"]["cmujoco_over_bare_rollout"])
+
+
+def test_bench_randomization_smoke(tmp_path, jax_compilation_cache):
+    out = _run("bench_randomization.py", tmp_path, jax_compilation_cache)
+    files = list(tmp_path.glob("randomization_*_smoke.json"))
+    assert len(files) == 1, (files, out[-2000:])
+    d = json.loads(files[0].read_text())
+    (row,) = d["rows"][:1]
+    for k in ("off_median_s", "latency_median_s", "dr_median_s"):
+        assert _positive(row[k]), (k, row[k])
+    for k in ("latency_overhead_median", "dr_overhead_median"):
+        assert math.isfinite(row[k])
+
+
+def test_sweep_evolution_smoke(tmp_path, jax_compilation_cache):
+    out = _run("sweep_evolution.py", tmp_path, jax_compilation_cache, "--variants", "base",
+               "--budget-min", "0.05", "--cores", "1", "--runs-dir", str(tmp_path / "runs"),
+               "--name", "sweep")
+    assert "mean_first_tenth" in out
+    d = json.loads((tmp_path / "sweep_smoke.json").read_text())
+    (row,) = d["results"]
+    assert row["variant"] == "base" and row["generations"] >= 1
+    assert row["overrides"]["starts"] == 1 and row["overrides"]["gamma"] == 0.55
+    assert math.isfinite(row["kept_best_confirmed"]) or row["kept_best_generation"] == -1
+    assert (tmp_path / "runs" / "base" / "best.json").exists()
