@@ -129,7 +129,10 @@ def tune_best(exp, evolved_path, run_dir, log=print) -> Path:
 
     tuned, history = tune.tune(evolved_path, iterations=cfg.tune_iterations, pop_size=cfg.tune_pop,
                                sigma=cfg.tune_sigma, lr=cfg.tune_lr, seed=cfg.seed,
-                               backend=exp.backend, episode_s=cfg.tune_episode_s, callback=cb)
+                               backend=exp.backend, episode_s=cfg.tune_episode_s, callback=cb,
+                               # the run's latency / domain randomisation (--dr, --latency)
+                               # applies to the tuning stage too; None = the nominal robot
+                               randomization=exp.randomization)
     if bar is not None:
         bar.close()
     tuned["metadata"]["tuned"]["command"] = run_command(cfg)  # the stage's own command
