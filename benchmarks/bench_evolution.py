@@ -85,13 +85,13 @@ def bench_one(p, max_hidden, ticks, scheme, repeats):
 
     # ---- evolution alone: pairing + assembly + tell (the engine's three jitted calls)
     pair_c, c_pair = compiled(lambda k, s: coevolution.pairing(k, s, scheme), key, state)
-    _, t_pair, pr = timed(pair_c, state, key, repeats=repeats)
+    _, t_pair, pr = timed(pair_c, key, state, repeats=repeats)
     asm_c, c_asm = compiled(coevolution.assemble_batch, state, pr)
     _, t_asm, batch = timed(asm_c, state, pr, repeats=repeats)
     E = int(batch.bias.shape[0])
     fit = jax.random.normal(jax.random.PRNGKey(2), (E,), jnp.float32) * 50.0 + 100.0
     tell_c, c_tell = compiled(coevolution.tell, key, state, fit, pr)
-    _, t_tell, new_state = timed(tell_c, state, key, fit, pr, repeats=repeats)
+    _, t_tell, new_state = timed(tell_c, key, state, fit, pr, repeats=repeats)
     alive = [int(np.asarray(new_state.populations[n].alive).sum())
              for n in coevolution.POPULATIONS]
     t_evo = t_pair + t_asm + t_tell

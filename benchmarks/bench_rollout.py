@@ -69,7 +69,7 @@ def main(argv=None):
 
             c0, t_pair, (pr, batch) = timed(generation_overhead, state, key, repeats=args.repeats)
             c1, t_roll, res = timed(fn, batch, key, jnp.float32(0.5), repeats=args.repeats)
-            c2, t_tell, _ = timed(tell, state, key, res.fitness, pr, repeats=args.repeats)
+            c2, t_tell, _ = timed(tell, key, state, res.fitness, pr, repeats=args.repeats)
             net_fn = jax.jit(lambda g, a, q: rollout.population_tick(g, a, q, spec))
             a0 = jnp.broadcast_to(spec.initial_activation, (p, layout.capacity))
             q0 = jnp.zeros((p, 12))

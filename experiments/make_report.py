@@ -290,7 +290,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--evolved", type=Path,
-                   default=Path("experiments/results/default_cpu_run/best.json"))
+                   default=Path("experiments/results/ers7_cpu.json"))
     p.add_argument("--tuned", type=Path, default=Path("experiments/results/ers7_tuned.json"))
     p.add_argument("--out", type=Path, default=Path("docs/reproduction.md"))
     p.add_argument("--figures", type=Path, default=Path("docs/figures"))

@@ -288,6 +288,8 @@ def readme_results(root=None) -> str:
         if stages > 1:
             made += (f" (tuning stage {stages} of {stages}; the earlier stages' commands are "
                      f"in its metadata, `tuning_stages`)")
+        if meta.get("code_version"):
+            made += f" at code version `{_cell(meta['code_version'])}` (metadata: `regenerate`)"
         seed = tuned.get("seed", meta.get("seed"))
         machine = tuned.get("device") or meta.get("device") or \
             (f"backend {meta['backend']}" if meta.get("backend") else "not recorded")

@@ -123,6 +123,7 @@ def test_results_section_matches_the_result_files():
     assert want in TEXT, ("README.md's results section is stale: run "
                           "`python experiments/make_report.py --readme-only`\n" + want)
     assert "ers7_tuned.json" in want and "default_cpu_run/best.json" in want
+    assert "ers7_cpu.json" in want and "ers7_cpu_tuned.json" in want and "ers7_gpu.json" in want
 
 
 def test_results_section_lists_what_exists(tmp_path):
