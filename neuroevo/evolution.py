@@ -313,7 +313,6 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
         "mean_fitness": jnp.where(has, jnp.sum(jnp.where(scored, F, 0.0)) / n_scored, jnp.nan),
         "mean_spread": jnp.where(has, jnp.sum(jnp.where(scored, sd, 0.0)) / n_scored, jnp.nan),
         "best_distance_m": dist[t],
-        "best_speed_cm_s": 100.0 * dist[t],          # divided by the episode length on host
         "best_direction_changes": chg[t],
         "falls": jnp.sum(jnp.asarray(res.fallen, bool) & valid_rows).astype(jnp.int32),
         "diverged": jnp.sum(~jnp.asarray(res.valid, bool) & valid_rows).astype(jnp.int32),
