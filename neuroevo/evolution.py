@@ -45,7 +45,7 @@ from neuroevo.coevolution import POPULATIONS
 from neuroevo.network import Genome
 
 __all__ = ["Plan", "Candidate", "BestRecord", "RunState", "Rows", "init_islands",
-           "init_run_state", "team_fitness", "prepare", "finish", "migrate", "make_generation",
+           "init_run_state", "team_fitness", "confirm", "prepare", "finish", "migrate", "make_generation",
            "make_host_generation", "confirm_last", "n_rows", "metrics_to_host"]
 
 _VIABLE = 0.5 * rollout.WORST_FITNESS
@@ -249,6 +249,25 @@ def migrate(evo: coevolution.CoevoState) -> coevolution.CoevoState:
     return evo._replace(populations=pops)
 
 
+def confirm(best: BestRecord, cand: Candidate, f, ok, distance):
+    """The record after confirming ``cand`` on fresh starts: f, ok, distance (Kc,) of
+    its rows. The candidate replaces the record only if it exists (generation >= 0),
+    no start failed and its mean beats the record. Returns (record, confirmed mean,
+    its std, confirmed?) -- one rule for the in-program and the final confirmation."""
+    cf, csd, cgood = team_fitness(f, ok)
+    confirmed = (cand.generation >= 0) & cgood
+    better = confirmed & (cf > best.fitness)
+    new = BestRecord(
+        **{n: jax.tree.map(lambda a, c: jnp.where(better, a, c), getattr(cand, n),
+                           getattr(best, n)) for n in POPULATIONS},
+        fitness=jnp.where(better, cf, best.fitness),
+        spread=jnp.where(better, csd, best.spread),
+        distance=jnp.where(better, jnp.mean(distance), best.distance),
+        estimate=jnp.where(better, cand.fitness, best.estimate),
+        generation=jnp.where(better, cand.generation, best.generation).astype(jnp.int32))
+    return new, cf, csd, confirmed
+
+
 def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState, dict]:
     """Fitness per team, ENS3 tell per island, best record, migration, metrics."""
     _, _, _, k_tell = _keys(plan, gen)
@@ -280,18 +299,9 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
                      generation=jnp.where(has, jnp.asarray(gen, jnp.int32), -1).astype(jnp.int32))
 
     # confirmation of the previous candidate on Kc fresh starts
-    cf, csd, cgood = team_fitness(f[T * K:T * K + Kc], ok_row[T * K:T * K + Kc])
-    cdist = jnp.mean(jnp.asarray(res.distance, jnp.float32)[T * K:T * K + Kc])
-    confirmed = (old.generation >= 0) & cgood
-    better = confirmed & (cf > state.best.fitness)
-    b = state.best
-    best = BestRecord(
-        **{n: jax.tree.map(lambda a, c: jnp.where(better, a, c), getattr(old, n),
-                           getattr(b, n)) for n in POPULATIONS},
-        fitness=jnp.where(better, cf, b.fitness), spread=jnp.where(better, csd, b.spread),
-        distance=jnp.where(better, cdist, b.distance),
-        estimate=jnp.where(better, old.fitness, b.estimate),
-        generation=jnp.where(better, old.generation, b.generation).astype(jnp.int32))
+    best, cf, csd, confirmed = confirm(state.best, old, f[T * K:T * K + Kc],
+                                       ok_row[T * K:T * K + Kc],
+                                       jnp.asarray(res.distance, jnp.float32)[T * K:T * K + Kc])
 
     if I > 1 and plan.migrate_every > 0:
         do = (jnp.asarray(gen) + 1) % plan.migrate_every == 0
@@ -403,13 +413,9 @@ def confirm_last(state: RunState, plan: Plan, gen: int, rollout_fn: Callable,
     res = rollout_fn(genomes, keys, state.alpha, randomization, **kw)
     f = jnp.asarray(res.fitness, jnp.float32)[:Kc]
     ok = jnp.asarray(res.valid, bool)[:Kc] & (f > _VIABLE)
-    cf, csd, cgood = team_fitness(f, ok)
-    if not bool(cgood) or float(cf) <= float(state.best.fitness):
-        return state
-    b = BestRecord(fore=c.fore, hind=c.hind, coord=c.coord, fitness=cf, spread=csd,
-                   distance=jnp.mean(jnp.asarray(res.distance, jnp.float32)[:Kc]),
-                   estimate=c.fitness, generation=c.generation)
-    return state._replace(best=b)
+    best, _, _, _ = confirm(state.best, c, f, ok,
+                            jnp.asarray(res.distance, jnp.float32)[:Kc])
+    return state._replace(best=best)
 
 
 def metrics_to_host(m: dict, index=None) -> dict:
