@@ -65,6 +65,23 @@ _VARIANTS: dict[str, dict] = {
                 **GENTLE_SMALL),
     "f3_p48": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, slots=48,
                    mean_size=16.0, initial_size=16, generations=200, **GENTLE_SMALL),
+    # around the cpu preset (200 generations each, as the main job): the CPG frequency
+    # (the 3 Hz controller's own sweep peaks at 2.6 Hz), longer episodes, stronger
+    # selection, three starts, and a second seed of the preset and of 2.6 Hz
+    "p200": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
+                 **GENTLE_SMALL),
+    "p200_s1": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
+                    seed=1, **GENTLE_SMALL),
+    "f26": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=2.6, generations=200,
+                **GENTLE_SMALL),
+    "f26_s1": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=2.6, generations=200,
+                   seed=1, **GENTLE_SMALL),
+    "f28": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=2.8, generations=200,
+                **GENTLE_SMALL),
+    "f26_e8": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=2.6, generations=200,
+                   episode_s=8.0, **GENTLE_SMALL),
+    "f26_m8g3": dict(starts=2, memory=8.0, gamma=3.0, cpg_freq_hz=2.6, generations=200,
+                     **GENTLE_SMALL),
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,

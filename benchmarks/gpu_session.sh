@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# One GPU session of issue 14, as run through the device tool (one call, < 10 min):
+#   1. bench_rollout at the gpu preset's batch (16,328 robots, 4 s = 500 ticks, obstacle
+#      scene, dt 2 ms): the throughput the evolution run is compared with;
+#   2. the gpu preset's evolution alone (no tuning stage), wall-clock budget BUDGET_MIN,
+#      with the GPU's utilisation sampled every 2 s; run on CPU cores 0-1;
+#   3. meanwhile, on the other CPU cores: the cpu-preset sweep variants, 2 cores each
+#      (C MuJoCo; the same generations as the 2-core main job, so the same result).
+# Usage: benchmarks/gpu_session.sh OUT_DIR [BUDGET_MIN] [SWEEP_VARIANTS...]
+set -u
+command -v taskset >/dev/null || taskset() { shift 2; "$@"; }
+OUT=${1:?out dir}; BUDGET=${2:-6.0}; shift 2 || true
+VARIANTS=${*:-}
+mkdir -p "$OUT"
+export BENCH_OUT="$OUT"
+nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.csv" 2>&1
+ncores=$(nproc)
+if [ -n "$VARIANTS" ] && [ "$ncores" -ge 4 ]; then
+  JAX_PLATFORMS=cpu taskset -c 2-$((ncores - 1)) python3 benchmarks/sweep_evolution.py \
+    --variants $VARIANTS --budget-min 7.2 --runs-dir /tmp/sweep --name sweep_device_cpu \
+    > "$OUT/sweep.txt" 2>&1 &
+  SWEEP=$!
+fi
+nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 2 \
+  > "$OUT/gpu_util.csv" 2>/dev/null &
+UTIL=$!
+taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops 16328 --ticks 500 --repeats 1 \
+  --name rollout_gpu_evo_batch > "$OUT/bench.txt" 2>&1
+echo "bench done $(date +%T)" >> "$OUT/gpu.csv"
+taskset -c 0-1 python3 experiments/aibo_walk.py --preset gpu --run-dir /tmp/gpu_run \
+  --time-budget-min "$BUDGET" --tune-iterations 0 --no-progress > "$OUT/run.txt" 2>&1
+echo "run done $(date +%T)" >> "$OUT/gpu.csv"
+kill $UTIL 2>/dev/null
+tar czf "$OUT/gpu_run.tgz" --exclude=checkpoints -C /tmp gpu_run
+if [ -n "${SWEEP:-}" ]; then wait $SWEEP; fi
+echo "all done $(date +%T)" >> "$OUT/gpu.csv"
