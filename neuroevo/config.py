@@ -194,8 +194,33 @@ def from_preset(name: str, **overrides) -> RunConfig:
     return RunConfig(**values).validate()
 
 
+#: The config's sections, in the order of ``--help`` and of ``config.yaml``: every field
+#: of :class:`RunConfig` belongs to exactly one (tests/test_engine.py checks it).
+GROUPS: dict[str, tuple[str, ...]] = {
+    "run": ("run_dir", "seed", "generations", "backend", "time_budget_min", "progress"),
+    "task": ("scene", "episode_s", "init_noise", "alpha", "square"),
+    "robustness": ("latency", "latency_cmd_ticks", "latency_sensor_ticks", "dr", "dr_torque",
+                   "dr_speed", "dr_kp", "dr_armature", "dr_friction", "dr_payload",
+                   "dr_slope_deg", "dr_latency_cmd_max", "dr_latency_sensor_max"),
+    "network": ("max_hidden", "cpg_freq_hz", "cpg_alpha"),
+    "evolution": ("pairing", "islands", "migrate_every", "starts", "confirm_starts", "memory",
+                  "scan_generations", "slots", "mean_size", "initial_size", "gamma",
+                  "cost_neuron", "cost_synapse", "variation", "coord_weight_limit",
+                  "leg_p_w", "leg_sigma_w", "leg_p_b", "leg_sigma_b"),
+    "tuning": ("tune_iterations", "tune_pop", "tune_sigma", "tune_lr", "tune_episode_s"),
+    "protocol": ("eval_scene", "speed_trials"),
+    "checkpoints": ("checkpoint_every", "keep_checkpoints"),
+}
+
+
+def grouped(cfg: RunConfig) -> dict[str, dict]:
+    """The config as ``{section: {field: value}}`` (the layout of ``config.yaml``)."""
+    d = cfg.to_dict()
+    return {g: {name: d[name] for name in names} for g, names in GROUPS.items()}
+
+
 def save_config(cfg: RunConfig, path) -> None:
-    Path(path).write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+    Path(path).write_text(yaml.safe_dump(grouped(cfg), sort_keys=False))
 
 
 def load_config(path) -> RunConfig:
@@ -206,6 +231,7 @@ def load_config(path) -> RunConfig:
         raise ValueError(f"cannot read run config {path}: {e}") from e
     if not isinstance(data, dict):
         raise ValueError(f"run config {path}: expected a mapping of fields")
+    data = _flatten(data, path)
     known = {f.name for f in fields(RunConfig)}
     unknown = sorted(set(data) - known)
     if unknown:
@@ -213,20 +239,43 @@ def load_config(path) -> RunConfig:
     return RunConfig(**data).validate()
 
 
+def _flatten(data: dict, path) -> dict:
+    """Grouped (``{section: {field: value}}``) or flat (run folders before the sections)
+    config mapping -> flat ``{field: value}``; a field in the wrong section is an error."""
+    flat = {}
+    for key, value in data.items():
+        if key not in GROUPS:
+            flat[key] = value
+            continue
+        if not isinstance(value, dict):
+            raise ValueError(f"run config {path}: section {key!r} must be a mapping of fields")
+        wrong = sorted(set(value) - set(GROUPS[key]))
+        if wrong:
+            raise ValueError(f"run config {path}: fields {wrong} do not belong to section "
+                             f"{key!r} (its fields: {list(GROUPS[key])})")
+        flat.update(value)
+    return flat
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add one ``--flag`` per config field (default: None = take the preset's value)."""
+    """Add one ``--flag`` per config field, in one ``--help`` section per config group
+    (default: None = take the preset's value)."""
     parser.add_argument("--preset", default="cpu", choices=sorted(PRESETS),
                         help="named preset the flags override (default: cpu)")
-    for f in fields(RunConfig):
-        flag = "--" + f.name.replace("_", "-")
-        if f.type in ("bool", bool):
-            parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
-                                default=None)
-        else:
-            typ = {"int": int, "float": float, "str": str,
-                   "float | None": float}.get(str(f.type), str)
-            parser.add_argument(flag, dest=f.name, type=typ, default=None,
-                                help=f"(default {f.default!r})")
+    by_name = {f.name: f for f in fields(RunConfig)}
+    for group, names in GROUPS.items():
+        section = parser.add_argument_group(group)
+        for name in names:
+            f = by_name[name]
+            flag = "--" + name.replace("_", "-")
+            if f.type in ("bool", bool):
+                section.add_argument(flag, dest=name, action=argparse.BooleanOptionalAction,
+                                     default=None)
+            else:
+                typ = {"int": int, "float": float, "str": str,
+                       "float | None": float}.get(str(f.type), str)
+                section.add_argument(flag, dest=name, type=typ, default=None,
+                                     help=f"(default {f.default!r})")
 
 
 def from_args(args: argparse.Namespace) -> RunConfig:

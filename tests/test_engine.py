@@ -1,4 +1,5 @@
 """The evolution run: run folder, resume after a kill, corrupt checkpoints, run-time settings."""
+import argparse
 import json
 import os
 import shutil
@@ -123,6 +124,35 @@ def test_settings_unknown_key_names_file_and_key(tmp_path):
     p.write_text("fore.p_w: 1.5\n")
     with pytest.raises(settings.SettingsError, match=r"p_w"):
         settings.parse_settings(p, engine.POPULATIONS)
+
+
+def test_config_sections(tmp_path):
+    """Every field is in exactly one section; config.yaml is grouped; flat (older run
+    folders) and grouped files load to the same config; a misplaced field is named."""
+    import dataclasses
+
+    import yaml
+
+    names = [n for g in config.GROUPS.values() for n in g]
+    assert sorted(names) == sorted(f.name for f in dataclasses.fields(config.RunConfig))
+    assert len(names) == len(set(names))
+    cfg = config.from_preset("gpu", seed=3)
+    p = tmp_path / "config.yaml"
+    config.save_config(cfg, p)
+    data = yaml.safe_load(p.read_text())
+    assert list(data) == list(config.GROUPS)
+    assert data["evolution"]["islands"] == 16 and data["run"]["seed"] == 3
+    assert config.load_config(p) == cfg
+    p.write_text(yaml.safe_dump(cfg.to_dict()))                 # flat, as before sections
+    assert config.load_config(p) == cfg
+    data["tuning"]["islands"] = 2
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValueError, match=r"config.yaml.*\['islands'\].*'tuning'"):
+        config.load_config(p)
+    parser = argparse.ArgumentParser()
+    config.add_arguments(parser)
+    titles = [g.title for g in parser._action_groups]
+    assert all(g in titles for g in config.GROUPS)
 
 
 def test_bad_config_is_reported():
