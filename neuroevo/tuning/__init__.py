@@ -1,0 +1,12 @@
+"""The tuning stage's pieces, one job per module (the driver and public facade is
+:mod:`neuroevo.tune`, which re-exports their public names):
+
+* :mod:`neuroevo.tuning.ring`: the CPG ring of a flat controller.
+* :mod:`neuroevo.tuning.space`: :class:`~neuroevo.tuning.space.ParamSpace`, the tuned
+  parameters and theta -> genomes.
+* :mod:`neuroevo.tuning.es`: the OpenAI-ES + optax loop (:func:`~neuroevo.tuning.es.es_optimize`).
+* :mod:`neuroevo.tuning.objective`: the physics objective
+  (:class:`~neuroevo.tuning.objective.SpeedObjective`).
+
+The genome <-> controller JSON conversion they use is :mod:`neuroevo.convert`.
+"""

@@ -1,0 +1,73 @@
+"""The CPG ring of a flat controller: find it, read it, rebuild it at other frequencies.
+
+* :func:`cpg_indices`: the ring's neurons (names ``CPG5``..``CPG8``).
+* :func:`ring_info`: its alpha, phi and frequency (circulant weights, :mod:`neuroevo.cpg`).
+* :func:`_ring_batch`: (P, 4, 4) ring weights for a batch of frequencies (the ``freq``
+  group of :class:`neuroevo.tuning.space.ParamSpace`).
+"""
+from __future__ import annotations
+
+import functools
+import math
+import re
+
+import numpy as np
+
+from neuroevo import cpg, export
+
+__all__ = ["cpg_indices", "ring_info"]
+
+_PHI_GRID_STEP = 0.25
+_CPG_NAME = re.compile(r"^CPG\d+$")
+
+
+def cpg_indices(ctrl) -> np.ndarray:
+    """Neuron ids of the CPG ring (names ``CPG5``..``CPG8``), in name order."""
+    c = export.as_controller(ctrl)
+    idx = [i for i, nm in enumerate(c.names) if _CPG_NAME.match(nm)]
+    idx.sort(key=lambda i: int(c.names[i][3:]))
+    return np.array(idx, np.int64)
+
+
+def ring_info(ctrl) -> dict | None:
+    """The CPG ring of a controller: ``{"index", "alpha", "phi", "freq_hz"}`` or None.
+
+    alpha and phi from the circulant weights ``W[i, j] = a[(j - i) mod 4]``, ``a = 1/2
+    (alpha cos phi, alpha sin phi, ...)``; the frequency is measured by simulating the
+    2-neuron map (:func:`cpg.so2_frequency`, biases and feedback ignored).
+    """
+    c = export.as_controller(ctrl)
+    idx = cpg_indices(c)
+    if len(idx) != 4:
+        return None
+    a0, a1 = c.W[idx[0], idx[0]], c.W[idx[0], idx[1]]
+    alpha = 2.0 * math.hypot(a0, a1)
+    phi = math.atan2(a1, a0)
+    if not (1.0 < alpha <= cpg.ALPHA_MAX) or phi <= 0:
+        return {"index": idx, "alpha": alpha, "phi": phi, "freq_hz": None}
+    f = cpg.so2_frequency(phi, c.update_hz, alpha)
+    return {"index": idx, "alpha": alpha, "phi": phi, "freq_hz": f}
+
+
+@functools.lru_cache(maxsize=16)
+def _phi_table(update_hz: float, alpha: float, lo: float, hi: float):
+    grid = np.arange(lo, hi + 1e-9, _PHI_GRID_STEP)
+    if grid[-1] < hi - 1e-9:
+        grid = np.r_[grid, hi]
+    return grid, np.array([cpg.so2_phi(float(f), update_hz, alpha) for f in grid])
+
+
+def _ring_batch(freqs, update_hz, alpha, bounds, anchor=None) -> np.ndarray:
+    """(P, 4, 4) ring weights for frequencies ``freqs``: phi linearly interpolated in a
+    table of exact :func:`cpg.so2_phi` values every 0.25 Hz (error < 1e-5 rad);
+    ``anchor=(f0, phi0)`` shifts the table so that ``f0`` maps exactly to ``phi0`` (the
+    controller's own ring at theta = 0)."""
+    grid, phis = _phi_table(float(update_hz), round(float(alpha), 6),
+                            float(bounds[0]), float(bounds[1]))
+    phi = np.interp(np.asarray(freqs, np.float64), grid, phis)
+    if anchor is not None:
+        phi = phi + (anchor[1] - np.interp(anchor[0], grid, phis))
+    a = 0.5 * alpha * np.stack([np.cos(phi), np.sin(phi), -np.cos(phi), -np.sin(phi)], -1)
+    i = np.arange(4)[:, None]
+    j = np.arange(4)[None, :]
+    return a[:, (j - i) % 4].astype(np.float32)
