@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,10 +48,6 @@ from neuroevo.export import Controller, as_controller, controller_tick, repo_rel
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
-#: Foot geoms: names matching this pattern, one per leg (ers7.LEGS order).
-FOOT_GEOM_PATTERN = r"^(LF|RF|LH|RH)_foot$"
-
-
 # ======================================================================================
 # 1. Simulation binding
 # ======================================================================================
@@ -64,18 +59,20 @@ class SimBinding:
 
     model: mujoco.MjModel
     model_path: Path
+    world: ers7.World           # the ERS-7's ids (the world contract, envs/ers7.py)
     sensor_adr: np.ndarray      # (n_in,) int, sensordata address of each input sensor
     actuator_id: np.ndarray     # (n_out,) int, actuator id of each controller output
-    perturb_qadr: np.ndarray    # (12,) int, qpos address of each actuated hinge joint
-    perturb_range: np.ndarray   # (12, 2) rad, their joint ranges (noise is clipped)
-    trunk_qadr: int             # qpos address of the trunk freejoint (pos 3 + quat 4)
-    trunk_body: int
-    trunk_contact_adr: int      # sensordata address of ers7.TRUNK_CONTACT_SENSOR
-    foot_geom: np.ndarray       # (4,) int, foot geom ids in ers7.LEGS order
-    env_geom_mask: np.ndarray   # (ngeom,) bool, geoms not on the robot (floor, obstacles)
-    home_key: int
     n_substeps: int             # physics steps per control tick
     control_dt: float           # s, 1 / update_hz
+
+    @property
+    def trunk_body(self) -> int:
+        return self.world.trunk_body_id
+
+    @property
+    def perturb_qadr(self) -> np.ndarray:
+        """(12,) qpos addresses of the joints perturbed at reset (JOINT_NAMES order)."""
+        return self.world.qpos_adr
 
 
 def resolve_model_path(ctrl: Controller, model_path=None) -> Path:
@@ -126,31 +123,7 @@ def bind_controller(ctrl, model_path=None, mj_model=None) -> SimBinding:
     actuator_id = [_name_id(m, S.mjOBJ_ACTUATOR, name, "actuator", f"{src} (model {path})")
                    for name in ctrl.output_actuator]
 
-    # Joints perturbed at reset: every hinge joint driven by an actuator of the model
-    # (the ERS-7: the 12 leg joints), like ERS7Env.reset.
-    jids = [int(m.actuator_trnid[a, 0]) for a in range(m.nu)
-            if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
-            and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_HINGE]
-
-    trunk = _name_id(m, S.mjOBJ_BODY, ers7.TRUNK_BODY, "body", str(path))
-    jnt = m.body_jntadr[trunk]
-    if jnt < 0 or m.jnt_type[jnt] != mujoco.mjtJoint.mjJNT_FREE:
-        raise ValueError(f"{path}: body {ers7.TRUNK_BODY!r} has no freejoint")
-    tc = _name_id(m, S.mjOBJ_SENSOR, ers7.TRUNK_CONTACT_SENSOR, "sensor", str(path))
-
-    pat = re.compile(FOOT_GEOM_PATTERN)
-    feet = {}
-    for g in range(m.ngeom):
-        mt = pat.match(mujoco.mj_id2name(m, S.mjOBJ_GEOM, g) or "")
-        if mt:
-            feet[mt.group(1)] = g
-    missing = [leg for leg in ers7.LEGS if leg not in feet]
-    if missing:
-        raise ValueError(f"{path}: no foot geom for leg(s) {missing} (pattern "
-                         f"{FOOT_GEOM_PATTERN!r})")
-    env_geom_mask = m.body_rootid[m.geom_bodyid] != m.body_rootid[trunk]
-
-    home = _name_id(m, S.mjOBJ_KEY, ers7.HOME_KEY, "keyframe", str(path))
+    world = ers7.bind(m, path)   # trunk, feet, touch sensors, keyframe, joints
     dt = 1.0 / ctrl.update_hz
     ratio = dt / m.opt.timestep
     n_sub = int(round(ratio))
@@ -158,14 +131,8 @@ def bind_controller(ctrl, model_path=None, mj_model=None) -> SimBinding:
         raise ValueError(f"{src}: control period 1/update_hz = {dt:g} s is not an integer "
                          f"multiple of the model timestep {m.opt.timestep:g} s ({path})")
     return SimBinding(
-        model=m, model_path=path, sensor_adr=np.array(sensor_adr, np.int64),
-        actuator_id=np.array(actuator_id, np.int64),
-        perturb_qadr=np.array(m.jnt_qposadr[jids], np.int64).reshape(-1),
-        perturb_range=np.array(m.jnt_range[jids], np.float64).reshape(-1, 2),
-        trunk_qadr=int(m.jnt_qposadr[jnt]), trunk_body=int(trunk),
-        trunk_contact_adr=int(m.sensor_adr[tc]),
-        foot_geom=np.array([feet[leg] for leg in ers7.LEGS], np.int64),
-        env_geom_mask=env_geom_mask, home_key=int(home), n_substeps=n_sub, control_dt=dt)
+        model=m, model_path=path, world=world, sensor_adr=np.array(sensor_adr, np.int64),
+        actuator_id=np.array(actuator_id, np.int64), n_substeps=n_sub, control_dt=dt)
 
 
 def _delay(k) -> int:
@@ -187,12 +154,11 @@ class _Episode:
         self.cmd_delay, self.sens_delay = _delay(command_delay), _delay(sensor_delay)
         m = b.model
         self.d = mujoco.MjData(m)
-        mujoco.mj_resetDataKeyframe(m, self.d, b.home_key)
-        if noise > 0:
-            q = self.d.qpos[b.perturb_qadr] + rng.uniform(-noise, noise,
-                                                          len(b.perturb_qadr))
-            self.d.qpos[b.perturb_qadr] = np.clip(q, b.perturb_range[:, 0],
-                                                  b.perturb_range[:, 1])
+        w = b.world
+        mujoco.mj_resetDataKeyframe(m, self.d, w.home_key)
+        if noise > 0:    # the reset rule of every backend, the protocol's own generator
+            self.d.qpos[w.qpos_adr] = ers7.perturbed_joints(
+                self.d.qpos[w.qpos_adr], rng.uniform(-noise, noise, 12), w.jnt_range)
         self.d.qvel[:] = 0.0
         mujoco.mj_forward(m, self.d)
         if self.cmd_delay or self.sens_delay:  # the backends' delay rule (one definition)
@@ -205,30 +171,18 @@ class _Episode:
         self.diverged = False  # MuJoCo hit NaN / huge values (and reset the state)
 
     def pose(self):
-        """(x, y, z, yaw, up_z, fallen) of the trunk now. yaw: heading of the body x
-        axis (rad); up_z: cos of the tilt; fallen: ``ers7.fall_check``."""
-        d, b = self.d, self.b
-        q = d.qpos[b.trunk_qadr:b.trunk_qadr + 7]
-        w, x, y, z = (float(v) for v in q[3:7])
+        """(x, y, z, yaw, up_z, fallen) of the trunk now (``ers7.observe``, the world
+        contract). yaw: heading of the body x axis (rad); up_z: cos of the tilt."""
+        o = ers7.observe(self.b.world, self.d.qpos, self.d.sensordata)
+        w, x, y, z = (float(v) for v in o.quat)
         yaw = math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
-        up_z = 1.0 - 2.0 * (x * x + y * y)
-        fallen = bool(ers7.fall_check(float(q[2]), q[3:7],
-                                      float(d.sensordata[b.trunk_contact_adr]), xp=np))
-        return float(q[0]), float(q[1]), float(q[2]), yaw, up_z, fallen
+        return (float(o.pos[0]), float(o.pos[1]), float(o.pos[2]), yaw,
+                1.0 - 2.0 * (x * x + y * y), bool(o.fallen))
 
     def foot_contacts(self) -> np.ndarray:
-        """(4,) bool: foot geom (ers7.LEGS order) touches a non-robot geom (floor or
-        obstacle) in the current contact list (the last physics step's)."""
-        d, b = self.d, self.b
-        out = np.zeros(4, bool)
-        n = d.ncon
-        if n:
-            g1 = d.contact.geom1[:n]
-            g2 = d.contact.geom2[:n]
-            for i, fg in enumerate(b.foot_geom):
-                out[i] = bool(np.any(((g1 == fg) & b.env_geom_mask[g2]) |
-                                     ((g2 == fg) & b.env_geom_mask[g1])))
-        return out
+        """(4,) bool: the foot touch sensors (``ers7.observe``; any contact of the foot
+        ball, floor or obstacle, at the last physics step), ers7.LEGS order."""
+        return ers7.observe(self.b.world, self.d.qpos, self.d.sensordata).contacts.copy()
 
     def tick(self, record: dict | None = None):
         m, d, b = self.b.model, self.d, self.b

@@ -119,20 +119,30 @@ def test_speed_protocol_success_path_and_determinism():
     assert other["trials"][0]["time_s"] != a["trials"][0]["time_s"]
 
 
-def test_foot_contacts_match_contact_sensors():
-    """Our geom-based foot contacts equal the model's {leg}_foot_contact sensors (read
-    as extra, unconnected controller inputs)."""
-    sensors = [f"{leg}_foot_contact" for leg in ers7.LEGS]
-    d = cpg_controller(drive=1.0, lift=1.0)
-    for k, s in enumerate(sensors):  # input neurons 26..29
-        d["neurons"].append({"id": 26 + k, "kind": "input", "bias": 0.0, "name": s})
-        d["inputs"].append({"neuron": 26 + k, "sensor": s, "scale": 1.0, "offset": 0.0})
-        d["initial_activation"].append(0.0)
-    r = run_controller(d, seconds=3.0, record=True)
-    # the sensors read by tick k+1 describe the last physics step of tick k
-    from_sensor = r.sensors[1:, 12:16] > 0
-    np.testing.assert_array_equal(from_sensor, r.contact[:-1])
-    assert 0 < r.contact.mean() < 1                 # some swing, some stance
+def test_foot_contacts_match_contact_list():
+    """The foot contacts (the world contract: the {leg}_foot_contact touch sensors) equal
+    the contact list of the last physics step: a foot geom touching a non-robot geom."""
+    import mujoco
+
+    from neuroevo import evaluate
+
+    c = controller_from_dict(cpg_controller(drive=1.0, lift=1.0))
+    b = bind_controller(c)
+    m = b.model
+    feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot") for leg in ers7.LEGS]
+    trunk_root = m.body_rootid[b.trunk_body]
+    off_robot = m.body_rootid[m.geom_bodyid] != trunk_root
+    ep = evaluate._Episode(b, c, 0.0, np.random.default_rng(0))
+    seen = []
+    for _ in range(375):
+        ep.tick()
+        d = ep.d
+        g1, g2 = d.contact.geom1[:d.ncon], d.contact.geom2[:d.ncon]
+        ref = [bool(np.any(((g1 == f) & off_robot[g2]) | ((g2 == f) & off_robot[g1])))
+               for f in feet]
+        np.testing.assert_array_equal(ep.foot_contacts(), ref)
+        seen.append(ref)
+    assert 0 < np.mean(seen) < 1                 # some swing, some stance
 
 
 def test_seed_robot_network_runs():

@@ -27,6 +27,8 @@ __all__ = [
     "LEGS", "JOINT_NAMES", "SENSOR_NAMES", "FOOT_GEOMS", "HOME", "OUTPUT_SCALE",
     "CONTROL_HZ", "MODELS_DIR", "MIN_HEIGHT", "MAX_TILT_DEG", "IOMap", "default_io",
     "EnvState", "ERS7Env", "foot_contacts", "fall_check", "resolve_model_path",
+    "MAX_QVEL", "World", "bind", "Observation", "observe", "valid_state", "perturbed_joints",
+    "joint_noise", "heading",
 ]
 
 LEGS = ("LF", "RF", "LH", "RH")
@@ -151,6 +153,116 @@ def fall_check(height, quat, trunk_contact, xp=None):
     )
 
 
+MAX_QVEL = 1.0e4
+"""|qvel| at or above this (or any non-finite qpos / qvel / sensor value) makes a world
+invalid: the physics diverged."""
+
+
+def valid_state(qpos, qvel, sensordata):
+    """The validity rule of every backend (numpy or jax arrays, (..., n) -> (...) bool):
+    all of qpos and sensordata finite, every |qvel| < MAX_QVEL (False for NaN too)."""
+    xp = np if isinstance(qpos, np.ndarray) else jnp
+    return (xp.all(xp.isfinite(qpos), axis=-1) & xp.all(xp.abs(qvel) < MAX_QVEL, axis=-1)
+            & xp.all(xp.isfinite(sensordata), axis=-1))
+
+
+def perturbed_joints(home_joints, noise, jnt_range):
+    """The reset rule: joint angles ``home + noise`` clipped to the joint ranges
+    ((..., 12) rad; numpy or jax). The noise is ``U(-init_noise, init_noise)``: drawn
+    with JAX keys in training (:func:`joint_noise`), with the protocol's seeded numpy
+    generators in :mod:`neuroevo.evaluate`."""
+    xp = np if isinstance(home_joints, np.ndarray) and isinstance(noise, np.ndarray) else jnp
+    return xp.clip(home_joints + noise, jnt_range[:, 0], jnt_range[:, 1])
+
+
+def joint_noise(key, init_noise: float):
+    """(12,) float32 ``U(-init_noise, init_noise)`` from a PRNG key (training's reset)."""
+    return jax.random.uniform(key, (12,), jnp.float32, -init_noise, init_noise)
+
+
+def heading(quat):
+    """Yaw (rad) of the trunk x axis from (..., 4) quaternions (w, x, y, z); numpy or jax."""
+    xp = np if isinstance(quat, np.ndarray) else jnp
+    w, x, y, z = (quat[..., i] for i in range(4))
+    return xp.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+
+
+class World(NamedTuple):
+    """The ERS-7 in one compiled model: every id and address the backends, the speed
+    protocol and the renderer use, resolved and checked once by :func:`bind`."""
+
+    path: Path
+    qpos_adr: np.ndarray          # (12,) qpos address of each joint, JOINT_NAMES order
+    dof_adr: np.ndarray           # (12,) dof address of each joint
+    jnt_range: np.ndarray         # (12, 2) joint ranges, rad (the model's float64)
+    actuator_ids: np.ndarray      # (12,) = 0..11
+    sensor_adr: np.ndarray        # (12,) sensordata address of each joint angle sensor
+    foot_contact_adr: np.ndarray  # (4,) sensordata address of each foot's touch sensor
+    trunk_contact_adr: int        # sensordata address of the trunk's touch sensor
+    root_qpos_adr: int            # qpos address of the trunk freejoint (pos 3, quat 4)
+    trunk_body_id: int
+    foot_geom_ids: np.ndarray     # (4,) LEGS order
+    floor_geom_id: int
+    home_key: int
+    home_qpos: np.ndarray         # (nq,) f32, the ``home`` keyframe
+    home_ctrl: np.ndarray         # (12,) f32
+
+
+def bind(m: mujoco.MjModel, path) -> World:
+    """Resolve and check the ERS-7's names in model ``m`` (``path``: for messages).
+
+    Raises ValueError naming the file and what is missing or wrong."""
+    J = mujoco.mjtObj
+    jids = _ids(m, J.mjOBJ_JOINT, JOINT_NAMES, "joints", path)
+    aids = _ids(m, J.mjOBJ_ACTUATOR, JOINT_NAMES, "actuators", path)
+    sids = _ids(m, J.mjOBJ_SENSOR, SENSOR_NAMES, "joint sensors", path)
+    fsids = _ids(m, J.mjOBJ_SENSOR, FOOT_CONTACT_SENSORS + (TRUNK_CONTACT_SENSOR,),
+                 "contact sensors", path)
+    (root,) = _ids(m, J.mjOBJ_JOINT, (ROOT_JOINT,), "the trunk freejoint", path)
+    (trunk,) = _ids(m, J.mjOBJ_BODY, (TRUNK_BODY,), "body", path)
+    feet = _ids(m, J.mjOBJ_GEOM, FOOT_GEOMS, "foot geoms", path)
+    (floor,) = _ids(m, J.mjOBJ_GEOM, (FLOOR_GEOM,), "a floor geom (use a scene file)", path)
+    (key,) = _ids(m, J.mjOBJ_KEY, (HOME_KEY,), "keyframe", path)
+    if not np.array_equal(aids, np.arange(12)):
+        raise ValueError(f"model {path}: actuators must be the first 12, in JOINT_NAMES order")
+    if m.jnt_type[root] != mujoco.mjtJoint.mjJNT_FREE:
+        raise ValueError(f"model {path}: joint '{ROOT_JOINT}' must be a freejoint")
+    if not np.array_equal(m.actuator_trnid[aids, 0], jids):
+        raise ValueError(f"model {path}: actuator i must drive joint JOINT_NAMES[i]")
+    return World(
+        path=Path(path), qpos_adr=m.jnt_qposadr[jids].astype(np.int32),
+        dof_adr=m.jnt_dofadr[jids].astype(np.int32),
+        jnt_range=m.jnt_range[jids].copy(), actuator_ids=aids,
+        sensor_adr=m.sensor_adr[sids].astype(np.int32),
+        foot_contact_adr=m.sensor_adr[fsids[:4]].astype(np.int32),
+        trunk_contact_adr=int(m.sensor_adr[fsids[4]]), root_qpos_adr=int(m.jnt_qposadr[root]),
+        trunk_body_id=int(trunk), foot_geom_ids=feet, floor_geom_id=int(floor),
+        home_key=int(key), home_qpos=m.key_qpos[key].astype(np.float32),
+        home_ctrl=m.key_ctrl[key].astype(np.float32))
+
+
+class Observation(NamedTuple):
+    """What a world shows after a tick (numpy or jax arrays; leading axes batch)."""
+
+    joints: object      # (..., 12) joint angle sensors, rad
+    pos: object         # (..., 3) trunk origin, m
+    quat: object        # (..., 4) trunk orientation (w, x, y, z)
+    contacts: object    # (..., 4) bool, foot touch sensors (floor or obstacle), LEGS order
+    trunk_contact: object   # (...) the trunk touch sensor
+    fallen: object      # (...) bool, :func:`fall_check`
+
+
+def observe(world: World, qpos, sensordata) -> Observation:
+    """The observation rule of every backend: joint sensors, trunk pose from the
+    freejoint qpos, foot and trunk touch sensors, the fall criterion."""
+    r = world.root_qpos_adr
+    pos, quat = qpos[..., r:r + 3], qpos[..., r + 3:r + 7]
+    tc = sensordata[..., world.trunk_contact_adr]
+    return Observation(joints=sensordata[..., world.sensor_adr], pos=pos, quat=quat,
+                       contacts=sensordata[..., world.foot_contact_adr] > 0,
+                       trunk_contact=tc, fallen=fall_check(pos[..., 2], quat, tc))
+
+
 def resolve_model_path(scene: Union[str, Path]) -> Path:
     """A scene name in ``models/`` (e.g. ``"ers7_scene.xml"``) or a path -> existing Path.
 
@@ -232,25 +344,8 @@ class ERS7Env:
         if substeps < 1:
             raise ValueError(f"substeps must be >= 1, got {substeps}")
 
-        J = mujoco.mjtObj
-        jids = _ids(m, J.mjOBJ_JOINT, JOINT_NAMES, "joints", path)
-        aids = _ids(m, J.mjOBJ_ACTUATOR, JOINT_NAMES, "actuators", path)
-        sids = _ids(m, J.mjOBJ_SENSOR, SENSOR_NAMES, "joint sensors", path)
-        fsids = _ids(m, J.mjOBJ_SENSOR, FOOT_CONTACT_SENSORS + (TRUNK_CONTACT_SENSOR,),
-                     "contact sensors", path)
-        (root,) = _ids(m, J.mjOBJ_JOINT, (ROOT_JOINT,), "the trunk freejoint", path)
-        (trunk,) = _ids(m, J.mjOBJ_BODY, (TRUNK_BODY,), "body", path)
-        feet = _ids(m, J.mjOBJ_GEOM, FOOT_GEOMS, "foot geoms", path)
-        (floor,) = _ids(m, J.mjOBJ_GEOM, (FLOOR_GEOM,), "a floor geom (use a scene file)", path)
-        (key,) = _ids(m, J.mjOBJ_KEY, (HOME_KEY,), "keyframe", path)
-        if not np.array_equal(aids, np.arange(12)):
-            raise ValueError(f"model {path}: actuators must be the first 12, in JOINT_NAMES order")
-        if m.jnt_type[root] != mujoco.mjtJoint.mjJNT_FREE:
-            raise ValueError(f"model {path}: joint '{ROOT_JOINT}' must be a freejoint")
-        trn = m.actuator_trnid[aids, 0]
-        if not np.array_equal(trn, jids):
-            raise ValueError(f"model {path}: actuator i must drive joint JOINT_NAMES[i]")
-
+        w = bind(m, path)
+        self.world = w
         self.scene_path = path
         self.mj_model = m
         self.mjx_model = mjx.put_model(m)
@@ -259,31 +354,20 @@ class ERS7Env:
         self.substeps = substeps
         self.init_noise = float(init_noise)
 
-        self.qpos_adr = m.jnt_qposadr[jids].astype(np.int32)
-        self.dof_adr = m.jnt_dofadr[jids].astype(np.int32)
-        self.jnt_range = m.jnt_range[jids].astype(np.float32)
-        self.actuator_ids = aids
-        self.sensor_adr = m.sensor_adr[sids].astype(np.int32)
-        self.foot_contact_adr = m.sensor_adr[fsids[:4]].astype(np.int32)
-        self.trunk_contact_adr = int(m.sensor_adr[fsids[4]])
-        self.root_qpos_adr = int(m.jnt_qposadr[root])
-        self.trunk_body_id = int(trunk)
-        self.foot_geom_ids = feet
-        self.floor_geom_id = int(floor)
-        self.home_qpos = m.key_qpos[key].astype(np.float32)
-        self.home_ctrl = m.key_ctrl[key].astype(np.float32)
+        # the contract's ids as attributes (the env's public API)
+        self.jnt_range = w.jnt_range.astype(np.float32)     # as MJX holds it
+        for name in ("qpos_adr", "dof_adr", "actuator_ids", "sensor_adr",
+                     "foot_contact_adr", "trunk_contact_adr", "root_qpos_adr",
+                     "trunk_body_id", "foot_geom_ids", "floor_geom_id", "home_qpos",
+                     "home_ctrl"):
+            setattr(self, name, getattr(w, name))
         # Template physics state (host, once): zeros with MJX's fixed contact layout.
         self._data0 = mjx.make_data(self.mjx_model)
 
     # ------------------------------------------------------------------ pure functions
     def _observe(self, data: mjx.Data):
-        r = self.root_qpos_adr
-        obs = data.sensordata[self.sensor_adr]
-        pos = data.qpos[r:r + 3]
-        quat = data.qpos[r + 3:r + 7]
-        contacts = data.sensordata[self.foot_contact_adr] > 0
-        fallen = fall_check(pos[2], quat, data.sensordata[self.trunk_contact_adr])
-        return obs, pos, quat, contacts, fallen
+        o = observe(self.world, data.qpos, data.sensordata)
+        return o.joints, o.pos, o.quat, o.contacts, o.fallen
 
     def reset(self, key: jax.Array, model: Optional[mjx.Model] = None) -> EnvState:
         """Pure. key: PRNG key -> EnvState at the ``home`` keyframe (t = 0).
@@ -297,9 +381,8 @@ class ERS7Env:
         m = self.mjx_model if model is None else model
         qpos = jnp.asarray(self.home_qpos)
         if self.init_noise > 0.0:
-            noise = jax.random.uniform(key, (12,), jnp.float32,
-                                       -self.init_noise, self.init_noise)
-            q = jnp.clip(qpos[self.qpos_adr] + noise, self.jnt_range[:, 0], self.jnt_range[:, 1])
+            q = perturbed_joints(qpos[self.qpos_adr], joint_noise(key, self.init_noise),
+                                 self.jnt_range)
             qpos = qpos.at[self.qpos_adr].set(q)
         data = self._data0.replace(
             qpos=qpos,
@@ -337,13 +420,7 @@ class ERS7Env:
             return mjx.step(m, d), None
 
         data, _ = jax.lax.scan(substep, data, None, length=self.substeps)
-        ok = (
-            jnp.all(jnp.isfinite(data.qpos))
-            & jnp.all(jnp.isfinite(data.qvel))
-            & jnp.all(jnp.abs(data.qvel) < 1e4)
-            & jnp.all(jnp.isfinite(data.sensordata))
-        )
-        valid = state.valid & ok
+        valid = state.valid & valid_state(data.qpos, data.qvel, data.sensordata)
         # Keep the last finite physics state once invalid (masks, no Python branching).
         data = jax.tree_util.tree_map(lambda new, old: jnp.where(valid, new, old),
                                       data, state.data)
