@@ -51,6 +51,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from neuroevo import controller   # the one tick of every backend (imports numpy only)
+
 #: The repository root (the folder holding ``neuroevo/``); :func:`repo_relative` is relative to it.
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -514,9 +516,9 @@ def controller_tick(ctrl: Controller, a, sensor_values):
     a: (n,) activation before the tick (start with ``ctrl.a0``).
     sensor_values: (n_in,) raw sensor readings in ``ctrl.input_sensor`` order (rad).
     Returns ``(a_new (n,), ctrl_values (n_out,))``, the latter in ``ctrl.output_actuator``
-    order. Does not modify ``a``.
+    order. Does not modify ``a``. This is :func:`neuroevo.controller.tick` in float64.
     """
-    a = np.array(a, np.float64, copy=True)
+    a = np.asarray(a, np.float64)
     s = np.asarray(sensor_values, np.float64).reshape(-1)
     if a.shape != (ctrl.n,):
         raise ValueError(f"controller_tick: activation must have shape ({ctrl.n},), "
@@ -524,11 +526,7 @@ def controller_tick(ctrl: Controller, a, sensor_values):
     if s.shape != ctrl.input_neuron.shape:
         raise ValueError(f"controller_tick: expected {len(ctrl.input_neuron)} sensor "
                          f"values, got {s.shape[0]}")
-    a[ctrl.input_neuron] = ctrl.input_scale * s + ctrl.input_offset       # (1)
-    o = np.where(ctrl.is_input, a, np.tanh(a))                            # (2)
-    a_new = np.where(ctrl.is_input, a, ctrl.bias + ctrl.W @ o)            # (3)
-    u = ctrl.output_offset + ctrl.output_scale * np.tanh(a_new[ctrl.output_neuron])  # (4)
-    return a_new, u
+    return controller.tick(controller.from_export(ctrl), a, s, xp=np)
 
 
 # --------------------------------------------------------------------------------------

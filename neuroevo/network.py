@@ -37,6 +37,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from neuroevo import controller
+
 # Roles
 INPUT, OUTPUT, HIDDEN = 0, 1, 2
 # Protection modes
@@ -102,12 +104,6 @@ def effective_weights(g: Genome) -> jax.Array:
     return jnp.where(live, g.weights, 0.0)
 
 
-def neuron_outputs(g: Genome, activation: jax.Array) -> jax.Array:
-    """o_j: the activation for input neurons (buffers), tanh(a_j) otherwise. (..., N)."""
-    o = jnp.where(g.role == INPUT, activation, jnp.tanh(activation))
-    return jnp.where(g.alive, o, 0.0)
-
-
 def set_inputs(g: Genome, activation: jax.Array, input_index: jax.Array,
                values: jax.Array) -> jax.Array:
     """Write sensor values into the input buffers ``activation[input_index] = values``."""
@@ -115,26 +111,19 @@ def set_inputs(g: Genome, activation: jax.Array, input_index: jax.Array,
 
 
 def step(g: Genome, activation: jax.Array) -> jax.Array:
-    """One synchronous update of eq. 1 for a single network.
+    """One synchronous update of eq. 1 (:func:`neuroevo.controller.update`), for one
+    network (N,) or a population (g with a leading axis P, activation (P, N)).
 
-    activation: (N,) activations a(t), input buffers already holding the sensor values.
-    Returns a(t+1): non-input alive neurons get theta_i + sum_j w_ij o_j(t); input
-    neurons keep their buffer value; absent neurons are 0.
+    activation: a(t), input buffers already holding the sensor values. Returns a(t+1):
+    non-input alive neurons get theta_i + sum_j w_ij o_j(t); input neurons keep their
+    buffer value; absent neurons are 0.
     """
-    w = effective_weights(g)
-    o = neuron_outputs(g, activation)
-    new = g.bias + w @ o
-    new = jnp.where(g.role == INPUT, activation, new)
-    return jnp.where(g.alive, new, 0.0)
+    return controller.update(effective_weights(g), g.bias, g.role == INPUT, g.alive,
+                             activation, jnp)
 
 
-def step_batch(g: Genome, activation: jax.Array) -> jax.Array:
-    """Eq. 1 for a population: g with leading axis (P,), activation (P, N)."""
-    w = effective_weights(g)
-    o = neuron_outputs(g, activation)
-    new = g.bias + jnp.einsum("pij,pj->pi", w, o)
-    new = jnp.where(g.role == INPUT, activation, new)
-    return jnp.where(g.alive, new, 0.0)
+#: Eq. 1 for a population: g with leading axis (P,), activation (P, N) (= :func:`step`).
+step_batch = step
 
 
 def count_hidden(g: Genome) -> jax.Array:

@@ -21,9 +21,8 @@ the fallen robot's x still summed, it learnt to fall forwards. Squared as writte
 walking *backwards* as much as forwards; by default we use the signed square
 ``sign(x) * x^2`` (``square="signed"``); ``square="plain"`` is eq. 2 verbatim.
 
-The tick order is the controller JSON's (``neuroevo.export``): (1) inputs set to
-``input_scale * q + input_offset``; (2)-(3) eq. 1 update; (4) set points
-``output_offset + output_scale * tanh(a_out)``; then physics for 1/125 s.
+Each tick runs :func:`neuroevo.controller.tick` (inputs ``input_scale * q + input_offset``,
+eq. 1, set points ``output_offset + output_scale * tanh(a_out)``), then 1/125 s of physics.
 With latency (:mod:`neuroevo.randomization`: OPEN-R's delays, or drawn per evaluation)
 the physics gets the set point of tick t - d_cmd (home before) and step (1) reads the
 joint angles of tick t - d_sensor (the reset reading before); eq. 2 still counts the
@@ -37,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo import network
+from neuroevo import controller
 from neuroevo import randomization as _rnd
 from neuroevo.network import Genome
 
@@ -84,20 +83,15 @@ def make_spec(layout, io, initial_activation=None) -> ControllerSpec:
 
 def controller_tick(genome: Genome, activation: jax.Array, q: jax.Array,
                     spec: ControllerSpec) -> tuple[jax.Array, jax.Array]:
-    """One control tick of one network: (N,) activations, (12,) joint angles (rad).
-
-    Returns the new activations (N,) and the 12 servo set points (rad).
-    """
-    a = activation.at[spec.input_index].set(spec.input_scale * q + spec.input_offset)
-    a = network.step(genome, a)
-    ctrl = spec.output_offset + spec.output_scale * jnp.tanh(a[spec.output_index])
-    return a, ctrl
+    """One control tick of one network, or of a population (genome with a leading axis P):
+    (..., N) activations, (..., 12) joint angles (rad) -> new activations and the 12 servo
+    set points (rad). :func:`neuroevo.controller.tick` on :func:`controller.from_genome`;
+    a rollout builds the :class:`controller.Policy` once and calls ``tick`` itself."""
+    return controller.tick(controller.from_genome(genome, spec), activation, q, xp=jnp)
 
 
-def population_tick(genomes: Genome, activation: jax.Array, q: jax.Array,
-                    spec: ControllerSpec) -> tuple[jax.Array, jax.Array]:
-    """:func:`controller_tick` for a population: genomes (P, ...), activation (P, N), q (P, 12)."""
-    return jax.vmap(controller_tick, in_axes=(0, 0, 0, None))(genomes, activation, q, spec)
+#: :func:`controller_tick` of a population: genomes (P, ...), activation (P, N), q (P, 12).
+population_tick = controller_tick
 
 
 class FitnessAcc(NamedTuple):
@@ -294,12 +288,13 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
         state = env.reset(key, **mkw)
         act = spec.initial_activation
         acc = fitness_init(spec.output_offset, state.x)
+        policy = controller.from_genome(genome, spec)    # masks applied once per rollout
 
         if not _rnd.has_latency(params):
             def body(carry, _):
                 state, act, acc, q_obs = carry
                 done = state.fallen | ~state.valid
-                act, ctrl = controller_tick(genome, act, q_obs, spec)
+                act, ctrl = controller.tick(policy, act, q_obs, xp=jnp)
                 state = env.step(state, ctrl, **mkw)
                 active = ~done & state.valid
                 acc = fitness_update(acc, ctrl, state.x, active, signed)
@@ -325,7 +320,7 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
             done = state.fallen | ~state.valid
             obs_buf = obs_buf.at[t % n_buf].set(q_obs)
             q_in = obs_buf[(t - d_sen) % n_buf]
-            act, ctrl = controller_tick(genome, act, q_in, spec)
+            act, ctrl = controller.tick(policy, act, q_in, xp=jnp)
             cmd_buf = cmd_buf.at[t % n_buf].set(ctrl)
             state = env.step(state, cmd_buf[(t - d_cmd) % n_buf], **mkw)
             active = ~done & state.valid

@@ -18,12 +18,9 @@ How one call runs
   ``ThreadPoolExecutor`` (a Python call per world); under heavy load from other
   processes the three come out alike (``benchmarks/bench_backends.py`` times all three).
   Results are bit-identical for any thread count (warm start is in the state rows).
-* Between control steps the whole population's network tick runs in the MJX rollout's
-  tick order (inputs from the joint sensors -> eq. 1 -> set points -> physics), either
-  as :func:`neuroevo.rollout.population_tick` itself (``controller="jax"``, jitted once
-  per population size: the same eq. 1 code path as MJX, bit for bit) or, by default, as
-  the same operations in numpy float32 (``controller="numpy"``, :class:`_NumpyTick`,
-  the synapse masks applied once per call by ``network.effective_weights``). Measured
+* Between control steps the population's network tick is the MJX rollout's own
+  :func:`neuroevo.controller.tick` on a ``Policy`` built once per call, either jitted
+  (``controller="jax"``) or, by default, in numpy float32 (``controller="numpy"``). Measured
   inside the loop (2-core Xeon): the jitted tick costs 118 us per control tick at P = 16
   and 234 us at P = 64, almost all JAX dispatch, against 32 and 73 us in numpy, i.e. up
   to ~25 % of the physics at small P; the two differ by float32 rounding
@@ -100,7 +97,8 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from neuroevo import network, rollout
+from neuroevo import controller as _ctl  # (`controller` is an argument below)
+from neuroevo import rollout
 from neuroevo import randomization as _rnd
 from neuroevo.envs import ers7
 from neuroevo.network import Genome
@@ -159,39 +157,10 @@ class _Worlds:
             _rnd.write_fields(self.expanded, model, params, idx, batched=True)
 
 
-class _NumpyTick:
-    """:func:`rollout.population_tick` in numpy float32 for one population (eq. 1).
-
-    The same operations in the same order as ``controller_tick`` / ``network.step``; the
-    synapse masks are applied once per rollout (``network.effective_weights``, the JAX
-    function). Differences to the jitted JAX tick are float32 rounding only (matmul
-    summation order, libm vs XLA tanh): ~1e-7 relative per tick.
-    """
-
-    def __init__(self, genomes: Genome, w_eff, spec_np: rollout.ControllerSpec):
-        self.w = np.ascontiguousarray(np.asarray(w_eff, np.float32))      # (P, N, N)
-        self.bias = np.asarray(genomes.bias, np.float32)
-        self.alive = np.asarray(genomes.alive, bool)
-        self.is_input = np.asarray(genomes.role) == network.INPUT
-        self.input_index = np.asarray(spec_np.input_index, np.intp)
-        self.output_index = np.asarray(spec_np.output_index, np.intp)
-        self.input_scale = np.asarray(spec_np.input_scale, np.float32)
-        self.input_offset = np.asarray(spec_np.input_offset, np.float32)
-        self.output_scale = np.asarray(spec_np.output_scale, np.float32)
-        self.output_offset = np.asarray(spec_np.output_offset, np.float32)
-        self.zero = np.float32(0.0)
-
-    @np.errstate(over="ignore", invalid="ignore")   # overflow -> NaN -> invalid world
-    def __call__(self, act: np.ndarray, q: np.ndarray):
-        a = act.copy()
-        a[:, self.input_index] = self.input_scale * q + self.input_offset
-        o = np.where(self.is_input, a, np.tanh(a))
-        o = np.where(self.alive, o, self.zero)
-        new = self.bias + np.matmul(self.w, o[:, :, None])[:, :, 0]
-        new = np.where(self.is_input, a, new)
-        new = np.where(self.alive, new, self.zero)
-        ctrl = self.output_offset + self.output_scale * np.tanh(new[:, self.output_index])
-        return new, ctrl
+@np.errstate(over="ignore", invalid="ignore")   # overflow -> NaN -> invalid world
+def _numpy_tick(policy: _ctl.Policy, act: np.ndarray, q: np.ndarray):
+    """:func:`neuroevo.controller.tick` in numpy (a policy cast by ``as_numpy``)."""
+    return _ctl.tick(policy, act, q, xp=np)
 
 
 class CMujocoRollout:
@@ -273,13 +242,9 @@ class CMujocoRollout:
         self._rnd_idx = _rnd.indices(m)
         self.last_params = None     # numpy Params of the last call's draws (or None)
 
-        @jax.jit
-        def tick(genomes, act, q):
-            return rollout.population_tick(genomes, act, q, spec)
-
-        self._tick = tick
-        self._effective_weights = jax.jit(network.effective_weights)
-        self._np_spec = jax.tree.map(np.asarray, spec)
+        # the controller pytree, masks applied once per call; the jitted JAX tick
+        self._policy = jax.jit(lambda genomes: _ctl.from_genome(genomes, spec))
+        self._tick = jax.jit(lambda policy, act, q: _ctl.tick(policy, act, q, xp=jnp))
         signed = self.signed
 
         u_home = jnp.asarray(spec.output_offset, jnp.float32)
@@ -398,11 +363,12 @@ class CMujocoRollout:
         active = np.zeros((T, p), bool)
 
         n = self.spec.initial_activation.shape[-1]
+        policy = self._policy(genomes)
         if self.controller == "jax":
-            tick = functools.partial(self._tick, genomes)
+            tick = functools.partial(self._tick, policy)
             act = jnp.broadcast_to(jnp.asarray(self.spec.initial_activation, jnp.float32), (p, n))
         else:
-            tick = _NumpyTick(genomes, self._effective_weights(genomes), self._np_spec)
+            tick = functools.partial(_numpy_tick, _ctl.as_numpy(policy, np.float32))
             act = np.broadcast_to(np.asarray(self.spec.initial_activation, np.float32), (p, n))
         q_cur = q0
         if lat:   # command / sensor delays (randomization.DelayLine: MJX's ring buffers)
@@ -491,12 +457,10 @@ def make_rollout_cmujoco(env_or_scene, spec: rollout.ControllerSpec, n_ticks: in
     nthread: C threads (including the caller's), default ``os.cpu_count()``.
     mask_done: stop stepping fallen / diverged worlds (default True).
     controller: the network tick between control steps. ``"numpy"`` (default): the
-      operations of :func:`rollout.population_tick` in numpy float32
-      (:class:`_NumpyTick`), no JAX dispatch per tick; ``"jax"``: the jitted
-      :func:`rollout.population_tick` itself, the MJX rollout's own code (bit-identical
-      network to MJX). Measured per tick on the 2-core CPU: 32 vs 118 us at P = 16,
-      73 vs 234 us at P = 64 (JAX dispatch dominates), which is 4-20 % of the physics;
-      see the module docstring.
+      tick :func:`neuroevo.controller.tick` in numpy float32, no JAX dispatch per
+      tick; ``"jax"``: the same function jitted, as the MJX rollout runs it. Measured
+      per tick on the 2-core CPU: 32 vs 118 us at P = 16, 73 vs 234 us at P = 64 (JAX
+      dispatch dominates), which is 4-20 % of the physics; see the module docstring.
     """
     return CMujocoRollout(env_or_scene, spec, n_ticks, square=square,
                           common_random_numbers=common_random_numbers, nthread=nthread,

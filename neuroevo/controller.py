@@ -1,0 +1,84 @@
+"""One controller, one tick (issue 11): the network tick of every backend, written once.
+
+:class:`Policy`: a controller's arrays (effective weights, masks applied once per
+rollout; the sensor / servo maps). :func:`tick`: inputs, eq. 1 of ``network.py``, set
+points, over an array namespace ``xp`` (``jax.numpy`` or ``numpy``), for one network (N,)
+or a batch (P, N). Used by the MJX rollout (jax float32), the C backend (numpy float32
+or jitted jax), ``network.step`` (:func:`update`) and ``export.controller_tick`` (numpy
+float64, the reference the generated C++ is tested against). Imports numpy only.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+
+class Policy(NamedTuple):
+    """A controller's tick arrays; a population adds ``(P,)`` in front of the network
+    fields (weights .. alive; the sensor / servo maps may stay unbatched)."""
+
+    weights: Any             # (..., N, N) effective weights [to, from], masks applied
+    bias: Any                # (..., N)
+    is_input: Any            # (..., N) bool
+    alive: Any               # (..., N) bool
+    input_index: Any         # (k_in,) int, neuron fed by each sensor
+    input_scale: Any         # (k_in,)
+    input_offset: Any        # (k_in,)
+    output_index: Any        # (k_out,) int, neuron driving each actuator
+    output_scale: Any        # (k_out,)
+    output_offset: Any       # (k_out,)
+    initial_activation: Any  # (N,) activation at reset
+
+
+def from_genome(genome, spec) -> Policy:
+    """jax float32 :class:`Policy` of a ``network.Genome`` (one, or a population (P, ...))
+    and a ``rollout.ControllerSpec``; traceable."""
+    import jax.numpy as jnp
+
+    from neuroevo import network
+
+    return Policy(network.effective_weights(genome), jnp.asarray(genome.bias, jnp.float32),
+                  genome.role == network.INPUT, jnp.asarray(genome.alive, bool),
+                  **spec._asdict())   # the spec's fields are Policy's last seven
+
+
+def from_export(c) -> Policy:
+    """numpy float64 :class:`Policy` of an ``export.Controller`` (every neuron alive)."""
+    return Policy(c.W, c.bias, c.is_input, np.ones(c.bias.shape, bool), c.input_neuron,
+                  c.input_scale, c.input_offset, c.output_neuron, c.output_scale,
+                  c.output_offset, c.a0)
+
+
+def as_numpy(p: Policy, dtype=np.float32) -> Policy:
+    """``p`` in numpy: floats as ``dtype``, flags bool, indices ``np.intp``."""
+    def cast(name, x):
+        x = np.asarray(x)
+        return x.astype(np.intp if name.endswith("_index") else
+                        bool if x.dtype == bool else dtype)
+
+    return Policy(*(cast(k, v) for k, v in zip(Policy._fields, p)))
+
+
+def update(w, bias, is_input, alive, a, xp=np):
+    """Eq. 1 on ``a`` (..., N), input buffers set: ``o = a`` (inputs) or ``tanh(a)``, 0 if
+    dead; ``a' = bias + W o``, inputs keep ``a``, dead neurons 0."""
+    zero = xp.zeros((), a.dtype)
+    o = xp.where(alive, xp.where(is_input, a, xp.tanh(a)), zero)
+    new = bias + (w @ o if o.ndim == 1 else xp.matmul(w, o[..., None])[..., 0])
+    return xp.where(alive, xp.where(is_input, a, new), zero)
+
+
+def tick(p: Policy, a, q, xp=np):
+    """One control tick in namespace ``xp``; a (N,) or (P, N) activations, q (k_in,) or
+    (P, k_in) sensor readings (rad) -> ``(a_new, u)``, u the set points (rad). In order:
+    (1) ``a[input_index] = input_scale * q + input_offset``; (2)-(3) :func:`update`;
+    (4) ``u = output_offset + output_scale * tanh(a_new[output_index])``. ``a`` is kept."""
+    v = p.input_scale * q + p.input_offset
+    if xp is np:
+        a = a.copy()
+        a[..., p.input_index] = v
+    else:
+        a = a.at[..., p.input_index].set(v)
+    new = update(p.weights, p.bias, p.is_input, p.alive, a, xp)
+    return new, p.output_offset + p.output_scale * xp.tanh(new[..., p.output_index])

@@ -1,0 +1,159 @@
+"""neuroevo.controller: the one network tick (numpy and jax, one network and a batch)."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from neuroevo import controller as C
+from neuroevo import export, network, tune
+from neuroevo.envs import ers7
+
+TUNED = Path(__file__).resolve().parents[1] / "experiments" / "results" / "ers7_tuned.json"
+
+
+def _three(dead_fourth: bool = False) -> C.Policy:
+    """Neuron 0 input, 1 hidden, 2 output (+ optionally a dead neuron 3 wired to all)."""
+    n = 4 if dead_fourth else 3
+    w = np.zeros((n, n))
+    w[1, 0], w[1, 2], w[2, 0], w[2, 1], w[0, 1] = 0.5, -1.0, 1.0, 2.0, 7.0  # w[0, 1]: into an input
+    alive = np.ones(n, bool)
+    if dead_fourth:
+        w[:, 3], w[3, :], alive[3] = 9.0, 9.0, False
+    return C.Policy(weights=w, bias=np.array([5.0, 0.1, -0.2, 3.0][:n]),
+                    is_input=np.arange(n) == 0, alive=alive,
+                    input_index=np.array([0]), input_scale=np.array([2.0]),
+                    input_offset=np.array([0.1]), output_index=np.array([2]),
+                    output_scale=np.array([0.5]), output_offset=np.array([-0.25]),
+                    initial_activation=np.zeros(n))
+
+
+def test_three_neurons_by_hand():
+    p = _three()
+    a = np.array([0.1, 0.2, -0.3])
+    new, u = C.tick(p, a, np.array([0.4]), xp=np)
+    a0 = 2.0 * 0.4 + 0.1                      # the input buffer; its bias and w[0, 1] ignored
+    t1, t2 = math.tanh(0.2), math.tanh(-0.3)
+    want = [a0, 0.1 + 0.5 * a0 - 1.0 * t2, -0.2 + 1.0 * a0 + 2.0 * t1]
+    np.testing.assert_allclose(new, want, rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(u, [-0.25 + 0.5 * math.tanh(want[2])], rtol=1e-15)
+    assert a.tolist() == [0.1, 0.2, -0.3]      # not modified
+
+
+def test_dead_neuron_and_absent_synapse_are_ignored():
+    """A dead neuron with huge weights in and out changes nothing and stays 0; a synapse
+    absent from the genome's mask has no effect whatever its weight (from_genome)."""
+    a = np.array([0.1, 0.2, -0.3, 4.0])
+    new3, u3 = C.tick(_three(), a[:3], np.array([0.4]), xp=np)
+    new4, u4 = C.tick(_three(dead_fourth=True), a, np.array([0.4]), xp=np)
+    np.testing.assert_array_equal(new4[:3], new3)
+    np.testing.assert_array_equal(u4, u3)
+    assert new4[3] == 0.0
+
+    p = _three(dead_fourth=True)
+    g = network.Genome(weights=p.weights.astype(np.float32), syn_mask=p.weights != 0,
+                       syn_mode=np.zeros((4, 4), np.int8), bias=p.bias.astype(np.float32),
+                       alive=p.alive, role=np.where(p.is_input, network.INPUT,
+                                                    network.HIDDEN).astype(np.int8),
+                       neuron_mode=np.zeros(4, np.int8))
+    spec = _spec_of(p)
+    base = C.from_genome(network.as_jax(g), spec)
+    mask = g.syn_mask.copy()
+    mask[2, 0] = False                          # synapse 0 -> 2 absent, its weight kept
+    stray = C.from_genome(network.as_jax(g._replace(syn_mask=mask)), spec)
+    assert float(stray.weights[2, 0]) == 0.0 and float(base.weights[2, 0]) == 1.0
+    assert not np.asarray(base.weights[3]).any() and not np.asarray(base.weights[:, 3]).any()
+    a32 = jnp.asarray(a, jnp.float32)
+    n_base, _ = C.tick(base, a32, jnp.asarray([0.4], jnp.float32), xp=jnp)
+    n_cut, _ = C.tick(stray, a32, jnp.asarray([0.4], jnp.float32), xp=jnp)
+    t0 = 2.0 * 0.4 + 0.1
+    np.testing.assert_allclose(float(n_base[2]) - float(n_cut[2]), t0, rtol=1e-6)
+    assert float(n_base[3]) == 0.0 and float(n_cut[3]) == 0.0
+
+
+def _spec_of(p: C.Policy):
+    from neuroevo.rollout import ControllerSpec
+
+    return ControllerSpec(*(jnp.asarray(getattr(p, f), jnp.int32 if f.endswith("_index")
+                                        else jnp.float32) for f in ControllerSpec._fields))
+
+
+def _random_policies(rng, pop=5, n=10, k=3):
+    alive = rng.random((pop, n)) < 0.8
+    is_input = np.zeros((pop, n), bool)
+    is_input[:, :k] = True
+    alive[:, :k] = True
+    w = rng.normal(0, 1, (pop, n, n)) * (rng.random((pop, n, n)) < 0.5)
+    w = w * alive[:, :, None] * alive[:, None, :] * ~is_input[:, :, None]
+    return C.as_numpy(C.Policy(
+        weights=w, bias=rng.normal(0, 0.5, (pop, n)), is_input=is_input, alive=alive,
+        input_index=np.arange(k), input_scale=rng.uniform(0.5, 2, k),
+        input_offset=rng.normal(0, 0.1, k), output_index=np.arange(n - k, n),
+        output_scale=rng.uniform(0.2, 1, k), output_offset=rng.normal(0, 0.2, k),
+        initial_activation=np.zeros(n)), np.float32)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_numpy_and_jax_agree_single_and_batch(seed):
+    rng = np.random.default_rng(seed)
+    p = _random_policies(rng)
+    pj = jax.tree.map(jnp.asarray, p)
+    a = rng.normal(0, 1, (5, 10)).astype(np.float32)
+    q = rng.uniform(-1, 1, (5, 3)).astype(np.float32)
+    an, un = C.tick(p, a, q, xp=np)
+    aj, uj = jax.jit(lambda p, a, q: C.tick(p, a, q, xp=jnp))(pj, a, q)
+    np.testing.assert_allclose(np.asarray(aj), an, rtol=2e-6, atol=2e-6)
+    np.testing.assert_allclose(np.asarray(uj), un, rtol=2e-6, atol=2e-6)
+    assert an.dtype == np.float32 and un.dtype == np.float32
+    for i in range(5):   # one network (N,) = its row of the batch
+        row = p._replace(**{f: getattr(p, f)[i] for f in ("weights", "bias", "is_input", "alive")})
+        a1, u1 = C.tick(row, a[i], q[i], xp=np)
+        a1j, u1j = C.tick(jax.tree.map(jnp.asarray, row), jnp.asarray(a[i]), q[i], xp=jnp)
+        np.testing.assert_allclose(a1, an[i], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(u1, un[i], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(a1j), a1, rtol=2e-6, atol=2e-6)
+        np.testing.assert_allclose(np.asarray(u1j), u1, rtol=2e-6, atol=2e-6)
+    # dead neurons are 0, inputs hold the written sensor values
+    assert not an[~p.alive].any()
+    np.testing.assert_array_equal(an[:, :3], p.input_scale * q + p.input_offset)
+
+
+def test_from_genome_and_from_export_give_the_same_ticks():
+    """The committed tuned controller -> genome + spec (tune.controller_to_genome) -> back
+    to a controller (genome_to_controller_dict): the float64 ticks of both policies are
+    identical, and the jax float32 tick of the genome stays within float32 rounding."""
+    c = export.load_controller(TUNED)
+    g, spec = tune.controller_to_genome(c)
+    c2 = export.controller_from_dict(tune.genome_to_controller_dict(g, spec, c))
+    p_exp = C.from_export(c2)
+    p_gen = C.from_genome(network.as_jax(g), spec)
+    p_gen64 = C.as_numpy(p_gen, np.float64)
+    joints = list(ers7.JOINT_NAMES)
+    ik = [joints.index(s[:-4]) for s in c2.input_sensor]     # file order -> spec order
+    ok = [joints.index(a) for a in c2.output_actuator]
+    rng = np.random.default_rng(0)
+    a_e = a_g = np.asarray(c2.a0, np.float64)
+    a_j = jnp.asarray(spec.initial_activation)
+    tick_j = jax.jit(lambda a, q: C.tick(p_gen, a, q, xp=jnp))
+    for _ in range(100):
+        q = rng.uniform(-0.5, 0.5, 12)                         # spec (joint) order
+        a_e, u_e = C.tick(p_exp, a_e, q[ik], xp=np)
+        a_g, u_g = C.tick(p_gen64, a_g, q, xp=np)
+        a_j, u_j = tick_j(a_j, jnp.asarray(q, jnp.float32))
+        np.testing.assert_array_equal(a_g, a_e)
+        np.testing.assert_array_equal(u_g[ok], u_e)
+        np.testing.assert_allclose(np.asarray(u_j)[ok], u_e, rtol=0, atol=1e-4)
+    ref_a, ref_u = export.controller_tick(c2, a_e, q[ik])       # the public reference
+    np.testing.assert_array_equal(ref_a, C.tick(p_exp, a_e, q[ik], xp=np)[0])
+    np.testing.assert_array_equal(ref_u, C.tick(p_exp, a_e, q[ik], xp=np)[1])
+
+
+def test_as_numpy_dtypes():
+    p = C.as_numpy(_three(), np.float32)
+    assert p.weights.dtype == np.float32 and p.alive.dtype == bool
+    assert p.is_input.dtype == bool and p.input_index.dtype == np.intp
+    assert C.as_numpy(p, np.float64).bias.dtype == np.float64
