@@ -107,3 +107,23 @@ def test_sweep_evolution_smoke(tmp_path, jax_compilation_cache):
     assert row["overrides"]["starts"] == 1 and row["overrides"]["gamma"] == 0.55
     assert math.isfinite(row["kept_best_confirmed"]) or row["kept_best_generation"] == -1
     assert (tmp_path / "runs" / "base" / "best.json").exists()
+
+
+def test_bench_es_smoke(tmp_path, jax_compilation_cache):
+    pytest.importorskip("evosax")
+    out = _run("bench_es.py", tmp_path, jax_compilation_cache)
+    assert "final_loss_median" in out and "final_score_median" in out
+    d = json.loads((tmp_path / "bench_es_smoke.json").read_text())
+    assert d["benchmark"] == "bench_es" and d["complete"]
+    assert d["versions"]["evosax"]
+    rows = d["analytic"]["rows"]
+    assert {(r["problem"], r["optimizer"]) for r in rows} == {
+        (p, o) for p in ("sphere", "ellipsoid", "rosenbrock") for o in ("hand", "evosax")}
+    for r in rows:
+        # 4 iterations of pop 4 (+ the centre for the hand-written loop), 2 seeds
+        assert r["evaluations"] == 4 * (5 if r["optimizer"] == "hand" else 4)
+        assert r["seeds"] == 2 and math.isfinite(r["final_loss_median"])
+        assert _positive(r["wall_s_median"])
+    prow = d["physics"]["rows"]
+    assert [r["optimizer"] for r in prow] == ["hand", "evosax"]
+    assert all(math.isfinite(r["final_score_median"]) for r in prow)
