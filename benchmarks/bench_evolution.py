@@ -44,14 +44,14 @@ def coevo_state(p: int, max_hidden: int, seed: int = 0):
     """Co-evolution state of three populations of p slots, all alive (mutated seeds)."""
     import jax
 
-    from neuroevo import coevolution, modules, network, selection, variation
+    from neuroevo import coevolution, modules, network
 
     leg = modules.LegLayout(max_hidden=max_hidden)
     seeds = modules.seed_genomes(leg)
-    vp = variation.gentle_variation_params(max_hidden=max_hidden)
-    sp = selection.default_selection_params(mean_size=max(1.0, p / 2))
     keys = jax.random.split(jax.random.PRNGKey(seed), len(coevolution.POPULATIONS))
-    pops = {n: coevolution.init_population(k, network.as_jax(seeds[n]), p, p, vp, sp)
+    pops = {n: coevolution.init_population(
+                k, network.as_jax(seeds[n]), p, p, coevolution.variation_params(n, max_hidden),
+                coevolution.selection_params(n, mean_size=max(1.0, p / 2)))
             for k, n in zip(keys, coevolution.POPULATIONS)}
     return coevolution.init_state(pops), modules.RobotLayout(leg)
 

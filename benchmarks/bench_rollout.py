@@ -37,7 +37,7 @@ def main(argv=None):
     import jax.numpy as jnp
     import numpy as np
 
-    from neuroevo import coevolution, modules, network, rollout, selection, variation
+    from neuroevo import coevolution, modules, network, rollout
     from neuroevo.envs import ers7
 
     info = device_info()
@@ -50,10 +50,11 @@ def main(argv=None):
         substeps = env.substeps
         for p in args.pops:
             # a real, varied population: co-evolution state of p slots, "index" pairing
-            vp = variation.gentle_variation_params(max_hidden=args.max_hidden + 1)
-            sp = selection.default_selection_params(mean_size=max(1.0, p / 2))
             keys = jax.random.split(jax.random.PRNGKey(0), 3)
-            pops = {n: coevolution.init_population(k, network.as_jax(seeds[n]), p, p, vp, sp)
+            pops = {n: coevolution.init_population(
+                        k, network.as_jax(seeds[n]), p, p,
+                        coevolution.variation_params(n, args.max_hidden),
+                        coevolution.selection_params(n, mean_size=max(1.0, p / 2)))
                     for k, n in zip(keys, coevolution.POPULATIONS)}
             state = coevolution.init_state(pops)
             pair = jax.jit(lambda k, s: coevolution.pairing(k, s, "index"))

@@ -71,7 +71,44 @@ SCHEMES = ("best", "index", "random")
 
 __all__ = ["POPULATIONS", "DEFAULT_SCHEME", "SCHEMES", "PopulationState", "CoevoState",
            "Pairing", "init_population", "init_state", "pairing", "pairing_indices",
-           "n_evaluations", "assemble_batch", "assign_fitness", "running_fitness", "tell"]
+           "n_evaluations", "assemble_batch", "assign_fitness", "running_fitness", "tell",
+           "COORD_VARIATION", "variation_params", "selection_params"]
+
+#: The coordination (connector -> CPG) module's variation on top of the preset: the
+#: CPG's structure is fixed (paper section 2), only its biases and the connector -> CPG
+#: feedback weights change, in small steps (|b| <= 0.05; |w| <= coord_weight_limit).
+COORD_VARIATION = dict(sigma_w=0.01, sigma_b=0.003, limit_b=0.05, p_insert_synapse=0.0,
+                       p_insert_neuron=0.0, p_delete_synapse=0.0, p_delete_neuron=0.0,
+                       max_hidden=0)
+
+
+def variation_params(name: str, max_hidden: int, preset: str = "gentle",
+                     coord_weight_limit: float = 0.08, **leg_overrides):
+    """The :class:`variation.VariationParams` of population ``name`` (host function).
+
+    Leg modules ("fore", "hind"): the preset ("gentle" or "isee") with ``max_hidden + 1``
+    (variation counts the connector as a hidden neuron) and ``leg_overrides`` (e.g.
+    ``p_w=0.3``; None values are ignored). "coord": the preset with
+    :data:`COORD_VARIATION` and ``limit_w=coord_weight_limit``.
+    """
+    make = {"gentle": variation.gentle_variation_params,
+            "isee": variation.default_variation_params}.get(preset)
+    if make is None:
+        raise ValueError(f"variation preset must be 'gentle' or 'isee', got {preset!r}")
+    if name == "coord":
+        return make(**COORD_VARIATION, limit_w=coord_weight_limit)
+    if name not in POPULATIONS:
+        raise ValueError(f"unknown population {name!r}; allowed: {POPULATIONS}")
+    return make(max_hidden=max_hidden + 1,
+                **{k: v for k, v in leg_overrides.items() if v is not None})
+
+
+def selection_params(name: str, **kw):
+    """The :class:`selection.SelectionParams` of population ``name``: ``kw`` over the
+    ISEE defaults; the coordination module pays no size cost (its structure is fixed)."""
+    if name == "coord":
+        kw = {**kw, "cost_neuron": 0.0, "cost_synapse": 0.0}
+    return selection.default_selection_params(**kw)
 
 
 class PopulationState(NamedTuple):

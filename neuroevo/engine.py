@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import checkpoint, coevolution, config as config_lib, evolution, modules, network, randomization
-from neuroevo import rollout, selection, settings as settings_lib, variation
+from neuroevo import rollout, settings as settings_lib
 from neuroevo.envs import ers7
 
 POPULATIONS = coevolution.POPULATIONS
@@ -36,36 +36,15 @@ RunState = evolution.RunState
 
 
 def _variation_params(cfg: config_lib.RunConfig, kind: str):
-    base = variation.gentle_variation_params() if cfg.variation == "gentle" \
-        else variation.default_variation_params()
-    if kind == "coord":
-        # The CPG's structure is fixed (paper section 2): only biases and the
-        # connector -> CPG feedback weights change, with small steps and |w| <= 0.08.
-        base = base._replace(
-            sigma_w=jnp.asarray(0.01, jnp.float32), sigma_b=jnp.asarray(0.003, jnp.float32),
-            limit_w=jnp.asarray(cfg.coord_weight_limit, jnp.float32),
-            limit_b=jnp.asarray(0.05, jnp.float32),
-            p_insert_synapse=jnp.asarray(0.0, jnp.float32),
-            p_insert_neuron=jnp.asarray(0.0, jnp.float32),
-            p_delete_synapse=jnp.asarray(0.0, jnp.float32),
-            p_delete_neuron=jnp.asarray(0.0, jnp.float32),
-            max_hidden=jnp.asarray(0, jnp.int32))
-    else:
-        # variation counts the connector as a hidden neuron: +1 so that cfg.max_hidden
-        # evolved hidden neurons fit
-        base = base._replace(max_hidden=jnp.asarray(cfg.max_hidden + 1, jnp.int32))
-        for field, value in (("p_w", cfg.leg_p_w), ("sigma_w", cfg.leg_sigma_w),
-                             ("p_b", cfg.leg_p_b), ("sigma_b", cfg.leg_sigma_b)):
-            if value is not None:
-                base = base._replace(**{field: jnp.asarray(value, jnp.float32)})
-    return base
+    return coevolution.variation_params(
+        kind, cfg.max_hidden, cfg.variation, cfg.coord_weight_limit, p_w=cfg.leg_p_w,
+        sigma_w=cfg.leg_sigma_w, p_b=cfg.leg_p_b, sigma_b=cfg.leg_sigma_b)
 
 
 def _selection_params(cfg: config_lib.RunConfig, kind: str):
-    cost_n, cost_s = (0.0, 0.0) if kind == "coord" else (cfg.cost_neuron, cfg.cost_synapse)
-    return selection.default_selection_params(cost_neuron=cost_n, cost_synapse=cost_s,
-                                              gamma=cfg.gamma, mean_size=cfg.mean_size,
-                                              memory=cfg.memory)
+    return coevolution.selection_params(kind, cost_neuron=cfg.cost_neuron,
+                                        cost_synapse=cfg.cost_synapse, gamma=cfg.gamma,
+                                        mean_size=cfg.mean_size, memory=cfg.memory)
 
 
 @dataclass

@@ -305,3 +305,28 @@ def test_each_population_its_own_params():
 
 def seed_fore_weights():
     return modules.seed_leg_genome("fore", LAYOUT).weights
+
+
+def test_population_params():
+    """The per-population parameters: legs get the preset with +1 hidden (the
+    connector) and their overrides; the CPG keeps its structure and pays no size cost."""
+    import numpy as np
+
+    from neuroevo import coevolution as co, variation
+
+    leg = co.variation_params("fore", max_hidden=3, p_w=0.3, sigma_b=None)
+    ref = variation.gentle_variation_params(max_hidden=4, p_w=0.3)
+    assert all(np.array_equal(a, b) for a, b in zip(leg, ref))
+    coord = co.variation_params("coord", max_hidden=3, coord_weight_limit=0.05)
+    assert float(coord.limit_w) == np.float32(0.05) and int(coord.max_hidden) == 0
+    assert float(coord.p_insert_neuron) == 0 and float(coord.p_delete_synapse) == 0
+    isee = co.variation_params("hind", max_hidden=2, preset="isee")
+    assert float(isee.p_w) == np.float32(0.9) and int(isee.max_hidden) == 3
+    with pytest.raises(ValueError, match="preset"):
+        co.variation_params("fore", 3, preset="wild")
+    with pytest.raises(ValueError, match="population"):
+        co.variation_params("tail", 3)
+    s_leg = co.selection_params("fore", cost_neuron=2.5, gamma=2.0)
+    s_coord = co.selection_params("coord", cost_neuron=2.5, gamma=2.0)
+    assert float(s_leg.cost_neuron) == 2.5 and float(s_coord.cost_neuron) == 0.0
+    assert float(s_coord.cost_synapse) == 0.0 and float(s_coord.gamma) == 2.0
