@@ -40,6 +40,7 @@ whose message names the file, the field and the allowed values.
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -526,7 +527,11 @@ def controller_tick(ctrl: Controller, a, sensor_values):
     if s.shape != ctrl.input_neuron.shape:
         raise ValueError(f"controller_tick: expected {len(ctrl.input_neuron)} sensor "
                          f"values, got {s.shape[0]}")
-    return controller.tick(controller.from_export(ctrl), a, s, xp=np)
+    return controller.tick(_policy(ctrl), a, s, xp=np)
+
+
+#: The tick arrays of a Controller (the same arrays, frozen), built once per controller.
+_policy = functools.lru_cache(maxsize=64)(controller.from_export)
 
 
 # --------------------------------------------------------------------------------------

@@ -1,0 +1,65 @@
+"""Cost of one network tick alone: the C backend's numpy float32 tick (P = 16, 64) and
+the float64 reference ``export.controller_tick`` (experiments/results/ers7_tuned.json).
+
+Usage: ``python benchmarks/bench_tick.py [TREE]``: times the ``neuroevo`` of the repository
+checkout TREE (default: this one), e.g. a ``git worktree`` of an older commit; before
+the one tick of issue 11 (``neuroevo/controller.py``) it times ``cmujoco._NumpyTick``.
+Prints one JSON line: the best of 40 runs of 125 ticks (200 for the reference), in us.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+
+TREE = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).resolve().parents[1])
+sys.path[:0] = [str(TREE), str(TREE / "benchmarks")]
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import bench_backends as bb  # noqa: E402
+from neuroevo import export, network, rollout  # noqa: E402
+from neuroevo.backends import cmujoco  # noqa: E402
+from neuroevo.envs import ers7  # noqa: E402
+
+
+def numpy_tick(genomes, spec):
+    if hasattr(cmujoco, "_NumpyTick"):    # trees before neuroevo/controller.py
+        return cmujoco._NumpyTick(genomes, jax.jit(network.effective_weights)(genomes),
+                                  jax.tree.map(np.asarray, spec))
+    from neuroevo import controller as C
+    policy = C.as_numpy(jax.jit(C.from_genome)(genomes, spec), np.float32)
+    return functools.partial(cmujoco._numpy_tick, policy)
+
+
+def best_per_call(fn, a0, inputs, runs):
+    best = np.inf
+    for _ in range(runs):
+        a, t0 = a0, time.perf_counter()
+        for q in inputs:
+            a, _ = fn(a, q)
+        best = min(best, (time.perf_counter() - t0) / len(inputs))
+    return best * 1e6
+
+
+def main():
+    out = {}
+    for p in (16, 64):
+        genomes, layout = bb.population(p, 3)
+        spec = rollout.make_spec(layout, ers7.default_io())
+        a0 = np.broadcast_to(np.asarray(spec.initial_activation, np.float32),
+                             (p, spec.initial_activation.shape[0]))
+        q = np.random.default_rng(0).uniform(-0.5, 0.5, (125, p, 12)).astype(np.float32)
+        out[f"numpy_tick_P{p}_us"] = best_per_call(numpy_tick(genomes, spec), a0, q, 40)
+    c = export.load_controller(TREE / "experiments" / "results" / "ers7_tuned.json")
+    s = np.random.default_rng(1).uniform(-0.5, 0.5, (200, len(c.input_neuron)))
+    out["reference_tick_us"] = best_per_call(functools.partial(export.controller_tick, c),
+                                             c.a0, s, 40)
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
