@@ -1,5 +1,5 @@
-"""Controller export: the ``neuroevo-controller/1`` JSON format, its loader, the numpy
-reference tick and a self-contained C++ port.
+"""Controller export: the ``neuroevo-controller/1`` JSON format, its validating loader,
+the :class:`Controller` it gives and the numpy reference tick.
 
 File format (``FORMAT = "neuroevo-controller/1"``)
 -------------------------------------------------
@@ -16,7 +16,7 @@ File format (``FORMAT = "neuroevo-controller/1"``)
      "metadata": {...}}                  # optional, free-form (generation, fitness, seed)
 
 Neuron ids are ``0..n-1`` in array order. One control tick (reference:
-:func:`controller_tick`, C++: :func:`controller_to_cpp`):
+:func:`controller_tick`, C++: :func:`neuroevo.cpp.controller_to_cpp`):
 
 1. each listed input neuron's activation is set to ``scale * sensor + offset``;
 2. every neuron's output is ``o_j = a_j`` for inputs and ``tanh(a_j)`` otherwise;
@@ -30,13 +30,19 @@ then the physics runs ``1 / update_hz`` seconds. This is eq. 1 of
 Public API
 ----------
 * :func:`genome_to_controller` (one assembled network -> dict), :func:`save_controller`
-* :func:`load_controller` (file -> :class:`Controller`), :func:`controller_from_dict`
-* :func:`controller_tick` (numpy reference), :func:`controller_to_cpp`, :func:`save_cpp`
-  (C++ class + the C ABI ``neuroevo_reset`` / ``neuroevo_step``)
-* :func:`repo_relative` (how paths are written into results)
+* :func:`load_controller` (file -> :class:`Controller`), :func:`controller_from_dict`,
+  :func:`as_controller`
+* :func:`controller_tick` (numpy reference)
+
+Also importable from here, for the callers of the one module this was (each lives in
+the module of its job): :func:`neuroevo.cpp.controller_to_cpp`, :func:`neuroevo.cpp.save_cpp`
+(C++ class + the C ABI ``neuroevo_reset`` / ``neuroevo_step``),
+:func:`neuroevo.modules.seed_controller` (the seed network as a controller dict),
+:func:`neuroevo.files.repo_relative` (how paths are written into results),
+:func:`neuroevo.files.atomic_write_text`, ``REPO_ROOT``.
 
 Errors in a controller file raise :class:`ControllerFormatError` (a ``ValueError``)
-whose message names the file, the field and the allowed values.
+whose message names the file, the field and the allowed values. Imports numpy only.
 """
 from __future__ import annotations
 
@@ -44,8 +50,6 @@ import functools
 import json
 import math
 import os
-import re
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -53,9 +57,8 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from neuroevo import controller   # the one tick of every backend (imports numpy only)
-
-#: The repository root (the folder holding ``neuroevo/``); :func:`repo_relative` is relative to it.
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from neuroevo.files import REPO_ROOT, atomic_write_text, repo_relative  # noqa: F401 (re-exported)
+from neuroevo.files import jsonable as _jsonable
 
 FORMAT = "neuroevo-controller/1"
 KINDS = ("input", "output", "hidden")
@@ -75,21 +78,6 @@ _ROLE_INPUT, _ROLE_OUTPUT, _ROLE_HIDDEN = 0, 1, 2
 _ROLE_KIND = {_ROLE_INPUT: "input", _ROLE_OUTPUT: "output", _ROLE_HIDDEN: "hidden"}
 
 
-def repo_relative(path) -> str:
-    """``path`` as written into committed files (metadata, C++ headers, logs): a POSIX path
-    relative to the repository root when it lies inside the repository (relative paths
-    are taken from the current directory), else just its file name, so that no machine's
-    absolute paths end up in results. Non-path labels such as ``"<dict>"`` are returned
-    unchanged."""
-    s = os.fspath(path)
-    if not s or s.startswith("<"):
-        return s
-    p = Path(s).expanduser()
-    try:
-        return p.resolve().relative_to(REPO_ROOT).as_posix()
-    except (ValueError, OSError, RuntimeError):
-        return p.name if (p.is_absolute() or s.startswith("~") or ".." in p.parts) \
-            else p.as_posix()
 
 
 class ControllerFormatError(ValueError):
@@ -155,6 +143,7 @@ def _finite_float(x, what: str) -> float:
     return v
 
 
+
 def genome_to_controller(genome, names: Sequence[str], input_index, output_index, io,
                          initial_activation, model: str = DEFAULT_MODEL,
                          update_hz: float = DEFAULT_UPDATE_HZ,
@@ -179,67 +168,14 @@ def genome_to_controller(genome, names: Sequence[str], input_index, output_index
     neurons are renumbered ``0..n-1`` in slot order. Synapses ending on input neurons
     have no effect in eq. 1 and are dropped.
     """
-    w = np.asarray(genome.weights, np.float64)
-    syn = np.asarray(genome.syn_mask, bool)
-    bias = np.asarray(genome.bias, np.float64)
-    alive = np.asarray(genome.alive, bool)
-    role = np.asarray(genome.role)
-    if bias.ndim != 1:
-        raise ValueError(f"genome_to_controller: expected ONE network (bias of shape (N,)),"
-                         f" got bias of shape {bias.shape}; index the population first")
+    w, syn, bias, alive, role, names, a_init = _genome_arrays(genome, names,
+                                                              initial_activation)
     cap = bias.shape[0]
-    if w.shape != (cap, cap) or syn.shape != (cap, cap):
-        raise ValueError(f"genome_to_controller: weights/syn_mask must be ({cap}, {cap}),"
-                         f" got {w.shape} / {syn.shape}")
-    names = [str(s) for s in names]
-    if len(names) != cap:
-        raise ValueError(f"genome_to_controller: {len(names)} names for capacity {cap}")
-    a_init = np.asarray(initial_activation, np.float64).reshape(-1)
-    if a_init.shape != (cap,):
-        raise ValueError(f"genome_to_controller: initial_activation must have shape "
-                         f"({cap},), got {a_init.shape}")
     in_idx = np.asarray(input_index, np.int64).reshape(-1)
     out_idx = np.asarray(output_index, np.int64).reshape(-1)
-
-    if sensor_names is None or actuator_names is None:
-        joints = _default_joint_names()
-        if sensor_names is None:
-            sensor_names = [f"{j}_pos" for j in joints]
-        if actuator_names is None:
-            actuator_names = list(joints)
-    sensor_names = [str(s) for s in sensor_names]
-    actuator_names = [str(s) for s in actuator_names]
-    if io is None:
-        from neuroevo.envs.ers7 import default_io
-        io = default_io()
-    in_scale = np.asarray(io.input_scale, np.float64).reshape(-1)
-    in_off = np.asarray(io.input_offset, np.float64).reshape(-1)
-    out_scale = np.asarray(io.output_scale, np.float64).reshape(-1)
-    out_off = np.asarray(io.output_offset, np.float64).reshape(-1)
-    for what, arr, ref in (("sensor_names", sensor_names, in_idx),
-                           ("io.input_scale", in_scale, in_idx),
-                           ("io.input_offset", in_off, in_idx),
-                           ("actuator_names", actuator_names, out_idx),
-                           ("io.output_scale", out_scale, out_idx),
-                           ("io.output_offset", out_off, out_idx)):
-        if len(arr) != len(ref):
-            raise ValueError(f"genome_to_controller: {what} has {len(arr)} entries, "
-                             f"expected {len(ref)} (one per "
-                             f"{'input' if ref is in_idx else 'output'}_index entry)")
-
-    for what, idx, want in (("input_index", in_idx, _ROLE_INPUT),
-                            ("output_index", out_idx, _ROLE_OUTPUT)):
-        for k, s in enumerate(idx):
-            if not 0 <= s < cap:
-                raise ValueError(f"genome_to_controller: {what}[{k}] = {s} out of range "
-                                 f"0..{cap - 1}")
-            if not alive[s]:
-                raise ValueError(f"genome_to_controller: {what}[{k}] = slot {s} "
-                                 f"({names[s]}) is not alive")
-            if int(role[s]) != want:
-                raise ValueError(f"genome_to_controller: {what}[{k}] = slot {s} "
-                                 f"({names[s]}) has role {_ROLE_KIND.get(int(role[s]))!r},"
-                                 f" expected {_ROLE_KIND[want]!r}")
+    sensor_names, actuator_names, (in_scale, in_off, out_scale, out_off) = _io_maps(
+        io, sensor_names, actuator_names, in_idx, out_idx)
+    _check_io_slots(in_idx, out_idx, alive, role, names, cap)
 
     slots = np.flatnonzero(alive)
     new_id = -np.ones(cap, np.int64)
@@ -276,19 +212,77 @@ def genome_to_controller(genome, names: Sequence[str], input_index, output_index
     return d
 
 
-def _jsonable(x):
-    """Convert numpy scalars/arrays inside metadata to plain Python."""
-    if isinstance(x, Mapping):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.generic):
-        return x.item()
-    if hasattr(x, "__array__") and hasattr(x, "shape"):  # jax arrays
-        return _jsonable(np.asarray(x))
-    return x
+def _genome_arrays(genome, names, initial_activation):
+    """The genome's arrays as numpy (one network, shapes checked), names as str and the
+    initial activation."""
+    w = np.asarray(genome.weights, np.float64)
+    syn = np.asarray(genome.syn_mask, bool)
+    bias = np.asarray(genome.bias, np.float64)
+    alive = np.asarray(genome.alive, bool)
+    role = np.asarray(genome.role)
+    if bias.ndim != 1:
+        raise ValueError(f"genome_to_controller: expected ONE network (bias of shape (N,)),"
+                         f" got bias of shape {bias.shape}; index the population first")
+    cap = bias.shape[0]
+    if w.shape != (cap, cap) or syn.shape != (cap, cap):
+        raise ValueError(f"genome_to_controller: weights/syn_mask must be ({cap}, {cap}),"
+                         f" got {w.shape} / {syn.shape}")
+    names = [str(s) for s in names]
+    if len(names) != cap:
+        raise ValueError(f"genome_to_controller: {len(names)} names for capacity {cap}")
+    a_init = np.asarray(initial_activation, np.float64).reshape(-1)
+    if a_init.shape != (cap,):
+        raise ValueError(f"genome_to_controller: initial_activation must have shape "
+                         f"({cap},), got {a_init.shape}")
+    return w, syn, bias, alive, role, names, a_init
+
+
+def _io_maps(io, sensor_names, actuator_names, in_idx, out_idx):
+    """Sensor / actuator names (ERS-7 defaults where None) and the I/O scales and
+    offsets (``io``; None: ERS-7 defaults), one per input / output index."""
+    if sensor_names is None or actuator_names is None:
+        joints = _default_joint_names()
+        if sensor_names is None:
+            sensor_names = [f"{j}_pos" for j in joints]
+        if actuator_names is None:
+            actuator_names = list(joints)
+    sensor_names = [str(s) for s in sensor_names]
+    actuator_names = [str(s) for s in actuator_names]
+    if io is None:
+        from neuroevo.envs.ers7 import default_io
+        io = default_io()
+    in_scale = np.asarray(io.input_scale, np.float64).reshape(-1)
+    in_off = np.asarray(io.input_offset, np.float64).reshape(-1)
+    out_scale = np.asarray(io.output_scale, np.float64).reshape(-1)
+    out_off = np.asarray(io.output_offset, np.float64).reshape(-1)
+    for what, arr, ref in (("sensor_names", sensor_names, in_idx),
+                           ("io.input_scale", in_scale, in_idx),
+                           ("io.input_offset", in_off, in_idx),
+                           ("actuator_names", actuator_names, out_idx),
+                           ("io.output_scale", out_scale, out_idx),
+                           ("io.output_offset", out_off, out_idx)):
+        if len(arr) != len(ref):
+            raise ValueError(f"genome_to_controller: {what} has {len(arr)} entries, "
+                             f"expected {len(ref)} (one per "
+                             f"{'input' if ref is in_idx else 'output'}_index entry)")
+    return sensor_names, actuator_names, (in_scale, in_off, out_scale, out_off)
+
+
+def _check_io_slots(in_idx, out_idx, alive, role, names, cap):
+    """Every input / output index is an alive slot of the right role."""
+    for what, idx, want in (("input_index", in_idx, _ROLE_INPUT),
+                            ("output_index", out_idx, _ROLE_OUTPUT)):
+        for k, s in enumerate(idx):
+            if not 0 <= s < cap:
+                raise ValueError(f"genome_to_controller: {what}[{k}] = {s} out of range "
+                                 f"0..{cap - 1}")
+            if not alive[s]:
+                raise ValueError(f"genome_to_controller: {what}[{k}] = slot {s} "
+                                 f"({names[s]}) is not alive")
+            if int(role[s]) != want:
+                raise ValueError(f"genome_to_controller: {what}[{k}] = slot {s} "
+                                 f"({names[s]}) has role {_ROLE_KIND.get(int(role[s]))!r},"
+                                 f" expected {_ROLE_KIND[want]!r}")
 
 
 # --------------------------------------------------------------------------------------
@@ -312,26 +306,6 @@ def save_controller(d: Mapping | Controller, path) -> Path:
                                     f"numbers only: {e}") from None
     atomic_write_text(path, text)
     return path
-
-
-def atomic_write_text(path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temp file in the same directory, fsync,
-    ``os.replace``); creates the parent directory."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def load_controller(path) -> Controller:
@@ -390,6 +364,14 @@ def _str(x, source, where):
     return x
 
 
+
+def _neuron_ref(x, n, source, where) -> int:
+    if not _is_int(x) or not 0 <= int(x) < n:
+        raise _err(source, where, f"must be an existing neuron id 0..{n - 1}, "
+                                  f"got {x!r}")
+    return int(x)
+
+
 def controller_from_dict(d: Mapping, source: str = "<dict>") -> Controller:
     """Validate a controller dict and build the :class:`Controller` (see module doc).
 
@@ -406,6 +388,31 @@ def controller_from_dict(d: Mapping, source: str = "<dict>") -> Controller:
         raise _err(source, "metadata", f"expected an object, got "
                                        f"{type(d['metadata']).__name__}")
 
+    kinds, names, bias = _parse_neurons(d, source)
+    n = len(kinds)
+    is_input = np.array([k == "input" for k in kinds], bool)
+    W = _parse_synapses(d, source, is_input, names)
+    in_neuron, in_sensor, in_scale, in_off = _parse_inputs(d, source, is_input, kinds, names)
+    out_neuron, out_act, out_scale, out_off = _parse_outputs(d, source, kinds, names)
+
+    a0_list = _list(d["initial_activation"], source, "initial_activation")
+    if len(a0_list) != n:
+        raise _err(source, "initial_activation", f"must have one value per neuron "
+                                                 f"({n}), got {len(a0_list)}")
+    a0 = np.array([_num(x, source, f"initial_activation[{i}]")
+                   for i, x in enumerate(a0_list)])
+
+    return Controller(
+        W=W, bias=bias, is_input=is_input, kinds=tuple(kinds), names=tuple(names),
+        input_neuron=np.array(in_neuron, np.int64), input_sensor=tuple(in_sensor),
+        input_scale=np.array(in_scale), input_offset=np.array(in_off),
+        output_neuron=np.array(out_neuron, np.int64), output_actuator=tuple(out_act),
+        output_scale=np.array(out_scale), output_offset=np.array(out_off),
+        a0=a0, model=model, update_hz=update_hz, raw=dict(d), source=source)
+
+
+def _parse_neurons(d, source):
+    """(kinds, names, bias (n,)) of ``d["neurons"]`` (ids 0..n-1 in order, n >= 1)."""
     neurons = _list(d["neurons"], source, "neurons")
     n = len(neurons)
     if n == 0:
@@ -423,21 +430,20 @@ def controller_from_dict(d: Mapping, source: str = "<dict>") -> Controller:
         kinds.append(nd["kind"])
         bias[i] = _num(nd["bias"], source, f"{where}.bias")
         names.append(_str(nd["name"], source, f"{where}.name"))
-    is_input = np.array([k == "input" for k in kinds], bool)
+    return kinds, names, bias
 
-    def neuron_ref(x, where):
-        if not _is_int(x) or not 0 <= int(x) < n:
-            raise _err(source, where, f"must be an existing neuron id 0..{n - 1}, "
-                                      f"got {x!r}")
-        return int(x)
 
+def _parse_synapses(d, source, is_input, names) -> np.ndarray:
+    """The dense (n, n) weight matrix ``W[to, from]`` of ``d["synapses"]`` (no synapse
+    onto an input, no duplicates)."""
+    n = len(names)
     W = np.zeros((n, n))
     seen = set()
     for k, sd in enumerate(_list(d["synapses"], source, "synapses")):
         where = f"synapses[{k}]"
         _keys(sd, _SYNAPSE_KEYS, (), source, where)
-        frm = neuron_ref(sd["from"], f"{where}.from")
-        to = neuron_ref(sd["to"], f"{where}.to")
+        frm = _neuron_ref(sd["from"], n, source, f"{where}.from")
+        to = _neuron_ref(sd["to"], n, source, f"{where}.to")
         if is_input[to]:
             raise _err(source, f"{where}.to", f"neuron {to} ({names[to]}) is an input "
                                               f"neuron; synapses may not end on inputs")
@@ -445,12 +451,18 @@ def controller_from_dict(d: Mapping, source: str = "<dict>") -> Controller:
             raise _err(source, where, f"duplicate synapse {frm} -> {to}")
         seen.add((frm, to))
         W[to, frm] = _num(sd["weight"], source, f"{where}.weight")
+    return W
 
+
+def _parse_inputs(d, source, is_input, kinds, names):
+    """(neuron ids, sensor names, scales, offsets) of ``d["inputs"]`` (input neurons,
+    each fed once)."""
+    n = len(names)
     in_neuron, in_sensor, in_scale, in_off = [], [], [], []
     for k, sd in enumerate(_list(d["inputs"], source, "inputs")):
         where = f"inputs[{k}]"
         _keys(sd, _INPUT_KEYS, (), source, where)
-        nid = neuron_ref(sd["neuron"], f"{where}.neuron")
+        nid = _neuron_ref(sd["neuron"], n, source, f"{where}.neuron")
         if not is_input[nid]:
             raise _err(source, f"{where}.neuron", f"neuron {nid} ({names[nid]}) has kind "
                                                   f"{kinds[nid]!r}, expected 'input'")
@@ -461,12 +473,18 @@ def controller_from_dict(d: Mapping, source: str = "<dict>") -> Controller:
         in_sensor.append(_str(sd["sensor"], source, f"{where}.sensor"))
         in_scale.append(_num(sd["scale"], source, f"{where}.scale"))
         in_off.append(_num(sd["offset"], source, f"{where}.offset"))
+    return in_neuron, in_sensor, in_scale, in_off
 
+
+def _parse_outputs(d, source, kinds, names):
+    """(neuron ids, actuator names, scales, offsets) of ``d["outputs"]`` (output neurons,
+    each actuator driven once)."""
+    n = len(names)
     out_neuron, out_act, out_scale, out_off = [], [], [], []
     for k, sd in enumerate(_list(d["outputs"], source, "outputs")):
         where = f"outputs[{k}]"
         _keys(sd, _OUTPUT_KEYS, (), source, where)
-        nid = neuron_ref(sd["neuron"], f"{where}.neuron")
+        nid = _neuron_ref(sd["neuron"], n, source, f"{where}.neuron")
         if kinds[nid] != "output":
             raise _err(source, f"{where}.neuron", f"neuron {nid} ({names[nid]}) has kind "
                                                   f"{kinds[nid]!r}, expected 'output'")
@@ -478,21 +496,7 @@ def controller_from_dict(d: Mapping, source: str = "<dict>") -> Controller:
         out_act.append(act)
         out_scale.append(_num(sd["scale"], source, f"{where}.scale"))
         out_off.append(_num(sd["offset"], source, f"{where}.offset"))
-
-    a0_list = _list(d["initial_activation"], source, "initial_activation")
-    if len(a0_list) != n:
-        raise _err(source, "initial_activation", f"must have one value per neuron "
-                                                 f"({n}), got {len(a0_list)}")
-    a0 = np.array([_num(x, source, f"initial_activation[{i}]")
-                   for i, x in enumerate(a0_list)])
-
-    return Controller(
-        W=W, bias=bias, is_input=is_input, kinds=tuple(kinds), names=tuple(names),
-        input_neuron=np.array(in_neuron, np.int64), input_sensor=tuple(in_sensor),
-        input_scale=np.array(in_scale), input_offset=np.array(in_off),
-        output_neuron=np.array(out_neuron, np.int64), output_actuator=tuple(out_act),
-        output_scale=np.array(out_scale), output_offset=np.array(out_off),
-        a0=a0, model=model, update_hz=update_hz, raw=dict(d), source=source)
+    return out_neuron, out_act, out_scale, out_off
 
 
 def as_controller(c) -> Controller:
@@ -534,201 +538,21 @@ def controller_tick(ctrl: Controller, a, sensor_values):
 _policy = functools.lru_cache(maxsize=64)(controller.from_export)
 
 
-# --------------------------------------------------------------------------------------
-# C++ port
-# --------------------------------------------------------------------------------------
-
-_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-
-
-def _cnum(x: float) -> str:
-    r = repr(float(x))
-    return r if ("." in r or "e" in r or "n" in r) else r + ".0"
-
-
-def _carray(ctype: str, name: str, values, fmt, per_line: int = 6) -> str:
-    vals = [fmt(v) for v in values]
-    if not vals:  # zero-length arrays are not C++; pad, the count constant stays 0
-        vals = [fmt(0)]
-    lines = [", ".join(vals[i:i + per_line]) for i in range(0, len(vals), per_line)]
-    body = ",\n    ".join(lines)
-    return f"static const {ctype} {name}[{len(vals)}] = {{\n    {body}}};\n"
-
-
-def _ccomment(s: str) -> str:
-    return s.replace("*/", "* /").replace("\n", " ")
-
-
-def controller_to_cpp(ctrl: Controller, class_name: str = "Ers7Controller") -> str:
-    """A self-contained C++11 header (no dependencies beyond <cmath>) for ``ctrl``.
-
-    The class has ``void reset();`` and ``void tick(const float* sensors, float* ctrl);``
-    (sensors in ``inputs`` order, ctrl in ``outputs`` order; also a ``double`` overload,
-    which is what the tests compare with :func:`controller_tick`). Internal state is
-    double precision; weights are a sparse synapse list in static arrays.
-
-    The file also defines the fixed C ABI of every exported controller, backed by one
-    static instance of the class: ``extern "C" void neuroevo_reset(void);`` and
-    ``extern "C" void neuroevo_step(const double* inputs, double* outputs);`` -- inputs:
-    the sensor values in ``inputs`` order (ERS-7: the 12 joint angles in rad, joint order
-    LF_j1 .. RH_j3), outputs: the set points in ``outputs`` order (the 12 servo set points
-    in rad). ``#define NEUROEVO_NO_C_ABI`` before including the file leaves them out.
-    The header comment names the source file by its repository-relative path (or just
-    its file name when it lies outside the repository).
-    """
-    ctrl = as_controller(ctrl)
-    if not _IDENT.match(class_name):
-        raise ValueError(f"controller_to_cpp: class_name {class_name!r} is not a valid "
-                         f"C++ identifier")
-    ns = f"{class_name}_data"
-    guard = re.sub(r"[^A-Z0-9]", "_", class_name.upper()) + "_H_"
-    n, n_in, n_out = ctrl.n, len(ctrl.input_neuron), len(ctrl.output_neuron)
-    syn = ctrl.raw["synapses"]
-    meta = ctrl.metadata
-    joint_in = [x[:-4] if x.endswith("_pos") else x for x in ctrl.input_sensor]
-    in_desc = (f"joint angles in rad: {', '.join(joint_in)}" if all(
-        x.endswith("_pos") for x in ctrl.input_sensor) else ", ".join(ctrl.input_sensor))
-    out_desc = f"set points in rad: {', '.join(ctrl.output_actuator)}"
-    L = []
-    L.append(f"// {class_name}: neurocontroller generated by neuroevo.export "
-             f"(format {FORMAT}).\n")
-    L.append(f"// Source: {_ccomment(repo_relative(ctrl.source))}; MJCF model: "
-             f"{_ccomment(ctrl.model)}\n")
-    if meta:
-        L.append(f"// Metadata: {_ccomment(json.dumps(meta, sort_keys=True))[:400]}\n")
-    L.append(f"// {n} neurons, {len(syn)} synapses, {n_in} sensors, {n_out} actuators; "
-             f"call tick() at {ctrl.update_hz:g} Hz.\n")
-    L.append("//\n// One tick: (1) a[input] = scale*sensor + offset; (2) o = a (inputs), "
-             "tanh(a) (others);\n// (3) a[i] = bias[i] + sum_j w_ij o[j] for non-inputs "
-             "(synchronous); (4) ctrl = offset + scale*tanh(a[out]).\n//\n")
-    L.append("// sensors[k] (tick input), k: sensor -> neuron, scale, offset\n")
-    for k in range(n_in):
-        nid = int(ctrl.input_neuron[k])
-        L.append(f"//   {k:3d}: {_ccomment(ctrl.input_sensor[k])} -> neuron {nid} "
-                 f"({_ccomment(ctrl.names[nid])}), {ctrl.input_scale[k]:.6g}, "
-                 f"{ctrl.input_offset[k]:.6g}\n")
-    L.append("// ctrl[k] (tick output), k: actuator <- neuron, scale, offset\n")
-    for k in range(n_out):
-        nid = int(ctrl.output_neuron[k])
-        L.append(f"//   {k:3d}: {_ccomment(ctrl.output_actuator[k])} <- neuron {nid} "
-                 f"({_ccomment(ctrl.names[nid])}), {ctrl.output_scale[k]:.6g}, "
-                 f"{ctrl.output_offset[k]:.6g}\n")
-    L.append("// Neurons: id kind name\n")
-    for i in range(n):
-        L.append(f"//   {i:3d} {ctrl.kinds[i]:6s} {_ccomment(ctrl.names[i])}\n")
-    L.append(f"#ifndef {guard}\n#define {guard}\n\n#include <cmath>\n\n")
-    L.append(f"namespace {ns} {{\n")
-    L.append(f"static const int kNumNeurons = {n};\nstatic const int kNumSynapses = "
-             f"{len(syn)};\nstatic const int kNumSensors = {n_in};\n"
-             f"static const int kNumActuators = {n_out};\n"
-             f"static const double kUpdateHz = {_cnum(ctrl.update_hz)};\n")
-    L.append(_carray("double", "kBias", ctrl.bias, _cnum))
-    L.append(_carray("double", "kInitialActivation", ctrl.a0, _cnum))
-    L.append(_carray("unsigned char", "kIsInput", ctrl.is_input.astype(int), str, 24))
-    L.append(_carray("int", "kSynFrom", [s["from"] for s in syn], str, 16))
-    L.append(_carray("int", "kSynTo", [s["to"] for s in syn], str, 16))
-    L.append(_carray("double", "kSynWeight", [s["weight"] for s in syn], _cnum))
-    L.append(_carray("int", "kInputNeuron", ctrl.input_neuron, str, 16))
-    L.append(_carray("double", "kInputScale", ctrl.input_scale, _cnum))
-    L.append(_carray("double", "kInputOffset", ctrl.input_offset, _cnum))
-    L.append(_carray("int", "kOutputNeuron", ctrl.output_neuron, str, 16))
-    L.append(_carray("double", "kOutputScale", ctrl.output_scale, _cnum))
-    L.append(_carray("double", "kOutputOffset", ctrl.output_offset, _cnum))
-    L.append(f"}}  // namespace {ns}\n\n")
-    L.append(f"""class {class_name} {{
- public:
-  static const int kNumNeurons = {n};
-  static const int kNumSensors = {n_in};
-  static const int kNumActuators = {n_out};
-
-  {class_name}() {{ reset(); }}
-
-  // Activations back to the initial activation.
-  void reset() {{
-    for (int i = 0; i < kNumNeurons; ++i) a_[i] = {ns}::kInitialActivation[i];
-  }}
-
-  // One control tick. sensors: kNumSensors joint angles (rad) in the order listed
-  // above; ctrl: receives kNumActuators servo set points (rad) in the order above.
-  void tick(const double* sensors, double* ctrl) {{
-    using namespace {ns};
-    for (int k = 0; k < kNumSensors; ++k)
-      a_[kInputNeuron[k]] = kInputScale[k] * sensors[k] + kInputOffset[k];
-    for (int i = 0; i < kNumNeurons; ++i) o_[i] = kIsInput[i] ? a_[i] : std::tanh(a_[i]);
-    for (int i = 0; i < kNumNeurons; ++i) if (!kIsInput[i]) a_[i] = kBias[i];
-    for (int s = 0; s < kNumSynapses; ++s) a_[kSynTo[s]] += kSynWeight[s] * o_[kSynFrom[s]];
-    for (int k = 0; k < kNumActuators; ++k)
-      ctrl[k] = kOutputOffset[k] + kOutputScale[k] * std::tanh(a_[kOutputNeuron[k]]);
-  }}
-
-  void tick(const float* sensors, float* ctrl) {{
-    double s[kNumSensors + 1], c[kNumActuators + 1];
-    for (int k = 0; k < kNumSensors; ++k) s[k] = sensors[k];
-    tick(s, c);
-    for (int k = 0; k < kNumActuators; ++k) ctrl[k] = static_cast<float>(c[k]);
-  }}
-
-  // Current activations (kNumNeurons values, after the last tick).
-  const double* activation() const {{ return a_; }}
-
- private:
-  double a_[kNumNeurons + 1];
-  double o_[kNumNeurons + 1];
-}};
-
-// ---- C ABI ---------------------------------------------------------------------------
-// For callers in C (or any language with a C FFI), backed by ONE static instance of
-// {class_name}; declare them on the calling side as
-//   void neuroevo_reset(void);
-//   void neuroevo_step(const double* inputs, double* outputs);
-// neuroevo_reset(): activations back to the initial activation (call before the first
-//   step; the instance also starts there).
-// neuroevo_step(inputs, outputs): one control tick, to be called at {ctrl.update_hz:g} Hz.
-//   inputs:  {n_in} doubles, the sensor values in the order listed above
-//            ({_ccomment(in_desc)});
-//   outputs: {n_out} doubles written, the servo set points in the order listed above
-//            ({_ccomment(out_desc)}).
-// Define NEUROEVO_NO_C_ABI before including this file to leave these two out (e.g. when
-// it is included in several translation units or two controllers share one program).
-#ifndef NEUROEVO_NO_C_ABI
-namespace {{
-{class_name} neuroevo_c_abi_instance_;
-}}  // namespace
-extern "C" void neuroevo_reset(void) {{ neuroevo_c_abi_instance_.reset(); }}
-extern "C" void neuroevo_step(const double* inputs, double* outputs) {{
-  neuroevo_c_abi_instance_.tick(inputs, outputs);
-}}
-#endif  // NEUROEVO_NO_C_ABI
-
-#endif  // {guard}
-""")
-    return "".join(L)
-
-
-def save_cpp(ctrl, path, class_name: str = "Ers7Controller") -> Path:
-    """Write :func:`controller_to_cpp` of ``ctrl`` (Controller/dict/path) to ``path``
-    (atomic). Returns the path."""
-    path = Path(path)
-    atomic_write_text(path, controller_to_cpp(as_controller(ctrl), class_name))
-    return path
-
-
 # Names used in docs/ARCHITECTURE.md.
 to_controller_json = genome_to_controller
-to_cpp = controller_to_cpp
+
+#: Names that moved to the module of their job, still importable from here (loaded on
+#: first use: neuroevo.cpp imports this module, neuroevo.modules needs jax).
+_MOVED = {"controller_to_cpp": "neuroevo.cpp", "save_cpp": "neuroevo.cpp",
+          "to_cpp": "neuroevo.cpp", "seed_controller": "neuroevo.modules"}
 
 
-def seed_controller(layout=None, freq_hz: float = 2.2, metadata: Mapping | None = None) -> dict:
-    """The seed robot network (seed leg modules + the CPG at ``freq_hz``, the start of
-    evolution) as a ``neuroevo-controller/1`` dict with the ERS-7 default I/O maps."""
-    import jax
+def __getattr__(name):
+    if name in _MOVED:
+        import importlib
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-    from neuroevo import modules
-    from neuroevo.envs import ers7
 
-    lay = modules.RobotLayout() if layout is None else layout
-    s = modules.seed_genomes(lay.leg, freq_hz)
-    net = jax.tree.map(np.asarray, modules.assemble(s["fore"], s["hind"], s["coord"]))
-    return genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
-                                ers7.default_io(), modules.initial_activation(lay),
-                                metadata=metadata)
+def __dir__():
+    return sorted(set(globals()) | set(_MOVED))

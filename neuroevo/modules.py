@@ -41,6 +41,7 @@ equal angles on both sides are mirror-image motions (ERS7.md), so no sign flip i
 from __future__ import annotations
 
 import dataclasses
+from typing import Mapping
 
 import jax.numpy as jnp
 import numpy as np
@@ -381,3 +382,20 @@ def seed_genomes(layout: LegLayout | int = LegLayout(), freq_hz: float = 2.2,
     = :func:`seed_leg_genome` of each kind and :func:`coordination_genome`."""
     return {"fore": seed_leg_genome("fore", layout), "hind": seed_leg_genome("hind", layout),
             "coord": coordination_genome(freq_hz, update_hz, alpha)}
+
+
+def seed_controller(layout=None, freq_hz: float = 2.2, metadata: Mapping | None = None) -> dict:
+    """The seed robot network (seed leg modules + the CPG at ``freq_hz``, the start of
+    evolution) as a ``neuroevo-controller/1`` dict with the ERS-7 default I/O maps
+    (:func:`neuroevo.export.genome_to_controller`; also importable from there)."""
+    import jax
+
+    from neuroevo import export
+    from neuroevo.envs import ers7
+
+    lay = RobotLayout() if layout is None else layout
+    s = seed_genomes(lay.leg, freq_hz)
+    net = jax.tree.map(np.asarray, assemble(s["fore"], s["hind"], s["coord"]))
+    return export.genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
+                                       ers7.default_io(), initial_activation(lay),
+                                       metadata=metadata)

@@ -1,8 +1,10 @@
 """Figures of a run (matplotlib, headless): fitness, connector signals (paper Fig. 2
-bottom), M1 set point against S1 (Fig. 3), gait diagram, sweeps."""
+bottom), M1 set point against S1 (Fig. 3), gait diagram, sweeps, speed curves (posture
+sweep) and the robustness figure of :mod:`neuroevo.analysis`."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Mapping, Sequence
 
 import matplotlib
 
@@ -102,3 +104,63 @@ def sweep(x, y, path, xlabel, ylabel="speed (cm/s)", title=None, mark=None):
     if title:
         ax.set_title(title)
     return _save(fig, path)
+
+
+def speed_curves(x, series: Mapping[str, Sequence[float]], path, xlabel, title):
+    """Speed curves ``series`` {label: speeds} against ``x`` (a dashed line at x = 0),
+    e.g. the posture sweep of each output group."""
+    fig, ax = plt.subplots(figsize=(5.8, 3.6))
+    for name, y in series.items():
+        ax.plot(x, y, "o-", label=name)
+    ax.axvline(0.0, color="k", ls="--", lw=1)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("speed (cm/s)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+
+def robustness_figure(res, path):
+    """The figure of a :func:`neuroevo.analysis.robustness` result: speed under each single
+    change (and the random models), speed and stride against the CPG frequency."""
+    rows = [res["nominal"]] + list(res["grid"])
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.6),
+                           gridspec_kw={"width_ratios": [1.5, 1, 1]})
+    y = np.arange(len(rows))[::-1]
+    v = [r["mean_speed_all_cm_s"] for r in rows]
+    col = ["C3" if r["falls"] or (r.get("plausible") and r["mean_speed_all_cm_s"] < 40)
+           else ("C1" if r.get("plausible") else "C0") for r in rows]
+    ax[0].barh(y, v, color=col)
+    zero = np.asarray(v) <= 0
+    ax[0].scatter(np.full(int(zero.sum()), 0.6), y[zero], marker="x", color="C3")
+    labels = [r["name"] + (" *" if r.get("plausible") else "") for r in rows]
+    if res["random"]:
+        rv = [r["mean_speed_all_cm_s"] for r in res["random"]]
+        ax[0].scatter(rv, np.full(len(rv), -1.0), marker="|", s=150, color="k")
+        ax[0].set_ylim(-1.8, len(rows) - 0.4)
+        y, labels = np.r_[y, -1.0], labels + [f"{len(rv)} random models (ticks)"]
+    ax[0].set_yticks(y, labels, fontsize=7)
+    ax[0].axvline(40, color="k", ls=":", lw=1)
+    ax[0].set_xlabel("speed protocol, cm/s (failed trials = 0)")
+    ax[0].set_title("single changes (* plausible: >= 40, no falls)", fontsize=9)
+    fr = res.get("frequency")
+    if fr:
+        f = fr["freq_hz"]
+        for k, (key, lab) in enumerate((("nominal", "nominal model"),
+                                        ("randomized", "random models"))):
+            sp = fr[key].get("mean_speed_cm_s") or fr[key]["mean_speed_all_cm_s"]
+            ax[1].plot(f, sp, "o-", label=lab)
+            ax[2].plot(f, fr[key]["stride_cm"], "o-", label=lab)
+        for a, lab in ((ax[1], "speed (cm/s)"), (ax[2], "stride = speed / f (cm/cycle)")):
+            if fr.get("controller_freq_hz"):
+                a.axvline(fr["controller_freq_hz"], color="k", ls="--", lw=1)
+            a.axvline(1.8, color="C2", ls=":", lw=1)
+            a.set_xlabel("CPG frequency (Hz)")
+            a.set_ylabel(lab)
+            a.legend(fontsize=8)
+        ax[1].set_title("speed vs frequency (dotted: paper's 1.8 Hz)", fontsize=9)
+        ax[2].set_title("stride per cycle vs frequency", fontsize=9)
+    fig.suptitle(f"robustness: {res['controller']['source']}", fontsize=10)
+    return _save(fig, path)
+

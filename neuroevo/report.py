@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from neuroevo import evaluate, export, plots
+from neuroevo import cpp, evaluate, export, plots
 from neuroevo.envs import ers7
+from neuroevo.files import REPO_ROOT, atomic_write_text, repo_relative
 
 
 def run_command(cfg) -> str:
@@ -27,7 +28,7 @@ def run_command(cfg) -> str:
         if isinstance(v, bool):
             args.append(flag if v else "--no-" + flag[2:])
         else:
-            args += [flag, shlex.quote(export.repo_relative(v) if f.name == "run_dir"
+            args += [flag, shlex.quote(repo_relative(v) if f.name == "run_dir"
                                        else str(v))]
     return " ".join(args)
 
@@ -55,13 +56,13 @@ def _shown(p, run_dir) -> str:
     relative to the run folder (no machine's absolute paths in results)."""
     p, run_dir = Path(p), Path(run_dir)
     try:
-        p.resolve().relative_to(export.REPO_ROOT)
-        return export.repo_relative(p)
+        p.resolve().relative_to(REPO_ROOT)
+        return repo_relative(p)
     except ValueError:
         try:
             return p.resolve().relative_to(run_dir.resolve()).as_posix()
         except ValueError:
-            return export.repo_relative(p)
+            return repo_relative(p)
 
 
 def export_best(exp, state, run_dir, name="best") -> Path:
@@ -76,7 +77,7 @@ def export_best(exp, state, run_dir, name="best") -> Path:
                   "backend": exp.backend, "command": run_command(cfg),
                   "device": device_description(exp.backend)})
     path = export.save_controller(d, Path(run_dir) / f"{name}.json")
-    export.save_cpp(export.load_controller(path), Path(run_dir) / f"{name}.cpp")
+    cpp.save_cpp(export.load_controller(path), Path(run_dir) / f"{name}.cpp")
     return path
 
 
@@ -104,8 +105,8 @@ def _speed(path, cfg, run_dir, name, log):
     log(f"measuring {_shown(path, run_dir)} by the C MuJoCo speed protocol "
         f"({cfg.speed_trials} trials)...")
     sp = evaluate.speed_protocol(path, trials=cfg.speed_trials, seed=cfg.seed)
-    export.atomic_write_text(Path(run_dir) / f"{name}.json",
-                             json.dumps(sp, indent=2, default=float))
+    atomic_write_text(Path(run_dir) / f"{name}.json",
+                      json.dumps(sp, indent=2, default=float))
     log(evaluate.format_speed_table(sp))
     return sp
 
@@ -137,9 +138,9 @@ def tune_best(exp, evolved_path, run_dir, log=print) -> Path:
         bar.close()
     tuned["metadata"]["tuned"]["command"] = run_command(cfg)  # the stage's own command
     path = export.save_controller(tuned, Path(run_dir) / "tuned.json")
-    export.save_cpp(export.load_controller(path), Path(run_dir) / "tuned.cpp")
-    export.atomic_write_text(Path(run_dir) / "tune_history.json",
-                             json.dumps(history, indent=1, default=float))
+    cpp.save_cpp(export.load_controller(path), Path(run_dir) / "tuned.cpp")
+    atomic_write_text(Path(run_dir) / "tune_history.json",
+                      json.dumps(history, indent=1, default=float))
     return path
 
 
@@ -209,7 +210,7 @@ def finish_run(exp, state, run_dir, log=print) -> dict:
     files |= render_videos(run_dir, videos, min(VIDEO_SECONDS, max(1.0, cfg.episode_s)), log)
     files = {k: _shown(v, run_dir) for k, v in files.items()}
     # (run_dir also overrides engine.run's summary entry: no absolute paths in results)
-    return out | {"run_dir": export.repo_relative(run_dir),
+    return out | {"run_dir": repo_relative(run_dir),
                   "final_controller": _shown(final, run_dir),
                   "speed_mean_cm_s": final_sp["mean_speed_cm_s"],
                   "speed_top_cm_s": final_sp["top_speed_cm_s"],
@@ -276,7 +277,7 @@ def readme_results(root=None) -> str:
     :data:`README_END`, markers included), generated from the controller files in
     ``experiments/results/`` and their speed-protocol results; only files that exist are
     listed, so new results appear when ``experiments/make_report.py`` is rerun."""
-    root = Path(root) if root is not None else export.REPO_ROOT
+    root = Path(root) if root is not None else REPO_ROOT
     rows = []
     for p in _result_files(root):
         meta = json.loads(p.read_text()).get("metadata") or {}
@@ -321,7 +322,7 @@ def readme_results(root=None) -> str:
 def update_readme(readme_path=None, root=None) -> bool:
     """Replace the results section of README.md by :func:`readme_results`; returns
     whether the file changed. Raises ValueError if the markers are missing."""
-    root = Path(root) if root is not None else export.REPO_ROOT
+    root = Path(root) if root is not None else REPO_ROOT
     path = Path(readme_path) if readme_path is not None else root / "README.md"
     text = path.read_text()
     i, j = text.find(README_BEGIN), text.find(README_END)
@@ -329,5 +330,5 @@ def update_readme(readme_path=None, root=None) -> bool:
         raise ValueError(f"{path}: no results section ({README_BEGIN} ... {README_END})")
     new = text[:i] + readme_results(root) + text[j + len(README_END):]
     if new != text:
-        export.atomic_write_text(path, new)
+        atomic_write_text(path, new)
     return new != text

@@ -31,6 +31,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from neuroevo import export
+from neuroevo.files import repo_relative
 from neuroevo.convert import controller_to_genome, genome_to_controller_dict
 from neuroevo.tuning.es import centered_ranks, es_optimize
 from neuroevo.tuning.objective import (FALL_SCORE, WORST_SCORE, SpeedObjective,
@@ -132,7 +133,7 @@ def _tuned_metadata(c, space, theta, rows, wall, config) -> dict:
     meta = dict(c.metadata)
     if "tuned" in meta:  # tuning an already tuned controller: keep the earlier stages
         meta["tuning_stages"] = list(meta.get("tuning_stages", [])) + [meta.pop("tuned")]
-    meta["tuned"] = {"from": export.repo_relative(c.source), "freq_hz": space.frequency(theta),
+    meta["tuned"] = {"from": repo_relative(c.source), "freq_hz": space.frequency(theta),
                      "freq_hz_before": space.frequency(np.zeros(space.dim)),
                      "final_center_score": rows[-1]["center_score"] if rows else None,
                      "wall_s": wall, **{k: v for k, v in config.items()

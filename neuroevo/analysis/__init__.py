@@ -1,0 +1,72 @@
+"""The paper's analysis of the evolved controller (section 3), on exported controllers.
+
+Every function takes a controller (:class:`neuroevo.export.Controller`, a controller
+dict or a JSON path); every speed is the project's speed protocol
+(:func:`neuroevo.evaluate.speed_protocol`: C MuJoCo, flat scene, flying start of 3 s,
+time for one metre, ``trials`` runs with U(-0.05, 0.05) rad joint noise), summarised by
+:func:`speed_summary`. Controller transforms return new controller dicts (valid
+``neuroevo-controller/1``) and never modify their input.
+
+One module per job (every name is importable from here, ``analysis.X``):
+
+* :mod:`~neuroevo.analysis.transforms` -- controller transforms, no simulation:
+  :func:`with_lesion` (outputs held at their resting set point),
+  :func:`with_input_lesion` (sensors cut off), :func:`with_cpg_frequency` (the CPG ring
+  rebuilt at another frequency), :func:`with_posture` (output biases shifted),
+  :func:`resolve_outputs`, :data:`OUTPUT_GROUPS`.
+* :mod:`~neuroevo.analysis.speed` -- :func:`speed_summary`, the measure of every study.
+* :mod:`~neuroevo.analysis.gait` -- gait measures of recorded runs: :func:`duty_factor`
+  (paper: beta = 0.58 +- 0.2 for all legs; gait diagram), :func:`heading_drift` (how
+  straight it walks; the paper equalised the legs' signals by hand).
+* :mod:`~neuroevo.analysis.sweeps` -- speed of transformed copies: :func:`lesion_study`
+  (paper: the hind legs' sideways M2 movement adds 11.8 % speed), :func:`input_lesions`
+  (paper: only one sensor input mattered), :func:`frequency_sweep` (paper: 1.8 Hz beat
+  the initial 2.2 Hz), :func:`posture_sweep`.
+* :mod:`~neuroevo.analysis.robustness` -- :func:`robustness`: speed under
+  single-parameter model changes, latency and random models of the
+  domain-randomisation distribution; speed and stride vs CPG frequency on the nominal
+  and the random models (issue 12, ``experiments/analyze.py --robustness``).
+* :mod:`~neuroevo.analysis.paper` -- :func:`analyze`: all of the above, figures and a
+  JSON-ready dict (``experiments/analyze.py``); :data:`PAPER`.
+
+The figures themselves are drawn by :mod:`neuroevo.plots` (matplotlib, imported only
+when a figure is asked for).
+
+Neuron names follow ``modules.RobotLayout.names``: ``{leg}_S1..S3`` inputs,
+``{leg}_M1..M3`` outputs, ``{leg}_C`` connectors, ``CPG5..CPG8`` the ring.
+"""
+from __future__ import annotations
+
+# Re-exports: the public names and the helpers that were module-level before the split.
+from neuroevo.analysis.gait import (  # noqa: F401
+    _close_gaps, _stride_bounds, duty_factor, heading_drift)
+from neuroevo.analysis.paper import PAPER, _fig_signals, analyze  # noqa: F401
+from neuroevo.analysis.robustness import (  # noqa: F401
+    PLAUSIBLE, _default_ranges, _random_variants, _variant, _variant_speed,
+    format_robustness, robustness, robustness_grid, variant_model)
+from neuroevo.analysis.speed import _pct, speed_summary  # noqa: F401
+from neuroevo.analysis.sweeps import (  # noqa: F401
+    frequency_sweep, input_lesions, lesion_study, posture_sweep)
+from neuroevo.analysis.transforms import (  # noqa: F401
+    DEFAULT_LESIONS, FORE, HIND, LEGS, OUTPUT_GROUPS, _finish, _neuron_ids, _raw, cpg_ring,
+    input_neurons, resolve_outputs, with_cpg_frequency, with_input_lesion, with_lesion,
+    with_posture)
+
+__all__ = [
+    "OUTPUT_GROUPS", "speed_summary", "resolve_outputs", "duty_factor", "with_lesion",
+    "lesion_study", "with_input_lesion", "input_lesions", "with_cpg_frequency",
+    "frequency_sweep", "with_posture", "posture_sweep", "heading_drift", "analyze",
+    "PLAUSIBLE", "robustness_grid", "variant_model", "robustness", "format_robustness",
+]
+
+
+def _plot_multi(x, series, path, xlabel, title):
+    """:func:`neuroevo.plots.speed_curves` (its name here before the split)."""
+    from neuroevo import plots
+    return plots.speed_curves(x, series, path, xlabel, title)
+
+
+def _plot_robustness(res, path):
+    """:func:`neuroevo.plots.robustness_figure` (its name here before the split)."""
+    from neuroevo import plots
+    return plots.robustness_figure(res, path)
