@@ -17,7 +17,7 @@ nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.csv" 2>&1
 ncores=$(nproc)
 if [ -n "$VARIANTS" ] && [ "$ncores" -ge 4 ]; then
   JAX_PLATFORMS=cpu taskset -c 2-$((ncores - 1)) python3 benchmarks/sweep_evolution.py \
-    --variants $VARIANTS --budget-min 7.2 --runs-dir /tmp/sweep --name sweep_device_cpu \
+    --variants $VARIANTS --budget-min 7.2 --runs-dir runs/gpu_session/sweep --name sweep_device_cpu \
     > "$OUT/sweep.txt" 2>&1 &
   SWEEP=$!
 fi
@@ -27,10 +27,10 @@ UTIL=$!
 taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops 16328 --ticks 500 --repeats 1 \
   --name rollout_gpu_evo_batch > "$OUT/bench.txt" 2>&1
 echo "bench done $(date +%T)" >> "$OUT/gpu.csv"
-taskset -c 0-1 python3 experiments/aibo_walk.py --preset gpu --run-dir /tmp/gpu_run \
+taskset -c 0-1 python3 experiments/aibo_walk.py --preset gpu --run-dir runs/gpu_session/gpu_run \
   --time-budget-min "$BUDGET" --tune-iterations 0 --no-progress > "$OUT/run.txt" 2>&1
 echo "run done $(date +%T)" >> "$OUT/gpu.csv"
 kill $UTIL 2>/dev/null
-tar czf "$OUT/gpu_run.tgz" --exclude=checkpoints -C /tmp gpu_run
+tar czf "$OUT/gpu_run.tgz" --exclude=checkpoints -C runs/gpu_session gpu_run
 if [ -n "${SWEEP:-}" ]; then wait $SWEEP; fi
 echo "all done $(date +%T)" >> "$OUT/gpu.csv"

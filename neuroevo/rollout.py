@@ -37,12 +37,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import controller
+from neuroevo import selection as _selection
 from neuroevo import randomization as _rnd
 from neuroevo.network import Genome
 
-#: Fitness given to an individual whose simulation diverged (finite, below anything real);
-#: the same value selection uses for "not viable", so such runs never enter ranking or sigma.
-WORST_FITNESS = -1.0e30
+#: Fitness given to an individual whose simulation diverged: selection's "not viable"
+#: value (one definition, neuroevo.selection), so such runs never enter ranking or sigma.
+WORST_FITNESS = _selection.WORST_FITNESS
 #: Joint movements smaller than this per tick (rad) do not count as a direction (eq. 2's c).
 DIRECTION_DEADBAND = 1.0e-3
 
@@ -143,7 +144,8 @@ def fitness_update(acc: FitnessAcc, u: jax.Array, x: jax.Array, active: jax.Arra
 
 
 class RolloutResult(NamedTuple):
-    """Per-individual results, each (P,)."""
+    """Per-individual results, each (P,) unless noted: what every caller needs, so that
+    none reaches into a backend (both backends return it)."""
 
     fitness: jax.Array              # eq. 2 (WORST_FITNESS where the simulation diverged)
     sum_x2: jax.Array               # first term of eq. 2, m^2
@@ -152,6 +154,32 @@ class RolloutResult(NamedTuple):
     fallen: jax.Array               # bool
     valid: jax.Array                # bool, False where the simulation went non-finite
     ticks: jax.Array                # ticks before done
+    end_pose: jax.Array = None      # (P, 3) trunk x, y (m) and heading (rad) at the last
+    #                                 active tick (the end, or the fall)
+    mark_pose: jax.Array = None     # (P, 3) the same after tick ``mark_tick`` of the
+    #                                 rollout (or at an earlier fall); mark 0: the reset pose
+    mark_distance: jax.Array = None  # (P,) x at the mark minus x at t = 0, m (0 where
+    #                                  diverged): the run-up distance of a flying start
+
+
+class PoseAcc(NamedTuple):
+    """Trunk pose (x, y, heading) at the last active tick and at the mark tick."""
+
+    end: jax.Array          # (3,)
+    mark: jax.Array         # (3,)
+
+
+def pose_update(acc: PoseAcc, pose, active, before_mark) -> PoseAcc:
+    """Keep the pose of the last active tick; the mark's while ``before_mark``."""
+    return PoseAcc(end=jnp.where(active, pose, acc.end),
+                   mark=jnp.where(active & before_mark, pose, acc.mark))
+
+
+def with_pose(res: RolloutResult, acc: FitnessAcc, pose: PoseAcc) -> RolloutResult:
+    """``res`` with the pose fields of ``pose`` (run-up distance as ``distance``)."""
+    ok = res.valid & (res.fitness > WORST_FITNESS)
+    return res._replace(end_pose=pose.end, mark_pose=pose.mark,
+                        mark_distance=jnp.where(ok, pose.mark[0] - acc.x0, 0.0))
 
 
 def finish_fitness(acc: FitnessAcc, fallen, valid, alpha) -> RolloutResult:
@@ -243,7 +271,7 @@ def population_keys(key, p: int, common_random_numbers: bool = True):
 
 
 def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "signed",
-                 common_random_numbers: bool = True, sharding=None):
+                 common_random_numbers: bool = True, sharding=None, mark_tick: int = 0):
     """Build the jitted population rollout for an MJX environment.
 
     Returns ``fn(genomes, key, alpha, randomization=None) -> RolloutResult`` with
@@ -258,6 +286,8 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
     delays set points / sensor readings by the drawn ticks. ``n_ticks``
     control ticks of 1/125 s. With ``sharding`` (see :func:`population_sharding`) the
     population axis is split over devices; P must then be a multiple of the device count.
+    ``mark_tick``: the result's ``mark_pose`` / ``mark_distance`` are taken after that
+    many ticks (e.g. the run-up of a flying start; 0: the reset pose).
     """
     if square not in ("signed", "plain"):
         raise ValueError(f"square must be 'signed' or 'plain', got {square!r}")
@@ -265,6 +295,14 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
         raise ValueError(f"n_ticks must be a positive integer, got {n_ticks!r}")
     signed = square == "signed"
     n_ticks = int(n_ticks)
+    mark_tick = int(mark_tick)
+
+    def pose_of(state):
+        """(3,) f32 trunk x, y, heading: ``env.pose(state)``; an env without ``pose``
+        (x only, e.g. a test env) reports y = heading = 0."""
+        if hasattr(env, "pose"):
+            return jnp.asarray(env.pose(state), jnp.float32)
+        return jnp.stack([state.x, jnp.zeros_like(state.x), jnp.zeros_like(state.x)])
 
     def constrain(tree):
         if sharding is None:
@@ -288,23 +326,30 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
         state = env.reset(key, **mkw)
         act = spec.initial_activation
         acc = fitness_init(spec.output_offset, state.x)
+        p0 = pose_of(state)
+        pacc = PoseAcc(end=p0, mark=p0)
         policy = controller.from_genome(genome, spec)    # masks applied once per rollout
+        ticks = jnp.arange(n_ticks, dtype=jnp.int32)
+
+        def finish(state, acc, pacc):
+            return with_pose(finish_fitness(acc, state.fallen, state.valid, alpha), acc, pacc)
 
         if not _rnd.has_latency(params):
-            def body(carry, _):
-                state, act, acc, q_obs = carry
+            def body(carry, t):
+                state, act, acc, q_obs, pacc = carry
                 done = state.fallen | ~state.valid
                 act, ctrl = controller.tick(policy, act, q_obs, xp=jnp)
                 state = env.step(state, ctrl, **mkw)
                 active = ~done & state.valid
                 acc = fitness_update(acc, ctrl, state.x, active, signed)
+                pacc = pose_update(pacc, pose_of(state), active, t < mark_tick)
                 # the network's sensor inputs freeze once the world is done (fallen/diverged)
                 q_obs = jnp.where(done | ~state.valid, q_obs, state.obs)
-                return (state, act, acc, q_obs), None
+                return (state, act, acc, q_obs, pacc), None
 
-            (state, act, acc, _), _ = jax.lax.scan(body, (state, act, acc, state.obs), None,
-                                                   length=n_ticks)
-            return finish_fitness(acc, state.fallen, state.valid, alpha)
+            (state, act, acc, _, pacc), _ = jax.lax.scan(
+                body, (state, act, acc, state.obs, pacc), ticks)
+            return finish(state, acc, pacc)
 
         # Latency: ring buffers of the last n_buf sensor readings / set points. Slot t % n
         # holds tick t's; a read of tick t - d < 0 finds the initial fill (the reset
@@ -316,7 +361,7 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
         obs_buf = jnp.broadcast_to(state.obs, (n_buf,) + state.obs.shape)
 
         def body_lat(carry, t):
-            state, act, acc, q_obs, cmd_buf, obs_buf = carry
+            state, act, acc, q_obs, cmd_buf, obs_buf, pacc = carry
             done = state.fallen | ~state.valid
             obs_buf = obs_buf.at[t % n_buf].set(q_obs)
             q_in = obs_buf[(t - d_sen) % n_buf]
@@ -325,13 +370,13 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
             state = env.step(state, cmd_buf[(t - d_cmd) % n_buf], **mkw)
             active = ~done & state.valid
             acc = fitness_update(acc, ctrl, state.x, active, signed)   # the network's u
+            pacc = pose_update(pacc, pose_of(state), active, t < mark_tick)
             q_obs = jnp.where(done | ~state.valid, q_obs, state.obs)
-            return (state, act, acc, q_obs, cmd_buf, obs_buf), None
+            return (state, act, acc, q_obs, cmd_buf, obs_buf, pacc), None
 
-        carry = (state, act, acc, state.obs, cmd_buf, obs_buf)
-        (state, act, acc, _, _, _), _ = jax.lax.scan(
-            body_lat, carry, jnp.arange(n_ticks, dtype=jnp.int32))
-        return finish_fitness(acc, state.fallen, state.valid, alpha)
+        carry = (state, act, acc, state.obs, cmd_buf, obs_buf, pacc)
+        (state, act, acc, _, _, _, pacc), _ = jax.lax.scan(body_lat, carry, ticks)
+        return finish(state, acc, pacc)
 
     @jax.jit
     def run(genomes, keys, alpha, params):

@@ -160,11 +160,46 @@ def _equal(a, b):
 
 
 # ------------------------------------------------------------------ MJX vs C MuJoCo
+POSE_FIELDS = ("end_pose", "mark_pose")
+
+
 def test_result_types_match_mjx(c_result, mjx_result):
     for name in rollout.RolloutResult._fields:
         c, m = getattr(c_result, name), getattr(mjx_result, name)
-        assert c.shape == m.shape == (P,), name
-        assert c.dtype == m.dtype, (name, c.dtype, m.dtype)
+        assert c.shape == m.shape == ((P, 3) if name in POSE_FIELDS else (P,)), name
+        if name in POSE_FIELDS:   # each backend's own precision
+            assert (c.dtype, m.dtype) == (np.float64, np.float32), name
+        else:
+            assert c.dtype == m.dtype, (name, c.dtype, m.dtype)
+
+
+def test_poses_match_mjx(c_result, mjx_result):
+    """End pose (x, y, heading) and the reset pose (mark 0) agree like the distances."""
+    s = SMOOTH
+    for c, m in ((c_result, mjx_result),):
+        np.testing.assert_allclose(c.end_pose[s, :2], m.end_pose[s, :2], rtol=0,
+                                   atol=DISTANCE_ATOL)
+        np.testing.assert_allclose(c.mark_pose, m.mark_pose, rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(c.mark_distance, 0.0)
+    # end x - reset x is the distance (float rounding)
+    np.testing.assert_allclose(c_result.end_pose[s, 0] - c_result.mark_pose[s, 0],
+                               c_result.distance[s], rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("backend", ["cmujoco", "mjx"])
+def test_mark_is_the_prefix_rollout(setup, backend):
+    """``mark_tick = k``: mark_distance / mark_pose equal the distance / end pose of a
+    rollout of k ticks (the same trajectory prefix), bit for bit."""
+    env, spec, genomes, key = setup
+    g = jax.tree.map(lambda x: x[:4], genomes)
+    k = T // 2
+    full = backends.make_population_rollout(backend, env, spec, T, mark_tick=k,
+                                            common_random_numbers=False)(g, key, ALPHA)
+    short = backends.make_population_rollout(backend, env, spec, k,
+                                             common_random_numbers=False)(g, key, ALPHA)
+    np.testing.assert_array_equal(np.asarray(full.mark_distance), np.asarray(short.distance))
+    np.testing.assert_array_equal(np.asarray(full.mark_pose), np.asarray(short.end_pose))
+    assert np.all(np.asarray(full.mark_distance) != np.asarray(full.distance))
 
 
 def _assert_close(c, m, distance_atol=DISTANCE_ATOL):
@@ -252,7 +287,7 @@ def test_per_row_keys_same_key_same_result(setup):
     fn = cmujoco.make_rollout_cmujoco(env, spec, 40)   # crn=True is overridden by rows
     r = jax.tree.map(np.asarray, fn(same, rows, ALPHA))
     for name in r._fields:
-        assert getattr(r, name)[0] == getattr(r, name)[2], name
+        np.testing.assert_array_equal(getattr(r, name)[0], getattr(r, name)[2], name)
     assert np.unique(r.distance[[0, 1, 3]]).size == 3
 
 

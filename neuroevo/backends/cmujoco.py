@@ -116,8 +116,8 @@ INSTABILITY_WARNINGS = (
     int(mujoco.mjtWarning.mjWARN_BADQACC),
     int(mujoco.mjtWarning.mjWARN_BADCTRL),
 )
-#: |qvel| bound of ``ERS7Env.step``'s validity rule.
-MAX_QVEL = 1.0e4
+#: |qvel| bound of the world contract's validity rule (``ers7.valid_state``).
+MAX_QVEL = ers7.MAX_QVEL
 
 
 def _as_env(env_or_scene):
@@ -172,7 +172,7 @@ class CMujocoRollout:
     def __init__(self, env_or_scene, spec: rollout.ControllerSpec, n_ticks: int, *,
                  square: str = "signed", common_random_numbers: bool = True,
                  nthread: Optional[int] = None, mask_done: bool = True,
-                 controller: str = "numpy"):
+                 controller: str = "numpy", mark_tick: int = 0):
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         self.controller = controller
@@ -192,16 +192,16 @@ class CMujocoRollout:
         self.common_random_numbers = bool(common_random_numbers)
         self.nthread = nthread
         self.mask_done = bool(mask_done)
+        self.mark_tick = int(mark_tick)
         self.model = env.mj_model
         self.substeps = int(env.substeps)
         m = self.model
         if m.nu != 12:
             raise ValueError(f"expected 12 actuators, the model has {m.nu}")
         self._key_id = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, ers7.HOME_KEY))
-        self._sensor_adr = np.asarray(env.sensor_adr, np.intp)
+        self._world = env.world
         self._qpos_adr = np.asarray(env.qpos_adr, np.intp)
         self._root = int(env.root_qpos_adr)
-        self._trunk_contact = int(env.trunk_contact_adr)
         # Reset state exactly as the MJX env holds it (float32 values of the keyframe).
         self._home_qpos = np.asarray(env.home_qpos, np.float32).astype(np.float64)
         self._home_ctrl = np.asarray(env.home_ctrl, np.float32).astype(np.float64)
@@ -214,7 +214,7 @@ class CMujocoRollout:
 
         init_noise = float(env.init_noise)
         qadr = jnp.asarray(env.qpos_adr)
-        jr = jnp.asarray(env.jnt_range, jnp.float32)
+        jr = np.asarray(env.jnt_range, np.float32)
         home32 = jnp.asarray(env.home_qpos, jnp.float32)
         crn = self.common_random_numbers
 
@@ -230,9 +230,8 @@ class CMujocoRollout:
 
             def one(k):
                 q = home32[qadr]
-                if init_noise > 0.0:
-                    noise = jax.random.uniform(k, (12,), jnp.float32, -init_noise, init_noise)
-                    q = jnp.clip(q + noise, jr[:, 0], jr[:, 1])
+                if init_noise > 0.0:   # the world contract's reset rule (envs/ers7.py)
+                    q = ers7.perturbed_joints(q, ers7.joint_noise(k, init_noise), jr)
                 return q
 
             return jax.vmap(one)(keys)
@@ -279,25 +278,20 @@ class CMujocoRollout:
         """Drop the C thread pools (a later call creates them again)."""
         self._worlds.clear()
 
-    def _observe(self, w: _Worlds):
-        """obs (P, 12) f64 joint sensors; root (P, 7) f32 trunk x, y, z, quat (w, x, y, z)
-        from the freejoint qpos; trunk-contact sensor (P,) f32."""
-        sd, r = w.sensordata, self._root
-        return (sd[:, self._sensor_adr], w.qpos[:, r:r + 7].astype(np.float32),
-                sd[:, self._trunk_contact].astype(np.float32))
+    def _observe(self, w: _Worlds) -> ers7.Observation:
+        """The world contract's observation (``ers7.observe``): joint sensors in float64,
+        the trunk pose and the fall rule in float32, as MJX evaluates them."""
+        return ers7.observe(self._world, w.qpos.astype(np.float32), w.sensordata)
 
     def _finite(self, w: _Worlds) -> np.ndarray:
-        """(P,) bool: the env's validity rule plus C MuJoCo's instability warnings."""
-        ok = np.isfinite(w.qpos).all(axis=1)
-        ok &= (np.abs(w.qvel) < MAX_QVEL).all(axis=1)       # False for NaN too
-        ok &= np.isfinite(w.sensordata).all(axis=1)
-        ok &= ~w.warning[:, INSTABILITY_WARNINGS, 1].any(axis=1)
-        return ok
+        """(P,) bool: the contract's validity rule plus C MuJoCo's instability warnings."""
+        return (ers7.valid_state(w.qpos, w.qvel, w.sensordata)
+                & ~w.warning[:, INSTABILITY_WARNINGS, 1].any(axis=1))
 
-    @staticmethod
-    def _fall(root, trunk_contact) -> np.ndarray:
-        # The env's own rule, in float32 as MJX evaluates it.
-        return np.asarray(ers7.fall_check(root[:, 2], root[:, 3:7], trunk_contact))
+    def _pose(self, w: _Worlds) -> np.ndarray:
+        """(P, 3) float64 trunk x, y and heading (C MuJoCo's precision)."""
+        q = w.qpos[:, self._root:self._root + 7]
+        return np.stack([q[:, 0], q[:, 1], ers7.heading(q[:, 3:7])], axis=1)
 
     def _step(self, w: _Worlds, ids: Optional[np.ndarray]) -> np.ndarray:
         """One control tick of physics for ``ids`` (None: all); returns ids that raised."""
@@ -347,17 +341,19 @@ class CMujocoRollout:
         w.qvel[:] = 0.0
         w.ctrl[:] = self._home_ctrl
         b.forward()
-        obs, root, tc = self._observe(w)
+        o = self._observe(w)
 
         valid = self._finite(w)
         if slot_mask is not None:
             slot_mask = np.asarray(slot_mask, bool).reshape(p)
             valid &= slot_mask
-        fallen = self._fall(root, tc) & valid
+        fallen = o.fallen & valid
 
         # Records for eq. 2 (the MJX rollout's scan carries the same quantities).
-        q0 = obs.astype(np.float32)
-        x0 = root[:, 0].copy()
+        q0 = o.joints.astype(np.float32)
+        x0 = o.pos[:, 0].copy()
+        end_pose = self._pose(w)
+        mark_pose, mark_x = end_pose.copy(), x0.copy()
         us = np.zeros((T, p, 12), np.float32)
         xs = np.zeros((T, p), np.float32)
         active = np.zeros((T, p), bool)
@@ -412,26 +408,32 @@ class CMujocoRollout:
             failed = self._step(w, ids)
             ticks_run += 1
             steps_run += n_step * self.substeps
-            obs, root, tc = self._observe(w)
+            o = self._observe(w)
             ok = self._finite(w)
             if failed.size:
                 ok[failed] = False
             new_valid = valid & (ok | ~step_mask)
-            fell = self._fall(root, tc) & new_valid & step_mask
+            fell = o.fallen & new_valid & step_mask
             on = ~done & new_valid
             active[t] = on
-            xs[t] = root[:, 0]
+            xs[t] = o.pos[:, 0]
+            end_pose = np.where(on[:, None], self._pose(w), end_pose)   # rollout.pose_update
+            if t < self.mark_tick:
+                mark_pose = np.where(on[:, None], end_pose, mark_pose)
+                mark_x = np.where(on, xs[t], mark_x)
             # sensor inputs freeze once a world is done (as in the MJX rollout)
-            if on.all():
-                q_cur = obs.astype(np.float32)        # float64 -> float32 (MJX's dtype)
-            else:
-                q_cur = np.where(on[:, None], obs.astype(np.float32), q_cur)
+            joints = o.joints.astype(np.float32)      # float64 -> float32 (MJX's dtype)
+            q_cur = joints if on.all() else np.where(on[:, None], joints, q_cur)
             valid = new_valid
             fallen |= fell
         t_loop = time.perf_counter()
         res = self._fitness(x0, us, xs, active, fallen, valid,
                             jnp.asarray(alpha, jnp.float32))
         res = jax.block_until_ready(res)
+        ok = np.asarray(res.valid) & (np.asarray(res.fitness) > rollout.WORST_FITNESS)
+        res = res._replace(end_pose=end_pose, mark_pose=mark_pose,   # float64, numpy
+                           mark_distance=jnp.asarray(np.where(ok, mark_x - x0, 0.0),
+                                                     jnp.float32))
         t_end = time.perf_counter()
         self.timings = {"reset_s": t_reset - t_start, "loop_s": t_loop - t_reset,
                         "fitness_s": t_end - t_loop, "ticks_run": ticks_run,
@@ -442,7 +444,8 @@ class CMujocoRollout:
 def make_rollout_cmujoco(env_or_scene, spec: rollout.ControllerSpec, n_ticks: int, *,
                          square: str = "signed", common_random_numbers: bool = True,
                          nthread: Optional[int] = None,
-                         mask_done: bool = True, controller: str = "numpy") -> CMujocoRollout:
+                         mask_done: bool = True, controller: str = "numpy",
+                         mark_tick: int = 0) -> CMujocoRollout:
     """The C MuJoCo population rollout:
     ``fn(genomes, key, alpha, randomization=None, *, slot_mask=None) -> RolloutResult``.
 
@@ -464,4 +467,4 @@ def make_rollout_cmujoco(env_or_scene, spec: rollout.ControllerSpec, n_ticks: in
     """
     return CMujocoRollout(env_or_scene, spec, n_ticks, square=square,
                           common_random_numbers=common_random_numbers, nthread=nthread,
-                          mask_done=mask_done, controller=controller)
+                          mask_done=mask_done, controller=controller, mark_tick=mark_tick)

@@ -369,6 +369,12 @@ class ERS7Env:
         o = observe(self.world, data.qpos, data.sensordata)
         return o.joints, o.pos, o.quat, o.contacts, o.fallen
 
+    def pose(self, state: EnvState) -> jax.Array:
+        """Pure. (3,) trunk x, y (m) and heading (rad, :func:`heading`) of a state."""
+        q = state.data.qpos
+        r = self.root_qpos_adr
+        return jnp.stack([q[r], q[r + 1], heading(q[r + 3:r + 7])])
+
     def reset(self, key: jax.Array, model: Optional[mjx.Model] = None) -> EnvState:
         """Pure. key: PRNG key -> EnvState at the ``home`` keyframe (t = 0).
 

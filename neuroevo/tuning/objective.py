@@ -11,16 +11,14 @@ Objective (per candidate, one episode of ``episode_s`` s, or the mean of ``episo
     score = FALL_SCORE + 10 * ticks_alive / T              fallen (below every walker)
     score = WORST_SCORE                                    simulation diverged
 
-``rollout.RolloutResult`` reports the distance at the END of the run only, so the
-distance at the end of the run-up comes from a second rollout of ``T_runup`` ticks
-with the same genomes and key (both backends are deterministic, so it is the same
-trajectory prefix; costs ``runup_s / episode_s`` extra). ``drift`` = ``100 * |y(T) -
-y(T_runup)| / (x(T) - x(T_runup))`` cm of sideways (world y) displacement per metre
-walked, penalised through the lateral speed ``100 |y(T) - y(T_runup)| / (T - T_runup)``
-cm/s (= speed * drift / 100, well behaved for slow candidates); RolloutResult has no
-y, so it is read from the C MuJoCo backend's worlds after each call
-(``fn.worlds(P).qpos``, the final states); with the MJX backend drift is not available
-and the penalty is skipped (reported in the history).
+One rollout per episode, built with ``mark_tick = T_runup``: its ``RolloutResult``
+carries the run-up distance (``mark_distance``) and the trunk pose (x, y, heading) at
+the end of the run-up (``mark_pose``) and at the end (``end_pose``), so no second
+rollout and no reading of a backend's worlds. ``drift`` = ``100 * |y(T) - y(T_runup)|
+/ (x(T) - x(T_runup))`` cm of sideways (world y) displacement per metre walked,
+penalised through the lateral speed ``100 |y(T) - y(T_runup)| / (T - T_runup)`` cm/s
+(= speed * drift / 100, well behaved for slow candidates); both backends report it
+(C MuJoCo's poses are float64, MJX's float32).
 
 Domain randomisation (issue 12, ``randomization``: a :class:`neuroevo.randomization.Ranges`
 or a dict like ``randomization.DEFAULT_RANGES``): every rollout call passes the ranges
@@ -45,11 +43,6 @@ __all__ = ["FALL_SCORE", "WORST_SCORE", "SpeedObjective", "make_speed_objective"
 FALL_SCORE = -1000.0
 #: Score of a diverged simulation.
 WORST_SCORE = -1.0e6
-
-
-def _yaw(q):
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
 
 
 class SpeedObjective:
@@ -78,24 +71,13 @@ class SpeedObjective:
         self.episodes = int(episodes)
         kw = {"nthread": nthread} if (self.backend == "cmujoco" and nthread) else {}
         self.full = backends.make_population_rollout(self.backend, self.env, space.spec,
-                                                     self.n_ticks, **kw)
-        self.runup = (backends.make_population_rollout(self.backend, self.env, space.spec,
-                                                       self.n_runup, **kw)
-                      if self.n_runup > 0 else None)
-        self.has_pose = hasattr(self.full, "worlds")
+                                                     self.n_ticks, mark_tick=self.n_runup,
+                                                     **kw)
         self.evaluations = 0
         self.randomization = _as_ranges(randomization)
         self._rkw = {} if self.randomization is None else {
             "randomization": self.randomization}
         self.dr_nominal = bool(dr_nominal)
-
-    def _pose(self, fn, p):
-        if not self.has_pose:
-            return None
-        w = fn.worlds(p)
-        r = self.env.root_qpos_adr
-        q = np.array(w.qpos[:, r:r + 7], np.float64)
-        return q[:, 0], q[:, 1], _yaw(q[:, 3:7])
 
     def episode(self, genomes, key, randomize=True):
         import jax
@@ -103,14 +85,9 @@ class SpeedObjective:
         g = jax.tree.map(np.ascontiguousarray, genomes)
         rkw = self._rkw if randomize else {}
         full = self.full(g, key, 0.0, **rkw)
-        x1, y1, yaw1 = self._pose(self.full, p) or (None, None, None)
-        if self.runup is not None:
-            ru = self.runup(g, key, 0.0, **rkw)
-            d0 = np.asarray(ru.distance, np.float64)
-            x0, y0, yaw0 = self._pose(self.runup, p) or (None, None, None)
-        else:
-            d0 = np.zeros(p)
-            x0 = y0 = yaw0 = np.zeros(p) if self.has_pose else None
+        x1, y1, yaw1 = np.asarray(full.end_pose, np.float64).T
+        x0, y0, yaw0 = np.asarray(full.mark_pose, np.float64).T
+        d0 = np.asarray(full.mark_distance, np.float64)
         d1 = np.asarray(full.distance, np.float64)
         fallen = np.asarray(full.fallen, bool)
         valid = np.asarray(full.valid, bool)
@@ -119,14 +96,13 @@ class SpeedObjective:
         out = {"speed_cm_s": np.where(fallen | ~valid, np.nan, speed),
                "fallen": fallen.astype(np.float64)}
         score = speed.copy()
-        if self.has_pose:
-            dx = x1 - x0
-            drift = 100.0 * np.abs(y1 - y0) / np.maximum(dx, 0.05)
-            turn = np.degrees(np.angle(np.exp(1j * (yaw1 - yaw0)))) / np.maximum(dx, 0.05)
-            out["drift_cm_per_m"] = np.where(fallen | ~valid, np.nan, drift)
-            out["turn_deg_per_m"] = np.where(fallen | ~valid, np.nan, turn)
-            if self.drift_weight:  # lateral speed, cm/s: drift_weight * speed * drift/100
-                score = score - self.drift_weight * 100.0 * np.abs(y1 - y0) / self.measure_s
+        dx = x1 - x0
+        drift = 100.0 * np.abs(y1 - y0) / np.maximum(dx, 0.05)
+        turn = np.degrees(np.angle(np.exp(1j * (yaw1 - yaw0)))) / np.maximum(dx, 0.05)
+        out["drift_cm_per_m"] = np.where(fallen | ~valid, np.nan, drift)
+        out["turn_deg_per_m"] = np.where(fallen | ~valid, np.nan, turn)
+        if self.drift_weight:  # lateral speed, cm/s: drift_weight * speed * drift/100
+            score = score - self.drift_weight * 100.0 * np.abs(y1 - y0) / self.measure_s
         score = np.where(fallen, FALL_SCORE + 10.0 * ticks / self.n_ticks, score)
         score = np.where(valid, score, WORST_SCORE)
         out["score"] = score
