@@ -193,6 +193,18 @@ def finish_fitness(acc: FitnessAcc, fallen, valid, alpha) -> RolloutResult:
                          fallen=fallen, valid=valid, ticks=acc.ticks)
 
 
+def mask_slots(res: RolloutResult, slot_mask) -> RolloutResult:
+    """Rows with ``slot_mask`` False as the C backend reports a skipped slot: not valid,
+    ``WORST_FITNESS``, zero distances, sum and ticks (traceable; the MJX rollout still
+    computes them, so masking saves no time there)."""
+    m = jnp.asarray(slot_mask, bool)
+    zero = lambda x: jnp.where(m, x, jnp.zeros_like(x))   # noqa: E731
+    return res._replace(fitness=jnp.where(m, res.fitness, WORST_FITNESS),
+                        sum_x2=zero(res.sum_x2), distance=zero(res.distance),
+                        valid=res.valid & m, ticks=zero(res.ticks),
+                        mark_distance=zero(res.mark_distance))
+
+
 def population_sharding(mesh=None):
     """NamedSharding that splits a leading population axis over all local devices."""
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -274,7 +286,9 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
                  common_random_numbers: bool = True, sharding=None, mark_tick: int = 0):
     """Build the jitted population rollout for an MJX environment.
 
-    Returns ``fn(genomes, key, alpha, randomization=None) -> RolloutResult`` with
+    Returns ``fn(genomes, key, alpha, randomization=None, *, slot_mask=None) ->
+    RolloutResult`` (the C backend's callable; ``slot_mask`` (P,) False rows are reported
+    as skipped, :func:`mask_slots`) with
     genomes (P, ...) assembled robot networks, ``key`` a PRNG key (with ``common_random_numbers`` one reset key for
     the whole population, EvoJAX style, else split into P keys) or an array of per-row
     keys (P, 2) (row i uses ``key[i]``; see :func:`population_keys`), ``alpha`` the traced
@@ -387,7 +401,7 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
             genomes, keys, jnp.asarray(alpha, jnp.float32), params)
         return constrain(out)
 
-    def fn(genomes, key, alpha, randomization=None):
+    def fn(genomes, key, alpha, randomization=None, *, slot_mask=None):
         # The keys are expanded to (P, 2) outside the jitted function, so one key and
         # per-row keys share one compiled program (and give the same bits). The draws
         # are made by their own jitted call (randomization.sample_batch, as the C
@@ -397,7 +411,8 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
         params = None
         if randomization is not None:
             params = _rnd.sample_batch(keys, _rnd.as_arrays(randomization))
-        return run(genomes, keys, alpha, params)
+        res = run(genomes, keys, alpha, params)
+        return res if slot_mask is None else mask_slots(res, slot_mask)
 
     fn.jitted = run   # the compiled part, for inspection (e.g. ``fn.jitted._cache_size()``)
     return fn

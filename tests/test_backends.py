@@ -369,6 +369,22 @@ def test_nonfinite_world_gets_worst_fitness(setup, c_fn, c_result, mask_done):
                                       err_msg=name)
 
 
+def test_slot_mask_mjx_as_c(setup, c_fn, mjx_fn, mjx_result):
+    """Both backends take slot_mask and report a skipped slot alike."""
+    _, _, genomes, key = setup
+    mask = np.ones(P, bool)
+    mask[[1, 3]] = False
+    m = jax.tree.map(np.asarray, mjx_fn(genomes, key, ALPHA, slot_mask=mask))
+    c = jax.tree.map(np.asarray, c_fn(genomes, key, ALPHA, slot_mask=mask))
+    for r in (m, c):
+        assert (r.fitness[~mask] == rollout.WORST_FITNESS).all()
+        assert (r.ticks[~mask] == 0).all() and not r.valid[~mask].any()
+        assert (r.distance[~mask] == 0).all() and (r.mark_distance[~mask] == 0).all()
+    for name in m._fields:
+        np.testing.assert_array_equal(getattr(m, name)[mask], getattr(mjx_result, name)[mask],
+                                      err_msg=name)
+
+
 def test_slot_mask(setup, c_fn, c_result):
     _, _, genomes, key = setup
     mask = np.ones(P, bool)

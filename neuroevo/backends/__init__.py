@@ -1,10 +1,12 @@
 """Population-rollout backends: MJX (accelerators) and C MuJoCo (CPUs).
 
 Both backends build the same callable
-``fn(genomes, key, alpha, randomization=None) -> rollout.RolloutResult`` (see
-:func:`neuroevo.rollout.make_rollout` for the semantics: ``key`` one PRNG key or (P, 2)
-per-row keys, ``randomization`` None or ``neuroevo.randomization.Ranges``, the same
-draws per key in both); they differ only in who steps the physics:
+``fn(genomes, key, alpha, randomization=None, *, slot_mask=None) -> rollout.RolloutResult``
+(see :func:`neuroevo.rollout.make_rollout` for the semantics: ``key`` one PRNG key or
+(P, 2) per-row keys, ``randomization`` None or ``neuroevo.randomization.Ranges``, the
+same draws per key in both; ``slot_mask`` rows reported as skipped; the result carries
+fitness, distances, falls and trunk poses, so no caller reads a backend's internals);
+they differ only in who steps the physics:
 
 * ``"mjx"``: :func:`neuroevo.rollout.make_rollout`, one jitted ``vmap`` x ``scan`` over
   the whole rollout. Fast on a GPU/TPU, slow on a CPU (~15k physics steps/s on 2 cores).
@@ -33,7 +35,8 @@ def resolve_backend(backend: str = "auto") -> str:
 
 
 def make_population_rollout(backend: str, env, spec, n_ticks: int, **kw):
-    """The population rollout ``fn(genomes, key, alpha, randomization=None) -> RolloutResult``
+    """The population rollout ``fn(genomes, key, alpha, randomization=None, *,
+    slot_mask=None) -> RolloutResult``
     of a backend.
 
     backend: ``"auto"``, ``"mjx"`` or ``"cmujoco"`` (see :func:`resolve_backend`).
