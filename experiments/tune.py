@@ -28,6 +28,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from neuroevo import tune  # noqa: E402
+from neuroevo.config import RunConfig  # noqa: E402
 from neuroevo.evaluate import format_speed_table  # noqa: E402
 from neuroevo.export import (ControllerFormatError, atomic_write_text,  # noqa: E402
                              load_controller, repo_relative, save_controller, save_cpp)
@@ -38,10 +39,12 @@ def build_parser():
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("controller", type=Path, help="neuroevo-controller/1 JSON to tune")
     p.add_argument("--out", type=Path, default=Path("experiments/results/ers7_tuned.json"))
-    p.add_argument("--iterations", type=int, default=150)
-    p.add_argument("--pop", type=int, default=32, help="ES population (even)")
-    p.add_argument("--sigma", type=float, default=0.2, help="ES noise, normalised units")
-    p.add_argument("--lr", type=float, default=0.1, help="Adam learning rate")
+    d = RunConfig    # the defaults: the run config's tune_* fields (one set)
+    p.add_argument("--iterations", type=int, default=d.tune_iterations)
+    p.add_argument("--pop", type=int, default=d.tune_pop, help="ES population (even)")
+    p.add_argument("--sigma", type=float, default=d.tune_sigma,
+                   help="ES noise, normalised units")
+    p.add_argument("--lr", type=float, default=d.tune_lr, help="Adam learning rate")
     p.add_argument("--lr-final", type=float, default=0.02,
                    help="cosine-decay the learning rate to this value")
     p.add_argument("--sigma-final", type=float, default=None,

@@ -31,6 +31,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from neuroevo import export
+from neuroevo.config import RunConfig
 from neuroevo.files import repo_relative
 from neuroevo.convert import controller_to_genome, genome_to_controller_dict
 from neuroevo.tuning.es import centered_ranks, es_optimize
@@ -49,8 +50,14 @@ __all__ = [
 ]
 
 
-def tune(ctrl, iterations: int = 150, pop_size: int = 32, sigma: float = 0.2,
-         lr: float = 0.1, seed: int = 0, backend: str = "auto", episode_s: float = 5.0,
+#: The tuning defaults are the run config's (one set: ``config.RunConfig``'s tune_*).
+_DEFAULTS = RunConfig
+
+
+def tune(ctrl, iterations: int = _DEFAULTS.tune_iterations,
+         pop_size: int = _DEFAULTS.tune_pop, sigma: float = _DEFAULTS.tune_sigma,
+         lr: float = _DEFAULTS.tune_lr, seed: int = 0, backend: str = "auto",
+         episode_s: float = _DEFAULTS.tune_episode_s,
          runup_s: float = 1.5, *, groups: Sequence[str] = DEFAULT_GROUPS,
          scales: Mapping[str, float] | None = None, tie: str = "pairs",
          drift_weight: float = 0.5, init_noise: float = 0.05, episodes: int = 1,
