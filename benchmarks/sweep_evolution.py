@@ -95,6 +95,9 @@ _VARIANTS: dict[str, dict] = {
                 **GENTLE_SMALL),
     "p200_m8g3": dict(starts=2, memory=8.0, gamma=3.0, cpg_freq_hz=3.0, generations=200,
                       **GENTLE_SMALL),
+    # room above the hidden-neuron cap (every leg module sits at 3 from generation ~40)
+    "p200_h5": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
+                    max_hidden=5, **GENTLE_SMALL),
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
