@@ -170,16 +170,21 @@ class PoseAcc(NamedTuple):
 
 
 def pose_update(acc: PoseAcc, pose, active, before_mark) -> PoseAcc:
-    """Keep the pose of the last active tick; the mark's while ``before_mark``."""
-    return PoseAcc(end=jnp.where(active, pose, acc.end),
-                   mark=jnp.where(active & before_mark, pose, acc.mark))
+    """Keep the pose (..., 3) of the last active tick; the mark's while ``before_mark``.
+    jax (the MJX scan, one world) or numpy (the C backend's loop, (P, 3) float64)."""
+    xp = np if isinstance(pose, np.ndarray) else jnp
+    on = xp.asarray(active)[..., None]
+    return PoseAcc(end=xp.where(on, pose, acc.end),
+                   mark=xp.where(on & before_mark, pose, acc.mark))
 
 
-def with_pose(res: RolloutResult, acc: FitnessAcc, pose: PoseAcc) -> RolloutResult:
-    """``res`` with the pose fields of ``pose`` (run-up distance as ``distance``)."""
+def with_pose(res: RolloutResult, x0, pose: PoseAcc) -> RolloutResult:
+    """``res`` with the pose fields of ``pose``; ``mark_distance`` = the mark's x minus
+    ``x0`` (float32, as ``distance``), 0 where ``res`` is not a valid run."""
     ok = res.valid & (res.fitness > WORST_FITNESS)
+    mark_x = jnp.asarray(pose.mark[..., 0], jnp.float32)
     return res._replace(end_pose=pose.end, mark_pose=pose.mark,
-                        mark_distance=jnp.where(ok, pose.mark[0] - acc.x0, 0.0))
+                        mark_distance=jnp.where(ok, mark_x - x0, 0.0))
 
 
 def finish_fitness(acc: FitnessAcc, fallen, valid, alpha) -> RolloutResult:
@@ -346,7 +351,8 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
         ticks = jnp.arange(n_ticks, dtype=jnp.int32)
 
         def finish(state, acc, pacc):
-            return with_pose(finish_fitness(acc, state.fallen, state.valid, alpha), acc, pacc)
+            return with_pose(finish_fitness(acc, state.fallen, state.valid, alpha), acc.x0,
+                             pacc)
 
         if not _rnd.has_latency(params):
             def body(carry, t):

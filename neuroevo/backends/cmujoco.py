@@ -198,8 +198,8 @@ class CMujocoRollout:
         m = self.model
         if m.nu != 12:
             raise ValueError(f"expected 12 actuators, the model has {m.nu}")
-        self._key_id = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, ers7.HOME_KEY))
         self._world = env.world
+        self._key_id = self._world.home_key
         self._qpos_adr = np.asarray(env.qpos_adr, np.intp)
         self._root = int(env.root_qpos_adr)
         # Reset state exactly as the MJX env holds it (float32 values of the keyframe).
@@ -352,8 +352,7 @@ class CMujocoRollout:
         # Records for eq. 2 (the MJX rollout's scan carries the same quantities).
         q0 = o.joints.astype(np.float32)
         x0 = o.pos[:, 0].copy()
-        end_pose = self._pose(w)
-        mark_pose, mark_x = end_pose.copy(), x0.copy()
+        pose = rollout.PoseAcc(end=self._pose(w), mark=self._pose(w))   # float64
         us = np.zeros((T, p, 12), np.float32)
         xs = np.zeros((T, p), np.float32)
         active = np.zeros((T, p), bool)
@@ -417,10 +416,7 @@ class CMujocoRollout:
             on = ~done & new_valid
             active[t] = on
             xs[t] = o.pos[:, 0]
-            end_pose = np.where(on[:, None], self._pose(w), end_pose)   # rollout.pose_update
-            if t < self.mark_tick:
-                mark_pose = np.where(on[:, None], end_pose, mark_pose)
-                mark_x = np.where(on, xs[t], mark_x)
+            pose = rollout.pose_update(pose, self._pose(w), on, t < self.mark_tick)
             # sensor inputs freeze once a world is done (as in the MJX rollout)
             joints = o.joints.astype(np.float32)      # float64 -> float32 (MJX's dtype)
             q_cur = joints if on.all() else np.where(on[:, None], joints, q_cur)
@@ -430,10 +426,7 @@ class CMujocoRollout:
         res = self._fitness(x0, us, xs, active, fallen, valid,
                             jnp.asarray(alpha, jnp.float32))
         res = jax.block_until_ready(res)
-        ok = np.asarray(res.valid) & (np.asarray(res.fitness) > rollout.WORST_FITNESS)
-        res = res._replace(end_pose=end_pose, mark_pose=mark_pose,   # float64, numpy
-                           mark_distance=jnp.asarray(np.where(ok, mark_x - x0, 0.0),
-                                                     jnp.float32))
+        res = rollout.with_pose(res, x0, pose)     # the poses stay numpy float64
         t_end = time.perf_counter()
         self.timings = {"reset_s": t_reset - t_start, "loop_s": t_loop - t_reset,
                         "fitness_s": t_end - t_loop, "ticks_run": ticks_run,
