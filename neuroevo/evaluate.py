@@ -174,10 +174,12 @@ class _Episode:
         """(x, y, z, yaw, up_z, fallen) of the trunk now (``ers7.observe``, the world
         contract). yaw: heading of the body x axis (rad); up_z: cos of the tilt."""
         o = ers7.observe(self.b.world, self.d.qpos, self.d.sensordata)
+        # ers7.heading's formula in scalar math: numpy's arctan2 differs from libm's in
+        # the last bit for some angles, which would move the protocol's recorded speeds
         w, x, y, z = (float(v) for v in o.quat)
         yaw = math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
         return (float(o.pos[0]), float(o.pos[1]), float(o.pos[2]), yaw,
-                1.0 - 2.0 * (x * x + y * y), bool(o.fallen))
+                float(ers7.up_z(o.quat)), bool(o.fallen))
 
     def foot_contacts(self) -> np.ndarray:
         """(4,) bool: the foot touch sensors (``ers7.observe``; any contact of the foot

@@ -28,7 +28,7 @@ __all__ = [
     "CONTROL_HZ", "MODELS_DIR", "MIN_HEIGHT", "MAX_TILT_DEG", "IOMap", "default_io",
     "EnvState", "ERS7Env", "foot_contacts", "fall_check", "resolve_model_path",
     "MAX_QVEL", "World", "bind", "Observation", "observe", "valid_state", "perturbed_joints",
-    "joint_noise", "heading",
+    "joint_noise", "heading", "up_z",
 ]
 
 LEGS = ("LF", "RF", "LH", "RH")
@@ -134,6 +134,12 @@ def foot_contacts(state: EnvState) -> jax.Array:
     return state.contacts
 
 
+def up_z(quat):
+    """z component of the trunk's up vector, the cosine of its tilt: R[2, 2] =
+    1 - 2 (qx^2 + qy^2) for unit quaternions (..., 4) (w, x, y, z); numpy or jax."""
+    return 1.0 - 2.0 * (quat[..., 1] ** 2 + quat[..., 2] ** 2)
+
+
 def fall_check(height, quat, trunk_contact, xp=None):
     """The fall criterion shared by the MJX env and host code (works on jax or numpy).
 
@@ -144,11 +150,9 @@ def fall_check(height, quat, trunk_contact, xp=None):
     contacts (the ``trunk_contact`` sensor).
     Returns (...) bool: height < MIN_HEIGHT, or tilt > MAX_TILT_DEG, or trunk touching.
     """
-    # z component of the trunk's up vector: R[2, 2] = 1 - 2 (qx^2 + qy^2) for a unit quat.
-    up_z = 1.0 - 2.0 * (quat[..., 1] ** 2 + quat[..., 2] ** 2)
     return (
         (height < MIN_HEIGHT)
-        | (up_z < math.cos(math.radians(MAX_TILT_DEG)))
+        | (up_z(quat) < math.cos(math.radians(MAX_TILT_DEG)))
         | (trunk_contact > 0)
     )
 
