@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from neuroevo import cpp, evaluate, export, plots
+from neuroevo.backends import device_description
 from neuroevo.envs import ers7
 from neuroevo.files import REPO_ROOT, atomic_write_text, repo_relative
 
@@ -31,24 +32,6 @@ def run_command(cfg) -> str:
             args += [flag, shlex.quote(repo_relative(v) if f.name == "run_dir"
                                        else str(v))]
     return " ".join(args)
-
-
-def device_description(backend: str) -> str:
-    """The machine a result was made on: backend, JAX devices, CPU model and count."""
-    import os
-    import platform
-
-    import jax
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in fh
-                        if ln.startswith("model name")), cpu)
-    except OSError:
-        pass
-    devs = ", ".join(sorted({d.device_kind for d in jax.devices()}))
-    return (f"backend {backend}; jax {jax.__version__} on {jax.default_backend()} ({devs}); "
-            f"CPU {cpu} x{os.cpu_count()}")
 
 
 def _shown(p, run_dir) -> str:

@@ -31,6 +31,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from neuroevo import export
+from neuroevo.backends import device_description
 from neuroevo.config import RunConfig
 from neuroevo.files import repo_relative
 from neuroevo.convert import controller_to_genome, genome_to_controller_dict
@@ -128,7 +129,7 @@ def tune(ctrl, iterations: int = _DEFAULTS.tune_iterations,
               "randomization": ranges_dict(randomization),
               "dr_nominal": bool(dr_nominal),
               "optimizer": "OpenAI-ES (antithetic, centred ranks) + optax.adam",
-              "device": _device_info(used_backend)}
+              "device": device_description(used_backend)}
     tuned = space.controller(theta, metadata=_tuned_metadata(c, space, theta, rows, wall,
                                                              config))
     return tuned, _history(space, theta, rows, config, wall, objective)
@@ -159,20 +160,3 @@ def _history(space, theta, rows, config, wall, objective) -> dict:
             "evaluations": int(getattr(objective, "evaluations", 0))}
 
 
-def _device_info(backend: str) -> str:
-    import os
-    import platform
-
-    import jax
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    devs = ", ".join(sorted({d.device_kind for d in jax.devices()}))
-    return (f"backend {backend}; jax {jax.__version__} on {jax.default_backend()} "
-            f"({devs}); CPU {cpu} x{os.cpu_count()}")

@@ -34,6 +34,24 @@ def resolve_backend(backend: str = "auto") -> str:
     return backend
 
 
+def device_description(backend: str) -> str:
+    """The machine a result was made on: backend, JAX devices, CPU model and count (the
+    ``device`` field of every result file)."""
+    import os
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in fh
+                        if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    devs = ", ".join(sorted({d.device_kind for d in jax.devices()}))
+    return (f"backend {backend}; jax {jax.__version__} on {jax.default_backend()} ({devs}); "
+            f"CPU {cpu} x{os.cpu_count()}")
+
+
 def make_population_rollout(backend: str, env, spec, n_ticks: int, **kw):
     """The population rollout ``fn(genomes, key, alpha, randomization=None, *,
     slot_mask=None) -> RolloutResult``
