@@ -175,12 +175,11 @@ def test_result_types_match_mjx(c_result, mjx_result):
 
 def test_poses_match_mjx(c_result, mjx_result):
     """End pose (x, y, heading) and the reset pose (mark 0) agree like the distances."""
-    s = SMOOTH
-    for c, m in ((c_result, mjx_result),):
-        np.testing.assert_allclose(c.end_pose[s, :2], m.end_pose[s, :2], rtol=0,
-                                   atol=DISTANCE_ATOL)
-        np.testing.assert_allclose(c.mark_pose, m.mark_pose, rtol=0, atol=1e-6)
-        np.testing.assert_array_equal(c.mark_distance, 0.0)
+    s, c, m = SMOOTH, c_result, mjx_result
+    np.testing.assert_allclose(c.end_pose[s, :2], m.end_pose[s, :2], rtol=0,
+                               atol=DISTANCE_ATOL)
+    np.testing.assert_allclose(c.mark_pose, m.mark_pose, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(c.mark_distance, 0.0)
     # end x - reset x is the distance (float rounding)
     np.testing.assert_allclose(c_result.end_pose[s, 0] - c_result.mark_pose[s, 0],
                                c_result.distance[s], rtol=0, atol=1e-6)
