@@ -352,7 +352,8 @@ class CMujocoRollout:
         # Records for eq. 2 (the MJX rollout's scan carries the same quantities).
         q0 = o.joints.astype(np.float32)
         x0 = o.pos[:, 0].copy()
-        pose = rollout.PoseAcc(end=self._pose(w), mark=self._pose(w))   # float64
+        p0 = self._pose(w)                         # float64; pose_update never writes in place
+        pose = rollout.PoseAcc(end=p0, mark=p0)
         us = np.zeros((T, p, 12), np.float32)
         xs = np.zeros((T, p), np.float32)
         active = np.zeros((T, p), bool)
