@@ -98,6 +98,15 @@ _VARIANTS: dict[str, dict] = {
     # room above the hidden-neuron cap (every leg module sits at 3 from generation ~40)
     "p200_h5": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
                     max_hidden=5, **GENTLE_SMALL),
+    # seed spread (2026-12-15, third session): the preset and the two closest candidates
+    # (populations x 1.4, K = 3) over further seeds
+    **{f"p200_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
+                          seed=s, **GENTLE_SMALL) for s in range(2, 9)},
+    **{f"n32_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
+                         slots=32, mean_size=11.0, initial_size=11, seed=s, **GENTLE_SMALL)
+       for s in (1, 2, 3)},
+    **{f"k3_s{s}": dict(starts=3, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
+                        seed=s, **GENTLE_SMALL) for s in (1, 2)},
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
