@@ -6,12 +6,22 @@ points, over an array namespace ``xp`` (``jax.numpy`` or ``numpy``), for one net
 or a batch (P, N). Used by the MJX rollout (jax float32), the C backend (numpy float32
 or jitted jax), ``network.step`` (:func:`update`) and ``export.controller_tick`` (numpy
 float64, the reference the generated C++ is tested against). Imports numpy only.
+
+:class:`Roles`: what each neuron is in the robot network (its leg, connector, CPG ring;
+input / output / hidden are ``Genome.role``), the structure the tuning stage works on.
+An assembled network's roles come from its layout (``modules.RobotLayout.roles``); a
+``neuroevo-controller/1`` file serialises them as its neuron names
+(:func:`roles_from_names`): leg neurons ``{leg}_{slot}`` (``LF_M1``, ``RH_H7``; leg in
+:data:`LEGS`), a leg's connector ``{leg}_C`` (hidden), the CPG ring ``CPG5``..``CPG8``.
 """
 from __future__ import annotations
 
 from typing import Any, NamedTuple
 
 import numpy as np
+
+#: Robot leg order (``Roles.leg`` indexes it; ``modules.LEGS``).
+LEGS = ("LF", "RF", "LH", "RH")
 
 
 class Policy(NamedTuple):
@@ -29,6 +39,24 @@ class Policy(NamedTuple):
     output_scale: Any        # (k_out,)
     output_offset: Any       # (k_out,)
     initial_activation: Any  # (N,) activation at reset
+
+
+class Roles(NamedTuple):
+    """Per-neuron roles of a robot network, (N,) numpy arrays (a pytree)."""
+
+    leg: Any        # int, leg of a leg-module neuron (0..3, LEGS order), -1 for none
+    connector: Any  # bool, a leg's connector neuron
+    cpg: Any        # bool, a neuron of the CPG ring (in ring order)
+
+
+def roles_from_names(names, kinds) -> Roles:
+    """The :class:`Roles` a controller file's neuron ``names`` and ``kinds`` ("input" /
+    "output" / "hidden") serialise (module docstring)."""
+    leg = np.array([LEGS.index(n[:2]) if n[:2] in LEGS and n[2:3] == "_" else -1
+                    for n in names], np.int64)
+    conn = [g >= 0 and n[3:] == "C" and k == "hidden" for n, k, g in zip(names, kinds, leg)]
+    cpg = [n[:3] == "CPG" and n[3:].isdigit() for n in names]
+    return Roles(leg, np.array(conn, bool), np.array(cpg, bool))
 
 
 def from_genome(genome, spec) -> Policy:

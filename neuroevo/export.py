@@ -15,7 +15,10 @@ File format (``FORMAT = "neuroevo-controller/1"``)
      "initial_activation": [0.0, ...],   # one per neuron
      "metadata": {...}}                  # optional, free-form (generation, fitness, seed)
 
-Neuron ids are ``0..n-1`` in array order. One control tick (reference:
+Neuron ids are ``0..n-1`` in array order. The names serialise the neurons' roles
+(``controller.Roles``, read by ``controller.roles_from_names``): ``{leg}_{slot}`` for a
+leg module's neurons (leg LF, RF, LH, RH; ``LF_S1``, ``LF_M1``, ``LF_H7``), ``{leg}_C``
+(hidden) its connector, ``CPG5``..``CPG8`` the CPG ring. One control tick (reference:
 :func:`controller_tick`, C++: :func:`neuroevo.cpp.controller_to_cpp`):
 
 1. each listed input neuron's activation is set to ``scale * sensor + offset``;

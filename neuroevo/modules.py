@@ -47,11 +47,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import cpg
+from neuroevo.controller import LEGS, Roles  # LEGS: the robot leg order
 from neuroevo.network import (CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, STATIC, Genome,
                               empty_genome)
 
-#: Robot leg order (docs/ARCHITECTURE.md).
-LEGS = ("LF", "RF", "LH", "RH")
 #: Leg driven by CPG output k (= connector proxy C(k+1)), the paper's order.
 CPG_LEG_ORDER = ("RH", "RF", "LH", "LF")
 #: Leg kind of each leg in LEGS order.
@@ -234,6 +233,7 @@ class RobotLayout:
       coord_index (8,): where coordination slot k lands (C1-C4 -> connectors of
         CPG_LEG_ORDER, then the CPG).
       names: neuron names for export ("LF_S1", "LF_M1", "LF_C", "LF_H7", "CPG5", ...).
+      roles(): the network's ``controller.Roles`` (legs, connectors, CPG), from these.
     """
 
     leg: LegLayout = LegLayout()
@@ -281,6 +281,11 @@ class RobotLayout:
     def names(self) -> tuple[str, ...]:
         return (tuple(f"{leg}_{n}" for leg in LEGS for n in self.leg.names)
                 + tuple(f"CPG{k}" for k in range(5, 9)))
+
+    def roles(self) -> Roles:
+        i, nl = np.arange(self.capacity, dtype=np.int64), self.leg.capacity
+        return Roles(np.where(i < 4 * nl, i // nl, -1), np.isin(i, self.connector_index),
+                     np.isin(i, self.cpg_index))
 
 
 def _as_robot_layout(layout) -> RobotLayout:

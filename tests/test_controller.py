@@ -157,3 +157,65 @@ def test_as_numpy_dtypes():
     assert p.weights.dtype == np.float32 and p.alive.dtype == bool
     assert p.is_input.dtype == bool and p.input_index.dtype == np.intp
     assert C.as_numpy(p, np.float64).bias.dtype == np.float64
+
+
+# ----------------------------------------------------------------------------- roles
+
+RESULTS = TUNED.parent
+#: every leg-module max_hidden the tests use (5: the default layout)
+TEST_MAX_HIDDEN = (0, 1, 2, 3, 4, 5, 100)
+
+
+def _assert_roles_equal(a: C.Roles, b: C.Roles):
+    for f, x, y in zip(C.Roles._fields, a, b):
+        assert x.dtype == y.dtype and np.array_equal(x, y), f
+
+
+def _kinds(role):
+    return [export.KINDS[int(r)] for r in role]   # network roles 0, 1, 2 = KINDS order
+
+
+@pytest.mark.parametrize("max_hidden", TEST_MAX_HIDDEN)
+def test_layout_roles_are_what_the_names_serialise(max_hidden):
+    """RobotLayout.roles() (from the index maps) == roles_from_names of the layout's names
+    (every slot) and of the exported seed controller's names (its alive slots)."""
+    from neuroevo import modules
+    lay = modules.RobotLayout(modules.LegLayout(max_hidden))
+    r = lay.roles()
+    nl = lay.leg_capacity
+    assert r.leg.tolist() == [b for b in range(4) for _ in range(nl)] + [-1] * 4
+    assert np.flatnonzero(r.connector).tolist() == lay.connector_index.tolist()
+    assert np.flatnonzero(r.cpg).tolist() == lay.cpg_index.tolist()
+    s = modules.seed_genomes(lay.leg)
+    net = modules.assemble(s["fore"], s["hind"], s["coord"])
+    _assert_roles_equal(C.roles_from_names(lay.names, _kinds(net.role)), r)
+    c = export.controller_from_dict(modules.seed_controller(lay))
+    slots = [lay.names.index(n) for n in c.names]
+    _assert_roles_equal(C.roles_from_names(c.names, c.kinds), C.Roles(*(x[slots] for x in r)))
+
+
+def test_committed_controllers_roles():
+    """Every committed controller file: its names give the roles of the layout slots
+    they name (the layout of the largest leg module the tests use)."""
+    import json
+
+    from neuroevo import modules
+    lay = modules.RobotLayout(modules.LegLayout(max(TEST_MAX_HIDDEN)))
+    paths = [p for p in sorted(RESULTS.glob("*.json"))
+             if json.loads(p.read_text()).get("format") == export.FORMAT]
+    assert len(paths) >= 5
+    for p in paths:
+        c = export.load_controller(p)
+        slots = [lay.names.index(n) for n in c.names]
+        want = C.Roles(*(x[slots] for x in lay.roles()))
+        _assert_roles_equal(C.roles_from_names(c.names, c.kinds), want)
+        assert want.cpg.sum() == 4 and want.connector.sum() == 4, p.name
+
+
+def test_roles_from_names_by_hand():
+    r = C.roles_from_names(["LF_C", "XX_C", "CPG5", "CPGx", "RH_M1", "RF_C", "LH_H7"],
+                           ["hidden", "hidden", "hidden", "hidden", "output", "output",
+                            "hidden"])
+    assert r.leg.tolist() == [0, -1, -1, -1, 3, 1, 2]
+    assert r.connector.tolist() == [True, False, False, False, False, False, False]
+    assert r.cpg.tolist() == [False, False, True, False, False, False, False]
