@@ -9,7 +9,7 @@ evolution". This stage does it with an evolution strategy. This module is the dr
 * :mod:`neuroevo.convert`: :func:`controller_to_genome` / :func:`genome_to_controller_dict`,
   a flat ``neuroevo-controller/1`` controller <-> the padded Genome + ControllerSpec of
   the population rollout (exact round trip).
-* :mod:`neuroevo.tuning.ring`: the controller's CPG ring (:func:`cpg_indices`,
+* :mod:`neuroevo.tuning.ring`: the CPG ring (:func:`ring_of` of weights + roles,
   :func:`ring_info`, ring weights for a batch of frequencies).
 * :mod:`neuroevo.tuning.space`: :class:`ParamSpace`, continuous parameters theta in
   named groups (:data:`GROUPS`), ``value = base + scale[group] * theta`` (theta = 0 is
@@ -38,7 +38,7 @@ from neuroevo.convert import controller_to_genome, genome_to_controller_dict
 from neuroevo.tuning.es import centered_ranks, es_optimize
 from neuroevo.tuning.objective import (FALL_SCORE, WORST_SCORE, SpeedObjective,
                                        make_speed_objective, ranges_dict)
-from neuroevo.tuning.ring import cpg_indices, ring_info
+from neuroevo.tuning.ring import ring_info, ring_of
 from neuroevo.tuning.space import (DEFAULT_GROUPS, DEFAULT_SCALES, FREQ_BOUNDS, GROUPS,
                                    ParamSpace)
 
@@ -47,7 +47,7 @@ __all__ = [
     "controller_to_genome", "genome_to_controller_dict", "ring_info", "ParamSpace",
     "centered_ranks", "es_optimize", "make_speed_objective", "tune",
     # also re-exported (used by name elsewhere): the other pieces' public names
-    "FREQ_BOUNDS", "cpg_indices", "SpeedObjective", "ranges_dict",
+    "FREQ_BOUNDS", "ring_of", "SpeedObjective", "ranges_dict",
 ]
 
 

@@ -176,3 +176,37 @@ def test_objective_randomization(seed_ctrl):
                         randomization={"torque": (0.9, 1.0)}, dr_nominal=True, **kw)
     assert hist["config"]["randomization"] == {"torque": [pytest.approx(0.9), 1.0]}
     assert hist["config"]["dr_nominal"]
+
+
+@pytest.mark.parametrize("tie", ["none", "pairs"])
+def test_param_space_from_assembled_genome(tie):
+    """ParamSpace.from_genome on an assembled network (padded, dead slots, a grown hidden
+    neuron; roles from the layout) is the space of its exported controller file."""
+    import jax
+
+    from neuroevo import modules
+    lay = modules.RobotLayout(modules.LegLayout(max_hidden=3))
+    s = modules.seed_genomes(lay.leg, freq_hz=1.9)
+    for k, w in (("fore", 0.7), ("hind", -0.4)):     # H8 alive (H7, H9 dead): S2 -> H8 -> M2
+        g = s[k]
+        g.alive[8], g.bias[8] = True, 0.05
+        g.weights[8, 1], g.weights[4, 8], g.syn_mask[8, 1], g.syn_mask[4, 8] = w, -w, 1, 1
+    net = jax.tree.map(np.asarray, modules.assemble(s["fore"], s["hind"], s["coord"]))
+    spec = rollout.make_spec(lay, ers7.default_io())
+    d = export.genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
+                                    ers7.default_io(), modules.initial_activation(lay))
+    kw = dict(groups=tune.GROUPS, tie=tie)
+    sp = tune.ParamSpace.from_genome(net, spec, lay.roles(), 125.0, names=lay.names, **kw)
+    ref = tune.ParamSpace(d, **kw)
+    assert (sp.dim, sp.names, sp.group_of) == (ref.dim, ref.names, ref.group_of)
+    assert "hidden" in sp.group_of and sp.ring["freq_hz"] == ref.ring["freq_hz"]
+    th = np.random.default_rng(0).normal(0, 1, (5, sp.dim))
+    np.testing.assert_array_equal(sp.values(th), ref.values(th))
+    alive = np.flatnonzero(net.alive)
+    g, gr = sp.genomes(th), ref.genomes(th)
+    np.testing.assert_array_equal(g.weights[:, alive][:, :, alive], gr.weights)
+    np.testing.assert_array_equal(g.bias[:, alive], gr.bias)
+    assert sp.describe(th[0]) == ref.describe(th[0])
+    assert tune.ParamSpace.from_genome(net, spec, lay.roles(), 125.0, **kw).dim == sp.dim
+    with pytest.raises(ValueError, match="no controller file"):
+        sp.controller(th[0])

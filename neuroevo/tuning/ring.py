@@ -1,7 +1,8 @@
-"""The CPG ring of a flat controller: find it, read it, rebuild it at other frequencies.
+"""The CPG ring of a controller: read it, rebuild it at other frequencies.
 
-* :func:`cpg_indices`: the ring's neurons (names ``CPG5``..``CPG8``).
-* :func:`ring_info`: its alpha, phi and frequency (circulant weights, :mod:`neuroevo.cpg`).
+* :func:`ring_of`: the ring (neurons ``roles.cpg`` of :class:`neuroevo.controller.Roles`)
+  of a weight matrix: alpha, phi and frequency (circulant weights, :mod:`neuroevo.cpg`).
+* :func:`ring_info`: the same for a controller file (roles from its neuron names).
 * :func:`_ring_batch`: (P, 4, 4) ring weights for a batch of frequencies (the ``freq``
   group of :class:`neuroevo.tuning.space.ParamSpace`).
 """
@@ -9,44 +10,39 @@ from __future__ import annotations
 
 import functools
 import math
-import re
 
 import numpy as np
 
 from neuroevo import cpg, export
+from neuroevo.controller import roles_from_names
 
-__all__ = ["cpg_indices", "ring_info"]
+__all__ = ["ring_of", "ring_info"]
 
 _PHI_GRID_STEP = 0.25
-_CPG_NAME = re.compile(r"^CPG\d+$")
 
 
-def cpg_indices(ctrl) -> np.ndarray:
-    """Neuron ids of the CPG ring (names ``CPG5``..``CPG8``), in name order."""
-    c = export.as_controller(ctrl)
-    idx = [i for i, nm in enumerate(c.names) if _CPG_NAME.match(nm)]
-    idx.sort(key=lambda i: int(c.names[i][3:]))
-    return np.array(idx, np.int64)
-
-
-def ring_info(ctrl) -> dict | None:
-    """The CPG ring of a controller: ``{"index", "alpha", "phi", "freq_hz"}`` or None.
+def ring_of(weights, cpg_mask, update_hz: float) -> dict | None:
+    """The CPG ring of ``weights`` (N, N) [to, from], its neurons ``cpg_mask`` (N,) in
+    neuron order: ``{"index", "alpha", "phi", "freq_hz"}``, or None (not 4 neurons).
 
     alpha and phi from the circulant weights ``W[i, j] = a[(j - i) mod 4]``, ``a = 1/2
     (alpha cos phi, alpha sin phi, ...)``; the frequency is measured by simulating the
     2-neuron map (:func:`cpg.so2_frequency`, biases and feedback ignored).
     """
-    c = export.as_controller(ctrl)
-    idx = cpg_indices(c)
+    idx = np.flatnonzero(cpg_mask)
     if len(idx) != 4:
         return None
-    a0, a1 = c.W[idx[0], idx[0]], c.W[idx[0], idx[1]]
-    alpha = 2.0 * math.hypot(a0, a1)
-    phi = math.atan2(a1, a0)
-    if not (1.0 < alpha <= cpg.ALPHA_MAX) or phi <= 0:
-        return {"index": idx, "alpha": alpha, "phi": phi, "freq_hz": None}
-    f = cpg.so2_frequency(phi, c.update_hz, alpha)
+    a0, a1 = float(weights[idx[0], idx[0]]), float(weights[idx[0], idx[1]])
+    alpha, phi = 2.0 * math.hypot(a0, a1), math.atan2(a1, a0)
+    oscillates = 1.0 < alpha <= cpg.ALPHA_MAX and phi > 0   # else freq_hz None
+    f = cpg.so2_frequency(phi, update_hz, alpha) if oscillates else None
     return {"index": idx, "alpha": alpha, "phi": phi, "freq_hz": f}
+
+
+def ring_info(ctrl) -> dict | None:
+    """:func:`ring_of` a controller (Controller / dict / path; ring ``CPG5``..``CPG8``)."""
+    c = export.as_controller(ctrl)
+    return ring_of(c.W, roles_from_names(c.names, c.kinds).cpg, c.update_hz)
 
 
 @functools.lru_cache(maxsize=16)

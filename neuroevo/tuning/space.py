@@ -1,20 +1,23 @@
-"""The tuning stage's parameter space: which continuous parameters of a flat controller
+"""The tuning stage's parameter space: which continuous parameters of a robot network
 the ES changes (named groups, :data:`GROUPS`) and how a batch of normalised theta
 vectors becomes a batch of genomes (:class:`ParamSpace`): ``value = base + scale[group]
-* theta``, theta = 0 is the original controller.
+* theta``, theta = 0 is the original network. The space works on the network's pytree
+(``Genome``, ``ControllerSpec`` and :class:`neuroevo.controller.Roles`); a controller
+file is converted once (:class:`ParamSpace`), an assembled network is used directly
+(:meth:`ParamSpace.from_genome`).
 """
 from __future__ import annotations
 
 import dataclasses
-import re
 from typing import Mapping, Sequence
 
 import numpy as np
 
 from neuroevo import cpg, export
+from neuroevo.controller import LEGS, roles_from_names
 from neuroevo.convert import controller_to_genome, genome_to_controller_dict
-from neuroevo.network import Genome
-from neuroevo.tuning.ring import _ring_batch, cpg_indices, ring_info
+from neuroevo.network import INPUT, OUTPUT, Genome
+from neuroevo.tuning.ring import _ring_batch, ring_of
 
 __all__ = ["GROUPS", "DEFAULT_GROUPS", "DEFAULT_SCALES", "FREQ_BOUNDS", "ParamSpace"]
 
@@ -38,88 +41,89 @@ class _Entry:
     kind: str            # "bias" | "weight" | "freq"
     index: tuple         # (i,) or (to, from) or ()
     base: float
-    name: str
-    tie: str             # entries with the same tie key share one theta component
+    name: str            # display name (the first entry of a tie key names its component)
+    tie: object          # entries with the same tie key share one theta component
 
 
-def _tie_key(name: str, tie: str) -> str:
-    if tie == "none":
-        return name
-    # "pairs": LF/RF share, LH/RH share (the paper's module structure)
-    return re.sub(r"\b(LF|RF)_", "F_", re.sub(r"\b(LH|RH)_", "H_", name))
+def _neurons(roles, alive, names, tie: str):
+    """Per neuron: its tie key and display name. ``tie="pairs"``: a leg neuron's key is
+    (LF/RF = 0 or LH/RH = 1, its position among its leg's alive neurons), shown as
+    ``F_`` / ``H_`` + its name without the leg prefix."""
+    keys, labels = list(range(len(alive))), list(names)
+    for leg in range(4) if tie == "pairs" else ():
+        for pos, i in enumerate(np.flatnonzero((roles.leg == leg) & alive)):
+            keys[i] = (leg // 2, pos)
+            labels[i] = "FH"[leg // 2] + "_" + names[i].removeprefix(LEGS[leg] + "_")
+    return keys, labels
 
 
-def _bias_group(i: int, kind: str, is_conn, cpg_set) -> str:
+def _bias_group(i: int, role, roles) -> str:
     """The group of neuron ``i``'s bias (inputs have none: their bias is unused)."""
-    if kind == "output":
+    if role[i] == OUTPUT:
         return "posture"
-    if is_conn[i]:
+    if roles.connector[i]:
         return "conn_bias"
-    if i in cpg_set:
+    if roles.cpg[i]:
         return "cpg_bias"
     return "hidden"
 
 
-def _weight_group(frm: int, to: int, kinds, is_conn, cpg_set) -> str:
+def _weight_group(frm: int, to: int, role, roles) -> str:
     """The group of synapse ``frm -> to`` (not called for the ring's own synapses)."""
-    if kinds[to] == "output" and kinds[frm] != "input":
+    if role[to] == OUTPUT and role[frm] != INPUT:
         return "drive"
-    if kinds[frm] == "input":
+    if role[frm] == INPUT:
         return "sensor"
-    if is_conn[frm] and to in cpg_set:
+    if roles.connector[frm] and roles.cpg[to]:
         return "feedback"
-    if frm in cpg_set and is_conn[to]:
+    if roles.cpg[frm] and roles.connector[to]:
         return "coupling"
     return "hidden"
 
 
-def _entries(c, groups, tie: str, ring) -> list[_Entry]:
-    """The tuned parameters of controller ``c`` in ``groups``: the frequency first, then
-    biases in neuron order, then weights in the file's synapse order."""
-    names, kinds = c.names, c.kinds
-    cpg_set = set(ring["index"].tolist()) if ring else set(cpg_indices(c).tolist())
-    is_conn = np.array([nm.endswith("_C") and k == "hidden" for nm, k in zip(names, kinds)])
-
+def _entries(g: Genome, roles, names, groups, tie: str, ring) -> list[_Entry]:
+    """The tuned parameters of network ``g`` in ``groups``: the frequency first, then the
+    biases of alive non-input neurons in neuron order, then the weights of the synapses
+    the exporter writes (between alive neurons, not onto inputs) in (to, from) order."""
+    role, alive = np.asarray(g.role), np.asarray(g.alive, bool)
+    keys, labels = _neurons(roles, alive, names, tie)
     entries: list[_Entry] = []
     if "freq" in groups:
         if ring is None or ring["freq_hz"] is None:
-            raise ValueError(f"{c.source}: no oscillating CPG ring (CPG5..CPG8) found; "
-                             f"drop 'freq' from the groups")
+            raise ValueError("no oscillating CPG ring (4 neurons roles.cpg, CPG5..CPG8 in "
+                             "a file) found; drop 'freq' from the groups")
         entries.append(_Entry("freq", "freq", (), float(ring["freq_hz"]), "freq_hz",
                               "freq_hz"))
-    for i in range(c.n):
-        if kinds[i] == "input":
-            continue
-        grp = _bias_group(i, kinds[i], is_conn, cpg_set)
+    for i in np.flatnonzero(alive & (role != INPUT)):
+        grp = _bias_group(i, role, roles)
         if grp in groups:
-            nm = f"bias:{names[i]}"
-            entries.append(_Entry(grp, "bias", (i,), float(c.bias[i]), nm,
-                                  _tie_key(nm, tie)))
-    for s in c.raw["synapses"]:
-        frm, to = s["from"], s["to"]
-        if frm in cpg_set and to in cpg_set:
+            entries.append(_Entry(grp, "bias", (i,), float(g.bias[i]), f"bias:{labels[i]}",
+                                  ("bias", keys[i])))
+    live = np.asarray(g.syn_mask, bool) & alive[:, None] & alive[None, :]
+    for to, frm in zip(*np.nonzero(live & (role != INPUT)[:, None])):
+        if roles.cpg[frm] and roles.cpg[to]:
             continue  # the ring: only via freq
-        grp = _weight_group(frm, to, kinds, is_conn, cpg_set)
+        grp = _weight_group(frm, to, role, roles)
         if grp in groups:
-            nm = f"w:{names[frm]}->{names[to]}"
-            entries.append(_Entry(grp, "weight", (to, frm), float(s["weight"]), nm,
-                                  _tie_key(nm, tie)))
+            entries.append(_Entry(grp, "weight", (to, frm), float(g.weights[to, frm]),
+                                  f"w:{labels[frm]}->{labels[to]}", (keys[frm], keys[to])))
     return entries
 
 
 class ParamSpace:
-    """Continuous parameters theta of a controller, in normalised units.
+    """Continuous parameters theta of a robot network, in normalised units.
 
-    Groups (a parameter belongs to the first group that matches):
+    Groups (a parameter belongs to the first group that matches; roles from
+    :class:`neuroevo.controller.Roles`):
 
     ======== ===========================================================================
-    freq     CPG frequency (Hz): the ring CPG5..CPG8 is rebuilt, :func:`cpg.ring_weights`
-             at the ring's own alpha (1 value)
+    freq     CPG frequency (Hz): the ring (``roles.cpg``) is rebuilt,
+             :func:`cpg.ring_weights` at the ring's own alpha (1 value)
     posture  biases of the output neurons M1-M3 (set point offsets), one per output
     drive    weights of synapses into output neurons from non-input neurons (amplitude:
              connector -> M, M1 -> M3, ...)
     sensor   weights of synapses from input neurons (sensor feedback)
-    conn_bias biases of the connector neurons (names ``*_C``)
+    conn_bias biases of the connector neurons (``roles.connector``)
     feedback weights connector -> CPG
     cpg_bias biases of CPG neurons (small: biases ~0.01 can stop the ring)
     coupling weights CPG -> connector
@@ -127,45 +131,76 @@ class ParamSpace:
     ======== ===========================================================================
 
     ``value = base + scales[group] * theta``; ``tie="pairs"`` shares one theta component
-    between the left and right leg of a pair (names ``LF_``/``RF_`` and ``LH_``/``RH_``),
-    ``tie="none"`` (default) gives every leg its own. Synapses among the CPG ring are
-    never tuned directly (only through ``freq``).
+    between the left and right leg of a pair (``roles.leg`` LF with RF, LH with RH, the
+    same position in the leg module), ``tie="none"`` (default) gives every leg its own.
+    Synapses among the CPG ring are never tuned directly (only through ``freq``).
+
+    ``ParamSpace(ctrl, ...)``: a controller (Controller / dict / path), converted once
+    (:func:`controller_to_genome`, roles :func:`roles_from_names`); its synapses must be
+    listed in (to, from) order (the exporter's) and its numbers float32 (the genome's).
+    :meth:`from_genome`: a network given as its pytree. Parameter names use the neuron
+    names (``bias:LF_M1``, ``w:LF_C->LF_M1``; tied: ``bias:F_M1``).
     """
 
     def __init__(self, ctrl, groups: Sequence[str] = DEFAULT_GROUPS,
                  scales: Mapping[str, float] | None = None, tie: str = "none",
                  freq_bounds=FREQ_BOUNDS):
         c = export.as_controller(ctrl)
+        genome, spec = controller_to_genome(c)
+        self._build(genome, spec, roles_from_names(c.names, c.kinds), c.update_hz,
+                    groups, scales, tie, freq_bounds, c.names)
+        self.ctrl = c
+
+    @classmethod
+    def from_genome(cls, genome: Genome, spec, roles, update_hz: float,
+                    groups: Sequence[str] = DEFAULT_GROUPS,
+                    scales: Mapping[str, float] | None = None, tie: str = "none",
+                    freq_bounds=FREQ_BOUNDS, names: Sequence[str] | None = None):
+        """The space of one network ``genome`` (numpy or jax) with its ``spec``
+        (``rollout.ControllerSpec``), ``roles`` (``RobotLayout.roles()``) and control rate;
+        ``names``: neuron names for the parameter names (default ``n0``, ``n1``, ...).
+        Such a space has no controller file (:meth:`controller` needs ``ParamSpace(ctrl)``).
+        """
+        self = cls.__new__(cls)
+        g = Genome(*(np.asarray(x) for x in genome))
+        names = [f"n{i}" for i in range(g.bias.shape[0])] if names is None else names
+        self._build(g, spec, roles, update_hz, groups, scales, tie, freq_bounds, names)
+        self.ctrl = None
+        return self
+
+    def _build(self, genome, spec, roles, update_hz, groups, scales, tie, freq_bounds,
+               names):
         bad = [g for g in groups if g not in GROUPS]
         if bad:
             raise ValueError(f"unknown parameter group(s) {bad} (allowed: {GROUPS})")
         if tie not in ("none", "pairs"):
             raise ValueError(f"tie must be 'none' or 'pairs', got {tie!r}")
-        self.ctrl = c
-        self.groups = tuple(groups)
+        self.groups, self.tie, self.update_hz = tuple(groups), tie, float(update_hz)
         self.scales = dict(DEFAULT_SCALES, **(scales or {}))
-        self.tie = tie
         self.freq_bounds = tuple(float(x) for x in freq_bounds)
-        self.genome, self.spec = controller_to_genome(c)
-        self.ring = ring_info(c)
-        entries = _entries(c, self.groups, tie, self.ring)
+        self.genome, self.spec, self.roles = genome, spec, roles
+        self.ring = ring_of(np.where(genome.syn_mask, genome.weights, 0), roles.cpg,
+                            self.update_hz)
+        entries = _entries(genome, roles, names, self.groups, tie, self.ring)
         self.entries = tuple(entries)
-        keys = list(dict.fromkeys(e.tie for e in entries))
-        self.names = tuple(keys)
-        self.dim = len(keys)
-        col = {k: n for n, k in enumerate(keys)}
+        first = {}
+        for n, e in enumerate(entries):
+            first.setdefault(e.tie, n)
+        self._first = np.array(list(first.values()), np.int64)
+        self.names = tuple(entries[n].name for n in self._first)
+        self.group_of = tuple(entries[n].group for n in self._first)
+        self.dim = len(first)
+        col = {k: n for n, k in enumerate(first)}
         self._col = np.array([col[e.tie] for e in entries], np.int64)
         self._scale = np.array([self.scales[e.group] for e in entries], np.float64)
         self._base = np.array([e.base for e in entries], np.float64)
-        self.group_of = tuple(entries[[e.tie for e in entries].index(k)].group for k in keys)
-        kb = [n for n, e in enumerate(entries) if e.kind == "bias"]
-        kw = [n for n, e in enumerate(entries) if e.kind == "weight"]
-        self._kb = np.array(kb, np.int64)
-        self._kw = np.array(kw, np.int64)
-        self._bias_idx = np.array([entries[n].index[0] for n in kb], np.int64)
-        self._w_to = np.array([entries[n].index[0] for n in kw], np.int64)
-        self._w_from = np.array([entries[n].index[1] for n in kw], np.int64)
-        self._kf = [n for n, e in enumerate(entries) if e.kind == "freq"]
+        at = {k: [n for n, e in enumerate(entries) if e.kind == k]
+              for k in ("bias", "weight", "freq")}
+        self._kb, self._kw = (np.array(at[k], np.int64) for k in ("bias", "weight"))
+        self._bias_idx = np.array([entries[n].index[0] for n in at["bias"]], np.int64)
+        self._w_to, self._w_from = np.array([entries[n].index for n in at["weight"]],
+                                            np.int64).reshape(-1, 2).T
+        self._kf = at["freq"]
 
     # ---------------------------------------------------------------- theta -> values
     def values(self, thetas) -> np.ndarray:
@@ -196,7 +231,7 @@ class ParamSpace:
         if len(self._kw):
             w[:, self._w_to, self._w_from] = v[:, self._kw]
         if self._kf:
-            ring = _ring_batch(v[:, self._kf[0]], self.ctrl.update_hz, self.ring["alpha"],
+            ring = _ring_batch(v[:, self._kf[0]], self.update_hz, self.ring["alpha"],
                                self.freq_bounds,
                                anchor=(self.ring["freq_hz"], self.ring["phi"]))
             ri = self.ring["index"]
@@ -207,23 +242,19 @@ class ParamSpace:
                       neuron_mode=rep(g.neuron_mode))
 
     def controller(self, theta, metadata: Mapping | None = None) -> dict:
-        """The controller dict at ``theta`` (exact :func:`cpg.ring_weights` ring)."""
+        """The controller dict at ``theta`` (exact :func:`cpg.ring_weights` ring; the
+        names, I/O and model of the space's controller file)."""
+        if self.ctrl is None:
+            raise ValueError("a ParamSpace.from_genome has no controller file; build it "
+                             "with ParamSpace(ctrl) to write controllers")
         g1 = self.genomes(np.asarray(theta)[None])
         g = Genome(*(np.array(x[0]) for x in g1))
-        if self._kf and self.frequency(theta) == self.ring["freq_hz"]:
-            ri = self.ring["index"]  # unchanged frequency: the original ring, bit for bit
-            g.weights[ri[:, None], ri[None, :]] = self.genome.weights[ri[:, None], ri[None, :]]
-        elif self._kf:
-            f = self.frequency(theta)
-            ri = self.ring["index"]
-            g.weights[ri[:, None], ri[None, :]] = cpg.ring_weights(
-                f, self.ctrl.update_hz, self.ring["alpha"])
+        if self._kf:  # an unchanged frequency keeps the original ring, bit for bit
+            ri, f = np.ix_(self.ring["index"], self.ring["index"]), self.frequency(theta)
+            g.weights[ri] = (self.genome.weights[ri] if f == self.ring["freq_hz"] else
+                             cpg.ring_weights(f, self.update_hz, self.ring["alpha"]))
         return genome_to_controller_dict(g, self.spec, self.ctrl, metadata)
 
     def describe(self, theta) -> dict:
         """{parameter name: raw value} at ``theta`` (one entry per theta component)."""
-        v = self.values(theta)[0]
-        first = {}
-        for n, e in enumerate(self.entries):
-            first.setdefault(e.tie, float(v[n]))
-        return first
+        return dict(zip(self.names, self.values(theta)[0, self._first].tolist()))
