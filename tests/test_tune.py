@@ -210,3 +210,18 @@ def test_param_space_from_assembled_genome(tie):
     assert tune.ParamSpace.from_genome(net, spec, lay.roles(), 125.0, **kw).dim == sp.dim
     with pytest.raises(ValueError, match="no controller file"):
         sp.controller(th[0])
+
+
+def test_no_ring_error_names_the_file(seed_ctrl, tmp_path):
+    """A controller whose ring does not oscillate cannot have its frequency tuned; the
+    error names the file (bad input names file and field)."""
+    d = copy.deepcopy(seed_ctrl)
+    cpg_ids = {i for i, n in enumerate(d["neurons"]) if n["name"].startswith("CPG")}
+    for s in d["synapses"]:
+        if s["from"] in cpg_ids and s["to"] in cpg_ids:
+            s["weight"] = 0.0
+    path = tmp_path / "flat.json"
+    path.write_text(json.dumps(d))
+    with pytest.raises(ValueError, match=r"flat\.json: no oscillating CPG ring"):
+        tune.ParamSpace(path)
+    assert tune.ParamSpace(path, groups=("posture",)).dim == 12

@@ -147,8 +147,11 @@ class ParamSpace:
                  freq_bounds=FREQ_BOUNDS):
         c = export.as_controller(ctrl)
         genome, spec = controller_to_genome(c)
-        self._build(genome, spec, roles_from_names(c.names, c.kinds), c.update_hz,
-                    groups, scales, tie, freq_bounds, c.names)
+        try:
+            self._build(genome, spec, roles_from_names(c.names, c.kinds), c.update_hz,
+                        groups, scales, tie, freq_bounds, c.names)
+        except ValueError as e:          # bad input: the error names the file
+            raise ValueError(f"{c.source}: {e}") from None
         self.ctrl = c
 
     @classmethod
