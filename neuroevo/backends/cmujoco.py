@@ -163,6 +163,51 @@ def _numpy_tick(policy: _ctl.Policy, act: np.ndarray, q: np.ndarray):
     return _ctl.tick(policy, act, q, xp=np)
 
 
+def _initial_joints_fn(env):
+    """Jitted ``keys (P, 2) -> (P, 12)`` float32 joint angles at reset: ERS7Env.reset's
+    rule, same keys."""
+    init_noise = float(env.init_noise)
+    qadr = jnp.asarray(env.qpos_adr)
+    jr = np.asarray(env.jnt_range, np.float32)
+    home32 = jnp.asarray(env.home_qpos, jnp.float32)
+
+    def one(k):
+        q = home32[qadr]
+        if init_noise > 0.0:   # the world contract's reset rule (envs/ers7.py)
+            q = ers7.perturbed_joints(q, ers7.joint_noise(k, init_noise), jr)
+        return q
+
+    return jax.jit(jax.vmap(one))
+
+
+def _fitness_fn(spec: rollout.ControllerSpec, signed: bool):
+    """Jitted ``fitness(x0, us, xs, active, fallen, valid, alpha) -> RolloutResult``: eq. 2
+    with the MJX rollout's functions, scanned over the recorded ticks.
+
+    us (T, P, 12) commanded set points, xs (T, P) trunk x, active (T, P)."""
+    u_home = jnp.asarray(spec.output_offset, jnp.float32)
+    update = jax.vmap(lambda a, u, x, on: rollout.fitness_update(a, u, x, on, signed))
+
+    @jax.jit
+    def fitness(x0, us, xs, active, fallen, valid, alpha):
+        acc = jax.vmap(rollout.fitness_init, in_axes=(None, 0))(u_home, x0)
+        acc, _ = jax.lax.scan(lambda acc, inp: (update(acc, *inp), None), acc,
+                              (us, xs, active))
+        return jax.vmap(rollout.finish_fitness, in_axes=(0, 0, 0, None))(
+            acc, fallen, valid, alpha)
+
+    return fitness
+
+
+def _through(line: _rnd.DelayLine):
+    """``f(t, v)``: push tick t's value ``v`` into ``line`` and read back the delayed one."""
+    def delayed(t, v):
+        line.push(t, v)
+        return line.read(t)
+
+    return delayed
+
+
 class CMujocoRollout:
     """``fn(genomes, key, alpha, randomization=None, *, slot_mask=None) -> RolloutResult``.
 
@@ -175,7 +220,6 @@ class CMujocoRollout:
                  controller: str = "numpy", mark_tick: int = 0):
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
-        self.controller = controller
         if square not in ("signed", "plain"):
             raise ValueError(f"square must be 'signed' or 'plain', got {square!r}")
         if isinstance(n_ticks, bool) or int(n_ticks) != n_ticks or int(n_ticks) <= 0:
@@ -184,8 +228,7 @@ class CMujocoRollout:
         if nthread < 1:
             raise ValueError(f"nthread must be >= 1, got {nthread}")
         env = _as_env(env_or_scene)
-        self.env = env
-        self.spec = spec
+        self.env, self.spec, self.controller = env, spec, controller
         self.n_ticks = int(n_ticks)
         self.signed = square == "signed"
         self.square = square
@@ -193,9 +236,8 @@ class CMujocoRollout:
         self.nthread = nthread
         self.mask_done = bool(mask_done)
         self.mark_tick = int(mark_tick)
-        self.model = env.mj_model
+        self.model = m = env.mj_model
         self.substeps = int(env.substeps)
-        m = self.model
         if m.nu != 12:
             raise ValueError(f"expected 12 actuators, the model has {m.nu}")
         self._world = env.world
@@ -212,59 +254,18 @@ class CMujocoRollout:
         self._worlds: dict[int, _Worlds] = {}
         self.timings: dict = {}
 
-        init_noise = float(env.init_noise)
-        qadr = jnp.asarray(env.qpos_adr)
-        jr = np.asarray(env.jnt_range, np.float32)
-        home32 = jnp.asarray(env.home_qpos, jnp.float32)
-        crn = self.common_random_numbers
-
-        @functools.partial(jax.jit, static_argnums=1)
-        def row_keys(key, p):
-            return rollout.population_keys(key, p, crn)
-
-        self._row_keys = row_keys
-
-        @jax.jit
-        def initial_joints_rows(keys):
-            """(P, 12) float32 joint angles at reset: ERS7Env.reset's rule, same keys."""
-
-            def one(k):
-                q = home32[qadr]
-                if init_noise > 0.0:   # the world contract's reset rule (envs/ers7.py)
-                    q = ers7.perturbed_joints(q, ers7.joint_noise(k, init_noise), jr)
-                return q
-
-            return jax.vmap(one)(keys)
-
-        self._initial_joints_rows = initial_joints_rows
-        self._initial_joints = lambda key, p: initial_joints_rows(row_keys(key, p))
+        self._row_keys = jax.jit(functools.partial(
+            rollout.population_keys, common_random_numbers=self.common_random_numbers),
+            static_argnums=1)
+        self._initial_joints_rows = _initial_joints_fn(env)
+        self._initial_joints = lambda key, p: self._initial_joints_rows(self._row_keys(key, p))
         self._rnd_idx = _rnd.indices(m)
         self.last_params = None     # numpy Params of the last call's draws (or None)
 
         # the controller pytree, masks applied once per call; the jitted JAX tick
         self._policy = jax.jit(lambda genomes: _ctl.from_genome(genomes, spec))
         self._tick = jax.jit(lambda policy, act, q: _ctl.tick(policy, act, q, xp=jnp))
-        signed = self.signed
-
-        u_home = jnp.asarray(spec.output_offset, jnp.float32)
-
-        @jax.jit
-        def fitness(x0, us, xs, active, fallen, valid, alpha):
-            """Eq. 2 with the MJX rollout's functions, scanned over the recorded ticks.
-
-            us (T, P, 12) commanded set points, xs (T, P) trunk x, active (T, P)."""
-            acc = jax.vmap(rollout.fitness_init, in_axes=(None, 0))(u_home, x0)
-            update = jax.vmap(lambda a, u, x, on: rollout.fitness_update(a, u, x, on, signed))
-
-            def body(acc, inp):
-                u, x, on = inp
-                return update(acc, u, x, on), None
-
-            acc, _ = jax.lax.scan(body, acc, (us, xs, active))
-            return jax.vmap(rollout.finish_fitness, in_axes=(0, 0, 0, None))(
-                acc, fallen, valid, alpha)
-
-        self._fitness = fitness
+        self._fitness = _fitness_fn(spec, self.signed)
 
     # ------------------------------------------------------------------ helpers
     def worlds(self, p: int) -> _Worlds:
@@ -301,6 +302,85 @@ class CMujocoRollout:
             return np.asarray(e.ids)
         return np.zeros(0, np.intp)
 
+    # ------------------------------------------------------------ steps of a call
+    def _reset(self, w: _Worlds, key, ranges, slot_mask):
+        """Per-row keys, draws and reset (ERS7Env.reset): keyframe, joint noise, forward.
+
+        The draws (``randomization.sample_batch`` of the row keys, numpy) become
+        ``self.last_params`` and are written into the worlds. Returns (params, the reset
+        observation, (P,) valid: a finite state and not skipped by ``slot_mask``)."""
+        rows = self._row_keys(key, w.n)
+        params = None
+        if ranges is not None:
+            params = jax.tree.map(np.asarray, _rnd.sample_batch(rows, _rnd.as_arrays(ranges)))
+        self.last_params = params
+        w.set_params(self.model, params, self._rnd_idx)
+        q_init = np.asarray(self._initial_joints_rows(rows), np.float64)
+        w.batch.reset(keyframe=self._key_id, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        w.qpos[:] = self._home_qpos
+        w.qpos[:, self._qpos_adr] = q_init
+        w.qvel[:] = 0.0
+        w.ctrl[:] = self._home_ctrl
+        w.batch.forward()
+        o = self._observe(w)
+        valid = self._finite(w)
+        if slot_mask is not None:
+            valid &= np.asarray(slot_mask, bool).reshape(w.n)
+        return params, o, valid
+
+    def _network(self, genomes: Genome, p: int):
+        """This call's network tick ``tick(act, q) -> (act, set points)`` on the population's
+        ``Policy`` (``controller``: the jitted JAX tick or numpy float32) and the (P, N)
+        initial activations."""
+        policy = self._policy(jax.tree.map(jnp.asarray, genomes))
+        if self.controller == "jax":
+            tick, xp = functools.partial(self._tick, policy), jnp
+        else:
+            tick, xp = functools.partial(_numpy_tick, _ctl.as_numpy(policy, np.float32)), np
+        a0 = self.spec.initial_activation
+        return tick, xp.broadcast_to(xp.asarray(a0, xp.float32), (p, a0.shape[-1]))
+
+    def _delays(self, params, q0: np.ndarray):
+        """``(sense, command)``, each ``f(t, value) -> value``: the joint angles the networks
+        read at tick t and the set points the servos get. Without latency the values
+        themselves; with it command / sensor delays through randomization.DelayLine (MJX's
+        ring buffers: the home set point / the reset reading before the delay)."""
+        if not _rnd.has_latency(params):
+            return (lambda t, q: q), (lambda t, u: u)
+        p = q0.shape[0]
+        d_cmd, d_sen = _rnd.latency_ticks(params, p)
+        return (_through(_rnd.DelayLine(q0, d_sen)),
+                _through(_rnd.DelayLine(np.broadcast_to(self._home_ctrl32, (p, 12)), d_cmd)))
+
+    def _set_points(self, applied, out: np.ndarray, valid, step_mask):
+        """Write the servo set points ``applied`` (P, 12) into ``out`` (float64), clamped
+        to ctrlrange as MJX does (C MuJoCo would also clamp a finite value, but zero all
+        controls on an infinite one); NaN stays NaN, and such a world (MJX: NaN set point
+        -> NaN physics) becomes invalid, is not stepped and gets ctrl 0.
+        Returns (valid, step_mask)."""
+        np.clip(applied, self._ctrl_lo, self._ctrl_hi, out=out)
+        if not np.isfinite(out).all():
+            bad_ctrl = ~np.isfinite(out).all(axis=1)
+            valid = valid & ~bad_ctrl
+            step_mask &= ~bad_ctrl
+            out[bad_ctrl] = 0.0
+        return valid, step_mask
+
+    def _physics(self, w: _Worlds, t: int, ctrl: np.ndarray, step_mask, n_step: int, hook):
+        """One control tick of physics with ``ctrl`` for the ``n_step`` worlds of
+        ``step_mask``; returns the observation and (P,) ok: a finite state, no instability
+        warning and no MuJoCo error."""
+        w.ctrl[:] = ctrl
+        if hook is not None:
+            hook(t, w)
+        ids = None if n_step == w.n else np.flatnonzero(step_mask).astype(np.int32)
+        failed = self._step(w, ids)
+        o = self._observe(w)
+        ok = self._finite(w)
+        if failed.size:
+            ok[failed] = False
+        return o, ok
+
     # ------------------------------------------------------------------ the rollout
     def __call__(self, genomes: Genome, key, alpha, randomization=None, *,
                  slot_mask=None, _hook=None):
@@ -321,32 +401,7 @@ class CMujocoRollout:
         p = int(genomes.bias.shape[0])
         T = self.n_ticks
         w = self.worlds(p)
-        genomes = jax.tree.map(jnp.asarray, genomes)
-
-        ranges = randomization
-
-        # ---- per-row keys, draws, reset (ERS7Env.reset): keyframe, joint noise, forward
-        rows = self._row_keys(key, p)
-        params = None
-        if ranges is not None:
-            params = jax.tree.map(np.asarray, _rnd.sample_batch(rows, _rnd.as_arrays(ranges)))
-        self.last_params = params
-        w.set_params(self.model, params, self._rnd_idx)
-        lat = _rnd.has_latency(params)
-        q_init = np.asarray(self._initial_joints_rows(rows), np.float64)
-        b = w.batch
-        b.reset(keyframe=self._key_id, stage=mujoco.mjtStage.mjSTAGE_NONE)
-        w.qpos[:] = self._home_qpos
-        w.qpos[:, self._qpos_adr] = q_init
-        w.qvel[:] = 0.0
-        w.ctrl[:] = self._home_ctrl
-        b.forward()
-        o = self._observe(w)
-
-        valid = self._finite(w)
-        if slot_mask is not None:
-            slot_mask = np.asarray(slot_mask, bool).reshape(p)
-            valid &= slot_mask
+        params, o, valid = self._reset(w, key, randomization, slot_mask)
         fallen = o.fallen & valid
 
         # Records for eq. 2 (the MJX rollout's scan carries the same quantities).
@@ -358,19 +413,9 @@ class CMujocoRollout:
         xs = np.zeros((T, p), np.float32)
         active = np.zeros((T, p), bool)
 
-        n = self.spec.initial_activation.shape[-1]
-        policy = self._policy(genomes)
-        if self.controller == "jax":
-            tick = functools.partial(self._tick, policy)
-            act = jnp.broadcast_to(jnp.asarray(self.spec.initial_activation, jnp.float32), (p, n))
-        else:
-            tick = functools.partial(_numpy_tick, _ctl.as_numpy(policy, np.float32))
-            act = np.broadcast_to(np.asarray(self.spec.initial_activation, np.float32), (p, n))
+        tick, act = self._network(genomes, p)
+        sense, command = self._delays(params, q0)
         q_cur = q0
-        if lat:   # command / sensor delays (randomization.DelayLine: MJX's ring buffers)
-            d_cmd, d_sen = _rnd.latency_ticks(params, p)
-            cmd_line = _rnd.DelayLine(np.broadcast_to(self._home_ctrl32, (p, 12)), d_cmd)
-            obs_line = _rnd.DelayLine(q0, d_sen)
         t_reset = time.perf_counter()
         ticks_run = 0
         steps_run = 0
@@ -380,38 +425,14 @@ class CMujocoRollout:
             step_mask = ~done if self.mask_done else valid.copy()
             # the network keeps running after a world is done (eq. 2 counts the direction
             # changes of its set points over the whole episode), on frozen inputs
-            if lat:
-                obs_line.push(t, q_cur)
-                act, ctrl = tick(act, obs_line.read(t))
-                us[t] = ctrl                          # eq. 2 counts the commanded set points
-                cmd_line.push(t, us[t])
-                applied = cmd_line.read(t)            # the set point of tick t - delay
-            else:
-                act, ctrl = tick(act, q_cur)
-                us[t] = ctrl                          # eq. 2 counts the commanded set points
-                applied = us[t]
-            # Clamp to ctrlrange as MJX does (C MuJoCo would also clamp a finite value,
-            # but zero all controls on an infinite one); NaN stays NaN.
-            np.clip(applied, self._ctrl_lo, self._ctrl_hi, out=ctrl64)
-            if not np.isfinite(ctrl64).all():         # MJX: NaN set point -> NaN physics
-                bad_ctrl = ~np.isfinite(ctrl64).all(axis=1)
-                valid = valid & ~bad_ctrl
-                step_mask &= ~bad_ctrl
-                ctrl64[bad_ctrl] = 0.0
+            act, us[t] = tick(act, sense(t, q_cur))   # eq. 2 counts the commanded set points
+            valid, step_mask = self._set_points(command(t, us[t]), ctrl64, valid, step_mask)
             n_step = int(np.count_nonzero(step_mask))
             if n_step == 0:      # every world is done: only the networks keep running
                 continue
-            w.ctrl[:] = ctrl64
-            if _hook is not None:
-                _hook(t, w)
-            ids = None if n_step == p else np.flatnonzero(step_mask).astype(np.int32)
-            failed = self._step(w, ids)
+            o, ok = self._physics(w, t, ctrl64, step_mask, n_step, _hook)
             ticks_run += 1
             steps_run += n_step * self.substeps
-            o = self._observe(w)
-            ok = self._finite(w)
-            if failed.size:
-                ok[failed] = False
             new_valid = valid & (ok | ~step_mask)
             fell = o.fallen & new_valid & step_mask
             on = ~done & new_valid
