@@ -30,6 +30,7 @@ set points the network computes.
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -287,6 +288,75 @@ def population_keys(key, p: int, common_random_numbers: bool = True):
                      f"(P, 2) per-row keys, got shape {key.shape}")
 
 
+def _pose_of(env, state):
+    """(3,) f32 trunk x, y, heading: ``env.pose(state)``; an env without ``pose``
+    (x only, e.g. a test env) reports y = heading = 0."""
+    if hasattr(env, "pose"):
+        return jnp.asarray(env.pose(state), jnp.float32)
+    return jnp.stack([state.x, jnp.zeros_like(state.x), jnp.zeros_like(state.x)])
+
+
+def _constrain(tree, sharding):
+    """``tree`` with every leaf constrained to ``sharding`` (None: unchanged)."""
+    if sharding is None:
+        return tree
+    return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, sharding), tree)
+
+
+def _rollout_one(env, spec: ControllerSpec, n_ticks: int, signed: bool, mark_tick: int,
+                 u_home, model_indices, genome, key, alpha, params) -> RolloutResult:
+    """One world's episode (vmapped by :func:`make_rollout`): reset, ``lax.scan`` of
+    network tick + physics over ``n_ticks``, eq. 2 and the poses.
+
+    Latency: ring buffers of the last n_buf sensor readings / set points (in the carry
+    only when ``params`` sets a delay, static). Slot t % n holds tick t's; a read of tick
+    t - d < 0 finds the initial fill (the reset reading, the home set point ``u_home``)
+    because d < n_buf. Delay 0 reads back the value just written: bit-identical to the
+    program without latency."""
+    mkw = {}
+    if _rnd.physical(params):      # static: which Ranges fields are set
+        mkw = {"model": _rnd.apply_mjx(env.mjx_model, params, model_indices())}
+    state = env.reset(key, **mkw)
+    acc = fitness_init(spec.output_offset, state.x)
+    p0 = _pose_of(env, state)
+    policy = controller.from_genome(genome, spec)    # masks applied once per rollout
+    ticks = jnp.arange(n_ticks, dtype=jnp.int32)
+    lat = _rnd.has_latency(params)
+    n_buf = _rnd.MAX_LATENCY_TICKS + 1
+    bufs = ()
+    if lat:
+        d_cmd = 0 if params.latency_cmd is None else params.latency_cmd
+        d_sen = 0 if params.latency_sensor is None else params.latency_sensor
+        bufs = (jnp.broadcast_to(u_home, (n_buf,) + u_home.shape),
+                jnp.broadcast_to(state.obs, (n_buf,) + state.obs.shape))
+
+    def body(carry, t):
+        state, act, acc, q_obs, *bufs, pacc = carry
+        done = state.fallen | ~state.valid
+        q_in = q_obs
+        if lat:
+            cmd_buf, obs_buf = bufs
+            obs_buf = obs_buf.at[t % n_buf].set(q_obs)
+            q_in = obs_buf[(t - d_sen) % n_buf]
+        act, ctrl = controller.tick(policy, act, q_in, xp=jnp)
+        u = ctrl
+        if lat:
+            cmd_buf = cmd_buf.at[t % n_buf].set(ctrl)
+            u = cmd_buf[(t - d_cmd) % n_buf]
+            bufs = (cmd_buf, obs_buf)
+        state = env.step(state, u, **mkw)
+        active = ~done & state.valid
+        acc = fitness_update(acc, ctrl, state.x, active, signed)   # the network's u
+        pacc = pose_update(pacc, _pose_of(env, state), active, t < mark_tick)
+        # the network's sensor inputs freeze once the world is done (fallen/diverged)
+        q_obs = jnp.where(done | ~state.valid, q_obs, state.obs)
+        return (state, act, acc, q_obs, *bufs, pacc), None
+
+    carry = (state, spec.initial_activation, acc, state.obs, *bufs, PoseAcc(end=p0, mark=p0))
+    (state, _, acc, *_, pacc), _ = jax.lax.scan(body, carry, ticks)
+    return with_pose(finish_fitness(acc, state.fallen, state.valid, alpha), acc.x0, pacc)
+
+
 def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "signed",
                  common_random_numbers: bool = True, sharding=None, mark_tick: int = 0):
     """Build the jitted population rollout for an MJX environment.
@@ -312,100 +382,17 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
         raise ValueError(f"square must be 'signed' or 'plain', got {square!r}")
     if int(n_ticks) <= 0:
         raise ValueError(f"n_ticks must be a positive integer, got {n_ticks!r}")
-    signed = square == "signed"
-    n_ticks = int(n_ticks)
-    mark_tick = int(mark_tick)
-
-    def pose_of(state):
-        """(3,) f32 trunk x, y, heading: ``env.pose(state)``; an env without ``pose``
-        (x only, e.g. a test env) reports y = heading = 0."""
-        if hasattr(env, "pose"):
-            return jnp.asarray(env.pose(state), jnp.float32)
-        return jnp.stack([state.x, jnp.zeros_like(state.x), jnp.zeros_like(state.x)])
-
-    def constrain(tree):
-        if sharding is None:
-            return tree
-        return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, sharding), tree)
-
-    idx_cache = []
-
-    def model_indices():
-        if not idx_cache:
-            idx_cache.append(_rnd.indices(env.mj_model))
-        return idx_cache[0]
-
+    model_indices = functools.cache(lambda: _rnd.indices(env.mj_model))   # on first use
     u_home = jnp.asarray(getattr(env, "home_ctrl", spec.output_offset), jnp.float32)
-    n_buf = _rnd.MAX_LATENCY_TICKS + 1
-
-    def single(genome, key, alpha, params):
-        mkw = {}
-        if _rnd.physical(params):      # static: which Ranges fields are set
-            mkw = {"model": _rnd.apply_mjx(env.mjx_model, params, model_indices())}
-        state = env.reset(key, **mkw)
-        act = spec.initial_activation
-        acc = fitness_init(spec.output_offset, state.x)
-        p0 = pose_of(state)
-        pacc = PoseAcc(end=p0, mark=p0)
-        policy = controller.from_genome(genome, spec)    # masks applied once per rollout
-        ticks = jnp.arange(n_ticks, dtype=jnp.int32)
-
-        def finish(state, acc, pacc):
-            return with_pose(finish_fitness(acc, state.fallen, state.valid, alpha), acc.x0,
-                             pacc)
-
-        if not _rnd.has_latency(params):
-            def body(carry, t):
-                state, act, acc, q_obs, pacc = carry
-                done = state.fallen | ~state.valid
-                act, ctrl = controller.tick(policy, act, q_obs, xp=jnp)
-                state = env.step(state, ctrl, **mkw)
-                active = ~done & state.valid
-                acc = fitness_update(acc, ctrl, state.x, active, signed)
-                pacc = pose_update(pacc, pose_of(state), active, t < mark_tick)
-                # the network's sensor inputs freeze once the world is done (fallen/diverged)
-                q_obs = jnp.where(done | ~state.valid, q_obs, state.obs)
-                return (state, act, acc, q_obs, pacc), None
-
-            (state, act, acc, _, pacc), _ = jax.lax.scan(
-                body, (state, act, acc, state.obs, pacc), ticks)
-            return finish(state, acc, pacc)
-
-        # Latency: ring buffers of the last n_buf sensor readings / set points. Slot t % n
-        # holds tick t's; a read of tick t - d < 0 finds the initial fill (the reset
-        # reading, the home set point) because d < n_buf. Delay 0 reads back the value
-        # just written: bit-identical to the branch above.
-        d_cmd = 0 if params.latency_cmd is None else params.latency_cmd
-        d_sen = 0 if params.latency_sensor is None else params.latency_sensor
-        cmd_buf = jnp.broadcast_to(u_home, (n_buf,) + u_home.shape)
-        obs_buf = jnp.broadcast_to(state.obs, (n_buf,) + state.obs.shape)
-
-        def body_lat(carry, t):
-            state, act, acc, q_obs, cmd_buf, obs_buf, pacc = carry
-            done = state.fallen | ~state.valid
-            obs_buf = obs_buf.at[t % n_buf].set(q_obs)
-            q_in = obs_buf[(t - d_sen) % n_buf]
-            act, ctrl = controller.tick(policy, act, q_in, xp=jnp)
-            cmd_buf = cmd_buf.at[t % n_buf].set(ctrl)
-            state = env.step(state, cmd_buf[(t - d_cmd) % n_buf], **mkw)
-            active = ~done & state.valid
-            acc = fitness_update(acc, ctrl, state.x, active, signed)   # the network's u
-            pacc = pose_update(pacc, pose_of(state), active, t < mark_tick)
-            q_obs = jnp.where(done | ~state.valid, q_obs, state.obs)
-            return (state, act, acc, q_obs, cmd_buf, obs_buf, pacc), None
-
-        carry = (state, act, acc, state.obs, cmd_buf, obs_buf, pacc)
-        (state, act, acc, _, _, _, pacc), _ = jax.lax.scan(body_lat, carry, ticks)
-        return finish(state, acc, pacc)
+    single = functools.partial(_rollout_one, env, spec, int(n_ticks), square == "signed",
+                               int(mark_tick), u_home, model_indices)
 
     @jax.jit
     def run(genomes, keys, alpha, params):
-        genomes = constrain(genomes)
-        keys = constrain(keys)
-        params = constrain(params)
+        genomes, keys, params = _constrain((genomes, keys, params), sharding)
         out = jax.vmap(single, in_axes=(0, 0, None, 0))(
             genomes, keys, jnp.asarray(alpha, jnp.float32), params)
-        return constrain(out)
+        return _constrain(out, sharding)
 
     def fn(genomes, key, alpha, randomization=None, *, slot_mask=None):
         # The keys are expanded to (P, 2) outside the jitted function, so one key and
