@@ -158,13 +158,10 @@ def _truncate_log(path: Path, upto_gen: int):
     os.replace(tmp, path)
 
 
-def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
-        stop_after: int | None = None, log=print) -> dict:
-    """Run (or resume) an evolution; returns the summary dict.
-
-    ``stop_after``: stop (as if killed) after that many generations of this call,
-    without the final export; used by tests of resume.
-    """
+def _run_config(cfg: config_lib.RunConfig, resume: bool, log):
+    """(config, run folder): the folder is created; on resume its ``config.yaml`` wins
+    (differing flags are logged and ignored, ``progress`` is the caller's). The config
+    is saved to the folder."""
     cfg = cfg.validate()
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -178,24 +175,98 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
             log(f"note: resuming with the run folder's config; ignoring differing flags {diff}")
         cfg = config_lib.RunConfig(**{**saved.to_dict(), "progress": cfg.progress})
     config_lib.save_config(cfg, cfg_path)
+    return cfg, run_dir
 
-    exp = Experiment(cfg)
-    state = exp.initial_state()
-    mgr = checkpoint.manager(run_dir / "checkpoints", keep=cfg.keep_checkpoints)
-    start = 0
-    log_path = run_dir / "log.jsonl"
+
+def _start(mgr, state: RunState, run_dir: Path, resume: bool, log):
+    """(state, first generation): on resume the latest usable checkpoint (else ``state``
+    from generation 0); a fresh run refuses a folder that already holds checkpoints."""
     if resume:
         got = checkpoint.restore_latest(mgr, state, warn=log)
         if got is None:
             log(f"no usable checkpoint in {run_dir / 'checkpoints'}; starting from generation 0")
-        else:
-            step, state, meta = got
-            state = jax.tree.map(jnp.asarray, state)
-            start = int(meta["next_generation"])
-            log(f"resumed from checkpoint {step}: continuing at generation {start}")
-    elif (run_dir / "checkpoints").exists() and mgr.all_steps():
+            return state, 0
+        step, state, meta = got
+        start = int(meta["next_generation"])
+        log(f"resumed from checkpoint {step}: continuing at generation {start}")
+        return jax.tree.map(jnp.asarray, state), start
+    if (run_dir / "checkpoints").exists() and mgr.all_steps():
         raise FileExistsError(f"{run_dir} already holds checkpoints; pass --resume to continue "
                               f"or choose another --run-dir")
+    return state, 0
+
+
+def _read_settings(state: RunState, settings_path: Path, applied: dict, gen: int, log):
+    """Run-time settings, read between generations (ISEE style): ``settings.yaml`` is
+    applied to ``state`` when it differs from ``applied`` (the last values read); a bad
+    file keeps the old values (its error logged once). Returns (state, applied)."""
+    try:
+        parsed = settings_lib.parse_settings(settings_path, POPULATIONS)
+        if parsed != applied:
+            evo, alpha = settings_lib.apply_settings(state.evo, state.alpha, parsed)
+            state = state._replace(evo=evo, alpha=alpha)
+            log(f"generation {gen}: applied settings {dict((('.'.join(filter(None, k))), v) for k, v in parsed.items())}")
+            applied = parsed
+    except settings_lib.SettingsError as e:
+        if str(e) != applied.get("__error__"):
+            log(f"generation {gen}: settings not applied, old values kept: {e}")
+        applied = {**applied, "__error__": str(e)}
+    return state, applied
+
+
+def _show(rows, bar, log):
+    """Progress of the generations ``rows``: the bar's postfix, or without a bar every
+    10th generation's metrics logged."""
+    for m in rows:
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(best=f"{(m['best_fitness'] or 0):.4g}",
+                            mean=f"{(m['mean_fitness'] or 0):.4g}",
+                            kept=f"{m['best_so_far']:.4g}",
+                            speed=f"{(m['best_speed_cm_s'] or 0):.1f}cm/s")
+        elif m["generation"] % 10 == 0:
+            log(json.dumps(m))
+
+
+def _best_fields(best: BestRecord) -> dict:
+    return {"best_fitness": float(best.fitness), "best_generation": int(best.generation),
+            "best_mjx_or_c_distance_m": float(best.distance)}
+
+
+def _summary(exp: Experiment, state: RunState, run_dir: Path, gen: int, stopped: bool,
+             finish: bool, log) -> dict:
+    """The run's summary after generation ``gen``; unless ``stopped`` (by ``stop_after``)
+    it is written to ``summary.json``, with ``finish`` after the last candidate's
+    confirmation and the export (:func:`neuroevo.report.finish_run`)."""
+    summary = {"run_dir": str(run_dir), "generations": exp.cfg.generations,
+               **_best_fields(state.best), "backend": exp.backend, "generations_run": gen}
+    if stopped:
+        return summary | {"stopped_at": gen}
+    if finish:
+        state = exp.confirm_last(state, gen)
+        summary |= {**_best_fields(state.best), "best_fitness_spread": float(state.best.spread)}
+        from neuroevo import report
+
+        summary |= report.finish_run(exp, state, run_dir, log=log)
+    tmp = run_dir / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, run_dir / "summary.json")
+    return summary
+
+
+def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
+        stop_after: int | None = None, log=print) -> dict:
+    """Run (or resume) an evolution; returns the summary dict.
+
+    ``stop_after``: stop (as if killed) after that many generations of this call,
+    without the final export; used by tests of resume.
+    """
+    cfg, run_dir = _run_config(cfg, resume, log)
+    exp = Experiment(cfg)
+    state = exp.initial_state()
+    mgr = checkpoint.manager(run_dir / "checkpoints", keep=cfg.keep_checkpoints)
+    state, start = _start(mgr, state, run_dir, resume, log)
+    log_path = run_dir / "log.jsonl"
     _truncate_log(log_path, start)
     settings_path = settings_lib.write_template(run_dir, state.alpha, state.evo)
     applied = {}
@@ -206,21 +277,9 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
 
         bar = tqdm(total=cfg.generations, initial=start, unit="gen", dynamic_ncols=True)
     t_start = time.perf_counter()
-    done_here = 0
     gen = start
     while gen < cfg.generations:
-        # run-time settings, read between generations (ISEE style)
-        try:
-            parsed = settings_lib.parse_settings(settings_path, POPULATIONS)
-            if parsed != applied:
-                evo, alpha = settings_lib.apply_settings(state.evo, state.alpha, parsed)
-                state = state._replace(evo=evo, alpha=alpha)
-                log(f"generation {gen}: applied settings {dict((('.'.join(filter(None, k))), v) for k, v in parsed.items())}")
-                applied = parsed
-        except settings_lib.SettingsError as e:
-            if str(e) != applied.get("__error__"):
-                log(f"generation {gen}: settings not applied, old values kept: {e}")
-            applied = {**applied, "__error__": str(e)}
+        state, applied = _read_settings(state, settings_path, applied, gen, log)
         if exp.step_many is not None and gen + exp.scan <= cfg.generations:
             state, rows = exp.generations(state, gen)
         else:
@@ -229,48 +288,20 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
         for m in rows:
             m["wall_seconds"] = round(time.perf_counter() - t_start, 3)
         _write_jsonl(log_path, rows)
-        for m in rows:
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(best=f"{(m['best_fitness'] or 0):.4g}",
-                                mean=f"{(m['mean_fitness'] or 0):.4g}",
-                                kept=f"{m['best_so_far']:.4g}",
-                                speed=f"{(m['best_speed_cm_s'] or 0):.1f}cm/s")
-            elif m["generation"] % 10 == 0:
-                log(json.dumps(m))
+        _show(rows, bar, log)
         first, gen = gen, gen + len(rows)
         over_budget = cfg.time_budget_min > 0 and \
             time.perf_counter() - t_start > 60.0 * cfg.time_budget_min
         crossed = gen // cfg.checkpoint_every > first // cfg.checkpoint_every
         if crossed or gen == cfg.generations or over_budget:
             checkpoint.save(mgr, gen, state, {"next_generation": gen})
-        done_here += len(rows)
         if over_budget:
             log(f"time budget of {cfg.time_budget_min} min reached after generation {gen - 1}")
             break
-        if stop_after is not None and done_here >= stop_after:
+        if stop_after is not None and gen - start >= stop_after:
             break
     if bar is not None:
         bar.close()
     mgr.close()
-    summary = {"run_dir": str(run_dir), "generations": cfg.generations,
-               "best_fitness": float(state.best.fitness),
-               "best_generation": int(state.best.generation),
-               "best_mjx_or_c_distance_m": float(state.best.distance),
-               "backend": exp.backend}
-    summary["generations_run"] = start + done_here
-    if stop_after is not None and gen < cfg.generations:
-        return summary | {"stopped_at": gen}
-    if finish:
-        state = exp.confirm_last(state, gen)
-        summary |= {"best_fitness": float(state.best.fitness),
-                    "best_fitness_spread": float(state.best.spread),
-                    "best_generation": int(state.best.generation),
-                    "best_mjx_or_c_distance_m": float(state.best.distance)}
-        from neuroevo import report
-
-        summary |= report.finish_run(exp, state, run_dir, log=log)
-    tmp = run_dir / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, run_dir / "summary.json")
-    return summary
+    return _summary(exp, state, run_dir, gen, stop_after is not None and gen < cfg.generations,
+                    finish, log)
