@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Which evolution settings climb? Run named variants of the main job side by side.
 
-Every variant is ``engine.run`` of the CPU preset with a few fields changed, evolution
+Every variant is ``report.main_job`` of the CPU preset with a few fields changed, evolution
 only (no tuning stage), a fixed wall-clock budget, then the C MuJoCo speed protocol of
 its evolved controller. Each variant runs in its own process pinned to its own
 ``--cores`` CPU cores (C MuJoCo threads = that count), so on a 16-core machine 7
@@ -132,7 +132,7 @@ def _one(args):
     n = len(cores) if cores else (os.cpu_count() or 1)
     os.cpu_count = lambda: n          # the C backend's thread count follows the pinning
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    from neuroevo import config, engine
+    from neuroevo import config, report
 
     base = dict(run_dir=str(Path(out_dir) / name), seed=seed, progress=False,
                 backend="cmujoco", tune_iterations=0, time_budget_min=budget_min,
@@ -141,7 +141,7 @@ def _one(args):
         base |= dict(episode_s=1.0, speed_trials=2, slots=6, mean_size=3.0, initial_size=3)
     cfg = config.from_preset("cpu", **{**base, **overrides})
     t0 = time.perf_counter()
-    summary = engine.run(cfg, log=lambda *a: None)
+    summary = report.main_job(cfg, log=lambda *a: None)
     wall = time.perf_counter() - t0
     rows = [json.loads(x) for x in (Path(cfg.run_dir) / "log.jsonl").read_text().splitlines()]
     means = [r["mean_fitness"] for r in rows if r.get("mean_fitness") is not None]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from neuroevo import config, engine  # noqa: E402
+from neuroevo import config, report  # noqa: E402
 
 
 def main(argv=None):
@@ -30,7 +30,7 @@ def main(argv=None):
         cfg = config.from_args(args)
     except ValueError as e:
         parser.error(str(e))
-    summary = engine.run(cfg, resume=args.resume)
+    summary = report.main_job(cfg, resume=args.resume)
     width = max(len(k) for k in summary)
     for k, v in summary.items():
         print(f"{k:<{width}}  {v}")

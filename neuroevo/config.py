@@ -14,6 +14,8 @@ from pathlib import Path
 
 import yaml
 
+from neuroevo.files import repo_relative
+
 PAIRINGS = ("index", "best", "random-2", "random-4")
 BACKENDS = ("auto", "mjx", "cmujoco")
 SQUARES = ("signed", "plain")
@@ -282,3 +284,23 @@ def from_args(args: argparse.Namespace) -> RunConfig:
     overrides = {f.name: getattr(args, f.name) for f in fields(RunConfig)
                  if getattr(args, f.name, None) is not None}
     return from_preset(args.preset, **overrides)
+
+
+def run_command(cfg: RunConfig) -> str:
+    """The ``experiments/aibo_walk.py`` command line that makes a run with config ``cfg``:
+    every field that differs from ``RunConfig``'s defaults (the ``cpu`` preset) as a flag;
+    ``progress`` is left out (it changes no result)."""
+    import shlex
+
+    args = ["python", "experiments/aibo_walk.py"]
+    for f in fields(RunConfig):
+        v = getattr(cfg, f.name)
+        if f.name == "progress" or v == f.default:
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(v, bool):
+            args.append(flag if v else "--no-" + flag[2:])
+        else:
+            args += [flag, shlex.quote(repo_relative(v) if f.name == "run_dir"
+                                       else str(v))]
+    return " ".join(args)

@@ -10,7 +10,8 @@ resumed run repeats the uninterrupted one exactly.
 
 A run folder holds ``config.yaml`` (resolved), ``settings.yaml`` (edit while it runs),
 ``log.jsonl`` (one line per generation), ``checkpoints/`` (orbax), ``best.json`` and
-``best.cpp`` (the controller), ``plots/`` and ``summary.json``.
+``best.cpp`` (the controller) and ``summary.json``; :func:`neuroevo.report.main_job`
+(``experiments/aibo_walk.py``) then measures and tunes it and adds ``plots/``.
 """
 from __future__ import annotations
 
@@ -122,6 +123,26 @@ class Experiment:
         dt = (time.perf_counter() - t0) / self.scan
         return state, [self._host_metrics(evolution.metrics_to_host(m, i), dt)
                        for i in range(self.scan)]
+
+    def export_best(self, state: RunState, run_dir, name: str = "best") -> Path:
+        """Write ``<name>.json`` (neuroevo-controller/1) and ``<name>.cpp`` of the kept
+        best composite."""
+        from neuroevo import cpp, export
+        from neuroevo.backends import device_description
+
+        cfg = self.cfg
+        d = export.genome_to_controller(
+            self.best_network(state.best), self.layout.names, self.layout.input_index,
+            self.layout.output_index, self.io, np.asarray(self.spec.initial_activation),
+            model=f"models/{cfg.eval_scene}",
+            metadata={"generation": int(state.best.generation),
+                      "fitness": float(state.best.fitness), "seed": cfg.seed,
+                      "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
+                      "backend": self.backend, "command": config_lib.run_command(cfg),
+                      "device": device_description(self.backend)})
+        path = export.save_controller(d, Path(run_dir) / f"{name}.json")
+        cpp.save_cpp(export.load_controller(path), Path(run_dir) / f"{name}.cpp")
+        return path
 
     def confirm_last(self, state: RunState, next_gen: int) -> RunState:
         """Confirm the last generation's candidate before the run's export."""
@@ -237,7 +258,8 @@ def _summary(exp: Experiment, state: RunState, run_dir: Path, gen: int, stopped:
              finish: bool, log) -> dict:
     """The run's summary after generation ``gen``; unless ``stopped`` (by ``stop_after``)
     it is written to ``summary.json``, with ``finish`` after the last candidate's
-    confirmation and the export (:func:`neuroevo.report.finish_run`)."""
+    confirmation and the export of ``best.json`` / ``best.cpp``
+    (:meth:`Experiment.export_best`; measuring it: :func:`neuroevo.report.finish_run`)."""
     summary = {"run_dir": str(run_dir), "generations": exp.cfg.generations,
                **_best_fields(state.best), "backend": exp.backend, "generations_run": gen}
     if stopped:
@@ -245,9 +267,7 @@ def _summary(exp: Experiment, state: RunState, run_dir: Path, gen: int, stopped:
     if finish:
         state = exp.confirm_last(state, gen)
         summary |= {**_best_fields(state.best), "best_fitness_spread": float(state.best.spread)}
-        from neuroevo import report
-
-        summary |= report.finish_run(exp, state, run_dir, log=log)
+        exp.export_best(state, run_dir)
     tmp = run_dir / "summary.json.tmp"
     tmp.write_text(json.dumps(summary, indent=2))
     os.replace(tmp, run_dir / "summary.json")

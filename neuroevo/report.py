@@ -1,37 +1,15 @@
 """End of a run: export the best controller, measure it, draw the run's figures."""
 from __future__ import annotations
 
-import dataclasses
 import json
-import shlex
 from pathlib import Path
 
 import numpy as np
 
-from neuroevo import cpp, evaluate, export, plots
-from neuroevo.backends import device_description
+from neuroevo import backends, cpp, evaluate, export, plots, randomization
+from neuroevo.config import load_config, run_command
 from neuroevo.envs import ers7
 from neuroevo.files import REPO_ROOT, atomic_write_text, repo_relative
-
-
-def run_command(cfg) -> str:
-    """The ``experiments/aibo_walk.py`` command line that makes a run with config ``cfg``:
-    every field that differs from ``RunConfig``'s defaults (the ``cpu`` preset) as a flag;
-    ``progress`` is left out (it changes no result)."""
-    from neuroevo.config import RunConfig
-
-    args = ["python", "experiments/aibo_walk.py"]
-    for f in dataclasses.fields(RunConfig):
-        v = getattr(cfg, f.name)
-        if f.name == "progress" or v == f.default:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        if isinstance(v, bool):
-            args.append(flag if v else "--no-" + flag[2:])
-        else:
-            args += [flag, shlex.quote(repo_relative(v) if f.name == "run_dir"
-                                       else str(v))]
-    return " ".join(args)
 
 
 def _shown(p, run_dir) -> str:
@@ -46,22 +24,6 @@ def _shown(p, run_dir) -> str:
             return p.resolve().relative_to(run_dir.resolve()).as_posix()
         except ValueError:
             return repo_relative(p)
-
-
-def export_best(exp, state, run_dir, name="best") -> Path:
-    """Write ``<name>.json`` (neuroevo-controller/1) and ``<name>.cpp`` of the best composite."""
-    cfg = exp.cfg
-    net = exp.best_network(state.best)
-    d = export.genome_to_controller(
-        net, exp.layout.names, exp.layout.input_index, exp.layout.output_index, exp.io,
-        np.asarray(exp.spec.initial_activation), model=f"models/{cfg.eval_scene}",
-        metadata={"generation": int(state.best.generation), "fitness": float(state.best.fitness),
-                  "seed": cfg.seed, "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
-                  "backend": exp.backend, "command": run_command(cfg),
-                  "device": device_description(exp.backend)})
-    path = export.save_controller(d, Path(run_dir) / f"{name}.json")
-    cpp.save_cpp(export.load_controller(path), Path(run_dir) / f"{name}.cpp")
-    return path
 
 
 def controller_figures(ctrl_path, out_dir, seconds=4.0, prefix="") -> dict:
@@ -94,12 +56,11 @@ def _speed(path, cfg, run_dir, name, log):
     return sp
 
 
-def tune_best(exp, evolved_path, run_dir, log=print) -> Path:
+def tune_best(cfg, evolved_path, run_dir, log=print) -> Path:
     """The tuning stage: OpenAI-ES + optax.adam over the evolved controller's continuous
     parameters (CPG frequency, posture, drive weights, feedback), on the flat scene."""
     from neuroevo import tune
 
-    cfg = exp.cfg
     bar = None
     if cfg.progress:
         from tqdm.auto import tqdm
@@ -113,10 +74,11 @@ def tune_best(exp, evolved_path, run_dir, log=print) -> Path:
 
     tuned, history = tune.tune(evolved_path, iterations=cfg.tune_iterations, pop_size=cfg.tune_pop,
                                sigma=cfg.tune_sigma, lr=cfg.tune_lr, seed=cfg.seed,
-                               backend=exp.backend, episode_s=cfg.tune_episode_s, callback=cb,
+                               backend=backends.resolve_backend(cfg.backend),
+                               episode_s=cfg.tune_episode_s, callback=cb,
                                # the run's latency / domain randomisation (--dr, --latency)
                                # applies to the tuning stage too; None = the nominal robot
-                               randomization=exp.randomization)
+                               randomization=randomization.from_config(cfg))
     if bar is not None:
         bar.close()
     tuned["metadata"]["tuned"]["command"] = run_command(cfg)  # the stage's own command
@@ -157,15 +119,15 @@ def render_videos(run_dir, names, seconds=VIDEO_SECONDS, log=print) -> dict:
     return files
 
 
-def finish_run(exp, state, run_dir, log=print) -> dict:
-    """Export, tuning stage, speed protocol and figures at the end of ``engine.run``.
+def finish_run(cfg, run_dir, log=print) -> dict:
+    """Speed protocol, tuning stage and figures of a finished run (after ``engine.run``
+    wrote its ``best.json``); returns the summary's entries.
 
     ``best.json`` is the evolved controller (the paper's 39.56 cm/s stage); with
     ``tune_iterations > 0`` also ``tuned.json`` (the paper's hand-tuned stage, by machine).
     """
-    cfg = exp.cfg
     run_dir = Path(run_dir)
-    path = export_best(exp, state, run_dir)
+    path = run_dir / "best.json"
     rows = [json.loads(x) for x in (run_dir / "log.jsonl").read_text().splitlines() if x.strip()]
     files = {"controller": str(path), "cpp": str(path.with_suffix(".cpp")),
              "fitness_plot": str(plots.fitness_curve(rows, run_dir / "plots" / "fitness.png"))}
@@ -179,7 +141,7 @@ def finish_run(exp, state, run_dir, log=print) -> dict:
     final, final_sp = path, sp
     if cfg.tune_iterations > 0:
         log(f"tuning stage: {cfg.tune_iterations} ES iterations x {cfg.tune_pop} samples")
-        tpath = tune_best(exp, path, run_dir, log=log)
+        tpath = tune_best(cfg, path, run_dir, log=log)
         tsp = _speed(tpath, cfg, run_dir, "tuned_speed", log)
         files |= {"tuned_controller": str(tpath), "tuned_cpp": str(tpath.with_suffix(".cpp"))}
         files |= controller_figures(tpath, run_dir / "plots", prefix="tuned_")
@@ -199,6 +161,21 @@ def finish_run(exp, state, run_dir, log=print) -> dict:
                   "speed_top_cm_s": final_sp["top_speed_cm_s"],
                   "speed_successes": final_sp["n_success"], "speed_falls": final_sp["falls"],
                   "lateral_drift_cm_per_m": final_sp["lateral_drift_cm_per_m"], "files": files}
+
+
+def main_job(cfg, resume: bool = False, log=print) -> dict:
+    """The main job of ``experiments/aibo_walk.py``: :func:`neuroevo.engine.run`
+    (evolution, the kept best confirmed and exported), then :func:`finish_run`; the
+    merged summary is written to ``summary.json`` and returned."""
+    from neuroevo import engine
+
+    summary = engine.run(cfg, resume=resume, log=log)
+    if "stopped_at" in summary:
+        return summary
+    run_dir = Path(cfg.run_dir)       # its config.yaml is the resolved one (on resume too)
+    summary |= finish_run(load_config(run_dir / "config.yaml"), run_dir, log=log)
+    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
+    return summary
 
 
 # ======================================================================================

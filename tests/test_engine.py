@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from neuroevo import config, engine, export
+from neuroevo import config, engine, export, report
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -33,7 +33,7 @@ def strip_times(rows):
 def full_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("full")
     cfg = tiny(d, generations=4, checkpoint_every=1)
-    summary = engine.run(cfg, log=lambda *a: None)
+    summary = report.main_job(cfg, log=lambda *a: None)
     return d, cfg, summary
 
 
@@ -65,7 +65,7 @@ def test_resume_after_stop_matches_uninterrupted(full_run, tmp_path):
     cfg = tiny(d, generations=4, checkpoint_every=1)
     part = engine.run(cfg, stop_after=2, log=lambda *a: None)
     assert part["stopped_at"] == 2
-    summary = engine.run(cfg, resume=True, log=lambda *a: None)
+    summary = report.main_job(cfg, resume=True, log=lambda *a: None)
     assert strip_times(read_log(d)) == strip_times(read_log(d_full))
     assert summary["best_fitness"] == summary_full["best_fitness"]
     a = json.loads((d / "best.json").read_text())
@@ -190,3 +190,22 @@ def test_mjx_backend_through_the_sharded_path(tmp_path):
     rows = read_log(tmp_path / "mjx")
     assert len(rows) == 1 and np.isfinite(rows[0]["best_fitness"])
     assert summary["backend"] == "mjx"
+
+
+def test_engine_does_not_import_the_end_of_run_layer():
+    """The flow is one way: experiment script -> report.main_job -> engine.run (evolution,
+    export of best.json) -> report.finish_run (measure, tune, figures); the engine imports
+    nothing of report / analysis / evaluation, at module or function level."""
+    import ast
+
+    src = Path(engine.__file__).read_text()
+    names = set()
+    for n in ast.walk(ast.parse(src)):
+        if isinstance(n, ast.Import):
+            names |= {a.name for a in n.names}
+        elif isinstance(n, ast.ImportFrom) and n.module:
+            names |= {n.module} | {f"{n.module}.{a.name}" for a in n.names}
+    upper = {"report", "analysis", "plots", "evaluate", "render", "tune", "tuning"}
+    assert not {x for x in names if x.startswith("neuroevo.") and
+                x.split(".")[1] in upper}, names
+    assert "neuroevo.backends" in names and "neuroevo.export" in names  # the check sees imports
