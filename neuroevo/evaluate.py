@@ -190,12 +190,10 @@ class _Episode:
         m, d, b = self.b.model, self.d, self.b
         s = d.sensordata[b.sensor_adr]
         if self.sens_delay:  # reading of tick k - delay (tick 0's before)
-            self.sens_line.push(self.k, s[None])
-            s = self.sens_line.read(self.k)[0].copy()
+            s = self.sens_line.through(self.k, s[None])[0].copy()
         self.a, u = controller_tick(self.ctrl, self.a, s)
         if self.cmd_delay:   # set point of tick k - delay (the keyframe ctrl before)
-            self.cmd_line.push(self.k, u[None])
-            d.ctrl[b.actuator_id] = self.cmd_line.read(self.k)[0]
+            d.ctrl[b.actuator_id] = self.cmd_line.through(self.k, u[None])[0]
         else:
             d.ctrl[b.actuator_id] = u
         mujoco.mj_step(m, d, b.n_substeps)

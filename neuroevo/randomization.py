@@ -445,9 +445,9 @@ class DelayLine:
     """numpy ring buffer of a per-row delay (host loops: the C backend, the protocol).
 
     ``DelayLine(init (P, n), delays (P,) ints <= MAX_LATENCY_TICKS)``; at tick t call
-    ``push(t, value (P, n))`` then ``read(t)`` -> (P, n): the value pushed at tick
-    ``t - delay`` (the initial value before tick ``delay``). Delay 0 returns the value
-    just pushed, bit for bit.
+    ``push(t, value (P, n))`` then ``read(t)`` -> (P, n) (both: ``through(t, value)``):
+    the value pushed at tick ``t - delay`` (the initial value before tick ``delay``).
+    Delay 0 returns the value just pushed, bit for bit.
     """
 
     def __init__(self, init, delays):
@@ -467,6 +467,10 @@ class DelayLine:
         if self.zero:
             return self.buf[t % self.n]
         return self.buf[(t - self.delays) % self.n, self.rows]
+
+    def through(self, t: int, value):
+        self.push(t, value)
+        return self.read(t)
 
 
 # ------------------------------------------------------------------ configuration

@@ -199,13 +199,6 @@ def _fitness_fn(spec: rollout.ControllerSpec, signed: bool):
     return fitness
 
 
-def _through(line: _rnd.DelayLine):
-    """``f(t, v)``: push tick t's value ``v`` into ``line`` and read back the delayed one."""
-    def delayed(t, v):
-        line.push(t, v)
-        return line.read(t)
-
-    return delayed
 
 
 class CMujocoRollout:
@@ -349,8 +342,8 @@ class CMujocoRollout:
             return (lambda t, q: q), (lambda t, u: u)
         p = q0.shape[0]
         d_cmd, d_sen = _rnd.latency_ticks(params, p)
-        return (_through(_rnd.DelayLine(q0, d_sen)),
-                _through(_rnd.DelayLine(np.broadcast_to(self._home_ctrl32, (p, 12)), d_cmd)))
+        return (_rnd.DelayLine(q0, d_sen).through,
+                _rnd.DelayLine(np.broadcast_to(self._home_ctrl32, (p, 12)), d_cmd).through)
 
     def _set_points(self, applied, out: np.ndarray, valid, step_mask):
         """Write the servo set points ``applied`` (P, 12) into ``out`` (float64), clamped
