@@ -104,7 +104,7 @@ _VARIANTS: dict[str, dict] = {
                           seed=s, **GENTLE_SMALL) for s in range(2, 9)},
     **{f"n32_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
                          slots=32, mean_size=11.0, initial_size=11, seed=s, **GENTLE_SMALL)
-       for s in (1, 2, 3)},
+       for s in range(1, 8)},
     **{f"k3_s{s}": dict(starts=3, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
                         seed=s, **GENTLE_SMALL) for s in (1, 2)},
     # with domain randomisation (servo, ground, payload, latency; default ranges)
