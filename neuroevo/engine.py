@@ -98,7 +98,18 @@ class Experiment:
             jax.random.fold_in(key, 10_000_019), seeds, cfg.islands, cfg.slots,
             cfg.initial_size, {n: _variation_params(cfg, n) for n in POPULATIONS},
             {n: _selection_params(cfg, n) for n in POPULATIONS})
-        return evolution.init_run_state(evo, seeds, cfg.alpha)
+        return self.place(evolution.init_run_state(evo, seeds, cfg.alpha))
+
+    def place(self, state: RunState) -> RunState:
+        """``state`` on the device(s) as the generation program returns it: on MJX
+        replicated over the population mesh. jit specialises on its inputs' shardings, so a
+        state given otherwise (the initial one, a restored checkpoint) would compile the
+        whole generation a second time at generation 1 (≈ 70 s on an H100, measured)."""
+        if self.sharding is None:
+            return jax.tree.map(jnp.asarray, state)
+        from jax.sharding import NamedSharding, PartitionSpec
+
+        return jax.device_put(state, NamedSharding(self.sharding.mesh, PartitionSpec()))
 
     # ------------------------------------------------------------- generation
     def _host_metrics(self, m: dict, t_sim: float) -> dict:
@@ -286,6 +297,7 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
     state = exp.initial_state()
     mgr = checkpoint.manager(run_dir / "checkpoints", keep=cfg.keep_checkpoints)
     state, start = _start(mgr, state, run_dir, resume, log)
+    state = exp.place(state)
     log_path = run_dir / "log.jsonl"
     _truncate_log(log_path, start)
     settings_path = settings_lib.write_template(run_dir, state.alpha, state.evo)

@@ -181,15 +181,30 @@ def test_real_kill_and_resume(full_run, tmp_path):
     assert strip_times(read_log(d)) == strip_times(read_log(d_full))
 
 
-def test_mjx_backend_through_the_sharded_path(tmp_path):
+def test_mjx_backend_through_the_sharded_path(tmp_path, monkeypatch):
     """The engine's MJX path (population sharded over the local devices, padded to a
-    multiple of them) runs and gives finite results."""
+    multiple of them) runs and gives finite results; the state goes into the generation
+    program with the shardings it comes out with (jit specialises on them: otherwise
+    generation 1 compiles the whole program a second time, ~70 s on an H100)."""
+    import jax
+
+    seen = []
+    orig = engine.Experiment.generation
+
+    def spy(self, state, gen):
+        out = orig(self, state, gen)
+        seen.append((state, out[0]))
+        return out
+
+    monkeypatch.setattr(engine.Experiment, "generation", spy)
     cfg = config.from_preset("tiny", run_dir=str(tmp_path / "mjx"), progress=False,
-                             backend="mjx", generations=1, episode_s=0.4)
+                             backend="mjx", generations=2, episode_s=0.4)
     summary = engine.run(cfg, finish=False, log=lambda *a: None)
     rows = read_log(tmp_path / "mjx")
-    assert len(rows) == 1 and np.isfinite(rows[0]["best_fitness"])
+    assert len(rows) == 2 and all(np.isfinite(r["best_fitness"]) for r in rows)
     assert summary["backend"] == "mjx"
+    shardings = [[x.sharding for x in jax.tree.leaves(t)] for t in (*seen[0], seen[1][0])]
+    assert shardings[0] == shardings[1] == shardings[2]
 
 
 def test_engine_does_not_import_the_end_of_run_layer():
