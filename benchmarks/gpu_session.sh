@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One GPU session of issue 14, as run through the device tool (one call, < 10 min):
-#   1. bench_rollout at the gpu preset's batch (16,328 robots, 4 s = 500 ticks, obstacle
+#   1. bench_rollout at the gpu preset's batch (16,136 robots, 4 s = 500 ticks, obstacle
 #      scene, dt 2 ms): the throughput the evolution run is compared with;
 #   2. the gpu preset's evolution alone (no tuning stage), wall-clock budget BUDGET_MIN,
 #      with the GPU's utilisation sampled every 2 s; run on CPU cores 0-1;
@@ -24,7 +24,7 @@ fi
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 2 \
   > "$OUT/gpu_util.csv" 2>/dev/null &
 UTIL=$!
-taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops 16328 --ticks 500 --repeats 1 \
+taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops 16136 --ticks 500 --repeats 1 \
   --name rollout_gpu_evo_batch > "$OUT/bench.txt" 2>&1
 echo "bench done $(date +%T)" >> "$OUT/gpu.csv"
 taskset -c 0-1 python3 experiments/aibo_walk.py --preset gpu --run-dir runs/gpu_session/gpu_run \
