@@ -27,6 +27,7 @@ import numpy as np
 from neuroevo import checkpoint, coevolution, config as config_lib, evolution, modules, network, randomization
 from neuroevo import rollout, settings as settings_lib
 from neuroevo.envs import ers7
+from neuroevo.files import atomic_write_text
 
 POPULATIONS = coevolution.POPULATIONS
 
@@ -210,9 +211,10 @@ def _run_config(cfg: config_lib.RunConfig, resume: bool, log):
     return cfg, run_dir
 
 
-def _start(mgr, state: RunState, run_dir: Path, resume: bool, log):
-    """(state, first generation): on resume the latest usable checkpoint (else ``state``
-    from generation 0); a fresh run refuses a folder that already holds checkpoints."""
+def _start(exp: Experiment, mgr, state: RunState, run_dir: Path, resume: bool, log):
+    """(state, first generation): on resume the latest usable checkpoint, placed as the
+    generation program wants it (:meth:`Experiment.place`; else ``state`` from generation
+    0); a fresh run refuses a folder that already holds checkpoints."""
     if resume:
         got = checkpoint.restore_latest(mgr, state, warn=log)
         if got is None:
@@ -221,7 +223,7 @@ def _start(mgr, state: RunState, run_dir: Path, resume: bool, log):
         step, state, meta = got
         start = int(meta["next_generation"])
         log(f"resumed from checkpoint {step}: continuing at generation {start}")
-        return jax.tree.map(jnp.asarray, state), start
+        return exp.place(state), start
     if (run_dir / "checkpoints").exists() and mgr.all_steps():
         raise FileExistsError(f"{run_dir} already holds checkpoints; pass --resume to continue "
                               f"or choose another --run-dir")
@@ -279,9 +281,7 @@ def _summary(exp: Experiment, state: RunState, run_dir: Path, gen: int, stopped:
         state = exp.confirm_last(state, gen)
         summary |= {**_best_fields(state.best), "best_fitness_spread": float(state.best.spread)}
         exp.export_best(state, run_dir)
-    tmp = run_dir / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, run_dir / "summary.json")
+    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
     return summary
 
 
@@ -296,8 +296,7 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
     exp = Experiment(cfg)
     state = exp.initial_state()
     mgr = checkpoint.manager(run_dir / "checkpoints", keep=cfg.keep_checkpoints)
-    state, start = _start(mgr, state, run_dir, resume, log)
-    state = exp.place(state)
+    state, start = _start(exp, mgr, state, run_dir, resume, log)
     log_path = run_dir / "log.jsonl"
     _truncate_log(log_path, start)
     settings_path = settings_lib.write_template(run_dir, state.alpha, state.evo)
