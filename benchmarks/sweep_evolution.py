@@ -107,6 +107,10 @@ _VARIANTS: dict[str, dict] = {
        for s in range(1, 8)},
     **{f"k3_s{s}": dict(starts=3, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
                         seed=s, **GENTLE_SMALL) for s in (1, 2)},
+    # the preset with 300 generations (~3 min more of the 15-minute budget; 2026-12-17):
+    # the first 200 are the preset's, bit for bit, so this shows what the last 100 add
+    **{f"p300_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=300,
+                          seed=s, **GENTLE_SMALL) for s in range(0, 8)},
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
