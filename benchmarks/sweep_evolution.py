@@ -126,15 +126,20 @@ OLD = dict(starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2, leg_p_w=None,
 VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}
 
 
-def _one(args):
-    name, overrides, budget_min, cores, out_dir, seed, smoke = args
-    if cores:
-        try:
-            os.sched_setaffinity(0, cores)
-        except (AttributeError, OSError):
-            pass
-    n = len(cores) if cores else (os.cpu_count() or 1)
+def _pin(core_sets):
+    """Pool initializer: each worker process takes one core set for all its variants (a
+    variant's cores then never overlap those of the variant running beside it)."""
+    cores = core_sets.get()
+    try:
+        os.sched_setaffinity(0, cores)
+    except (AttributeError, OSError):
+        pass
+    n = len(cores)
     os.cpu_count = lambda: n          # the C backend's thread count follows the pinning
+
+
+def _one(args):
+    name, overrides, budget_min, out_dir, seed, smoke = args
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
     from neuroevo import config, report
 
@@ -179,16 +184,15 @@ def main(argv=None):
     args = ap.parse_args(argv)
     avail = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
         else list(range(os.cpu_count() or 1))
-    n_par = max(1, len(avail) // args.cores)
-    jobs = []
-    for i, v in enumerate(args.variants):
-        slot = i % n_par
-        cores = set(avail[slot * args.cores:(slot + 1) * args.cores])
-        jobs.append((v, VARIANTS[v], args.budget_min, cores, args.runs_dir, args.seed,
-                     args.smoke))
+    n_par = max(1, min(len(args.variants), len(avail) // args.cores))
+    jobs = [(v, VARIANTS[v], args.budget_min, args.runs_dir, args.seed, args.smoke)
+            for v in args.variants]
     ctx = mp.get_context("spawn")
-    with ctx.Pool(min(n_par, len(jobs))) as pool:
-        out = pool.map(_one, jobs)
+    core_sets = ctx.Queue()
+    for slot in range(n_par):
+        core_sets.put(set(avail[slot * args.cores:(slot + 1) * args.cores]))
+    with ctx.Pool(n_par, initializer=_pin, initargs=(core_sets,)) as pool:
+        out = pool.map(_one, jobs, chunksize=1)
     cols = ["variant", "generations", "gen_per_min", "mean_first_tenth", "mean_last_tenth",
             "kept_best_confirmed", "kept_best_spread", "kept_best_generation",
             "evolved_speed_cm_s", "evolved_falls"]
