@@ -6,6 +6,9 @@
 #      with the GPU's utilisation sampled every 2 s; run on CPU cores 0-1;
 #   3. meanwhile, on the other CPU cores: the cpu-preset sweep variants, 2 cores each
 #      (C MuJoCo; the same generations as the 2-core main job, so the same result).
+#   A call that finds runs/gpu_session/gpu_run/checkpoints (carried back from the previous
+#   call's gpu_run.tgz) skips the bench and resumes that run for another BUDGET_MIN: one
+#   device call is at most 10 minutes, so a 10-minute evolution is two calls.
 # Usage: benchmarks/gpu_session.sh OUT_DIR [BUDGET_MIN] [SWEEP_VARIANTS...]
 set -u
 command -v taskset >/dev/null || taskset() { shift 2; "$@"; }
@@ -24,13 +27,20 @@ fi
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 2 \
   > "$OUT/gpu_util.csv" 2>/dev/null &
 UTIL=$!
-taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops 16136 --ticks 500 --repeats 1 \
-  --name rollout_gpu_evo_batch > "$OUT/bench.txt" 2>&1
-echo "bench done $(date +%T)" >> "$OUT/gpu.csv"
-taskset -c 0-1 python3 experiments/aibo_walk.py --preset gpu --run-dir runs/gpu_session/gpu_run \
+RUN=runs/gpu_session/gpu_run
+RESUME=
+if [ -d "$RUN/checkpoints" ]; then
+  RESUME=--resume
+  echo "resuming $RUN $(date +%T)" >> "$OUT/gpu.csv"
+else
+  taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops 16136 --ticks 500 --repeats 1 \
+    --name rollout_gpu_evo_batch > "$OUT/bench.txt" 2>&1
+  echo "bench done $(date +%T)" >> "$OUT/gpu.csv"
+fi
+taskset -c 0-1 python3 experiments/aibo_walk.py --preset gpu --run-dir "$RUN" $RESUME \
   --time-budget-min "$BUDGET" --tune-iterations 0 --no-progress > "$OUT/run.txt" 2>&1
 echo "run done $(date +%T)" >> "$OUT/gpu.csv"
 kill $UTIL 2>/dev/null
-tar czf "$OUT/gpu_run.tgz" --exclude=checkpoints -C runs/gpu_session gpu_run
+tar czf "$OUT/gpu_run.tgz" -C runs/gpu_session gpu_run     # checkpoints too: a resume
 if [ -n "${SWEEP:-}" ]; then wait $SWEEP; fi
 echo "all done $(date +%T)" >> "$OUT/gpu.csv"
