@@ -31,7 +31,7 @@ def numpy_tick(genomes, spec):
         return cmujoco._NumpyTick(genomes, jax.jit(network.effective_weights)(genomes),
                                   jax.tree.map(np.asarray, spec))
     from neuroevo import controller as C
-    policy = C.as_numpy(jax.jit(C.from_genome)(genomes, spec), np.float32)
+    policy = C.as_numpy(jax.jit(network.policy)(genomes, spec), np.float32)
     return functools.partial(cmujoco._numpy_tick, policy)
 
 

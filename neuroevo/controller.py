@@ -3,9 +3,10 @@
 :class:`Policy`: a controller's arrays (effective weights, masks applied once per
 rollout; the sensor / servo maps). :func:`tick`: inputs, eq. 1 of ``network.py``, set
 points, over an array namespace ``xp`` (``jax.numpy`` or ``numpy``), for one network (N,)
-or a batch (P, N). Used by the MJX rollout (jax float32), the C backend (numpy float32
-or jitted jax), ``network.step`` (:func:`update`) and ``export.controller_tick`` (numpy
-float64, the reference the generated C++ is tested against). Imports numpy only.
+or a batch (P, N). A genome's Policy is ``network.policy``. Used by the MJX rollout (jax
+float32), the C backend (numpy float32 or jitted jax), ``network.step`` (:func:`update`)
+and ``export.controller_tick`` (numpy float64, the reference the generated C++ is tested
+against). Imports numpy only, and nothing of neuroevo.
 
 :class:`Roles`: what each neuron is in the robot network (its leg, connector, CPG ring;
 input / output / hidden are ``Genome.role``), the structure the tuning stage works on.
@@ -57,18 +58,6 @@ def roles_from_names(names, kinds) -> Roles:
     conn = [g >= 0 and n[3:] == "C" and k == "hidden" for n, k, g in zip(names, kinds, leg)]
     cpg = [n[:3] == "CPG" and n[3:].isdigit() for n in names]
     return Roles(leg, np.array(conn, bool), np.array(cpg, bool))
-
-
-def from_genome(genome, spec) -> Policy:
-    """jax float32 :class:`Policy` of a ``network.Genome`` (one, or a population (P, ...))
-    and a ``rollout.ControllerSpec``; traceable."""
-    import jax.numpy as jnp
-
-    from neuroevo import network
-
-    return Policy(network.effective_weights(genome), jnp.asarray(genome.bias, jnp.float32),
-                  genome.role == network.INPUT, jnp.asarray(genome.alive, bool),
-                  **spec._asdict())   # the spec's fields are Policy's last seven
 
 
 def from_export(c) -> Policy:

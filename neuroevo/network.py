@@ -122,6 +122,14 @@ def step(g: Genome, activation: jax.Array) -> jax.Array:
                              activation, jnp)
 
 
+def policy(g: Genome, spec) -> controller.Policy:
+    """jax float32 :class:`neuroevo.controller.Policy` of a genome (one, or a population
+    (P, ...)) and a ``rollout.ControllerSpec``; traceable."""
+    return controller.Policy(effective_weights(g), jnp.asarray(g.bias, jnp.float32),
+                             g.role == INPUT, jnp.asarray(g.alive, bool),
+                             **spec._asdict())   # the spec's fields are Policy's last seven
+
+
 #: Eq. 1 for a population: g with leading axis (P,), activation (P, N) (= :func:`step`).
 step_batch = step
 

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo import controller
+from neuroevo import controller, network
 from neuroevo import selection as _selection
 from neuroevo import randomization as _rnd
 from neuroevo.network import Genome
@@ -87,9 +87,9 @@ def controller_tick(genome: Genome, activation: jax.Array, q: jax.Array,
                     spec: ControllerSpec) -> tuple[jax.Array, jax.Array]:
     """One control tick of one network, or of a population (genome with a leading axis P):
     (..., N) activations, (..., 12) joint angles (rad) -> new activations and the 12 servo
-    set points (rad). :func:`neuroevo.controller.tick` on :func:`controller.from_genome`;
+    set points (rad). :func:`neuroevo.controller.tick` on :func:`network.policy`;
     a rollout builds the :class:`controller.Policy` once and calls ``tick`` itself."""
-    return controller.tick(controller.from_genome(genome, spec), activation, q, xp=jnp)
+    return controller.tick(network.policy(genome, spec), activation, q, xp=jnp)
 
 
 #: :func:`controller_tick` of a population: genomes (P, ...), activation (P, N), q (P, 12).
@@ -319,7 +319,7 @@ def _rollout_one(env, spec: ControllerSpec, n_ticks: int, signed: bool, mark_tic
     state = env.reset(key, **mkw)
     acc = fitness_init(spec.output_offset, state.x)
     p0 = _pose_of(env, state)
-    policy = controller.from_genome(genome, spec)    # masks applied once per rollout
+    policy = network.policy(genome, spec)    # masks applied once per rollout
     ticks = jnp.arange(n_ticks, dtype=jnp.int32)
     lat = _rnd.has_latency(params)
     n_buf = _rnd.MAX_LATENCY_TICKS + 1

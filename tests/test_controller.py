@@ -46,7 +46,7 @@ def test_three_neurons_by_hand():
 
 def test_dead_neuron_and_absent_synapse_are_ignored():
     """A dead neuron with huge weights in and out changes nothing and stays 0; a synapse
-    absent from the genome's mask has no effect whatever its weight (from_genome)."""
+    absent from the genome's mask has no effect whatever its weight (network.policy)."""
     a = np.array([0.1, 0.2, -0.3, 4.0])
     new3, u3 = C.tick(_three(), a[:3], np.array([0.4]), xp=np)
     new4, u4 = C.tick(_three(dead_fourth=True), a, np.array([0.4]), xp=np)
@@ -61,10 +61,10 @@ def test_dead_neuron_and_absent_synapse_are_ignored():
                                                     network.HIDDEN).astype(np.int8),
                        neuron_mode=np.zeros(4, np.int8))
     spec = _spec_of(p)
-    base = C.from_genome(network.as_jax(g), spec)
+    base = network.policy(network.as_jax(g), spec)
     mask = g.syn_mask.copy()
     mask[2, 0] = False                          # synapse 0 -> 2 absent, its weight kept
-    stray = C.from_genome(network.as_jax(g._replace(syn_mask=mask)), spec)
+    stray = network.policy(network.as_jax(g._replace(syn_mask=mask)), spec)
     assert float(stray.weights[2, 0]) == 0.0 and float(base.weights[2, 0]) == 1.0
     assert not np.asarray(base.weights[3]).any() and not np.asarray(base.weights[:, 3]).any()
     a32 = jnp.asarray(a, jnp.float32)
@@ -122,7 +122,7 @@ def test_numpy_and_jax_agree_single_and_batch(seed):
     np.testing.assert_array_equal(an[:, :3], p.input_scale * q + p.input_offset)
 
 
-def test_from_genome_and_from_export_give_the_same_ticks():
+def test_policy_of_genome_and_from_export_give_the_same_ticks():
     """The committed tuned controller -> genome + spec (tune.controller_to_genome) -> back
     to a controller (genome_to_controller_dict): the float64 ticks of both policies are
     identical, and the jax float32 tick of the genome stays within float32 rounding."""
@@ -130,7 +130,7 @@ def test_from_genome_and_from_export_give_the_same_ticks():
     g, spec = tune.controller_to_genome(c)
     c2 = export.controller_from_dict(tune.genome_to_controller_dict(g, spec, c))
     p_exp = C.from_export(c2)
-    p_gen = C.from_genome(network.as_jax(g), spec)
+    p_gen = network.policy(network.as_jax(g), spec)
     p_gen64 = C.as_numpy(p_gen, np.float64)
     joints = list(ers7.JOINT_NAMES)
     ik = [joints.index(s[:-4]) for s in c2.input_sensor]     # file order -> spec order

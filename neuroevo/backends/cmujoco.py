@@ -98,7 +98,7 @@ import mujoco.batch
 import numpy as np
 
 from neuroevo import controller as _ctl  # (`controller` is an argument below)
-from neuroevo import rollout
+from neuroevo import network, rollout
 from neuroevo import randomization as _rnd
 from neuroevo.envs import ers7
 from neuroevo.network import Genome
@@ -256,7 +256,7 @@ class CMujocoRollout:
         self.last_params = None     # numpy Params of the last call's draws (or None)
 
         # the controller pytree, masks applied once per call; the jitted JAX tick
-        self._policy = jax.jit(lambda genomes: _ctl.from_genome(genomes, spec))
+        self._policy = jax.jit(lambda genomes: network.policy(genomes, spec))
         self._tick = jax.jit(lambda policy, act, q: _ctl.tick(policy, act, q, xp=jnp))
         self._fitness = _fitness_fn(spec, self.signed)
 
