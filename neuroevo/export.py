@@ -129,6 +129,11 @@ class Controller:
     def metadata(self) -> dict:
         return dict(self.raw.get("metadata", {}))
 
+    @property
+    def roles(self) -> controller.Roles:
+        """Legs, connectors and CPG ring of the neurons (``controller.roles_from_names``)."""
+        return controller.roles_from_names(self.names, self.kinds)
+
 
 # --------------------------------------------------------------------------------------
 # Genome -> dict

@@ -34,12 +34,12 @@ def _close_gaps(on: np.ndarray, max_gap: int) -> np.ndarray:
 def _stride_bounds(res, ctrl: export.Controller, contacts: np.ndarray, skip: int):
     """Stride boundaries (tick indices, after ``skip``): upward zero crossings of the
     first CPG neuron's activation; without a CPG the touchdowns of the first leg."""
-    names = list(ctrl.names)
-    if "CPG5" in names:
-        a = res.activation[skip:, names.index("CPG5")]
+    ring = np.flatnonzero(ctrl.roles.cpg)
+    if len(ring):
+        a = res.activation[skip:, ring[0]]
         up = np.flatnonzero((a[:-1] < 0) & (a[1:] >= 0)) + 1
         if len(up) >= 3:
-            return up, "CPG5 zero crossings"
+            return up, f"{ctrl.names[ring[0]]} zero crossings"
     c = contacts[:, 0].astype(np.int8)
     td = np.flatnonzero(np.diff(c) > 0) + 1
     return td, "LF touchdowns"

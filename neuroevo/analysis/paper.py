@@ -31,7 +31,7 @@ def _fig_signals(c, out_dir: Path, seconds=6.0, seed=0):
     r = evaluate.run_controller(c, seconds=seconds, record=True, seed=seed)
     names = list(c.names)
     figs = {}
-    conn = [n for n in names if n.endswith("_C")]
+    conn = [n for n, is_c in zip(names, c.roles.connector) if is_c]
     if conn and r.activation is not None and len(r.activation):
         k0 = int(round(3.0 / r.control_dt))
         k1 = k0 + int(round(1.5 / r.control_dt))
