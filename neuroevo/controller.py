@@ -26,8 +26,9 @@ LEGS = ("LF", "RF", "LH", "RH")
 
 
 class Policy(NamedTuple):
-    """A controller's tick arrays; a population adds ``(P,)`` in front of the network
-    fields (weights .. alive; the sensor / servo maps may stay unbatched)."""
+    """A controller's tick arrays and its neurons' :class:`Roles`; a population adds
+    ``(P,)`` in front of the network fields (weights .. alive; the sensor / servo maps
+    and the roles may stay unbatched). The tick reads every field but ``roles``."""
 
     weights: Any             # (..., N, N) effective weights [to, from], masks applied
     bias: Any                # (..., N)
@@ -40,6 +41,7 @@ class Policy(NamedTuple):
     output_scale: Any        # (k_out,)
     output_offset: Any       # (k_out,)
     initial_activation: Any  # (N,) activation at reset
+    roles: Any = None        # Roles (leg, connector, CPG per neuron), or None if unknown
 
 
 class Roles(NamedTuple):
@@ -64,12 +66,14 @@ def from_export(c) -> Policy:
     """numpy float64 :class:`Policy` of an ``export.Controller`` (every neuron alive)."""
     return Policy(c.W, c.bias, c.is_input, np.ones(c.bias.shape, bool), c.input_neuron,
                   c.input_scale, c.input_offset, c.output_neuron, c.output_scale,
-                  c.output_offset, c.a0)
+                  c.output_offset, c.a0, roles_from_names(c.names, c.kinds))
 
 
 def as_numpy(p: Policy, dtype=np.float32) -> Policy:
     """``p`` in numpy: floats as ``dtype``, flags bool, indices ``np.intp``."""
     def cast(name, x):
+        if name == "roles":
+            return None if x is None else Roles(*(np.asarray(r) for r in x))
         x = np.asarray(x)
         return x.astype(np.intp if name.endswith("_index") else
                         bool if x.dtype == bool else dtype)

@@ -89,8 +89,16 @@ def controller_to_genome(ctrl, capacity: int | None = None):
         input_offset=jnp.asarray(c.input_offset[ik], jnp.float32),
         output_scale=jnp.asarray(c.output_scale[ok], jnp.float32),
         output_offset=jnp.asarray(c.output_offset[ok], jnp.float32),
-        initial_activation=jnp.asarray(a0, jnp.float32))
+        initial_activation=jnp.asarray(a0, jnp.float32), roles=_padded_roles(c, cap))
     return g, spec
+
+
+def _padded_roles(c, cap: int):
+    """The file's ``controller.Roles`` (its neuron names), padded to ``cap`` neurons."""
+    r = c.roles
+    pad = cap - len(r.leg)
+    return type(r)(np.pad(r.leg, (0, pad), constant_values=-1), np.pad(r.connector, (0, pad)),
+                   np.pad(r.cpg, (0, pad)))
 
 
 def genome_to_controller_dict(genome, spec, like, metadata: Mapping | None = None) -> dict:

@@ -127,7 +127,7 @@ def policy(g: Genome, spec) -> controller.Policy:
     (P, ...)) and a ``rollout.ControllerSpec``; traceable."""
     return controller.Policy(effective_weights(g), jnp.asarray(g.bias, jnp.float32),
                              g.role == INPUT, jnp.asarray(g.alive, bool),
-                             **spec._asdict())   # the spec's fields are Policy's last seven
+                             **spec._asdict())   # the spec's fields are Policy's last eight
 
 
 #: Eq. 1 for a population: g with leading axis (P,), activation (P, N) (= :func:`step`).

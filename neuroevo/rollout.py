@@ -56,6 +56,8 @@ class ControllerSpec(NamedTuple):
     input_scale, input_offset: (12,) sensor -> input activation, ``a = s*q + o``.
     output_scale, output_offset: (12,) output -> set point (rad), ``u = o + s*tanh(a)``.
     initial_activation: (N,) activations at t = 0 (the CPG kick).
+    roles: ``controller.Roles`` of the N neurons (legs, connectors, CPG), numpy; None if
+    unknown. Not read by the tick.
     """
 
     input_index: jax.Array
@@ -65,6 +67,7 @@ class ControllerSpec(NamedTuple):
     output_scale: jax.Array
     output_offset: jax.Array
     initial_activation: jax.Array
+    roles: controller.Roles | None = None
 
 
 def make_spec(layout, io, initial_activation=None) -> ControllerSpec:
@@ -80,6 +83,7 @@ def make_spec(layout, io, initial_activation=None) -> ControllerSpec:
         output_scale=jnp.asarray(io.output_scale, jnp.float32),
         output_offset=jnp.asarray(io.output_offset, jnp.float32),
         initial_activation=jnp.asarray(a0, jnp.float32),
+        roles=layout.roles(),
     )
 
 

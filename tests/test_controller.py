@@ -79,7 +79,8 @@ def _spec_of(p: C.Policy):
     from neuroevo.rollout import ControllerSpec
 
     return ControllerSpec(*(jnp.asarray(getattr(p, f), jnp.int32 if f.endswith("_index")
-                                        else jnp.float32) for f in ControllerSpec._fields))
+                                        else jnp.float32)
+                            for f in ControllerSpec._fields if f != "roles"))
 
 
 def _random_policies(rng, pop=5, n=10, k=3):
@@ -219,3 +220,37 @@ def test_roles_from_names_by_hand():
     assert r.leg.tolist() == [0, -1, -1, -1, 3, 1, 2]
     assert r.connector.tolist() == [True, False, False, False, False, False, False]
     assert r.cpg.tolist() == [False, False, True, False, False, False, False]
+
+
+def test_the_policy_carries_the_roles():
+    """The controller pytree holds its neurons' roles on every route: a genome's
+    (network.policy with rollout.make_spec: the layout's roles, through jit as well), an
+    exported file's (from_export: its names' roles), a file converted to a genome
+    (convert.controller_to_genome: the names' roles, padded); the tick ignores them."""
+    from neuroevo import convert, modules, rollout
+
+    lay = modules.RobotLayout(modules.LegLayout(3))
+    s = modules.seed_genomes(lay.leg)
+    net = modules.assemble(s["fore"], s["hind"], s["coord"])
+    spec = rollout.make_spec(lay, ers7.default_io())
+    _assert_roles_equal(spec.roles, lay.roles())
+    p = network.policy(net, spec)
+    _assert_roles_equal(p.roles, lay.roles())
+    pj = C.as_numpy(jax.jit(network.policy)(net, spec))     # (int32 legs under jit)
+    for f, x, y in zip(C.Roles._fields, pj.roles, lay.roles()):
+        assert isinstance(x, np.ndarray) and np.array_equal(x, y), f
+    a = jnp.asarray(spec.initial_activation)
+    q = jnp.zeros(12, jnp.float32)
+    with_roles = C.tick(p, a, q, xp=jnp)
+    without = C.tick(p._replace(roles=None), a, q, xp=jnp)
+    for x, y in zip(with_roles, without):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+    c = export.controller_from_dict(modules.seed_controller(lay))
+    _assert_roles_equal(C.from_export(c).roles, C.roles_from_names(c.names, c.kinds))
+    g, spec_c = convert.controller_to_genome(c)
+    n, cap = len(c.names), g.bias.shape[0]
+    named = C.roles_from_names(c.names, c.kinds)
+    _assert_roles_equal(C.Roles(*(x[:n] for x in spec_c.roles)), named)
+    assert (spec_c.roles.leg[n:] == -1).all() and not spec_c.roles.connector[n:].any() \
+        and not spec_c.roles.cpg[n:].any() and len(spec_c.roles.leg) == cap

@@ -208,6 +208,7 @@ def test_param_space_from_assembled_genome(tie):
     np.testing.assert_array_equal(g.bias[:, alive], gr.bias)
     assert sp.describe(th[0]) == ref.describe(th[0])
     assert tune.ParamSpace.from_genome(net, spec, lay.roles(), 125.0, **kw).dim == sp.dim
+    assert tune.ParamSpace.from_genome(net, spec, None, 125.0, **kw).dim == sp.dim  # spec's
     with pytest.raises(ValueError, match="no controller file"):
         sp.controller(th[0])
 

@@ -14,7 +14,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from neuroevo import cpg, export
-from neuroevo.controller import LEGS, roles_from_names
+from neuroevo.controller import LEGS
 from neuroevo.convert import controller_to_genome, genome_to_controller_dict
 from neuroevo.network import INPUT, OUTPUT, Genome
 from neuroevo.tuning.ring import _ring_batch, ring_of
@@ -136,8 +136,9 @@ class ParamSpace:
     Synapses among the CPG ring are never tuned directly (only through ``freq``).
 
     ``ParamSpace(ctrl, ...)``: a controller (Controller / dict / path), converted once
-    (:func:`controller_to_genome`, roles :func:`roles_from_names`); its synapses must be
-    listed in (to, from) order (the exporter's) and its numbers float32 (the genome's).
+    (:func:`controller_to_genome`; the roles are its spec's, from the neuron names); its
+    synapses must be listed in (to, from) order (the exporter's) and its numbers float32
+    (the genome's).
     :meth:`from_genome`: a network given as its pytree. Parameter names use the neuron
     names (``bias:LF_M1``, ``w:LF_C->LF_M1``; tied: ``bias:F_M1``).
     """
@@ -148,7 +149,7 @@ class ParamSpace:
         c = export.as_controller(ctrl)
         genome, spec = controller_to_genome(c)
         try:
-            self._build(genome, spec, roles_from_names(c.names, c.kinds), c.update_hz,
+            self._build(genome, spec, spec.roles, c.update_hz,
                         groups, scales, tie, freq_bounds, c.names)
         except ValueError as e:          # bad input: the error names the file
             raise ValueError(f"{c.source}: {e}") from None
@@ -160,11 +161,16 @@ class ParamSpace:
                     scales: Mapping[str, float] | None = None, tie: str = "none",
                     freq_bounds=FREQ_BOUNDS, names: Sequence[str] | None = None):
         """The space of one network ``genome`` (numpy or jax) with its ``spec``
-        (``rollout.ControllerSpec``), ``roles`` (``RobotLayout.roles()``) and control rate;
+        (``rollout.ControllerSpec``), ``roles`` (``RobotLayout.roles()``; None: the
+        spec's, which ``rollout.make_spec`` takes from the layout) and control rate;
         ``names``: neuron names for the parameter names (default ``n0``, ``n1``, ...).
         Such a space has no controller file (:meth:`controller` needs ``ParamSpace(ctrl)``).
         """
         self = cls.__new__(cls)
+        roles = spec.roles if roles is None else roles
+        if roles is None:
+            raise ValueError("ParamSpace.from_genome needs the neurons' roles: pass roles= "
+                             "or a spec from rollout.make_spec")
         g = Genome(*(np.asarray(x) for x in genome))
         names = [f"n{i}" for i in range(g.bias.shape[0])] if names is None else names
         self._build(g, spec, roles, update_hz, groups, scales, tie, freq_bounds, names)
