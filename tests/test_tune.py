@@ -209,6 +209,8 @@ def test_param_space_from_assembled_genome(tie):
     assert sp.describe(th[0]) == ref.describe(th[0])
     assert tune.ParamSpace.from_genome(net, spec, lay.roles(), 125.0, **kw).dim == sp.dim
     assert tune.ParamSpace.from_genome(net, spec, None, 125.0, **kw).dim == sp.dim  # spec's
+    with pytest.raises(ValueError, match="needs the neurons' roles"):
+        tune.ParamSpace.from_genome(net, spec._replace(roles=None), None, 125.0, **kw)
     with pytest.raises(ValueError, match="no controller file"):
         sp.controller(th[0])
 
