@@ -205,22 +205,3 @@ def test_mjx_backend_through_the_sharded_path(tmp_path, monkeypatch):
     assert summary["backend"] == "mjx"
     shardings = [[x.sharding for x in jax.tree.leaves(t)] for t in (*seen[0], seen[1][0])]
     assert shardings[0] == shardings[1] == shardings[2]
-
-
-def test_engine_does_not_import_the_end_of_run_layer():
-    """The flow is one way: experiment script -> report.main_job -> engine.run (evolution,
-    export of best.json) -> report.finish_run (measure, tune, figures); the engine imports
-    nothing of report / analysis / evaluation, at module or function level."""
-    import ast
-
-    src = Path(engine.__file__).read_text()
-    names = set()
-    for n in ast.walk(ast.parse(src)):
-        if isinstance(n, ast.Import):
-            names |= {a.name for a in n.names}
-        elif isinstance(n, ast.ImportFrom) and n.module:
-            names |= {n.module} | {f"{n.module}.{a.name}" for a in n.names}
-    upper = {"report", "analysis", "plots", "evaluate", "render", "tune", "tuning"}
-    assert not {x for x in names if x.startswith("neuroevo.") and
-                x.split(".")[1] in upper}, names
-    assert "neuroevo.backends" in names and "neuroevo.export" in names  # the check sees imports

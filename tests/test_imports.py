@@ -73,3 +73,13 @@ def test_the_cycle_check_sees_a_cycle():
 
 def test_controller_imports_nothing_of_neuroevo():
     assert _graph()["neuroevo.controller"] == set()
+
+
+def test_engine_does_not_import_the_end_of_run_layer():
+    """The flow is one way: experiment script -> report.main_job -> engine.run (evolution,
+    export of best.json) -> report.finish_run (measure, tune, figures); the engine imports
+    nothing of report / analysis / evaluation, at module or function level."""
+    names = _graph()["neuroevo.engine"]
+    upper = {"report", "analysis", "plots", "evaluate", "render", "tune", "tuning"}
+    assert not {x for x in names - {"neuroevo"} if x.split(".")[1] in upper}, names
+    assert "neuroevo.backends" in names and "neuroevo.export" in names  # the check sees imports
