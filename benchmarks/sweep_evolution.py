@@ -111,6 +111,11 @@ _VARIANTS: dict[str, dict] = {
     # the first 200 are the preset's, bit for bit, so this shows what the last 100 add
     **{f"p300_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=300,
                           seed=s, **GENTLE_SMALL) for s in range(0, 8)},
+    # the preset with 8-s episodes (2026-12-18): more of each evaluation is steady walking
+    # rather than the start from a standstill, closer to what the speed protocol measures;
+    # 200 generations cost ~1.33x the preset's evolution time (still inside 15 minutes)
+    **{f"e8_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
+                        episode_s=8.0, seed=s, **GENTLE_SMALL) for s in range(0, 8)},
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
