@@ -31,12 +31,14 @@ def fill(overrides: dict, generations: int) -> dict:
                                  progress=False, generations=generations, **overrides)
         exp = engine.Experiment(cfg)
         state = exp.initial_state()
-        static = cfg.islands * 3 * cfg.slots * cfg.starts
+        # every island's team rows x K starts, plus the confirmation's Kc rows (live
+        # rows count both)
+        static = cfg.islands * 3 * cfg.slots * cfg.starts + cfg.confirm_starts
         rows = []
         for g in range(generations):
             state, m = exp.generation(state, g)
             rows.append({"generation": g, "live_rows": m["rollout_rows"],
-                         "static_rows": static + cfg.confirm_starts,
+                         "static_rows": static,
                          "live_share": m["rollout_rows"] / static,
                          **{f"{p}_size_per_island": m[f"{p}_size"] / cfg.islands
                             for p in ("fore", "hind", "coord")}})
