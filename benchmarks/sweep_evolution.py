@@ -116,6 +116,11 @@ _VARIANTS: dict[str, dict] = {
     # 200 generations cost ~1.33x the preset's evolution time (still inside 15 minutes)
     **{f"e8_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
                         episode_s=8.0, seed=s, **GENTLE_SMALL) for s in range(0, 8)},
+    # the preset with ISEE's "index" pairing (one team per slot index: a third of the
+    # evaluations per generation) and three times the generations (2026-12-18)
+    **{f"idx600_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0,
+                            generations=600, pairing="index", seed=s, **GENTLE_SMALL)
+       for s in range(0, 8)},
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
