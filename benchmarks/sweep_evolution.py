@@ -33,6 +33,11 @@ GENTLE_SMALL = dict(leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1)
 
 GENTLE_TINY = dict(leg_sigma_w=0.1, leg_p_w=0.2, leg_sigma_b=0.05)
 
+#: the cpu preset ("k2m4g2s_f3" at the main job's 200 generations), which the seed
+#: studies below vary one size or rate of
+PRESET = dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
+              **GENTLE_SMALL)
+
 _VARIANTS: dict[str, dict] = {
     # the algorithm as on main before this change: one start, last draw decides
     "base": dict(starts=1, memory=1.0),
@@ -100,8 +105,7 @@ _VARIANTS: dict[str, dict] = {
                     max_hidden=5, **GENTLE_SMALL),
     # seed spread (2026-12-15, third session): the preset and the two closest candidates
     # (populations x 1.4, K = 3) over further seeds
-    **{f"p200_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
-                          seed=s, **GENTLE_SMALL) for s in range(2, 9)},
+    **{f"p200_s{s}": {**PRESET, "seed": s} for s in range(2, 9)},
     **{f"n32_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
                          slots=32, mean_size=11.0, initial_size=11, seed=s, **GENTLE_SMALL)
        for s in range(1, 8)},
@@ -109,17 +113,14 @@ _VARIANTS: dict[str, dict] = {
                         seed=s, **GENTLE_SMALL) for s in (1, 2)},
     # the preset with 300 generations (~3 min more of the 15-minute budget; 2026-12-17):
     # the first 200 are the preset's, bit for bit, so this shows what the last 100 add
-    **{f"p300_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=300,
-                          seed=s, **GENTLE_SMALL) for s in range(0, 8)},
+    **{f"p300_s{s}": {**PRESET, "generations": 300, "seed": s} for s in range(0, 8)},
     # the preset with 8-s episodes (2026-12-18): more of each evaluation is steady walking
     # rather than the start from a standstill, closer to what the speed protocol measures;
     # 200 generations cost ~1.33x the preset's evolution time (still inside 15 minutes)
-    **{f"e8_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
-                        episode_s=8.0, seed=s, **GENTLE_SMALL) for s in range(0, 8)},
+    **{f"e8_s{s}": {**PRESET, "episode_s": 8.0, "seed": s} for s in range(0, 8)},
     # the preset with ISEE's "index" pairing (one team per slot index: a third of the
     # evaluations per generation) and three times the generations (2026-12-18)
-    **{f"idx600_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0,
-                            generations=600, pairing="index", seed=s, **GENTLE_SMALL)
+    **{f"idx600_s{s}": {**PRESET, "generations": 600, "pairing": "index", "seed": s}
        for s in range(0, 8)},
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
