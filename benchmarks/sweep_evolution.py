@@ -122,6 +122,11 @@ _VARIANTS: dict[str, dict] = {
     # evaluations per generation) and three times the generations (2026-12-18)
     **{f"idx600_s{s}": {**PRESET, "generations": 600, "pairing": "index", "seed": s}
        for s in range(0, 8)},
+    # three islands with "index" pairing (2026-12-18): about the preset's evaluations per
+    # generation (three islands x a third of the rows), ring migration every 10; the kept
+    # best is the best confirmed team of all three
+    **{f"isl3idx_s{s}": {**PRESET, "islands": 3, "pairing": "index", "migrate_every": 10,
+                          "seed": s} for s in range(0, 8)},
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
