@@ -430,13 +430,14 @@ def speed_protocol(ctrl_or_path, trials: int = 10, seed: int = 0, runup_s: float
 
     protocol = {"trials": int(trials), "seed": int(seed), "runup_s": runup_s,
                 "distance_m": distance_m, "noise_rad": noise_rad,
-                "timeout_s": timeout_s, "heading_window_s": heading_window_s,
-                "command_delay_ticks": int(command_delay_ticks),
-                "sensor_delay_ticks": int(sensor_delay_ticks)}
-    return _summarise(detail, ctrl, b, protocol, mj_model is not None)
+                "timeout_s": timeout_s, "heading_window_s": heading_window_s}
+    delays = {"command_delay_ticks": int(command_delay_ticks),
+              "sensor_delay_ticks": int(sensor_delay_ticks)}
+    return _summarise(detail, ctrl, b, protocol, delays, mj_model is not None)
 
 
-def _summarise(detail: list, ctrl, b, settings: dict, modified_model: bool) -> dict:
+def _summarise(detail: list, ctrl, b, settings: dict, delays: dict,
+               modified_model: bool) -> dict:
     """:func:`speed_protocol`'s result from its per-trial ``detail`` (see there)."""
     ok = [t for t in detail if t["success"]]
     v_ok = np.array([t["speed_cm_s"] for t in ok])
@@ -445,7 +446,6 @@ def _summarise(detail: list, ctrl, b, settings: dict, modified_model: bool) -> d
         model_rel = str(b.model_path.resolve().relative_to(REPO_ROOT))
     except ValueError:
         model_rel = repo_relative(b.model_path)
-    delays = {k: settings.pop(k) for k in ("command_delay_ticks", "sensor_delay_ticks")}
     return {
         "mean_speed_cm_s": float(v_ok.mean()) if len(ok) else 0.0,
         "std_speed_cm_s": float(v_ok.std()) if len(ok) else 0.0,
