@@ -45,8 +45,7 @@ import numpy as np
 
 from neuroevo.envs import ers7
 from neuroevo.export import Controller, as_controller, controller_tick, repo_relative
-
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from neuroevo.files import REPO_ROOT
 
 # ======================================================================================
 # 1. Simulation binding
@@ -428,24 +427,31 @@ def speed_protocol(ctrl_or_path, trials: int = 10, seed: int = 0, runup_s: float
         with ThreadPoolExecutor(n_workers) as ex:
             detail = list(ex.map(one, range(trials)))
 
-    protocol = {"trials": int(trials), "seed": int(seed), "runup_s": runup_s,
-                "distance_m": distance_m, "noise_rad": noise_rad,
-                "timeout_s": timeout_s, "heading_window_s": heading_window_s}
-    delays = {"command_delay_ticks": int(command_delay_ticks),
-              "sensor_delay_ticks": int(sensor_delay_ticks)}
-    return _summarise(detail, ctrl, b, protocol, delays, mj_model is not None)
+    return {
+        **_trial_stats(detail, distance_m),
+        "trials": detail,
+        "protocol": {"trials": int(trials), "seed": int(seed), "runup_s": runup_s,
+                     "distance_m": distance_m, "noise_rad": noise_rad,
+                     "timeout_s": timeout_s, "heading_window_s": heading_window_s,
+                     "progress": "projection on the run-up heading",
+                     "model": repo_relative(b.model_path), "update_hz": ctrl.update_hz,
+                     "n_substeps": b.n_substeps, "timestep_s": float(b.model.opt.timestep),
+                     "fall_height_m": ers7.MIN_HEIGHT,
+                     "fall_tilt_deg": ers7.MAX_TILT_DEG,
+                     "command_delay_ticks": int(command_delay_ticks),
+                     "sensor_delay_ticks": int(sensor_delay_ticks),
+                     "modified_model": mj_model is not None},
+        "controller": {"source": repo_relative(ctrl.source), "model": ctrl.model,
+                       "n_neurons": ctrl.n, "n_synapses": ctrl.n_synapses,
+                       "metadata": ctrl.metadata},
+    }
 
 
-def _summarise(detail: list, ctrl, b, settings: dict, delays: dict,
-               modified_model: bool) -> dict:
-    """:func:`speed_protocol`'s result from its per-trial ``detail`` (see there)."""
+def _trial_stats(detail: list, distance_m: float) -> dict:
+    """The summary figures of :func:`speed_protocol`'s per-trial ``detail`` (see there)."""
     ok = [t for t in detail if t["success"]]
     v_ok = np.array([t["speed_cm_s"] for t in ok])
     speeds = [t["speed_cm_s"] for t in detail]
-    try:
-        model_rel = str(b.model_path.resolve().relative_to(REPO_ROOT))
-    except ValueError:
-        model_rel = repo_relative(b.model_path)
     return {
         "mean_speed_cm_s": float(v_ok.mean()) if len(ok) else 0.0,
         "std_speed_cm_s": float(v_ok.std()) if len(ok) else 0.0,
@@ -453,21 +459,11 @@ def _summarise(detail: list, ctrl, b, settings: dict, delays: dict,
         "top_speed_cm_s": float(v_ok.max()) if len(ok) else 0.0,
         "speeds": speeds,
         "n_success": len(ok),
-        "n_trials": settings["trials"],
+        "n_trials": len(detail),
         "falls": int(sum(t["fell"] for t in detail)),
         "timeouts": int(sum(t["timed_out"] for t in detail)),
         "lateral_drift_cm_per_m": (float(np.mean([abs(t["lateral_cm"]) for t in ok])
-                                         / settings["distance_m"]) if ok else None),
-        "trials": detail,
-        "protocol": {**settings, "progress": "projection on the run-up heading",
-                     "model": model_rel, "update_hz": ctrl.update_hz,
-                     "n_substeps": b.n_substeps, "timestep_s": float(b.model.opt.timestep),
-                     "fall_height_m": ers7.MIN_HEIGHT,
-                     "fall_tilt_deg": ers7.MAX_TILT_DEG, **delays,
-                     "modified_model": modified_model},
-        "controller": {"source": repo_relative(ctrl.source), "model": ctrl.model,
-                       "n_neurons": ctrl.n, "n_synapses": ctrl.n_synapses,
-                       "metadata": ctrl.metadata},
+                                         / distance_m) if ok else None),
     }
 
 
