@@ -38,6 +38,9 @@ GENTLE_TINY = dict(leg_sigma_w=0.1, leg_p_w=0.2, leg_sigma_b=0.05)
 PRESET = dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
               **GENTLE_SMALL)
 
+#: populations x 1.4 (slots, N-bar and initial size)
+N32 = dict(slots=32, mean_size=11.0, initial_size=11)
+
 _VARIANTS: dict[str, dict] = {
     # the algorithm as on main before this change: one start, last draw decides
     "base": dict(starts=1, memory=1.0),
@@ -66,51 +69,32 @@ _VARIANTS: dict[str, dict] = {
                     mean_size=6.0, initial_size=6, migrate_every=10, **GENTLE_SMALL),
     "f3_m8g3": dict(starts=2, memory=8.0, gamma=3.0, cpg_freq_hz=3.0, **GENTLE_SMALL),
     # the CPG at the tuned gaits' frequency; twice the populations (200 generations each)
-    "f34": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.4, generations=200,
-                **GENTLE_SMALL),
-    "f3_p48": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, slots=48,
-                   mean_size=16.0, initial_size=16, generations=200, **GENTLE_SMALL),
+    "f34": {**PRESET, "cpg_freq_hz": 3.4},
+    "f3_p48": {**PRESET, "slots": 48, "mean_size": 16.0, "initial_size": 16},
     # around the cpu preset (200 generations each, as the main job): the CPG frequency
     # (the 3 Hz controller's own sweep peaks at 2.6 Hz), longer episodes, stronger
     # selection, three starts, and a second seed of the preset and of 2.6 Hz
-    "p200": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
-                 **GENTLE_SMALL),
-    "p200_s1": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
-                    seed=1, **GENTLE_SMALL),
-    "f26": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=2.6, generations=200,
-                **GENTLE_SMALL),
-    "f26_s1": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=2.6, generations=200,
-                   seed=1, **GENTLE_SMALL),
-    "f28": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=2.8, generations=200,
-                **GENTLE_SMALL),
-    "f26_e8": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=2.6, generations=200,
-                   episode_s=8.0, **GENTLE_SMALL),
-    "f26_m8g3": dict(starts=2, memory=8.0, gamma=3.0, cpg_freq_hz=2.6, generations=200,
-                     **GENTLE_SMALL),
+    "p200": PRESET,
+    "p200_s1": {**PRESET, "seed": 1},
+    "f26": {**PRESET, "cpg_freq_hz": 2.6},
+    "f26_s1": {**PRESET, "cpg_freq_hz": 2.6, "seed": 1},
+    "f28": {**PRESET, "cpg_freq_hz": 2.8},
+    "f26_e8": {**PRESET, "cpg_freq_hz": 2.6, "episode_s": 8.0},
+    "f26_m8g3": {**PRESET, "cpg_freq_hz": 2.6, "memory": 8.0, "gamma": 3.0},
     # the preset with more of the 15-minute budget spent on evolution (x1.4 each)
-    "p280": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=280,
-                 **GENTLE_SMALL),
-    "p200_n32": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
-                     slots=32, mean_size=11.0, initial_size=11, **GENTLE_SMALL),
-    "p200_k3": dict(starts=3, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
-                    **GENTLE_SMALL),
-    "p200_e8": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
-                    episode_s=8.0, **GENTLE_SMALL),
-    "f32": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.2, generations=200,
-                **GENTLE_SMALL),
-    "p200_m8g3": dict(starts=2, memory=8.0, gamma=3.0, cpg_freq_hz=3.0, generations=200,
-                      **GENTLE_SMALL),
+    "p280": {**PRESET, "generations": 280},
+    "p200_n32": {**PRESET, **N32},
+    "p200_k3": {**PRESET, "starts": 3},
+    "p200_e8": {**PRESET, "episode_s": 8.0},
+    "f32": {**PRESET, "cpg_freq_hz": 3.2},
+    "p200_m8g3": {**PRESET, "memory": 8.0, "gamma": 3.0},
     # room above the hidden-neuron cap (every leg module sits at 3 from generation ~40)
-    "p200_h5": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
-                    max_hidden=5, **GENTLE_SMALL),
+    "p200_h5": {**PRESET, "max_hidden": 5},
     # seed spread (2026-12-15, third session): the preset and the two closest candidates
     # (populations x 1.4, K = 3) over further seeds
     **{f"p200_s{s}": {**PRESET, "seed": s} for s in range(2, 9)},
-    **{f"n32_s{s}": dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
-                         slots=32, mean_size=11.0, initial_size=11, seed=s, **GENTLE_SMALL)
-       for s in range(1, 8)},
-    **{f"k3_s{s}": dict(starts=3, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
-                        seed=s, **GENTLE_SMALL) for s in (1, 2)},
+    **{f"n32_s{s}": {**PRESET, **N32, "seed": s} for s in range(1, 8)},
+    **{f"k3_s{s}": {**PRESET, "starts": 3, "seed": s} for s in (1, 2)},
     # the preset with 300 generations (~3 min more of the 15-minute budget; 2026-12-17):
     # the first 200 are the preset's, bit for bit, so this shows what the last 100 add
     **{f"p300_s{s}": {**PRESET, "generations": 300, "seed": s} for s in range(0, 8)},

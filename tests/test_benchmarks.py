@@ -109,6 +109,19 @@ def test_sweep_evolution_smoke(tmp_path, jax_compilation_cache):
     assert (tmp_path / "runs" / "base" / "best.json").exists()
 
 
+def test_sweep_preset_is_the_cpu_preset():
+    """The sweep's PRESET (the base of its seed studies) is the cpu preset the main job
+    runs: its variant "p200" gives the same RunConfig as ``from_preset("cpu")``."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        import sweep_evolution
+    finally:
+        sys.path.remove(str(BENCH))
+    from neuroevo import config
+    assert (config.from_preset("cpu", **sweep_evolution.VARIANTS["p200"])
+            == config.from_preset("cpu"))
+
+
 def test_bench_es_smoke(tmp_path, jax_compilation_cache):
     pytest.importorskip("evosax")
     out = _run("bench_es.py", tmp_path, jax_compilation_cache)
