@@ -33,7 +33,7 @@ import sys
 import time
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from .files import REPO_ROOT   # numpy only: mujoco is not imported before MUJOCO_GL is set
 
 #: Headless backends tried, in order, when neither MUJOCO_GL nor a display is set.
 GL_CANDIDATES = ("egl", "osmesa")
