@@ -111,6 +111,10 @@ _VARIANTS: dict[str, dict] = {
     # best is the best confirmed team of all three
     **{f"isl3idx_s{s}": {**PRESET, "islands": 3, "pairing": "index", "migrate_every": 10,
                           "seed": s} for s in range(0, 8)},
+    # the preset at 3.2 Hz initial CPG frequency, seeds 1-7 (seed 0 is "f32"; 2026-12-18):
+    # the CPG's weights are fixed during evolution (the paper), so its frequency is the
+    # preset's, and the tuning stage moves the evolved gait to 3.2-3.4 Hz
+    **{f"f32_s{s}": {**PRESET, "cpg_freq_hz": 3.2, "seed": s} for s in range(1, 8)},
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
