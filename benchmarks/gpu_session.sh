@@ -10,6 +10,7 @@
 #   call's gpu_run.tgz) skips the bench and resumes that run for another BUDGET_MIN: one
 #   device call is at most 10 minutes, so a 10-minute evolution is two calls.
 # Usage: benchmarks/gpu_session.sh OUT_DIR [BUDGET_MIN] [SWEEP_VARIANTS...]
+#        GPU_RUN_DIR=OUT_DIR/gpu_run benchmarks/gpu_session.sh OUT_DIR BUDGET_MIN   (one call, no resume)
 set -u
 command -v taskset >/dev/null || taskset() { shift 2; "$@"; }
 OUT=${1:?out dir}; BUDGET=${2:-6.0}; shift 2 || true
@@ -27,7 +28,9 @@ fi
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 2 \
   > "$OUT/gpu_util.csv" 2>/dev/null &
 UTIL=$!
-RUN=runs/gpu_session/gpu_run
+# GPU_RUN_DIR=$OUT/gpu_run keeps the run folder under OUT, so that its log and best.json
+# come back even if the call is cut off at its time limit (no resume tarball then)
+RUN=${GPU_RUN_DIR:-runs/gpu_session/gpu_run}
 RESUME=
 if [ -d "$RUN/checkpoints" ]; then
   RESUME=--resume
@@ -41,6 +44,9 @@ taskset -c 0-1 python3 experiments/aibo_walk.py --preset gpu --run-dir "$RUN" $R
   --time-budget-min "$BUDGET" --tune-iterations 0 --no-progress > "$OUT/run.txt" 2>&1
 echo "run done $(date +%T)" >> "$OUT/gpu.csv"
 kill $UTIL 2>/dev/null
-tar czf "$OUT/gpu_run.tgz" -C runs/gpu_session gpu_run     # checkpoints too: a resume
+case "$RUN" in
+  "$OUT"/*) ;;
+  *) tar czf "$OUT/gpu_run.tgz" -C "$(dirname "$RUN")" "$(basename "$RUN")" ;;  # checkpoints too: a resume
+esac
 if [ -n "${SWEEP:-}" ]; then wait $SWEEP; fi
 echo "all done $(date +%T)" >> "$OUT/gpu.csv"
