@@ -94,7 +94,7 @@ _VARIANTS: dict[str, dict] = {
     # (populations x 1.4, K = 3) over further seeds
     **{f"p200_s{s}": {**PRESET, "seed": s} for s in range(2, 9)},
     **{f"n32_s{s}": {**PRESET, **N32, "seed": s} for s in range(1, 8)},
-    **{f"k3_s{s}": {**PRESET, "starts": 3, "seed": s} for s in (1, 2)},
+    **{f"k3_s{s}": {**PRESET, "starts": 3, "seed": s} for s in range(1, 8)},
     # the preset with 300 generations (~3 min more of the 15-minute budget; 2026-12-17):
     # the first 200 are the preset's, bit for bit, so this shows what the last 100 add
     **{f"p300_s{s}": {**PRESET, "generations": 300, "seed": s} for s in range(0, 8)},
