@@ -115,6 +115,10 @@ _VARIANTS: dict[str, dict] = {
     # the CPG's weights are fixed during evolution (the paper), so its frequency is the
     # preset's, and the tuning stage moves the evolved gait to 3.2-3.4 Hz
     **{f"f32_s{s}": {**PRESET, "cpg_freq_hz": 3.2, "seed": s} for s in range(1, 8)},
+    # the preset evolved on the flat scene, seeds 0-7 (2026-12-18, fourth session): the
+    # speed protocol measures on the flat scene while the preset evolves on the paper's
+    # low obstacles; this asks how much of the gap between the two is the scene
+    **{f"flat_s{s}": {**PRESET, "scene": "ers7_scene.xml", "seed": s} for s in range(0, 8)},
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
