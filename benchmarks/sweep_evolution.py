@@ -3,12 +3,13 @@
 
 Every variant is ``report.main_job`` of the CPU preset with a few fields changed, evolution
 only (no tuning stage), a fixed wall-clock budget, then the C MuJoCo speed protocol of
-its evolved controller. Each variant runs in its own process pinned to its own
-``--cores`` CPU cores (C MuJoCo threads = that count), so on a 16-core machine 7
-variants run at once, each on what a 2-core laptop has. Printed and saved
+its evolved controller, on the flat scene and on the obstacle scene. Each variant runs in
+its own process pinned to its own ``--cores`` CPU cores (C MuJoCo threads = that count),
+so on a 16-core machine 7 variants run at once, each on what a 2-core laptop has. Printed and saved
 (``benchmarks/results/<name>.json``): per variant the generations run, the population
 mean of eq. 2 over the first and the last tenth of the run, the kept (confirmed) best,
-and the protocol speed.
+the protocol speed, and the successful trials / speed of the same protocol on the
+obstacle scene (``obstacle_success``, ``obstacle_speed_cm_s``).
 
     python benchmarks/sweep_evolution.py --budget-min 6 --name sweep_cpu
     python benchmarks/sweep_evolution.py --variants base k2m4 --budget-min 1 --smoke
@@ -37,6 +38,9 @@ GENTLE_TINY = dict(leg_sigma_w=0.1, leg_p_w=0.2, leg_sigma_b=0.05)
 #: studies below vary one size or rate of
 PRESET = dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
               **GENTLE_SMALL)
+
+#: the scene on which every evolved controller is also measured (the paper's obstacles)
+OBSTACLES = Path(__file__).resolve().parents[1] / "models" / "ers7_obstacles.xml"
 
 #: populations x 1.4 (slots, N-bar and initial size)
 N32 = dict(slots=32, mean_size=11.0, initial_size=11)
@@ -149,7 +153,7 @@ def _pin(core_sets):
 def _one(args):
     name, overrides, budget_min, out_dir, seed, smoke = args
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    from neuroevo import config, report
+    from neuroevo import config, evaluate, report
 
     base = dict(run_dir=str(Path(out_dir) / name), seed=seed, progress=False,
                 backend="cmujoco", tune_iterations=0, time_budget_min=budget_min,
@@ -162,6 +166,10 @@ def _one(args):
     wall = time.perf_counter() - t0
     rows = [json.loads(x) for x in (Path(cfg.run_dir) / "log.jsonl").read_text().splitlines()]
     means = [r["mean_fitness"] for r in rows if r.get("mean_fitness") is not None]
+    # the evolved controller on the paper's obstacle scene, by the same speed protocol: a
+    # gait that is fast on the flat floor but cannot step over 16 mm fails here
+    obst = evaluate.speed_protocol(Path(cfg.run_dir) / "best.json", trials=cfg.speed_trials,
+                                   model_path=OBSTACLES, workers=os.cpu_count() or 1)
     k = max(1, len(means) // 10)
     first = sum(means[:k]) / k if means else None
     last = sum(means[-k:]) / k if means else None
@@ -174,6 +182,8 @@ def _one(args):
             "kept_best_generation": summary["best_generation"],
             "evolved_speed_cm_s": summary.get("evolved_speed_mean_cm_s"),
             "evolved_falls": summary.get("evolved_speed_falls"),
+            "obstacle_success": obst["n_success"], "obstacle_falls": obst["falls"],
+            "obstacle_speed_cm_s": obst["mean_speed_cm_s"],
             "log": [{k2: r.get(k2) for k2 in ("generation", "mean_fitness", "best_fitness",
                                                "best_so_far", "wall_seconds")} for r in rows]}
 
@@ -203,7 +213,7 @@ def main(argv=None):
         out = pool.map(_one, jobs, chunksize=1)
     cols = ["variant", "generations", "gen_per_min", "mean_first_tenth", "mean_last_tenth",
             "kept_best_confirmed", "kept_best_spread", "kept_best_generation",
-            "evolved_speed_cm_s", "evolved_falls"]
+            "evolved_speed_cm_s", "evolved_falls", "obstacle_success", "obstacle_speed_cm_s"]
     print(table(out, cols))
     payload = {"device": device_info(), "args": vars(args), "results": out,
                "command": "python benchmarks/sweep_evolution.py " + " ".join(sys.argv[1:])}

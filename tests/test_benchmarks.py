@@ -107,6 +107,7 @@ def test_sweep_evolution_smoke(tmp_path, jax_compilation_cache):
     assert row["overrides"]["starts"] == 1 and row["overrides"]["gamma"] == 0.55
     assert math.isfinite(row["kept_best_confirmed"]) or row["kept_best_generation"] == -1
     assert (tmp_path / "runs" / "base" / "best.json").exists()
+    assert 0 <= row["obstacle_success"] <= 2 and row["obstacle_speed_cm_s"] >= 0.0
 
 
 def test_sweep_preset_is_the_cpu_preset():
