@@ -1,15 +1,16 @@
 #!/usr/bin/env python3
 """Which evolution settings climb? Run named variants of the main job side by side.
 
-Every variant is ``report.main_job`` of the CPU preset with a few fields changed, evolution
-only (no tuning stage), a fixed wall-clock budget, then the C MuJoCo speed protocol of
-its evolved controller, on the flat scene and on the obstacle scene. Each variant runs in
-its own process pinned to its own ``--cores`` CPU cores (C MuJoCo threads = that count),
-so on a 16-core machine 7 variants run at once, each on what a 2-core laptop has.
-Printed and saved (``benchmarks/results/<name>.json``): per variant the generations run, the population
-mean of eq. 2 over the first and the last tenth of the run, the kept (confirmed) best,
-the protocol speed, and the successful trials / speed of the same protocol on the
-obstacle scene (``obstacle_success``, ``obstacle_speed_cm_s``).
+Every variant is ``report.main_job`` of the CPU preset with a few fields changed,
+evolution only (no tuning stage), a fixed wall-clock budget, then the C MuJoCo speed
+protocol of its evolved controller, on the flat scene and on the obstacle scene. Each
+variant runs in its own process pinned to its own ``--cores`` CPU cores (C MuJoCo
+threads = that count), so on a 16-core machine 7 variants run at once, each on what a
+2-core laptop has. Printed and saved (``benchmarks/results/<name>.json``): per variant
+the generations run, the population mean of eq. 2 over the first and the last tenth of
+the run, the kept (confirmed) best, the protocol speed, and the successful trials /
+speed of the same protocol on the obstacle scene (``obstacle_success``,
+``obstacle_speed_cm_s``).
 
     python benchmarks/sweep_evolution.py --budget-min 6 --name sweep_cpu
     python benchmarks/sweep_evolution.py --variants base k2m4 --budget-min 1 --smoke
