@@ -195,7 +195,10 @@ def main(argv=None):
     ap.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--budget-min", type=float, default=6.0,
                     help="evolution wall-clock budget per variant (minutes)")
-    ap.add_argument("--cores", type=int, default=2, help="CPU cores per variant")
+    ap.add_argument("--cores", type=int, default=2,
+                    help="CPU cores per variant, taken in order from the cores this process "
+                         "may use: a second sweep started beside a running one shares its "
+                         "cores unless started under taskset -c (e.g. taskset -c 1)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--runs-dir", default="runs/sweep")
     ap.add_argument("--name", default="sweep_cpu")
