@@ -33,7 +33,8 @@ import numpy as np
 from neuroevo import export
 from neuroevo.backends import device_description
 from neuroevo.config import RunConfig
-from neuroevo.files import repo_relative
+from neuroevo.envs import ers7
+from neuroevo.files import REPO_ROOT, repo_relative
 from neuroevo.convert import controller_to_genome, genome_to_controller_dict
 from neuroevo.tuning.es import centered_ranks, es_optimize
 from neuroevo.tuning.objective import (FALL_SCORE, WORST_SCORE, SpeedObjective,
@@ -66,10 +67,13 @@ def tune(ctrl, iterations: int = _DEFAULTS.tune_iterations,
          lr_final: float | None = 0.02, sigma_final: float | None = None,
          objective: Callable | None = None, nthread: int | None = None,
          callback: Callable | None = None, verbose: bool = False, randomization=None,
-         dr_nominal: bool = False):
+         dr_nominal: bool = False, scene=None):
     """Tune a controller's continuous parameters with OpenAI-ES + Adam.
 
-    ctrl: Controller / dict / JSON path (flat-scene controller of the ERS-7).
+    ctrl: Controller / dict / JSON path (a controller of the ERS-7).
+    scene: the MJCF the objective simulates (a name in ``models/`` or a path); None = the
+      controller's own ``model``, the scene its speed protocol measures on (the flat
+      scene for every controller the main job exports).
     iterations, pop_size (even), sigma (normalised units), lr (Adam), seed: the ES
       (:func:`es_optimize`). backend: ``"auto"``, ``"mjx"`` or ``"cmujoco"``.
     episode_s, runup_s: episode length and flying-start run-up (s); init_noise: rad,
@@ -97,13 +101,14 @@ def tune(ctrl, iterations: int = _DEFAULTS.tune_iterations,
     t0 = time.perf_counter()
     c = export.as_controller(ctrl)
     space = ParamSpace(c, groups=groups, scales=scales, tie=tie)
+    scene = ers7.resolve_model_path(REPO_ROOT / c.model if scene is None else scene)
     used_backend = "custom objective"
     if objective is None:
         objective = make_speed_objective(space, backend=backend, episode_s=episode_s,
                                          runup_s=runup_s, drift_weight=drift_weight,
                                          init_noise=init_noise, episodes=episodes,
                                          nthread=nthread, randomization=randomization,
-                                         dr_nominal=dr_nominal)
+                                         dr_nominal=dr_nominal, scene=scene)
         used_backend = objective.backend
 
     def cb(row):
@@ -126,6 +131,7 @@ def tune(ctrl, iterations: int = _DEFAULTS.tune_iterations,
               "drift_weight": float(drift_weight), "init_noise": float(init_noise),
               "episodes": int(episodes), "weight_decay": float(weight_decay),
               "select": select, "lr_final": lr_final, "sigma_final": sigma_final,
+              "scene": repo_relative(scene),
               "randomization": ranges_dict(randomization),
               "dr_nominal": bool(dr_nominal),
               "optimizer": "OpenAI-ES (antithetic, centred ranks) + optax.adam",

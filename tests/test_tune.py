@@ -147,6 +147,30 @@ def test_tune_physics_tiny_deterministic(seed_ctrl, tmp_path):
     assert "class Ers7Controller" in (tmp_path / "t.cpp").read_text()
 
 
+def test_tune_simulates_the_controllers_own_scene(seed_ctrl, monkeypatch):
+    """The objective runs on the controller's ``model``, the scene its speed protocol
+    measures on (it used to be the flat scene whatever the controller named)."""
+    built = []
+    real = tune.make_speed_objective
+
+    def spy(space, **kw):
+        built.append(real(space, **kw))
+        return built[-1]
+
+    monkeypatch.setattr(tune, "make_speed_objective", spy)
+    kw = dict(iterations=1, pop_size=2, episode_s=0.16, runup_s=0.08, backend="cmujoco")
+    on_obstacles = {**seed_ctrl, "model": "models/ers7_obstacles.xml"}
+    _, h_flat = tune.tune(seed_ctrl, **kw)
+    _, h_obst = tune.tune(on_obstacles, **kw)
+    _, h_given = tune.tune(on_obstacles, scene="ers7_scene.xml", **kw)
+    assert [o.env.scene_path.name for o in built] == ["ers7_scene.xml", "ers7_obstacles.xml",
+                                                      "ers7_scene.xml"]
+    assert built[1].env.mj_model.ngeom == built[0].env.mj_model.ngeom + 20   # 20 obstacles
+    assert h_flat["config"]["scene"] == "models/ers7_scene.xml"
+    assert h_obst["config"]["scene"] == "models/ers7_obstacles.xml"
+    assert h_given["config"]["scene"] == "models/ers7_scene.xml"
+
+
 def test_objective_randomization(seed_ctrl):
     """Domain randomisation reaches the backend: a fixed weak-motor 'draw' changes the
     speeds, random ranges give every candidate of a call the same robot (common random

@@ -1,8 +1,9 @@
 """The tuning stage's physics objective: a batch of perturbed controllers (theta of a
 :class:`neuroevo.tuning.space.ParamSpace`) run through
 :func:`neuroevo.backends.make_population_rollout` (``backend="auto"``: batched MJX on an
-accelerator, C MuJoCo on a CPU) on the flat scene; common random numbers (one reset key
-per iteration for the whole population).
+accelerator, C MuJoCo on a CPU) on one scene (``scene``; :func:`neuroevo.tune.tune` passes
+the controller's own ``model``, the flat scene for the main job's exports); common random
+numbers (one reset key per iteration for the whole population).
 
 Objective (per candidate, one episode of ``episode_s`` s, or the mean of ``episodes``)::
 
