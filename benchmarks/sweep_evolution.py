@@ -40,9 +40,6 @@ GENTLE_TINY = dict(leg_sigma_w=0.1, leg_p_w=0.2, leg_sigma_b=0.05)
 PRESET = dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
               **GENTLE_SMALL)
 
-#: the scene on which every evolved controller is also measured (the paper's obstacles)
-OBSTACLES = Path(__file__).resolve().parents[1] / "models" / "ers7_obstacles.xml"
-
 #: populations x 1.4 (slots, N-bar and initial size)
 N32 = dict(slots=32, mean_size=11.0, initial_size=11)
 
@@ -155,6 +152,7 @@ def _one(args):
     name, overrides, budget_min, out_dir, seed, smoke = args
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
     from neuroevo import config, evaluate, report
+    from neuroevo.envs import ers7
 
     base = dict(run_dir=str(Path(out_dir) / name), seed=seed, progress=False,
                 backend="cmujoco", tune_iterations=0, time_budget_min=budget_min,
@@ -170,7 +168,8 @@ def _one(args):
     # the evolved controller on the paper's obstacle scene, by the same speed protocol: a
     # gait that is fast on the flat floor but cannot step over 16 mm fails here
     obst = evaluate.speed_protocol(Path(cfg.run_dir) / "best.json", trials=cfg.speed_trials,
-                                   model_path=OBSTACLES, workers=os.cpu_count() or 1)
+                                   model_path=ers7.MODELS_DIR / "ers7_obstacles.xml",
+                                   workers=os.cpu_count() or 1)
     k = max(1, len(means) // 10)
     first = sum(means[:k]) / k if means else None
     last = sum(means[-k:]) / k if means else None

@@ -30,11 +30,11 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from neuroevo import export
+from neuroevo import evaluate, export
 from neuroevo.backends import device_description
 from neuroevo.config import RunConfig
 from neuroevo.envs import ers7
-from neuroevo.files import REPO_ROOT, repo_relative
+from neuroevo.files import repo_relative
 from neuroevo.convert import controller_to_genome, genome_to_controller_dict
 from neuroevo.tuning.es import centered_ranks, es_optimize
 from neuroevo.tuning.objective import (FALL_SCORE, WORST_SCORE, SpeedObjective,
@@ -101,7 +101,7 @@ def tune(ctrl, iterations: int = _DEFAULTS.tune_iterations,
     t0 = time.perf_counter()
     c = export.as_controller(ctrl)
     space = ParamSpace(c, groups=groups, scales=scales, tie=tie)
-    scene = ers7.resolve_model_path(REPO_ROOT / c.model if scene is None else scene)
+    scene = evaluate.resolve_model_path(c) if scene is None else ers7.resolve_model_path(scene)
     used_backend = "custom objective"
     if objective is None:
         objective = make_speed_objective(space, backend=backend, episode_s=episode_s,

@@ -169,6 +169,8 @@ def test_tune_simulates_the_controllers_own_scene(seed_ctrl, monkeypatch):
     assert h_flat["config"]["scene"] == "models/ers7_scene.xml"
     assert h_obst["config"]["scene"] == "models/ers7_obstacles.xml"
     assert h_given["config"]["scene"] == "models/ers7_scene.xml"
+    with pytest.raises(FileNotFoundError, match="model"):   # names the controller's field
+        tune.tune({**seed_ctrl, "model": "models/no_such_scene.xml"}, **kw)
 
 
 def test_objective_randomization(seed_ctrl):
