@@ -121,6 +121,12 @@ _VARIANTS: dict[str, dict] = {
     # speed protocol measures on the flat scene while the preset evolves on the paper's
     # low obstacles; this asks how much of the gap between the two is the scene
     **{f"flat_s{s}": {**PRESET, "scene": "ers7_scene.xml", "seed": s} for s in range(0, 8)},
+    # the preset with the obstacles' height drawn per evaluation (2026-12-18, sixth session):
+    # x U(0.25, 1) or x U(0.5, 1) of the paper's 16 mm, common to a generation's rows, so
+    # that a fast low stride scores on low obstacles while clearance still pays on high
+    # ones (the flat-scene study: flat gaits are fast and fail on 16 mm)
+    **{f"obs25_s{s}": {**PRESET, "obstacle_height_min": 0.25, "seed": s} for s in range(0, 8)},
+    **{f"obs50_s{s}": {**PRESET, "obstacle_height_min": 0.5, "seed": s} for s in range(0, 8)},
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,

@@ -53,6 +53,8 @@ class RunConfig:
     dr_slope_deg: float = 2.0                # floor pitch and roll U(-2, 2) deg
     dr_latency_cmd_max: int = 5              # command delay U{fixed .. 5} ticks
     dr_latency_sensor_max: int = 2           # sensor delay U{fixed .. 2} ticks
+    obstacle_height_min: float = 1.0         # obstacle height x U(min, 1) per evaluation
+                                             # (1: always the scene's 16 mm, as the paper)
     # --- networks ---------------------------------------------------------------
     max_hidden: int = 3                      # evolvable hidden neurons per leg module
     cpg_freq_hz: float = 3.0                 # initial CPG frequency (the paper: 2.2 Hz; in
@@ -118,6 +120,8 @@ class RunConfig:
             need(0 <= getattr(self, name) < 1, name, "0 <= value < 1 (a +- fraction)")
         need(0 <= self.dr_payload <= 1, "dr_payload", "0 .. 1 (fraction of the robot mass)")
         need(0 <= self.dr_slope_deg <= 15, "dr_slope_deg", "0 .. 15 degrees")
+        need(0 <= self.obstacle_height_min <= 1, "obstacle_height_min",
+             "0 .. 1 (a factor on the scene's obstacle height)")
         need(0 <= self.max_hidden <= 64, "max_hidden", "0 .. 64")
         need(0.2 <= self.cpg_freq_hz <= 10, "cpg_freq_hz", "0.2 .. 10 Hz")
         need(1.0 < self.cpg_alpha <= 1.3, "cpg_alpha", "(1, 1.3]")
@@ -206,7 +210,8 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "task": ("scene", "episode_s", "init_noise", "alpha", "square"),
     "robustness": ("latency", "latency_cmd_ticks", "latency_sensor_ticks", "dr", "dr_torque",
                    "dr_speed", "dr_kp", "dr_armature", "dr_friction", "dr_payload",
-                   "dr_slope_deg", "dr_latency_cmd_max", "dr_latency_sensor_max"),
+                   "dr_slope_deg", "dr_latency_cmd_max", "dr_latency_sensor_max",
+                   "obstacle_height_min"),
     "network": ("max_hidden", "cpg_freq_hz", "cpg_alpha"),
     "evolution": ("pairing", "islands", "migrate_every", "starts", "confirm_starts", "memory",
                   "scan_generations", "slots", "mean_size", "initial_size", "gamma",

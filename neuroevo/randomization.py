@@ -30,6 +30,14 @@ them never recompiles; a field left ``None`` is not randomised and costs nothing
 * ``slope``: floor tilt (rad), pitch and roll drawn independently from (lo, hi): the
   gravity vector is tilted (g = |g| (-sin p cos r, sin r, -cos p cos r)); positive pitch
   means walking uphill in +x.
+* ``obstacle``: factor on the height of the scene's obstacles (the world body's geoms
+  named ``obstacle_*``, ``ers7.OBSTACLE_PREFIX``: capsules lying on the floor), one
+  factor for all of them: radius and centre height both x f, so each still lies on the
+  floor, f x 16 mm high. 0 <= lo <= hi <= 1: the bounding volumes MuJoCo and MJX
+  precomputed for the nominal size stay valid (larger than the shrunk capsule, so
+  culling stays conservative). A scene without obstacles ignores it. Off unless
+  ``obstacle_height_min`` < 1 (config): it is a task setting rather than a property of
+  the robot, so it is not part of ``dr``.
 * ``latency_cmd``, ``latency_sensor``: integer delays in 8 ms control ticks, inclusive
   ranges, each at most :data:`MAX_LATENCY_TICKS`. Command delay k: the set point the
   network computes at tick t reaches the servo at tick t + k (before that the servo
@@ -97,8 +105,12 @@ LATENCY_PRESETS = {"none": (0, 0), "openr": (4, 1)}
 #: fold_in constant that separates the randomisation stream from the reset noise, which
 #: uses the row key itself (so the reset noise is unchanged by randomisation).
 _STREAM = 0x0D12
+#: the obstacle height's own stream (drawn apart from the split of the other fields, so
+#: that adding it left every earlier draw as it was)
+_STREAM_OBSTACLE = 0x0B57
 
-_FLOAT_FIELDS = ("torque", "speed", "kp", "armature", "friction", "payload", "slope")
+_FLOAT_FIELDS = ("torque", "speed", "kp", "armature", "friction", "payload", "slope",
+                 "obstacle")
 _INT_FIELDS = ("latency_cmd", "latency_sensor")
 _PHYSICAL = _FLOAT_FIELDS
 
@@ -106,9 +118,9 @@ _PHYSICAL = _FLOAT_FIELDS
 class Ranges(NamedTuple):
     """(lo, hi) of every randomised quantity, or None = not randomised (static skip).
 
-    Factors (x nominal): torque, speed, kp, armature, friction. payload: fraction of the
-    robot mass added to the trunk. slope: rad, for pitch and roll each. latency_cmd,
-    latency_sensor: int ticks, inclusive. Use :func:`as_arrays` (or :func:`from_config`)
+    Factors (x nominal): torque, speed, kp, armature, friction, obstacle (height, 0 .. 1).
+    payload: fraction of the robot mass added to the trunk. slope: rad, for pitch and roll
+    each. latency_cmd, latency_sensor: int ticks, inclusive. Use :func:`as_arrays` (or :func:`from_config`)
     to get traced arrays; which fields are None is part of the compiled program, the
     values are not.
     """
@@ -122,13 +134,15 @@ class Ranges(NamedTuple):
     slope: Optional[jax.Array] = None
     latency_cmd: Optional[jax.Array] = None
     latency_sensor: Optional[jax.Array] = None
+    obstacle: Optional[jax.Array] = None
 
 
 class Params(NamedTuple):
     """One robot's draw (or, with a leading axis, a population's). None = nominal.
 
-    torque, speed, kp, armature, friction: () factors; payload: () fraction of the robot
-    mass; slope: (2,) pitch, roll in rad; latency_cmd, latency_sensor: () int32 ticks.
+    torque, speed, kp, armature, friction, obstacle: () factors; payload: () fraction of
+    the robot mass; slope: (2,) pitch, roll in rad; latency_cmd, latency_sensor: () int32
+    ticks.
     Build single changes by hand, e.g. ``Params(torque=0.8)`` (motor 20 % weaker),
     ``Params(latency_cmd=4)``, for :func:`apply_mjmodel` / the speed protocol.
     """
@@ -142,6 +156,7 @@ class Params(NamedTuple):
     slope: Optional[jax.Array] = None
     latency_cmd: Optional[jax.Array] = None
     latency_sensor: Optional[jax.Array] = None
+    obstacle: Optional[jax.Array] = None
 
 
 DEFAULT_RANGES = dict(
@@ -178,6 +193,9 @@ def as_arrays(ranges: Ranges) -> Ranges:
                              f"{MAX_LATENCY_TICKS}, got {v!r}")
         if name in ("torque", "speed", "kp", "armature", "friction") and a[0] <= 0:
             raise ValueError(f"randomization range {name!r}: factors must be > 0, got {v!r}")
+        if name == "obstacle" and (a[0] < 0 or a[1] > 1):
+            raise ValueError(f"randomization range 'obstacle': height factors in 0 .. 1, "
+                             f"got {v!r}")
         if name == "payload" and a[0] <= -1:
             raise ValueError(f"randomization range 'payload' must be > -1, got {v!r}")
         out[name] = jnp.asarray(a, dtype)
@@ -206,9 +224,12 @@ def sample(key: jax.Array, ranges: Ranges) -> Params:
 
     The stream is ``fold_in(key, _STREAM)`` split into one subkey per Ranges field (in
     field order, whatever is None), so switching one field on does not change another's
-    draw, and the reset noise (drawn from ``key`` itself) is unaffected.
+    draw, and the reset noise (drawn from ``key`` itself) is unaffected; ``obstacle``
+    draws from ``fold_in(key, _STREAM_OBSTACLE)``.
     """
-    ks = jax.random.split(jax.random.fold_in(key, _STREAM), len(Ranges._fields))
+    names = Ranges._fields[:-1]                       # all but "obstacle"
+    ks = list(jax.random.split(jax.random.fold_in(key, _STREAM), len(names)))
+    ks.append(jax.random.fold_in(key, _STREAM_OBSTACLE))
     out = {}
     for k, name in zip(ks, Ranges._fields):
         r = getattr(ranges, name)
@@ -239,6 +260,7 @@ class Indices(NamedTuple):
     dof: np.ndarray        # (12,) their dofs
     friction_geoms: np.ndarray   # the 4 foot balls and the world body's geoms (ground)
     trunk: int             # trunk body
+    obstacles: np.ndarray  # the world body's geoms named ers7.OBSTACLE_PREFIX* (may be empty)
 
 
 def _names(m, adr) -> list[str]:
@@ -262,9 +284,12 @@ def indices(model) -> Indices:
     feet = ids(model.name_geomadr, ers7.FOOT_GEOMS, "foot geoms")
     (trunk,) = ids(model.name_bodyadr, (ers7.TRUNK_BODY,), "the trunk body")
     ground = np.flatnonzero(np.asarray(model.geom_bodyid) == 0).astype(np.int32)
+    names = _names(model, model.name_geomadr)
+    obstacles = np.array([g for g in ground if names[g].startswith(ers7.OBSTACLE_PREFIX)],
+                         np.int32)
     return Indices(act=act, dof=np.asarray(model.jnt_dofadr)[jnt].astype(np.int32),
                    friction_geoms=np.concatenate([feet, ground]).astype(np.int32),
-                   trunk=int(trunk))
+                   trunk=int(trunk), obstacles=obstacles)
 
 
 def _nominal(model, idx: Indices, xp) -> dict:
@@ -281,6 +306,8 @@ def _nominal(model, idx: Indices, xp) -> dict:
         total_mass=a(model.body_mass).sum(),                         # ()
         trunk_inertia=a(model.body_inertia)[idx.trunk],              # (3,)
         gravity=a(model.opt.gravity),                                # (3,)
+        obstacle_r=a(model.geom_size)[idx.obstacles, 0],             # (O,) radius
+        obstacle_z=a(model.geom_pos)[idx.obstacles, 2],              # (O,) centre height
     )
 
 
@@ -315,6 +342,9 @@ def _derive(xp, nom: dict, p: Params) -> dict:
         g = xp.sqrt(xp.sum(nom["gravity"] ** 2))
         out["gravity"] = g * xp.stack([-xp.sin(pitch) * xp.cos(roll), xp.sin(roll),
                                        -xp.cos(pitch) * xp.cos(roll)], axis=-1)
+    if p.obstacle is not None:
+        out["obstacle_r"] = nom["obstacle_r"] * c(p.obstacle)
+        out["obstacle_z"] = nom["obstacle_z"] * c(p.obstacle)
     return out
 
 
@@ -345,6 +375,9 @@ def apply_mjx(mjx_model, params: Params, idx: Optional[Indices] = None):
         rep["body_inertia"] = m.body_inertia.at[idx.trunk].set(v["trunk_inertia"])
     if "gravity" in v:
         rep["opt"] = m.opt.replace(gravity=v["gravity"].astype(m.opt.gravity.dtype))
+    if "obstacle_r" in v:
+        rep["geom_size"] = m.geom_size.at[idx.obstacles, 0].set(v["obstacle_r"])
+        rep["geom_pos"] = m.geom_pos.at[idx.obstacles, 2].set(v["obstacle_z"])
     return m.replace(**rep)
 
 
@@ -359,6 +392,8 @@ _WRITES = (
     ("body_mass", "trunk", None, "trunk_mass"),
     ("body_inertia", "trunk", None, "trunk_inertia"),
     ("opt.gravity", None, None, "gravity"),
+    ("geom_size", "obstacles", 0, "obstacle_r"),
+    ("geom_pos", "obstacles", 2, "obstacle_z"),
 )
 
 
@@ -381,6 +416,8 @@ def model_fields(params: Params) -> list[str]:
             keys |= {"trunk_mass", "trunk_inertia"}
         if params.slope is not None:
             keys.add("gravity")
+        if params.obstacle is not None:
+            keys |= {"obstacle_r", "obstacle_z"}
     return [f for f, _, _, k in _WRITES if k in keys]
 
 
@@ -478,8 +515,9 @@ def from_config(cfg) -> Optional[Ranges]:
     """Ranges of a ``config.RunConfig`` (traced arrays), or None = today's program.
 
     Latency: ``LATENCY_PRESETS[cfg.latency]`` plus ``cfg.latency_cmd_ticks`` /
-    ``cfg.latency_sensor_ticks`` (fixed delays). With ``cfg.dr`` off only a nonzero
-    fixed latency gives Ranges (lo = hi); with ``cfg.dr`` on every ``dr_*`` field > 0
+    ``cfg.latency_sensor_ticks`` (fixed delays). ``cfg.obstacle_height_min`` < 1 gives
+    ``obstacle`` = (min, 1), with ``dr`` on or off. With ``cfg.dr`` off only a nonzero
+    fixed latency (or the obstacle range) gives Ranges (lo = hi); with ``cfg.dr`` on every ``dr_*`` field > 0
     gives a range (0 = that quantity not randomised): factors ``1 +- dr_x``, payload
     ``(0, dr_payload)``, slope ``+- dr_slope_deg``, delays from the fixed ones up to
     ``max(fixed, dr_latency_cmd_max / dr_latency_sensor_max)``.
@@ -487,11 +525,13 @@ def from_config(cfg) -> Optional[Ranges]:
     c0, s0 = LATENCY_PRESETS[cfg.latency]
     c = c0 + int(cfg.latency_cmd_ticks)
     s = s0 + int(cfg.latency_sensor_ticks)
-    if not cfg.dr:
-        if c == 0 and s == 0:
-            return None
-        return fixed(latency_cmd=c, latency_sensor=s)
     r = {}
+    if cfg.obstacle_height_min < 1:
+        r["obstacle"] = (float(cfg.obstacle_height_min), 1.0)
+    if not cfg.dr:
+        if c or s:
+            r["latency_cmd"], r["latency_sensor"] = (c, c), (s, s)
+        return as_arrays(Ranges(**r)) if r else None
     for name in ("torque", "speed", "kp", "armature", "friction"):
         w = float(getattr(cfg, f"dr_{name}"))
         if w > 0:

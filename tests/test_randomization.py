@@ -63,7 +63,8 @@ def test_sample_same_key_same_draw_and_ranges():
     keys = jax.random.split(jax.random.PRNGKey(0), 500)
     a = R.sample_batch(keys, ranges)
     b = R.sample_batch(keys, ranges)
-    for name in R.Params._fields:
+    assert a.obstacle is None                        # not among the default ranges
+    for name in R.DEFAULT_RANGES:
         x = np.asarray(getattr(a, name))
         np.testing.assert_array_equal(x, np.asarray(getattr(b, name)), err_msg=name)
         lo, hi = R.DEFAULT_RANGES[name]
@@ -74,7 +75,7 @@ def test_sample_same_key_same_draw_and_ranges():
         assert set(np.unique(getattr(a, name))) == set(range(lo, hi + 1)), name
     # common random numbers: the broadcast key gives every row the same robot
     crn = R.sample_batch(jnp.broadcast_to(keys[0], (5, 2)), ranges)
-    for x in crn:
+    for x in crn[:-1]:                              # all but obstacle (None here)
         assert (np.asarray(x) == np.asarray(x)[0]).all()
     # switching a field off does not change the draws of the others
     part = R.sample_batch(keys, ranges._replace(kp=None, latency_cmd=None))
@@ -302,3 +303,128 @@ def test_c_command_latency_delays_set_points_exactly(setup):
     np.testing.assert_array_equal(got[3][3:], got[0][:-3])
     np.testing.assert_array_equal(got[3][:3], np.broadcast_to(env.home_ctrl, (3, 3, 12)))
     assert not np.array_equal(got[0][1], got[0][0])               # the set points move
+
+
+# ------------------------------------------------------------------ obstacle height
+@pytest.fixture(scope="module")
+def obstacle_env():
+    return ers7.ERS7Env(scene="ers7_obstacles.xml")
+
+
+def test_obstacle_height_changes_only_the_obstacles(obstacle_env):
+    """Factor f: every obstacle capsule gets radius f r and centre height f r (it still
+    lies on the floor), nothing else changes; the same numbers in apply_mjx, apply_mjmodel
+    and the C batch's per-world models; a scene without obstacles is left as it is."""
+    env = obstacle_env
+    m0 = env.mj_model
+    idx = R.indices(m0)
+    names = [m0.geom(i).name for i in idx.obstacles]
+    assert len(names) == 20 and all(n.startswith(ers7.OBSTACLE_PREFIX) for n in names)
+    assert (m0.geom_bodyid[idx.obstacles] == 0).all()
+    r0 = m0.geom_size[idx.obstacles, 0]
+    np.testing.assert_allclose(r0, 0.008)                          # the scene's 16 mm
+    m = R.apply_mjmodel(m0, R.Params(obstacle=0.4))
+    want_size, want_pos = m0.geom_size.copy(), m0.geom_pos.copy()
+    want_size[idx.obstacles, 0] = 0.4 * 0.008
+    want_pos[idx.obstacles, 2] = 0.4 * 0.008
+    np.testing.assert_allclose(m.geom_size, want_size, rtol=1e-7)
+    np.testing.assert_allclose(m.geom_pos, want_pos, rtol=1e-7)
+    np.testing.assert_array_equal(m0.geom_size[idx.obstacles, 0], r0)   # a copy
+    mm = R.apply_mjx(env.mjx_model, R.Params(obstacle=jnp.float32(0.4)), idx)
+    np.testing.assert_allclose(np.asarray(mm.geom_size), want_size, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(mm.geom_pos), want_pos, rtol=1e-6)
+    # the C batch: per-world values from a drawn range, reset by a draw without it
+    draw = R.sample_batch(jax.random.split(jax.random.PRNGKey(3), 3),
+                          R.as_arrays(R.Ranges(obstacle=(0.25, 1.0))))
+    f = np.asarray(draw.obstacle, np.float64)
+    assert len(set(f.tolist())) == 3 and ((0.25 <= f) & (f <= 1.0)).all()
+    w = cmujoco._Worlds(m0, 3, 1)
+    w.set_params(m0, draw, idx)
+    for i in range(3):
+        got = w.batch.get_model(i)
+        np.testing.assert_allclose(got.geom_size[idx.obstacles, 0], f[i] * r0, rtol=1e-7)
+        np.testing.assert_allclose(got.geom_pos[idx.obstacles, 2], f[i] * r0, rtol=1e-7)
+    w.set_params(m0, R.Params(torque=np.ones(3)), idx)             # obstacle off again
+    np.testing.assert_array_equal(w.batch.get_model(2).geom_size, m0.geom_size)
+    flat = ers7.ERS7Env(scene="ers7_scene.xml").mj_model
+    assert R.indices(flat).obstacles.size == 0
+    np.testing.assert_array_equal(R.apply_mjmodel(flat, R.Params(obstacle=0.4)).geom_size,
+                                  flat.geom_size)
+
+
+def test_obstacle_height_contact_hand_checked_in_both_backends(obstacle_env):
+    """A foot ball held 12 mm above the floor right over the first obstacle: it
+    penetrates the 16 mm capsule by 4 mm and clears an 8 mm one (f = 0.5) by 4 mm.
+    C MuJoCo and MJX both give the hand-computed foot-obstacle distance."""
+    from mujoco import mjx
+    import mujoco
+    env = obstacle_env
+    m0 = env.mj_model
+    idx = R.indices(m0)
+    obst, foot = int(idx.obstacles[0]), int(env.foot_geom_ids[0])
+    r_foot = float(m0.geom_size[foot, 0])
+    d = mujoco.MjData(m0)
+    d.qpos[:] = env.home_qpos
+    d.qpos[2] += 0.05                                  # lift clear, then place the foot
+    mujoco.mj_kinematics(m0, d)
+    x_o = float(m0.geom_pos[obst, 0])
+    d.qpos[0] += x_o - d.geom_xpos[foot, 0]
+    d.qpos[2] += (0.012 + r_foot) - d.geom_xpos[foot, 2]
+    qpos = d.qpos.copy()
+
+    def hand(f):                                       # capsule axis along y at x_o
+        mujoco.mj_kinematics(m0, d)
+        fx, fz = d.geom_xpos[foot, 0], d.geom_xpos[foot, 2]
+        return math.hypot(fx - x_o, fz - f * 0.008) - r_foot - f * 0.008
+
+    def c_dist(f):
+        m = R.apply_mjmodel(m0, R.Params(obstacle=f))
+        dd = mujoco.MjData(m)
+        dd.qpos[:] = qpos
+        mujoco.mj_forward(m, dd)
+        hits = [c.dist for c in dd.contact[:dd.ncon]
+                if {int(c.geom[0]), int(c.geom[1])} == {foot, obst}]
+        return hits[0] if hits else None
+
+    fwd = jax.jit(mjx.forward)
+
+    def mjx_dist(f):
+        m = R.apply_mjx(env.mjx_model, R.Params(obstacle=jnp.float32(f)), idx)
+        dd = fwd(m, mjx.make_data(env.mjx_model).replace(qpos=jnp.asarray(qpos)))
+        con = dd._impl.contact                          # (MJX's fixed candidate list)
+        g, dist = np.asarray(con.geom), np.asarray(con.dist)
+        sel = ((g[:, 0] == foot) & (g[:, 1] == obst)) | ((g[:, 0] == obst) & (g[:, 1] == foot))
+        assert sel.sum() == 1
+        return float(dist[sel][0])
+
+    d.qpos[:] = qpos
+    full, half = hand(1.0), hand(0.5)
+    assert full == pytest.approx(-0.004, abs=2e-4) and half == pytest.approx(0.004, abs=2e-4)
+    assert c_dist(1.0) == pytest.approx(full, abs=1e-9)
+    assert c_dist(0.5) is None                         # no contact: it clears
+    assert mjx_dist(1.0) == pytest.approx(full, abs=1e-6)
+    assert mjx_dist(0.5) == pytest.approx(half, abs=1e-6)
+
+
+def test_obstacle_height_config_and_ranges():
+    r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.25))
+    assert r.latency_cmd is None and r.torque is None and R.physical(r)
+    np.testing.assert_allclose(np.asarray(r.obstacle), [0.25, 1.0])
+    r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.5, dr=True,
+                                         latency="openr"))
+    np.testing.assert_allclose(np.asarray(r.obstacle), [0.5, 1.0])
+    assert r.torque is not None and list(map(int, r.latency_cmd)) == [4, 5]
+    r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.5, latency="openr"))
+    assert list(map(int, r.latency_cmd)) == [4, 4] and r.obstacle is not None
+    with pytest.raises(ValueError, match="obstacle_height_min"):
+        config.from_preset("cpu", obstacle_height_min=1.5)
+    with pytest.raises(ValueError, match="'obstacle'.*0 .. 1"):
+        R.as_arrays(R.Ranges(obstacle=(0.5, 1.2)))
+    # switching the obstacle draw on leaves every other field's draw as it was
+    keys = jax.random.split(jax.random.PRNGKey(8), 4)
+    base = R.as_arrays(R.Ranges(**R.DEFAULT_RANGES))
+    a = R.sample_batch(keys, base)
+    b = R.sample_batch(keys, base._replace(obstacle=jnp.asarray([0.0, 1.0])))
+    for name in R.Ranges._fields[:-1]:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.obstacle is None and b.obstacle.shape == (4,)

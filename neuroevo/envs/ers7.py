@@ -24,8 +24,8 @@ import numpy as np
 from mujoco import mjx
 
 __all__ = [
-    "LEGS", "JOINT_NAMES", "SENSOR_NAMES", "FOOT_GEOMS", "HOME", "OUTPUT_SCALE",
-    "CONTROL_HZ", "MODELS_DIR", "MIN_HEIGHT", "MAX_TILT_DEG", "IOMap", "default_io",
+    "LEGS", "JOINT_NAMES", "SENSOR_NAMES", "FOOT_GEOMS", "OBSTACLE_PREFIX", "HOME",
+    "OUTPUT_SCALE", "CONTROL_HZ", "MODELS_DIR", "MIN_HEIGHT", "MAX_TILT_DEG", "IOMap", "default_io",
     "EnvState", "ERS7Env", "foot_contacts", "fall_check", "resolve_model_path",
     "MAX_QVEL", "World", "bind", "Observation", "observe", "valid_state", "perturbed_joints",
     "joint_noise", "heading", "up_z",
@@ -46,6 +46,8 @@ TRUNK_CONTACT_SENSOR = "trunk_contact"
 ROOT_JOINT = "root"
 TRUNK_BODY = "trunk"
 FLOOR_GEOM = "floor"
+#: name prefix of a scene's obstacles (world-body geoms; randomization's ``obstacle``)
+OBSTACLE_PREFIX = "obstacle_"
 HOME_KEY = "home"
 
 HOME = np.array([0.0, 0.0, math.radians(30.0)] * 4, dtype=np.float32)
