@@ -97,6 +97,9 @@ def tune(ctrl, iterations: int = _DEFAULTS.tune_iterations,
 
     Returns (tuned controller dict, history dict with "rows" per iteration, "theta",
     "params" (raw values), "param_names", "config", "wall_s", "freq_hz_before/after").
+
+    (Over 80 lines only through this docstring, one entry per argument; the body is
+    about 40 lines: build the objective, run :func:`es_optimize`, record the settings.)
     """
     t0 = time.perf_counter()
     c = export.as_controller(ctrl)
