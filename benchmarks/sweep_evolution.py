@@ -136,9 +136,10 @@ _VARIANTS: dict[str, dict] = {
 
 #: What every variant changes is relative to the main job as it was before the noise-robust
 #: evaluation (one start, last draw, ISEE gamma, the gentle widths, the paper's 2.2 Hz);
-#: the cpu preset is now "k2m4g2s_f3".
+#: the cpu preset is now "k2m4g2s_f3" with obstacle heights x U(0.25, 1) ("obs25_s0"), so
+#: OLD pins the obstacles at 16 mm for the variants from before that.
 OLD = dict(starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2, leg_p_w=None,
-           leg_sigma_w=None, leg_sigma_b=None)
+           leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0)
 VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}
 
 

@@ -53,8 +53,9 @@ class RunConfig:
     dr_slope_deg: float = 2.0                # floor pitch and roll U(-2, 2) deg
     dr_latency_cmd_max: int = 5              # command delay U{fixed .. 5} ticks
     dr_latency_sensor_max: int = 2           # sensor delay U{fixed .. 2} ticks
-    obstacle_height_min: float = 1.0         # obstacle height x U(min, 1) per evaluation
-                                             # (1: always the scene's 16 mm, as the paper)
+    obstacle_height_min: float = 0.25        # obstacle height x U(min, 1) per evaluation
+                                             # (1: always the scene's 16 mm, as the paper;
+                                             # 0.25: RESULTS.md "obstacle height")
     # --- networks ---------------------------------------------------------------
     max_hidden: int = 3                      # evolvable hidden neurons per leg module
     cpg_freq_hz: float = 3.0                 # initial CPG frequency (the paper: 2.2 Hz; in
@@ -185,14 +186,15 @@ PRESETS: dict[str, dict] = {
     "gpu": dict(generations=400, episode_s=4.0, islands=24, slots=112, mean_size=56.0,
                 initial_size=56, starts=2, memory=4.0, gamma=2.0, migrate_every=5,
                 confirm_starts=8, leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1, dr=True,
+                obstacle_height_min=1.0,
                 max_hidden=3, checkpoint_every=10, tune_iterations=300, tune_pop=512),
     # the paper's budget: 4320 generations of an ENS3 population of about 70, 10 s each
     # (the paper's settings throughout: one start, the last draw decides, ISEE gamma,
-    # the gentle preset's own mutation widths, the 2.2 Hz CPG)
+    # the gentle preset's own mutation widths, the 2.2 Hz CPG, fixed 16 mm obstacles)
     "paper": dict(generations=4320, episode_s=10.0, slots=128, mean_size=50.0,
                   initial_size=50, max_hidden=6, checkpoint_every=100, variation="gentle",
                   islands=1, starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2,
-                  leg_p_w=None, leg_sigma_w=None, leg_sigma_b=None),
+                  leg_p_w=None, leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0),
 }
 
 
