@@ -94,8 +94,12 @@ def test_ranges_validation():
 
 
 def test_from_config_defaults_contain_the_single_changes():
-    assert R.from_config(config.RunConfig().validate()) is None      # off by default
-    r = R.from_config(config.from_preset("cpu", latency="openr"))
+    # the default robot is the nominal one: only the obstacles' height is drawn
+    r = R.from_config(config.RunConfig().validate())
+    assert r.obstacle is not None and r.latency_cmd is None
+    assert all(getattr(r, n) is None for n in R.Ranges._fields[:-1])
+    assert R.from_config(config.RunConfig(obstacle_height_min=1.0).validate()) is None
+    r = R.from_config(config.from_preset("cpu", latency="openr", obstacle_height_min=1.0))
     assert not R.physical(r)
     assert list(map(int, r.latency_cmd)) == [4, 4] and list(map(int, r.latency_sensor)) == [1, 1]
     r = R.from_config(config.from_preset("cpu", dr=True))
