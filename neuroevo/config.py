@@ -235,6 +235,12 @@ def save_config(cfg: RunConfig, path) -> None:
     Path(path).write_text(yaml.safe_dump(grouped(cfg), sort_keys=False))
 
 
+#: Fields whose default changed when they were added, with the value every run before them
+#: had: a config.yaml without the field (an older run folder, e.g. resumed) keeps it, so
+#: that ``--resume`` continues the same program.
+ADDED_LATER = {"obstacle_height_min": 1.0}
+
+
 def load_config(path) -> RunConfig:
     path = Path(path)
     try:
@@ -244,6 +250,8 @@ def load_config(path) -> RunConfig:
     if not isinstance(data, dict):
         raise ValueError(f"run config {path}: expected a mapping of fields")
     data = _flatten(data, path)
+    for name, value in ADDED_LATER.items():      # a run folder from before the field
+        data.setdefault(name, value)
     known = {f.name for f in fields(RunConfig)}
     unknown = sorted(set(data) - known)
     if unknown:

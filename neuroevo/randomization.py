@@ -35,9 +35,10 @@ them never recompiles; a field left ``None`` is not randomised and costs nothing
   factor for all of them: radius and centre height both x f, so each still lies on the
   floor, f x 16 mm high. 0 <= lo <= hi <= 1: the bounding volumes MuJoCo and MJX
   precomputed for the nominal size stay valid (larger than the shrunk capsule, so
-  culling stays conservative). A scene without obstacles ignores it. Off unless
-  ``obstacle_height_min`` < 1 (config): it is a task setting rather than a property of
-  the robot, so it is not part of ``dr``.
+  culling stays conservative). A scene without obstacles ignores it. Set by the config's
+  ``obstacle_height_min`` (< 1: on; the cpu preset draws x U(0.25, 1), the paper and gpu
+  presets keep 16 mm), with ``dr`` on or off: it is a task setting rather than a property
+  of the robot, so it is not part of ``dr``.
 * ``latency_cmd``, ``latency_sensor``: integer delays in 8 ms control ticks, inclusive
   ranges, each at most :data:`MAX_LATENCY_TICKS`. Command delay k: the set point the
   network computes at tick t reaches the servo at tick t + k (before that the servo
@@ -120,8 +121,8 @@ class Ranges(NamedTuple):
 
     Factors (x nominal): torque, speed, kp, armature, friction, obstacle (height, 0 .. 1).
     payload: fraction of the robot mass added to the trunk. slope: rad, for pitch and roll
-    each. latency_cmd, latency_sensor: int ticks, inclusive. Use :func:`as_arrays` (or :func:`from_config`)
-    to get traced arrays; which fields are None is part of the compiled program, the
+    each. latency_cmd, latency_sensor: int ticks, inclusive. Use :func:`as_arrays` (or
+    :func:`from_config`) to get traced arrays; which fields are None is part of the compiled program, the
     values are not.
     """
 
@@ -517,10 +518,10 @@ def from_config(cfg) -> Optional[Ranges]:
     Latency: ``LATENCY_PRESETS[cfg.latency]`` plus ``cfg.latency_cmd_ticks`` /
     ``cfg.latency_sensor_ticks`` (fixed delays). ``cfg.obstacle_height_min`` < 1 gives
     ``obstacle`` = (min, 1), with ``dr`` on or off. With ``cfg.dr`` off only a nonzero
-    fixed latency (or the obstacle range) gives Ranges (lo = hi); with ``cfg.dr`` on every ``dr_*`` field > 0
-    gives a range (0 = that quantity not randomised): factors ``1 +- dr_x``, payload
-    ``(0, dr_payload)``, slope ``+- dr_slope_deg``, delays from the fixed ones up to
-    ``max(fixed, dr_latency_cmd_max / dr_latency_sensor_max)``.
+    fixed latency (lo = hi) or the obstacle range gives Ranges; with ``cfg.dr`` on every
+    ``dr_*`` field > 0 gives a range (0 = that quantity not randomised): factors
+    ``1 +- dr_x``, payload ``(0, dr_payload)``, slope ``+- dr_slope_deg``, delays from the
+    fixed ones up to ``max(fixed, dr_latency_cmd_max / dr_latency_sensor_max)``.
     """
     c0, s0 = LATENCY_PRESETS[cfg.latency]
     c = c0 + int(cfg.latency_cmd_ticks)

@@ -145,6 +145,14 @@ def test_config_sections(tmp_path):
     assert config.load_config(p) == cfg
     p.write_text(yaml.safe_dump(cfg.to_dict()))                 # flat, as before sections
     assert config.load_config(p) == cfg
+    # a run folder from before obstacle_height_min ran with fixed 16 mm obstacles: its
+    # config.yaml (resumed) keeps them, whatever today's default
+    cpu = config.from_preset("cpu")
+    assert cpu.obstacle_height_min == 0.25
+    old = cpu.to_dict()
+    del old["obstacle_height_min"]
+    p.write_text(yaml.safe_dump(old))
+    assert config.load_config(p) == config.from_preset("cpu", obstacle_height_min=1.0)
     data["tuning"]["islands"] = 2
     p.write_text(yaml.safe_dump(data))
     with pytest.raises(ValueError, match=r"config.yaml.*\['islands'\].*'tuning'"):
