@@ -160,6 +160,10 @@ class Params(NamedTuple):
     obstacle: Optional[jax.Array] = None
 
 
+#: the fields drawn from the split of ``fold_in(key, _STREAM)`` (in this order): all but
+#: "obstacle", which has its own stream (_STREAM_OBSTACLE)
+_SPLIT_FIELDS = tuple(f for f in Ranges._fields if f != "obstacle")
+
 DEFAULT_RANGES = dict(
     torque=(0.8, 1.2), speed=(0.9, 1.1), kp=(0.65, 1.35), armature=(0.6, 1.4),
     friction=(0.5, 1.5), payload=(0.0, 0.12),
@@ -228,12 +232,12 @@ def sample(key: jax.Array, ranges: Ranges) -> Params:
     draw, and the reset noise (drawn from ``key`` itself) is unaffected; ``obstacle``
     draws from ``fold_in(key, _STREAM_OBSTACLE)``.
     """
-    names = Ranges._fields[:-1]                       # all but "obstacle"
-    ks = list(jax.random.split(jax.random.fold_in(key, _STREAM), len(names)))
-    ks.append(jax.random.fold_in(key, _STREAM_OBSTACLE))
+    ks = dict(zip(_SPLIT_FIELDS,
+                  jax.random.split(jax.random.fold_in(key, _STREAM), len(_SPLIT_FIELDS))))
+    ks["obstacle"] = jax.random.fold_in(key, _STREAM_OBSTACLE)
     out = {}
-    for k, name in zip(ks, Ranges._fields):
-        r = getattr(ranges, name)
+    for name in Ranges._fields:
+        r, k = getattr(ranges, name), ks[name]
         if r is None:
             out[name] = None
         elif name in _INT_FIELDS:
@@ -273,8 +277,9 @@ def indices(model) -> Indices:
     """:class:`Indices` of an ``mujoco.MjModel`` or an ``mjx.Model`` (by name)."""
     from neuroevo.envs import ers7
 
-    def ids(adr, names, what):
-        table = {n: i for i, n in enumerate(_names(model, adr))}
+    def ids(adr, names, what, all_names=None):
+        all_names = _names(model, adr) if all_names is None else all_names
+        table = {n: i for i, n in enumerate(all_names)}
         missing = [n for n in names if n not in table]
         if missing:
             raise ValueError(f"model lacks {what}: {missing}")
@@ -282,12 +287,12 @@ def indices(model) -> Indices:
 
     jnt = ids(model.name_jntadr, ers7.JOINT_NAMES, "joints")
     act = ids(model.name_actuatoradr, ers7.JOINT_NAMES, "actuators")
-    feet = ids(model.name_geomadr, ers7.FOOT_GEOMS, "foot geoms")
+    geom_names = _names(model, model.name_geomadr)
+    feet = ids(model.name_geomadr, ers7.FOOT_GEOMS, "foot geoms", geom_names)
     (trunk,) = ids(model.name_bodyadr, (ers7.TRUNK_BODY,), "the trunk body")
     ground = np.flatnonzero(np.asarray(model.geom_bodyid) == 0).astype(np.int32)
-    names = _names(model, model.name_geomadr)
-    obstacles = np.array([g for g in ground if names[g].startswith(ers7.OBSTACLE_PREFIX)],
-                         np.int32)
+    obstacles = np.array([g for g in ground
+                          if geom_names[g].startswith(ers7.OBSTACLE_PREFIX)], np.int32)
     return Indices(act=act, dof=np.asarray(model.jnt_dofadr)[jnt].astype(np.int32),
                    friction_geoms=np.concatenate([feet, ground]).astype(np.int32),
                    trunk=int(trunk), obstacles=obstacles)
