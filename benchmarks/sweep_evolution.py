@@ -127,6 +127,8 @@ _VARIANTS: dict[str, dict] = {
     # ones (the flat-scene study: flat gaits are fast and fail on 16 mm)
     **{f"obs25_s{s}": {**PRESET, "obstacle_height_min": 0.25, "seed": s} for s in range(0, 8)},
     **{f"obs50_s{s}": {**PRESET, "obstacle_height_min": 0.5, "seed": s} for s in range(0, 8)},
+    # from 0 (the flat floor) to 16 mm (2026-12-18, seventh session): the cpu preset since
+    **{f"obs0_s{s}": {**PRESET, "obstacle_height_min": 0.0, "seed": s} for s in range(0, 8)},
     # with domain randomisation (servo, ground, payload, latency; default ranges)
     "k2m4g2s_dr": dict(starts=2, memory=4.0, gamma=2.0, dr=True, **GENTLE_SMALL),
     "isl2_dr": dict(starts=2, memory=4.0, gamma=2.0, islands=2, slots=16, mean_size=6.0,
@@ -136,8 +138,9 @@ _VARIANTS: dict[str, dict] = {
 
 #: What every variant changes is relative to the main job as it was before the noise-robust
 #: evaluation (one start, last draw, ISEE gamma, the gentle widths, the paper's 2.2 Hz);
-#: the cpu preset is now "k2m4g2s_f3" with obstacle heights x U(0.25, 1) ("obs25_s0"), so
-#: OLD pins the obstacles at 16 mm for the variants from before that.
+#: the cpu preset is now "k2m4g2s_f3" with obstacle heights x U(0, 1) ("obs0_s0"; x U(0.25,
+#: 1), "obs25_s0", before), so OLD pins the obstacles at 16 mm for the variants from before
+#: that.
 OLD = dict(starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2, leg_p_w=None,
            leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0)
 VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}

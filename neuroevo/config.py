@@ -53,9 +53,9 @@ class RunConfig:
     dr_slope_deg: float = 2.0                # floor pitch and roll U(-2, 2) deg
     dr_latency_cmd_max: int = 5              # command delay U{fixed .. 5} ticks
     dr_latency_sensor_max: int = 2           # sensor delay U{fixed .. 2} ticks
-    obstacle_height_min: float = 0.25        # obstacle height x U(min, 1) per evaluation
+    obstacle_height_min: float = 0.0         # obstacle height x U(min, 1) per evaluation
                                              # (1: always the scene's 16 mm, as the paper;
-                                             # 0.25: RESULTS.md "obstacle height")
+                                             # 0: RESULTS.md "Obstacle heights from 0")
     # --- networks ---------------------------------------------------------------
     max_hidden: int = 3                      # evolvable hidden neurons per leg module
     cpg_freq_hz: float = 3.0                 # initial CPG frequency (the paper: 2.2 Hz; in

@@ -112,7 +112,7 @@ def test_sweep_evolution_smoke(tmp_path, jax_compilation_cache):
 
 def test_sweep_preset_is_the_cpu_preset():
     """The sweep's PRESET (the base of its seed studies) is the cpu preset the main job
-    runs: its variant "obs25_s0" gives the same RunConfig as ``from_preset("cpu")``, and
+    runs: its variant "obs0_s0" gives the same RunConfig as ``from_preset("cpu")``, and
     "p200" the preset as it was before the obstacle heights were drawn (fixed 16 mm)."""
     sys.path.insert(0, str(BENCH))
     try:
@@ -120,7 +120,7 @@ def test_sweep_preset_is_the_cpu_preset():
     finally:
         sys.path.remove(str(BENCH))
     from neuroevo import config
-    assert (config.from_preset("cpu", **sweep_evolution.VARIANTS["obs25_s0"])
+    assert (config.from_preset("cpu", **sweep_evolution.VARIANTS["obs0_s0"])
             == config.from_preset("cpu"))
     assert (config.from_preset("cpu", **sweep_evolution.VARIANTS["p200"])
             == config.from_preset("cpu", obstacle_height_min=1.0))

@@ -148,7 +148,7 @@ def test_config_sections(tmp_path):
     # a run folder from before obstacle_height_min ran with fixed 16 mm obstacles: its
     # config.yaml (resumed) keeps them, whatever today's default
     cpu = config.from_preset("cpu")
-    assert cpu.obstacle_height_min == 0.25
+    assert cpu.obstacle_height_min == 0.0
     old = cpu.to_dict()
     del old["obstacle_height_min"]
     p.write_text(yaml.safe_dump(old))

@@ -358,7 +358,8 @@ def test_obstacle_height_changes_only_the_obstacles(obstacle_env):
 
 def test_obstacle_height_contact_hand_checked_in_both_backends(obstacle_env):
     """A foot ball held 12 mm above the floor right over the first obstacle: it
-    penetrates the 16 mm capsule by 4 mm and clears an 8 mm one (f = 0.5) by 4 mm.
+    penetrates the 16 mm capsule by 4 mm, clears an 8 mm one (f = 0.5) by 4 mm and a
+    flattened one (f = 0) by 12 mm.
     C MuJoCo and MJX both give the hand-computed foot-obstacle distance."""
     from mujoco import mjx
     import mujoco
@@ -408,6 +409,12 @@ def test_obstacle_height_contact_hand_checked_in_both_backends(obstacle_env):
     assert c_dist(0.5) is None                         # no contact: it clears
     assert mjx_dist(1.0) == pytest.approx(full, abs=1e-6)
     assert mjx_dist(0.5) == pytest.approx(half, abs=1e-6)
+    # the range's end f = 0 (the cpu preset draws from 0): a capsule of radius 0 on the
+    # floor, a line; the foot ball is 12 mm above it, and both backends stay finite
+    flat = hand(0.0)
+    assert flat == pytest.approx(0.012, abs=2e-4)
+    assert c_dist(0.0) is None
+    assert mjx_dist(0.0) == pytest.approx(flat, abs=1e-6)
 
 
 def test_obstacle_height_config_and_ranges():
