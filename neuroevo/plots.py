@@ -28,10 +28,12 @@ def _col(rows, key):
     return np.where(out > -1e29, out, np.nan)
 
 
-def fitness_curve(rows, path):
+def fitness_curve(rows, path, final=None):
     """Eq. 2 fitness against generation: the generation's best team and the population
     mean (each the mean over the K starts, with the spread across starts shaded), and
-    the run's kept best, by its confirmed value on fresh starts; right: the best team's
+    the run's kept best, by its confirmed value on fresh starts; ``final`` = (generation,
+    F) of the exported record, marked where it is not the log's last kept best (the last
+    generation's candidate is confirmed after the last log row); right: the best team's
     speed."""
     g = np.array([r["generation"] for r in rows])
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
@@ -45,6 +47,9 @@ def fitness_curve(rows, path):
     if rows and "best_so_far" in rows[0]:
         ax[0].plot(g, _col(rows, "best_so_far"), "k--", lw=1.2,
                    label="kept best (confirmed on fresh starts)")
+    if final is not None and final[1] != rows[-1].get("best_so_far"):
+        ax[0].plot([final[0]], [final[1]], "k*", ms=9,
+                   label=f"exported best: F {final[1]:.1f}, g {final[0]} (confirmed at the end)")
     ax[0].set_xlabel("generation")
     ax[0].set_ylabel("fitness F (eq. 2)")
     ax[0].legend(fontsize=8)

@@ -213,3 +213,24 @@ def test_mjx_backend_through_the_sharded_path(tmp_path, monkeypatch):
     assert summary["backend"] == "mjx"
     shardings = [[x.sharding for x in jax.tree.leaves(t)] for t in (*seen[0], seen[1][0])]
     assert shardings[0] == shardings[1] == shardings[2]
+
+
+def test_fitness_plot_marks_the_exported_record(tmp_path, monkeypatch):
+    """The last generation's candidate is confirmed after the last log row, so the
+    exported record can be newer than the log's kept best: the fitness plot marks it
+    (and only then), at its generation and F."""
+    from neuroevo import plots
+    figs = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: figs.append(fig) or path)
+    rows = [{"generation": g, "best_fitness": 10.0 * g, "mean_fitness": 5.0 * g,
+             "best_spread": 1.0, "mean_spread": 1.0, "best_so_far": 40.0,
+             "best_speed_cm_s": 20.0} for g in range(3)]
+    plots.fitness_curve(rows, tmp_path / "a.png", final=(2, 55.5))
+    plots.fitness_curve(rows, tmp_path / "b.png", final=(1, 40.0))
+
+    def stars(fig):
+        return [ln for ln in fig.axes[0].get_lines() if ln.get_marker() == "*"]
+    (star,) = stars(figs[0])
+    assert list(star.get_xdata()) == [2] and list(star.get_ydata()) == [55.5]
+    assert "F 55.5, g 2" in star.get_label()
+    assert stars(figs[1]) == []

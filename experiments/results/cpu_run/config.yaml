@@ -25,7 +25,7 @@ robustness:
   dr_slope_deg: 2.0
   dr_latency_cmd_max: 5
   dr_latency_sensor_max: 2
-  obstacle_height_min: 0.25
+  obstacle_height_min: 0.0
 network:
   max_hidden: 3
   cpg_freq_hz: 3.0
