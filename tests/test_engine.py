@@ -234,3 +234,5 @@ def test_fitness_plot_marks_the_exported_record(tmp_path, monkeypatch):
     assert list(star.get_xdata()) == [2] and list(star.get_ydata()) == [55.5]
     assert "F 55.5, g 2" in star.get_label()
     assert stars(figs[1]) == []
+    for fig in figs:
+        plots.plt.close(fig)

@@ -410,7 +410,7 @@ def test_obstacle_height_contact_hand_checked_in_both_backends(obstacle_env):
     assert mjx_dist(1.0) == pytest.approx(full, abs=1e-6)
     assert mjx_dist(0.5) == pytest.approx(half, abs=1e-6)
     # the range's end f = 0 (the cpu preset draws from 0): a capsule of radius 0 on the
-    # floor, a line; the foot ball is 12 mm above it, and both backends stay finite
+    # floor, a line; the foot ball is 12 mm above it: no C contact, MJX's distance 12 mm
     flat = hand(0.0)
     assert flat == pytest.approx(0.012, abs=2e-4)
     assert c_dist(0.0) is None
