@@ -47,7 +47,7 @@ def fitness_curve(rows, path, final=None):
     if rows and "best_so_far" in rows[0]:
         ax[0].plot(g, _col(rows, "best_so_far"), "k--", lw=1.2,
                    label="kept best (confirmed on fresh starts)")
-    if final is not None and final[1] != rows[-1].get("best_so_far"):
+    if final is not None and (not rows or final[1] != rows[-1].get("best_so_far")):
         ax[0].plot([final[0]], [final[1]], "k*", ms=9,
                    label=f"exported best: F {final[1]:.1f}, g {final[0]} (confirmed at the end)")
     ax[0].set_xlabel("generation")

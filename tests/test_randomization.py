@@ -97,7 +97,7 @@ def test_from_config_defaults_contain_the_single_changes():
     # the default robot is the nominal one: only the obstacles' height is drawn
     r = R.from_config(config.RunConfig().validate())
     assert r.obstacle is not None and r.latency_cmd is None
-    assert all(getattr(r, n) is None for n in R.Ranges._fields[:-1])
+    assert all(getattr(r, n) is None for n in R._SPLIT_FIELDS)   # all but obstacle
     assert R.from_config(config.RunConfig(obstacle_height_min=1.0).validate()) is None
     r = R.from_config(config.from_preset("cpu", latency="openr", obstacle_height_min=1.0))
     assert not R.physical(r)
