@@ -145,6 +145,18 @@ OLD = dict(starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2, leg_p_w=None,
            leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0)
 VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}
 
+#: The gpu preset forecast on C MuJoCo (2026-12-18, eighth session): a variant with
+#: ``"preset": "gpu"`` starts from that preset, not from the cpu preset and OLD. Two of its
+#: 24 islands (the same island size, episode, starts, variation, migration) for 30
+#: generations, about what one H100 runs in the issue's 10 minutes (14 s a generation by the
+#: 2026-12-15 bench, plus compilation); obstacle heights x U(0, 1) as the device session runs
+#: it (benchmarks/gpu_session.sh), with its domain randomisation on and off
+GPU_FORECAST = dict(preset="gpu", islands=2, generations=30, obstacle_height_min=0.0)
+VARIANTS |= {
+    **{f"gpu2_dr_s{s}": {**GPU_FORECAST, "seed": s} for s in range(0, 8)},
+    **{f"gpu2_nodr_s{s}": {**GPU_FORECAST, "dr": False, "seed": s} for s in range(0, 8)},
+}
+
 
 def _pin(core_sets):
     """Pool initializer: each worker process takes one core set for all its variants (a
@@ -160,6 +172,8 @@ def _pin(core_sets):
 
 def _one(args):
     name, overrides, budget_min, out_dir, seed, smoke = args
+    overrides = dict(overrides)
+    preset = overrides.pop("preset", "cpu")
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
     from neuroevo import config, evaluate, report
     from neuroevo.envs import ers7
@@ -169,7 +183,7 @@ def _one(args):
                 generations=100_000, checkpoint_every=1_000_000)
     if smoke:
         base |= dict(episode_s=1.0, speed_trials=2, slots=6, mean_size=3.0, initial_size=3)
-    cfg = config.from_preset("cpu", **{**base, **overrides})
+    cfg = config.from_preset(preset, **{**base, **overrides})
     t0 = time.perf_counter()
     summary = report.main_job(cfg, log=lambda *a: None)
     wall = time.perf_counter() - t0
@@ -183,7 +197,7 @@ def _one(args):
     k = max(1, len(means) // 10)
     first = sum(means[:k]) / k if means else None
     last = sum(means[-k:]) / k if means else None
-    return {"variant": name, "overrides": overrides, "generations": len(rows),
+    return {"variant": name, "preset": preset, "overrides": overrides, "generations": len(rows),
             "wall_s": round(wall, 1),
             "gen_per_min": round(60 * len(rows) / max(rows[-1]["wall_seconds"], 1e-9), 2),
             "mean_first_tenth": first, "mean_last_tenth": last,

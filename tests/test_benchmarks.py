@@ -126,6 +126,23 @@ def test_sweep_preset_is_the_cpu_preset():
             == config.from_preset("cpu", obstacle_height_min=1.0))
 
 
+def test_sweep_gpu_forecast_is_the_gpu_preset():
+    """The "gpu2_*" variants start from the gpu preset (not the cpu preset and OLD): two
+    islands, 30 generations, obstacle heights x U(0, 1), and for "nodr" no randomisation;
+    every other field is the gpu preset's."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        import sweep_evolution
+    finally:
+        sys.path.remove(str(BENCH))
+    from neuroevo import config
+    v = dict(sweep_evolution.VARIANTS["gpu2_nodr_s3"])
+    assert v.pop("preset") == "gpu"
+    assert config.from_preset("gpu", **v) == config.from_preset(
+        "gpu", islands=2, generations=30, obstacle_height_min=0.0, dr=False, seed=3)
+    assert config.from_preset("gpu").dr and config.from_preset("gpu").islands == 24
+
+
 def test_bench_es_smoke(tmp_path, jax_compilation_cache):
     pytest.importorskip("evosax")
     out = _run("bench_es.py", tmp_path, jax_compilation_cache)
