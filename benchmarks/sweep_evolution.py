@@ -155,6 +155,11 @@ GPU_FORECAST = dict(preset="gpu", islands=2, generations=30, obstacle_height_min
 VARIANTS |= {
     **{f"gpu2_dr_s{s}": {**GPU_FORECAST, "seed": s} for s in range(0, 8)},
     **{f"gpu2_nodr_s{s}": {**GPU_FORECAST, "dr": False, "seed": s} for s in range(0, 8)},
+    # the same rows in twice the islands of half the size (4 x 56 slots, N-bar 28): a gpu
+    # preset of 48 x 56 would give the same batch
+    **{f"gpu4s56_nodr_s{s}": {**GPU_FORECAST, "dr": False, "islands": 4, "slots": 56,
+                              "mean_size": 28.0, "initial_size": 28, "seed": s}
+       for s in range(0, 8)},
 }
 
 
