@@ -40,12 +40,8 @@ else
     --name rollout_gpu_evo_batch > "$OUT/bench.txt" 2>&1
   echo "bench done $(date +%T)" >> "$OUT/gpu.csv"
 fi
-# EVO_FLAGS: flags added to the gpu preset; by default the obstacle heights drawn x U(0, 1)
-# as the cpu preset does since 2026-12-18 (benchmarks/RESULTS.md, "Obstacle heights from 0":
-# +9.8 cm/s over eight CPU seeds against the fixed 16 mm), and no domain randomisation, as
-# the cpu preset (RESULTS.md, "The gpu preset forecast on C MuJoCo": two of its islands for
-# 30 generations walk faster without it); EVO_FLAGS= runs the preset as is
-EVO_FLAGS=${EVO_FLAGS---obstacle-height-min 0 --no-dr}
+# EVO_FLAGS: flags added to the gpu preset (none by default; e.g. EVO_FLAGS=--dr)
+EVO_FLAGS=${EVO_FLAGS-}
 taskset -c 0-1 python3 experiments/aibo_walk.py --preset gpu --run-dir "$RUN" $RESUME \
   --time-budget-min "$BUDGET" --tune-iterations 0 --no-progress $EVO_FLAGS > "$OUT/run.txt" 2>&1
 echo "run done $(date +%T)" >> "$OUT/gpu.csv"

@@ -150,8 +150,10 @@ VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}
 #: 24 islands (the same island size, episode, starts, variation, migration) for 30
 #: generations, about what one H100 runs in the issue's 10 minutes (14 s a generation by the
 #: 2026-12-15 bench, plus compilation); obstacle heights x U(0, 1) as the device session runs
-#: it (benchmarks/gpu_session.sh), with its domain randomisation on and off
-GPU_FORECAST = dict(preset="gpu", islands=2, generations=30, obstacle_height_min=0.0)
+#: it (benchmarks/gpu_session.sh), with its domain randomisation on and off. ``dr`` is
+#: pinned: the gpu preset had it on when these ran, and has it off since (their result)
+GPU_FORECAST = dict(preset="gpu", islands=2, generations=30, obstacle_height_min=0.0,
+                    dr=True)
 VARIANTS |= {
     **{f"gpu2_dr_s{s}": {**GPU_FORECAST, "seed": s} for s in range(0, 8)},
     **{f"gpu2_nodr_s{s}": {**GPU_FORECAST, "dr": False, "seed": s} for s in range(0, 8)},

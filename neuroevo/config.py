@@ -182,11 +182,12 @@ PRESETS: dict[str, dict] = {
     # physics steps/s from 16 k robots on). The program is static, so every slot is
     # simulated; ENS3's populations settle at ~90 of the 112 slots (N-bar 56), so 80-85 %
     # of the rows are live teams (16 x 170 slots: 53-57 %; benchmarks/RESULTS.md, "GPU
-    # batch fill"). 4 s episodes, domain randomisation on
+    # batch fill"). 4 s episodes; obstacle heights x U(0, 1) and no domain randomisation,
+    # as the cpu preset (RESULTS.md, "The gpu preset forecast on C MuJoCo": two of these
+    # islands for 30 generations walk ~7 cm/s faster without --dr; 2 x 112 beats 4 x 56)
     "gpu": dict(generations=400, episode_s=4.0, islands=24, slots=112, mean_size=56.0,
                 initial_size=56, starts=2, memory=4.0, gamma=2.0, migrate_every=5,
-                confirm_starts=8, leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1, dr=True,
-                obstacle_height_min=1.0,
+                confirm_starts=8, leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1,
                 max_hidden=3, checkpoint_every=10, tune_iterations=300, tune_pop=512),
     # the paper's budget: 4320 generations of an ENS3 population of about 70, 10 s each
     # (the paper's settings throughout: one start, the last draw decides, ISEE gamma,

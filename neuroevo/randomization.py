@@ -36,8 +36,8 @@ them never recompiles; a field left ``None`` is not randomised and costs nothing
   floor, f x 16 mm high. 0 <= lo <= hi <= 1: the bounding volumes MuJoCo and MJX
   precomputed for the nominal size stay valid (larger than the shrunk capsule, so
   culling stays conservative). A scene without obstacles ignores it. Set by the config's
-  ``obstacle_height_min`` (< 1: on; the cpu preset draws x U(0, 1), the paper and gpu
-  presets keep 16 mm), with ``dr`` on or off: it is a task setting rather than a property
+  ``obstacle_height_min`` (< 1: on; the cpu and gpu presets draw x U(0, 1), the paper
+  preset keeps 16 mm), with ``dr`` on or off: it is a task setting rather than a property
   of the robot, so it is not part of ``dr``.
 * ``latency_cmd``, ``latency_sensor``: integer delays in 8 ms control ticks, inclusive
   ranges, each at most :data:`MAX_LATENCY_TICKS`. Command delay k: the set point the

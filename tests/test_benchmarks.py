@@ -128,8 +128,8 @@ def test_sweep_preset_is_the_cpu_preset():
 
 def test_sweep_gpu_forecast_is_the_gpu_preset():
     """The "gpu2_*" variants start from the gpu preset (not the cpu preset and OLD): two
-    islands, 30 generations, obstacle heights x U(0, 1), and for "nodr" no randomisation;
-    every other field is the gpu preset's."""
+    islands, 30 generations, obstacle heights x U(0, 1), randomisation on (the preset's
+    when they ran) and off for "nodr"; every other field is the gpu preset's."""
     sys.path.insert(0, str(BENCH))
     try:
         import sweep_evolution
@@ -140,7 +140,14 @@ def test_sweep_gpu_forecast_is_the_gpu_preset():
     assert v.pop("preset") == "gpu"
     assert config.from_preset("gpu", **v) == config.from_preset(
         "gpu", islands=2, generations=30, obstacle_height_min=0.0, dr=False, seed=3)
-    assert config.from_preset("gpu").dr and config.from_preset("gpu").islands == 24
+    v = dict(sweep_evolution.VARIANTS["gpu2_dr_s0"])
+    v.pop("preset")
+    assert config.from_preset("gpu", **v) == config.from_preset(
+        "gpu", islands=2, generations=30, obstacle_height_min=0.0, dr=True, seed=0)
+    # the gpu preset itself since the forecast: their "nodr" with 24 islands and 400
+    # generations
+    assert config.from_preset("gpu") == config.from_preset(
+        "gpu", **{**v, "islands": 24, "generations": 400, "dr": False})
 
 
 def test_bench_es_smoke(tmp_path, jax_compilation_cache):
