@@ -184,7 +184,7 @@ PRESETS: dict[str, dict] = {
     # of the rows are live teams (16 x 170 slots: 53-57 %; benchmarks/RESULTS.md, "GPU
     # batch fill"). 4 s episodes; obstacle heights x U(0, 1) and no domain randomisation,
     # as the cpu preset (RESULTS.md, "The gpu preset forecast on C MuJoCo": two of these
-    # islands for 30 generations walk 3.4 cm/s faster without --dr over 5 seeds; 2 x 112
+    # islands for 30 generations walk 5.1 cm/s faster without --dr over 6 seeds; 2 x 112
     # beats 4 x 56)
     "gpu": dict(generations=400, episode_s=4.0, islands=24, slots=112, mean_size=56.0,
                 initial_size=56, starts=2, memory=4.0, gamma=2.0, migrate_every=5,
