@@ -130,10 +130,10 @@ def finish_run(cfg, run_dir, log=print) -> dict:
     path = run_dir / "best.json"
     rows = [json.loads(x) for x in (run_dir / "log.jsonl").read_text().splitlines() if x.strip()]
     meta = json.loads(path.read_text()).get("metadata", {})
-    final = (meta["generation"], meta["fitness"]) if "fitness" in meta else None
+    exported = (meta["generation"], meta["fitness"]) if "fitness" in meta else None
     files = {"controller": str(path), "cpp": str(path.with_suffix(".cpp")),
              "fitness_plot": str(plots.fitness_curve(rows, run_dir / "plots" / "fitness.png",
-                                                     final))}
+                                                     exported))}
     files |= controller_figures(path, run_dir / "plots")
     videos = ["best"]
     sp = _speed(path, cfg, run_dir, "speed", log)

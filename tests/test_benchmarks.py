@@ -110,15 +110,21 @@ def test_sweep_evolution_smoke(tmp_path, jax_compilation_cache):
     assert 0 <= row["obstacle_success"] <= 2 and row["obstacle_speed_cm_s"] >= 0.0
 
 
-def test_sweep_preset_is_the_cpu_preset():
-    """The sweep's PRESET (the base of its seed studies) is the cpu preset the main job
-    runs: its variant "obs0_s0" gives the same RunConfig as ``from_preset("cpu")``, and
-    "p200" the preset as it was before the obstacle heights were drawn (fixed 16 mm)."""
+def _sweep_module():
+    """benchmarks/sweep_evolution.py as a module (its VARIANTS)."""
     sys.path.insert(0, str(BENCH))
     try:
         import sweep_evolution
     finally:
         sys.path.remove(str(BENCH))
+    return sweep_evolution
+
+
+def test_sweep_preset_is_the_cpu_preset():
+    """The sweep's PRESET (the base of its seed studies) is the cpu preset the main job
+    runs: its variant "obs0_s0" gives the same RunConfig as ``from_preset("cpu")``, and
+    "p200" the preset as it was before the obstacle heights were drawn (fixed 16 mm)."""
+    sweep_evolution = _sweep_module()
     from neuroevo import config
     assert (config.from_preset("cpu", **sweep_evolution.VARIANTS["obs0_s0"])
             == config.from_preset("cpu"))
@@ -130,11 +136,7 @@ def test_sweep_gpu_forecast_is_the_gpu_preset():
     """The "gpu2_*" variants start from the gpu preset (not the cpu preset and OLD): two
     islands, 30 generations, obstacle heights x U(0, 1), randomisation on (the preset's
     when they ran) and off for "nodr"; every other field is the gpu preset's."""
-    sys.path.insert(0, str(BENCH))
-    try:
-        import sweep_evolution
-    finally:
-        sys.path.remove(str(BENCH))
+    sweep_evolution = _sweep_module()
     from neuroevo import config
     v = dict(sweep_evolution.VARIANTS["gpu2_nodr_s3"])
     assert v.pop("preset") == "gpu"
