@@ -6,11 +6,15 @@
 #      with the GPU's utilisation sampled every 2 s; run on CPU cores 0-1;
 #   3. meanwhile, on the other CPU cores: the cpu-preset sweep variants, 2 cores each
 #      (C MuJoCo; the same generations as the 2-core main job, so the same result).
-#   A call that finds runs/gpu_session/gpu_run/checkpoints (carried back from the previous
-#   call's gpu_run.tgz) skips the bench and resumes that run for another BUDGET_MIN: one
-#   device call is at most 10 minutes, so a 10-minute evolution is two calls.
+#   The run folder (GPU_RUN_DIR, default runs/gpu_session/gpu_run) comes back as ONE file,
+#   OUT_DIR/gpu_run.tgz: everything but the checkpoints, plus the newest checkpoint,
+#   packed every 20 s while the run goes on and once at its end, so that a call cut off
+#   at its limit still returns the run so far (the device returns at most 8 files, 2
+#   folders down: the run folder itself has more). A call that finds
+#   GPU_RUN_DIR/checkpoints (unpacked from the previous call's gpu_run.tgz) skips the
+#   bench and resumes that run for another BUDGET_MIN: one device call is at most 10
+#   minutes, so a 10-minute evolution is two calls.
 # Usage: benchmarks/gpu_session.sh OUT_DIR [BUDGET_MIN] [SWEEP_VARIANTS...]
-#        GPU_RUN_DIR=OUT_DIR/gpu_run benchmarks/gpu_session.sh OUT_DIR BUDGET_MIN   (one call, no resume)
 set -u
 command -v taskset >/dev/null || taskset() { shift 2; "$@"; }
 OUT=${1:?out dir}; BUDGET=${2:-6.0}; shift 2 || true
@@ -28,27 +32,46 @@ fi
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 2 \
   > "$OUT/gpu_util.csv" 2>/dev/null &
 UTIL=$!
-# GPU_RUN_DIR=$OUT/gpu_run keeps the run folder under OUT, so that its log and best.json
-# come back even if the call is cut off at its time limit (no resume tarball then)
 RUN=${GPU_RUN_DIR:-runs/gpu_session/gpu_run}
+case "$RUN" in   # a run folder under OUT would not come back (too many files): pack it
+  "$OUT"/*) echo "GPU_RUN_DIR under OUT: running in runs/gpu_session/gpu_run instead" >> "$OUT/gpu.csv"
+            RUN=runs/gpu_session/gpu_run ;;
+esac
+pack() {  # RUN -> OUT/gpu_run.tgz (atomic rename), without all but the newest checkpoint
+  [ -d "$RUN" ] || return 0
+  local parent base list latest
+  parent=$(dirname "$RUN"); base=$(basename "$RUN"); list=$(mktemp)
+  (cd "$parent" && find "$base" -path "$base/checkpoints" -prune -o -type f -print) > "$list"
+  latest=$(ls "$RUN/checkpoints" 2>/dev/null | grep -E '^[0-9]+$' | sort -n | tail -1)
+  if [ -n "$latest" ]; then
+    (cd "$parent" && find "$base/checkpoints" -maxdepth 1 -type f -print
+     find "$base/checkpoints/$latest" -type f -print) >> "$list"
+  fi
+  tar czf "$OUT/gpu_run.tgz.part$BASHPID" -C "$parent" -T "$list" 2>/dev/null \
+    && mv -f "$OUT/gpu_run.tgz.part$BASHPID" "$OUT/gpu_run.tgz"
+  rm -f "$list"
+}
 RESUME=
 if [ -d "$RUN/checkpoints" ]; then
   RESUME=--resume
   echo "resuming $RUN $(date +%T)" >> "$OUT/gpu.csv"
 else
-  taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops 16136 --ticks 500 --repeats 1 \
-    --name rollout_gpu_evo_batch > "$OUT/bench.txt" 2>&1
-  echo "bench done $(date +%T)" >> "$OUT/gpu.csv"
+  # BENCH_POPS=0 skips the bench (tests/test_benchmarks.py runs this script on a CPU)
+  if [ "${BENCH_POPS:-16136}" != 0 ]; then
+    taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops "${BENCH_POPS:-16136}" --ticks 500 \
+      --repeats 1 --name rollout_gpu_evo_batch > "$OUT/bench.txt" 2>&1
+    echo "bench done $(date +%T)" >> "$OUT/gpu.csv"
+  fi
 fi
 # EVO_FLAGS: flags added to the gpu preset (none by default; e.g. EVO_FLAGS=--dr)
 EVO_FLAGS=${EVO_FLAGS-}
+(while sleep "${PACK_EVERY:-20}"; do pack; done) &
+PACKER=$!
 taskset -c 0-1 python3 experiments/aibo_walk.py --preset gpu --run-dir "$RUN" $RESUME \
   --time-budget-min "$BUDGET" --tune-iterations 0 --no-progress $EVO_FLAGS > "$OUT/run.txt" 2>&1
 echo "run done $(date +%T)" >> "$OUT/gpu.csv"
-kill $UTIL 2>/dev/null
-case "$RUN" in
-  "$OUT"/*) ;;
-  *) tar czf "$OUT/gpu_run.tgz" -C "$(dirname "$RUN")" "$(basename "$RUN")" ;;  # checkpoints too: a resume
-esac
+kill $UTIL $PACKER 2>/dev/null
+wait $PACKER 2>/dev/null
+pack
 if [ -n "${SWEEP:-}" ]; then wait $SWEEP; fi
 echo "all done $(date +%T)" >> "$OUT/gpu.csv"

@@ -170,3 +170,47 @@ def test_bench_es_smoke(tmp_path, jax_compilation_cache):
     prow = d["physics"]["rows"]
     assert [r["optimizer"] for r in prow] == ["hand", "evosax"]
     assert all(math.isfinite(r["final_score_median"]) for r in prow)
+
+
+def test_gpu_session_packs_the_run_and_resumes_it(tmp_path, jax_compilation_cache):
+    """benchmarks/gpu_session.sh on a CPU (no bench, a tiny-preset cmujoco run):
+    the run folder comes back as one file, OUT/gpu_run.tgz, with the newest checkpoint
+    only, and OUT holds no more files than the device returns (8, 2 folders down); the
+    packed run, unpacked elsewhere, is resumed by a second call, which skips the bench."""
+    import tarfile
+
+    # the tiny preset's programs (the last --preset wins), compiled by the engine tests too
+    flags = ("--preset tiny --backend cmujoco --generations 4 --episode-s 0.3 "
+             "--checkpoint-every 1 --keep-checkpoints 3 --speed-trials 1")
+    path = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+
+    def session(out, run):
+        env = dict(os.environ, PATH=path, BENCH_POPS="0", PACK_EVERY="1", EVO_FLAGS=flags,
+                   GPU_RUN_DIR=str(run), JAX_PLATFORMS="cpu",
+                   JAX_COMPILATION_CACHE_DIR=jax_compilation_cache,
+                   JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
+                   JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+        # budget 0.001 min: each call stops after one generation
+        proc = subprocess.run(["bash", str(BENCH / "gpu_session.sh"), str(out), "0.001"],
+                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+        files = [p for p in out.rglob("*") if p.is_file()]
+        assert len(files) <= 8 and all(len(p.relative_to(out).parts) <= 3 for p in files)
+        assert not list(out.glob("*.part*"))
+        with tarfile.open(out / "gpu_run.tgz") as tar:
+            names = tar.getnames()
+            steps = {n.split("/")[2] for n in names if n.startswith("gpu_run/checkpoints/")
+                     and len(n.split("/")) > 3}
+            tar.extractall(out.parent / f"{out.name}_unpacked", filter="data")
+        return (out / "gpu.csv").read_text(), names, steps
+
+    out1, run1 = tmp_path / "out1", tmp_path / "first" / "gpu_run"
+    log1, names1, steps1 = session(out1, run1)
+    assert "resuming" not in log1 and "gpu_run/best.json" in names1
+    assert "gpu_run/log.jsonl" in names1 and steps1 == {"1"}
+    assert sorted(os.listdir(run1 / "checkpoints")) == ["1"]
+    run2 = tmp_path / "out1_unpacked" / "gpu_run"   # what the next call carries
+    log2, names2, steps2 = session(tmp_path / "out2", run2)
+    assert "resuming" in log2 and steps2 == {"2"}
+    rows = [json.loads(x) for x in (run2 / "log.jsonl").read_text().splitlines()]
+    assert [r["generation"] for r in rows] == [0, 1]
