@@ -65,13 +65,17 @@ else
 fi
 # EVO_FLAGS: flags added to the gpu preset (none by default; e.g. EVO_FLAGS=--dr)
 EVO_FLAGS=${EVO_FLAGS-}
-(while sleep "${PACK_EVERY:-20}"; do pack; done) &
+STOP=$(mktemp -u /tmp/gpu_session_stop.XXXXXX)   # the packer finishes its pack, then stops
+(while [ ! -e "$STOP" ]; do
+   pack
+   for _ in $(seq "${PACK_EVERY:-20}"); do [ -e "$STOP" ] && break; sleep 1; done
+ done) &
 PACKER=$!
 taskset -c 0-1 python3 experiments/aibo_walk.py --preset gpu --run-dir "$RUN" $RESUME \
   --time-budget-min "$BUDGET" --tune-iterations 0 --no-progress $EVO_FLAGS > "$OUT/run.txt" 2>&1
 echo "run done $(date +%T)" >> "$OUT/gpu.csv"
-kill $UTIL $PACKER 2>/dev/null
-wait $PACKER 2>/dev/null
+kill $UTIL 2>/dev/null
+touch "$STOP"; wait $PACKER; rm -f "$STOP"
 pack
 if [ -n "${SWEEP:-}" ]; then wait $SWEEP; fi
 echo "all done $(date +%T)" >> "$OUT/gpu.csv"

@@ -172,6 +172,7 @@ def test_bench_es_smoke(tmp_path, jax_compilation_cache):
     assert all(math.isfinite(r["final_score_median"]) for r in prow)
 
 
+@pytest.mark.slow
 def test_gpu_session_packs_the_run_and_resumes_it(tmp_path, jax_compilation_cache):
     """benchmarks/gpu_session.sh on a CPU (no bench, a tiny-preset cmujoco run):
     the run folder comes back as one file, OUT/gpu_run.tgz, with the newest checkpoint
