@@ -65,7 +65,7 @@ else
 fi
 # EVO_FLAGS: flags added to the gpu preset (none by default; e.g. EVO_FLAGS=--dr)
 EVO_FLAGS=${EVO_FLAGS-}
-STOP=$(mktemp -u /tmp/gpu_session_stop.XXXXXX)   # the packer finishes its pack, then stops
+STOP=$(mktemp -u)   # a flag file: the packer finishes its pack, then stops
 (while [ ! -e "$STOP" ]; do
    pack
    for _ in $(seq "${PACK_EVERY:-20}"); do [ -e "$STOP" ] && break; sleep 1; done
