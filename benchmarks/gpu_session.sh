@@ -57,8 +57,9 @@ if [ -d "$RUN/checkpoints" ]; then
   echo "resuming $RUN $(date +%T)" >> "$OUT/gpu.csv"
 else
   # BENCH_POPS=0 skips the bench (tests/test_benchmarks.py runs this script on a CPU)
-  if [ "${BENCH_POPS:-16136}" != 0 ]; then
-    taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops "${BENCH_POPS:-16136}" --ticks 500 \
+  BENCH_POPS=${BENCH_POPS:-16136}
+  if [ "$BENCH_POPS" != 0 ]; then
+    taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops "$BENCH_POPS" --ticks 500 \
       --repeats 1 --name rollout_gpu_evo_batch > "$OUT/bench.txt" 2>&1
     echo "bench done $(date +%T)" >> "$OUT/gpu.csv"
   fi

@@ -17,10 +17,15 @@ ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
 
 
+def _cache_env(cache, **extra):
+    """os.environ plus the tests' persistent JAX compilation cache, for a subprocess."""
+    return dict(os.environ, JAX_COMPILATION_CACHE_DIR=cache,
+                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
+                JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0", **extra)
+
+
 def _run(script, tmp_path, cache, *extra):
-    env = dict(os.environ, BENCH_OUT=str(tmp_path), JAX_COMPILATION_CACHE_DIR=cache,
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
-               JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+    env = _cache_env(cache, BENCH_OUT=str(tmp_path))
     proc = subprocess.run([sys.executable, str(BENCH / script), "--smoke", *extra],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -186,11 +191,8 @@ def test_gpu_session_packs_the_run_and_resumes_it(tmp_path, jax_compilation_cach
     path = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
 
     def session(out, run):
-        env = dict(os.environ, PATH=path, BENCH_POPS="0", PACK_EVERY="1", EVO_FLAGS=flags,
-                   GPU_RUN_DIR=str(run), JAX_PLATFORMS="cpu",
-                   JAX_COMPILATION_CACHE_DIR=jax_compilation_cache,
-                   JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
-                   JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+        env = _cache_env(jax_compilation_cache, PATH=path, BENCH_POPS="0", PACK_EVERY="1",
+                         EVO_FLAGS=flags, GPU_RUN_DIR=str(run), JAX_PLATFORMS="cpu")
         # budget 0.001 min: each call stops after one generation
         proc = subprocess.run(["bash", str(BENCH / "gpu_session.sh"), str(out), "0.001"],
                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
@@ -211,7 +213,7 @@ def test_gpu_session_packs_the_run_and_resumes_it(tmp_path, jax_compilation_cach
     assert "gpu_run/log.jsonl" in names1 and steps1 == {"1"}
     assert sorted(os.listdir(run1 / "checkpoints")) == ["1"]
     run2 = tmp_path / "out1_unpacked" / "gpu_run"   # what the next call carries
-    log2, names2, steps2 = session(tmp_path / "out2", run2)
+    log2, _, steps2 = session(tmp_path / "out2", run2)
     assert "resuming" in log2 and steps2 == {"2"}
     rows = [json.loads(x) for x in (run2 / "log.jsonl").read_text().splitlines()]
     assert [r["generation"] for r in rows] == [0, 1]
