@@ -17,15 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
 
 
-def _cache_env(cache, **extra):
-    """os.environ plus the tests' persistent JAX compilation cache, for a subprocess."""
-    return dict(os.environ, JAX_COMPILATION_CACHE_DIR=cache,
-                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
-                JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0", **extra)
-
-
-def _run(script, tmp_path, cache, *extra):
-    env = _cache_env(cache, BENCH_OUT=str(tmp_path))
+def _run(script, tmp_path, cache_env, *extra):
+    env = dict(cache_env, BENCH_OUT=str(tmp_path))
     proc = subprocess.run([sys.executable, str(BENCH / script), "--smoke", *extra],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -36,8 +29,8 @@ def _positive(x):
     return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
 
 
-def test_bench_evolution_smoke(tmp_path, jax_compilation_cache):
-    out = _run("bench_evolution.py", tmp_path, jax_compilation_cache)
+def test_bench_evolution_smoke(tmp_path, cache_env):
+    out = _run("bench_evolution.py", tmp_path, cache_env)
     assert "net_updates_per_s" in out
     d = json.loads((tmp_path / "evolution_cpu_smoke.json").read_text())
     assert d["benchmark"] == "bench_evolution"
@@ -56,8 +49,8 @@ def test_bench_evolution_smoke(tmp_path, jax_compilation_cache):
     assert all(a >= 1 for a in row["alive_after_tell"])
 
 
-def test_bench_cpu_limit_smoke(tmp_path, jax_compilation_cache):
-    out = _run("bench_cpu_limit.py", tmp_path, jax_compilation_cache)
+def test_bench_cpu_limit_smoke(tmp_path, cache_env):
+    out = _run("bench_cpu_limit.py", tmp_path, cache_env)
     assert "MJX-on-CPU vs C MuJoCo limit" in out
     d = json.loads((tmp_path / "cpu_limit_smoke.json").read_text())
     assert d["benchmark"] == "bench_cpu_limit"
@@ -74,9 +67,9 @@ def test_bench_cpu_limit_smoke(tmp_path, jax_compilation_cache):
     assert row["replay_max_abs_qpos_diff"] == 0.0     # same worlds, same steps
 
 
-def test_bench_backends_smoke(tmp_path, jax_compilation_cache):
+def test_bench_backends_smoke(tmp_path, cache_env):
     path = tmp_path / "backends.json"
-    _run("bench_backends.py", tmp_path, jax_compilation_cache, "--out", str(path))
+    _run("bench_backends.py", tmp_path, cache_env, "--out", str(path))
     d = json.loads(path.read_text())
     assert d["benchmark"] == "bench_backends" and d["config"]["smoke"]
     assert len(d["load_average_before_after"]) == 2
@@ -89,8 +82,8 @@ def test_bench_backends_smoke(tmp_path, jax_compilation_cache):
         assert _positive(r["ratios"]["cmujoco_over_bare_rollout"])
 
 
-def test_bench_randomization_smoke(tmp_path, jax_compilation_cache):
-    out = _run("bench_randomization.py", tmp_path, jax_compilation_cache)
+def test_bench_randomization_smoke(tmp_path, cache_env):
+    out = _run("bench_randomization.py", tmp_path, cache_env)
     files = list(tmp_path.glob("randomization_*_smoke.json"))
     assert len(files) == 1, (files, out[-2000:])
     d = json.loads(files[0].read_text())
@@ -101,8 +94,8 @@ def test_bench_randomization_smoke(tmp_path, jax_compilation_cache):
         assert math.isfinite(row[k])
 
 
-def test_sweep_evolution_smoke(tmp_path, jax_compilation_cache):
-    out = _run("sweep_evolution.py", tmp_path, jax_compilation_cache, "--variants", "base",
+def test_sweep_evolution_smoke(tmp_path, cache_env):
+    out = _run("sweep_evolution.py", tmp_path, cache_env, "--variants", "base",
                "--budget-min", "0.05", "--cores", "1", "--runs-dir", str(tmp_path / "runs"),
                "--name", "sweep")
     assert "mean_first_tenth" in out
@@ -157,9 +150,9 @@ def test_sweep_gpu_forecast_is_the_gpu_preset():
         "gpu", **{**v, "islands": 24, "generations": 400, "dr": False})
 
 
-def test_bench_es_smoke(tmp_path, jax_compilation_cache):
+def test_bench_es_smoke(tmp_path, cache_env):
     pytest.importorskip("evosax")
-    out = _run("bench_es.py", tmp_path, jax_compilation_cache)
+    out = _run("bench_es.py", tmp_path, cache_env)
     assert "final_loss_median" in out and "final_score_median" in out
     d = json.loads((tmp_path / "bench_es_smoke.json").read_text())
     assert d["benchmark"] == "bench_es" and d["complete"]
@@ -178,7 +171,7 @@ def test_bench_es_smoke(tmp_path, jax_compilation_cache):
 
 
 @pytest.mark.slow
-def test_gpu_session_packs_the_run_and_resumes_it(tmp_path, jax_compilation_cache):
+def test_gpu_session_packs_the_run_and_resumes_it(tmp_path, cache_env):
     """benchmarks/gpu_session.sh on a CPU (no bench, a tiny-preset cmujoco run):
     the run folder comes back as one file, OUT/gpu_run.tgz, with the newest checkpoint
     only, and OUT holds no more files than the device returns (8, 2 folders down); the
@@ -191,8 +184,8 @@ def test_gpu_session_packs_the_run_and_resumes_it(tmp_path, jax_compilation_cach
     path = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
 
     def session(out, run):
-        env = _cache_env(jax_compilation_cache, PATH=path, BENCH_POPS="0", PACK_EVERY="1",
-                         EVO_FLAGS=flags, GPU_RUN_DIR=str(run), JAX_PLATFORMS="cpu")
+        env = dict(cache_env, PATH=path, BENCH_POPS="0", PACK_EVERY="1", EVO_FLAGS=flags,
+                   GPU_RUN_DIR=str(run), JAX_PLATFORMS="cpu")
         # budget 0.001 min: each call stops after one generation
         proc = subprocess.run(["bash", str(BENCH / "gpu_session.sh"), str(out), "0.001"],
                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)

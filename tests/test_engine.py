@@ -1,8 +1,6 @@
 """The evolution run: run folder, resume after a kill, corrupt checkpoints, run-time settings."""
 import argparse
 import json
-import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -171,20 +169,23 @@ def test_bad_config_is_reported():
 
 
 @pytest.mark.slow
-def test_real_kill_and_resume(full_run, tmp_path):
-    """SIGKILL the CLI mid-run, resume it, and end with the uninterrupted result."""
+def test_real_kill_and_resume(full_run, tmp_path, cache_env):
+    """SIGKILL the CLI mid-run, resume it, and end with the uninterrupted result. Both
+    processes share the session's compilation cache (the programs full_run compiled)."""
     d_full, _, summary_full = full_run
     d = tmp_path / "killed"
     args = [sys.executable, str(ROOT / "experiments" / "aibo_walk.py"), "--preset", "tiny",
             "--run-dir", str(d), "--no-progress", "--backend", "cmujoco", "--generations", "4",
             "--checkpoint-every", "1"]
-    p = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    p = subprocess.Popen(args, cwd=ROOT, env=cache_env, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
     t0 = time.time()
     while not (d / "checkpoints" / "2").exists() and time.time() - t0 < 300 and p.poll() is None:
         time.sleep(0.05)
     p.send_signal(signal.SIGKILL)
     p.wait()
-    out = subprocess.run(args + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    out = subprocess.run(args + ["--resume"], cwd=ROOT, env=cache_env, capture_output=True, text=True,
+                         timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert strip_times(read_log(d)) == strip_times(read_log(d_full))
 
