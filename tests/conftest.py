@@ -10,8 +10,8 @@ from pathlib import Path
 
 # XLA's CPU code generation at optimisation level 0 (LLVM -O0), for this process and the
 # subprocesses the tests start (they inherit os.environ): most of the suite's time on a
-# fresh clone is XLA compiling small test programs, which -O0 compiles 2-3x faster, and
-# they run on batches too small for optimised code to pay (benchmarks/RESULTS.md, "Test
+# fresh clone is XLA compiling small test programs, which -O0 compiles 1.3-2.3x faster,
+# and they run on batches too small for optimised code to pay (benchmarks/RESULTS.md, "Test
 # suite time"). The numbers each test compares come from the same flags on both sides;
 # set XLA_FLAGS yourself (with any xla_backend_optimization_level) to override.
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
