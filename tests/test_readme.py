@@ -36,12 +36,9 @@ def blocks():
 EXAMPLES = [(code, line) for lang, code, marked, line in blocks() if lang == "python" and marked]
 
 
-def _env():
-    env = dict(os.environ)
-    # share the test session's persistent compilation cache (tests/conftest.py)
-    env.setdefault("JAX_COMPILATION_CACHE_DIR",
-                   os.environ.get("NEUROEVO_JAX_CACHE", str(ROOT / ".jax_cache")))
-    env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+def _env(base=None):
+    """``base`` (default os.environ) with the repository on PYTHONPATH."""
+    env = dict(os.environ if base is None else base)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     return env
 
@@ -51,8 +48,9 @@ def test_readme_has_examples():
 
 
 @pytest.mark.parametrize("code,line", EXAMPLES, ids=[f"line{l}" for _, l in EXAMPLES])
-def test_readme_example_runs(code, line):
-    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=_env(),
+def test_readme_example_runs(code, line, cache_env):
+    # the test session's persistent compilation cache (tests/conftest.py)
+    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=_env(cache_env),
                        capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, (f"README example at line {line} failed:\n{code}\n"
                                f"--- stdout ---\n{p.stdout[-3000:]}\n--- stderr ---\n{p.stderr[-5000:]}")
