@@ -10,12 +10,24 @@ selection and variation) as a share of the generation.
     python benchmarks/bench_rollout.py                    # CPU, small populations
     python benchmarks/bench_rollout.py --pops 1024 4096 16384 32768 --ticks 250   # GPU
     python benchmarks/bench_rollout.py --smoke            # CI: seconds
+
+``--randomization none obstacle dr`` measures the same rollout side by side without
+randomisation (``none``, the default), with the obstacle heights drawn per robot as the
+cpu and gpu presets evolve (``obstacle``: ``RunConfig(obstacle_height_min=0)``) and with
+the domain randomisation of ``--dr`` on top (``dr``: ``RunConfig(dr=True,
+obstacle_height_min=0)``, the config's default ranges): each drawn robot has its own
+model fields, which is what the randomisation costs the device.
 """
 from __future__ import annotations
 
 import argparse
 
 from common import device_info, peak_memory_bytes, save, table, timed
+
+
+#: --randomization modes: the RunConfig fields whose randomization.from_config draws them
+RANDOMIZATION = {"none": None, "obstacle": dict(obstacle_height_min=0.0),
+                 "dr": dict(obstacle_height_min=0.0, dr=True)}
 
 
 def main(argv=None):
@@ -27,6 +39,9 @@ def main(argv=None):
     ap.add_argument("--scene", default="ers7_obstacles.xml")
     ap.add_argument("--max-hidden", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--randomization", nargs="+", default=["none"],
+                    choices=list(RANDOMIZATION),
+                    help="none | obstacle (heights drawn per robot) | dr (and --dr)")
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--name", default=None, help="result file name (default by platform)")
     args = ap.parse_args(argv)
@@ -37,7 +52,7 @@ def main(argv=None):
     import jax.numpy as jnp
     import numpy as np
 
-    from neuroevo import coevolution, modules, network, rollout
+    from neuroevo import coevolution, config, modules, network, randomization, rollout
     from neuroevo.envs import ers7
 
     info = device_info()
@@ -69,8 +84,6 @@ def main(argv=None):
                 return pr, batch
 
             c0, t_pair, (pr, batch) = timed(generation_overhead, state, key, repeats=args.repeats)
-            c1, t_roll, res = timed(fn, batch, key, jnp.float32(0.5), repeats=args.repeats)
-            c2, t_tell, _ = timed(tell, key, state, res.fitness, pr, repeats=args.repeats)
             net_fn = jax.jit(lambda g, a, q: rollout.population_tick(g, a, q, spec))
             a0 = jnp.broadcast_to(spec.initial_activation, (p, layout.capacity))
             q0 = jnp.zeros((p, 12))
@@ -82,20 +95,30 @@ def main(argv=None):
                 return jax.lax.scan(body, a, None, length=args.ticks)[0]
 
             c3, t_net, _ = timed(jax.jit(net_only), batch, a0, q0, repeats=args.repeats)
-            ticks = p * args.ticks
-            overhead = t_pair + t_tell
-            row = dict(timestep=dt, substeps=substeps, pop=p, ticks=args.ticks,
-                       compile_rollout_s=c1 - t_roll, run_rollout_s=t_roll,
-                       physics_steps_per_s=ticks * substeps / t_roll,
-                       ticks_per_s=ticks / t_roll, robot_s_per_s=ticks * 0.008 / t_roll,
-                       net_updates_per_s=ticks / t_net, net_share_of_rollout=t_net / t_roll,
-                       evo_overhead_s=overhead, evo_share_of_generation=overhead / (overhead + t_roll),
-                       diverged=int((~np.asarray(res.valid)).sum()),
-                       falls=int(np.asarray(res.fallen).sum()),
-                       peak_memory_bytes=peak_memory_bytes())
-            rows.append(row)
-            print(table([row], list(row)), flush=True)
-    cols = ["timestep", "pop", "ticks", "compile_rollout_s", "run_rollout_s", "physics_steps_per_s",
+            t_tell = None
+            for mode in args.randomization:
+                ranges = None if RANDOMIZATION[mode] is None else \
+                    randomization.from_config(config.RunConfig(**RANDOMIZATION[mode]))
+                c1, t_roll, res = timed(fn, batch, key, jnp.float32(0.5), ranges,
+                                        repeats=args.repeats)
+                if t_tell is None:
+                    t_tell = timed(tell, key, state, res.fitness, pr, repeats=args.repeats)[1]
+                ticks = p * args.ticks
+                overhead = t_pair + t_tell
+                row = dict(timestep=dt, substeps=substeps, pop=p, ticks=args.ticks,
+                           randomization=mode,
+                           compile_rollout_s=c1 - t_roll, run_rollout_s=t_roll,
+                           physics_steps_per_s=ticks * substeps / t_roll,
+                           ticks_per_s=ticks / t_roll, robot_s_per_s=ticks * 0.008 / t_roll,
+                           net_updates_per_s=ticks / t_net, net_share_of_rollout=t_net / t_roll,
+                           evo_overhead_s=overhead,
+                           evo_share_of_generation=overhead / (overhead + t_roll),
+                           diverged=int((~np.asarray(res.valid)).sum()),
+                           falls=int(np.asarray(res.fallen).sum()),
+                           peak_memory_bytes=peak_memory_bytes())
+                rows.append(row)
+                print(table([row], list(row)), flush=True)
+    cols = ["timestep", "pop", "ticks", "randomization", "compile_rollout_s", "run_rollout_s", "physics_steps_per_s",
             "ticks_per_s", "robot_s_per_s", "net_share_of_rollout", "evo_share_of_generation",
             "diverged", "peak_memory_bytes"]
     print(f"\n{info['device_kind']} ({info['platform']}), jax {info['jax']}, mujoco {info['mujoco']}")

@@ -3,7 +3,9 @@
 #   1. bench_rollout at the gpu preset's batch (16,136 robots, 4 s = 500 ticks, obstacle
 #      scene, dt 2 ms): the throughput the evolution run is compared with;
 #   2. the gpu preset's evolution alone (no tuning stage), wall-clock budget BUDGET_MIN,
-#      with the GPU's utilisation sampled every 2 s; run on CPU cores 0-1;
+#      with the GPU's utilisation sampled every 2 s; run on CPU cores 0-1; then the same
+#      bench with the obstacle heights drawn per robot, as the run draws them
+#      (--randomization obstacle; a resumed call: dr, what --dr would cost);
 #   3. meanwhile, on the other CPU cores: the cpu-preset sweep variants, 2 cores each
 #      (C MuJoCo; the same generations as the 2-core main job, so the same result).
 #   The run folder (GPU_RUN_DIR, default runs/gpu_session/gpu_run) comes back as ONE file,
@@ -51,18 +53,22 @@ pack() {  # RUN -> OUT/gpu_run.tgz (atomic rename), without all but the newest c
     && mv -f "$OUT/gpu_run.tgz.part$BASHPID" "$OUT/gpu_run.tgz"
   rm -f "$list"
 }
+# BENCH_POPS=0 skips the benches (tests/test_benchmarks.py runs this script on a CPU)
+BENCH_POPS=${BENCH_POPS:-16136}
+bench() {  # MODE NAME: bench_rollout at the run's batch and episode, appended to bench.txt
+  [ "$BENCH_POPS" != 0 ] || return 0
+  taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops "$BENCH_POPS" --ticks 500 \
+    --repeats 1 --randomization "$1" --name "$2" >> "$OUT/bench.txt" 2>&1
+  echo "bench $1 done $(date +%T)" >> "$OUT/gpu.csv"
+}
 RESUME=
 if [ -d "$RUN/checkpoints" ]; then
   RESUME=--resume
   echo "resuming $RUN $(date +%T)" >> "$OUT/gpu.csv"
+  AFTER="dr rollout_gpu_evo_batch_dr"        # what --dr would cost (after the run)
 else
-  # BENCH_POPS=0 skips the bench (tests/test_benchmarks.py runs this script on a CPU)
-  BENCH_POPS=${BENCH_POPS:-16136}
-  if [ "$BENCH_POPS" != 0 ]; then
-    taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops "$BENCH_POPS" --ticks 500 \
-      --repeats 1 --name rollout_gpu_evo_batch > "$OUT/bench.txt" 2>&1
-    echo "bench done $(date +%T)" >> "$OUT/gpu.csv"
-  fi
+  bench none rollout_gpu_evo_batch            # the bench of the throughput target
+  AFTER="obstacle rollout_gpu_evo_batch_obstacle"   # the run's own per-robot obstacle draws
 fi
 # EVO_FLAGS: flags added to the gpu preset (none by default; e.g. EVO_FLAGS=--dr)
 EVO_FLAGS=${EVO_FLAGS-}
@@ -75,8 +81,10 @@ PACKER=$!
 taskset -c 0-1 python3 experiments/aibo_walk.py --preset gpu --run-dir "$RUN" $RESUME \
   --time-budget-min "$BUDGET" --tune-iterations 0 --no-progress $EVO_FLAGS > "$OUT/run.txt" 2>&1
 echo "run done $(date +%T)" >> "$OUT/gpu.csv"
-kill $UTIL 2>/dev/null
 touch "$STOP"; wait $PACKER; rm -f "$STOP"
 pack
+# after the run, so that a call cut off at its limit loses this bench, not the run
+bench $AFTER
+kill $UTIL 2>/dev/null
 if [ -n "${SWEEP:-}" ]; then wait $SWEEP; fi
 echo "all done $(date +%T)" >> "$OUT/gpu.csv"

@@ -162,6 +162,19 @@ VARIANTS |= {
     **{f"gpu4s56_nodr_s{s}": {**GPU_FORECAST, "dr": False, "islands": 4, "slots": 56,
                               "mean_size": 28.0, "initial_size": 28, "seed": s}
        for s in range(0, 8)},
+    # the same rows in half the islands of twice the size (1 x 224 slots, N-bar 112; 2026-12-20,
+    # eleventh session): a gpu preset of 12 x 224 would give the same batch
+    **{f"gpu1s224_nodr_s{s}": {**GPU_FORECAST, "dr": False, "islands": 1, "slots": 224,
+                               "mean_size": 112.0, "initial_size": 112, "seed": s}
+       for s in range(0, 8)},
+    # 3-s episodes (2026-12-20, eleventh session): the same rows simulate 3/4 of the
+    # robot-seconds, so the same device minutes run 4/3 of the generations (40 for 30)
+    **{f"gpu2e3_nodr_s{s}": {**GPU_FORECAST, "dr": False, "episode_s": 3.0,
+                             "generations": 40, "seed": s} for s in range(0, 8)},
+    # 96 slots for the same N-bar 56 (2026-12-20, eleventh session): ENS3 holds ~81 members
+    # a population, 0.72 of 112 slots; 28 x 96 islands give the same 16,136 rows, fuller
+    **{f"gpu2s96_nodr_s{s}": {**GPU_FORECAST, "dr": False, "slots": 96, "seed": s}
+       for s in range(0, 8)},
 }
 
 

@@ -49,6 +49,21 @@ def test_bench_evolution_smoke(tmp_path, cache_env):
     assert all(a >= 1 for a in row["alive_after_tell"])
 
 
+def test_bench_rollout_smoke_with_randomization(tmp_path, cache_env):
+    """bench_rollout with the domain randomisation of --dr (one MJX compile): the row names
+    its mode, its throughputs are finite and positive (4 robots, 10 ticks)."""
+    out = _run("bench_rollout.py", tmp_path, cache_env, "--randomization", "dr")
+    assert "robot_s_per_s" in out
+    d = json.loads((tmp_path / "rollout_cpu_smoke.json").read_text())
+    assert d["args"]["randomization"] == ["dr"]
+    (row,) = d["rows"]
+    assert row["randomization"] == "dr" and row["pop"] == 4 and row["ticks"] == 10
+    for k in ("physics_steps_per_s", "ticks_per_s", "robot_s_per_s", "run_rollout_s"):
+        assert _positive(row[k]), (k, row[k])
+    assert math.isclose(row["robot_s_per_s"], 4 * 10 * 0.008 / row["run_rollout_s"])
+    assert row["diverged"] == 0
+
+
 def test_bench_cpu_limit_smoke(tmp_path, cache_env):
     out = _run("bench_cpu_limit.py", tmp_path, cache_env)
     assert "MJX-on-CPU vs C MuJoCo limit" in out
