@@ -151,9 +151,10 @@ VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}
 #: generations, about what one H100 runs in the issue's 10 minutes (14 s a generation by the
 #: 2026-12-15 bench, plus compilation); obstacle heights x U(0, 1) as the device session runs
 #: it (benchmarks/gpu_session.sh), with its domain randomisation on and off. ``dr`` is
-#: pinned: the gpu preset had it on when these ran, and has it off since (their result)
+#: pinned: the gpu preset had it on when these ran, and has it off since (their result);
+#: so are the 112 slots of its islands then (28 x 96 since 2026-12-20, "gpu2s96")
 GPU_FORECAST = dict(preset="gpu", islands=2, generations=30, obstacle_height_min=0.0,
-                    dr=True)
+                    dr=True, slots=112)
 VARIANTS |= {
     **{f"gpu2_dr_s{s}": {**GPU_FORECAST, "seed": s} for s in range(0, 8)},
     **{f"gpu2_nodr_s{s}": {**GPU_FORECAST, "dr": False, "seed": s} for s in range(0, 8)},

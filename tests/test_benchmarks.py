@@ -147,22 +147,29 @@ def test_sweep_preset_is_the_cpu_preset():
 
 def test_sweep_gpu_forecast_is_the_gpu_preset():
     """The "gpu2_*" variants start from the gpu preset (not the cpu preset and OLD): two
-    islands, 30 generations, obstacle heights x U(0, 1), randomisation on (the preset's
-    when they ran) and off for "nodr"; every other field is the gpu preset's."""
+    islands of 112 slots (the preset's when they ran), 30 generations, obstacle heights x
+    U(0, 1), randomisation on (the preset's when they ran) and off for "nodr"; every
+    other field is the gpu preset's."""
     sweep_evolution = _sweep_module()
     from neuroevo import config
     v = dict(sweep_evolution.VARIANTS["gpu2_nodr_s3"])
     assert v.pop("preset") == "gpu"
     assert config.from_preset("gpu", **v) == config.from_preset(
-        "gpu", islands=2, generations=30, obstacle_height_min=0.0, dr=False, seed=3)
+        "gpu", islands=2, slots=112, generations=30, obstacle_height_min=0.0, dr=False,
+        seed=3)
     v = dict(sweep_evolution.VARIANTS["gpu2_dr_s0"])
     v.pop("preset")
     assert config.from_preset("gpu", **v) == config.from_preset(
-        "gpu", islands=2, generations=30, obstacle_height_min=0.0, dr=True, seed=0)
-    # the gpu preset itself since the forecast: their "nodr" with 24 islands and 400
-    # generations
+        "gpu", islands=2, slots=112, generations=30, obstacle_height_min=0.0, dr=True,
+        seed=0)
+    # the gpu preset itself since 2026-12-20: "gpu2s96_nodr" with 28 islands and 400
+    # generations (the same 16,136 rows as 24 x 112)
+    v = dict(sweep_evolution.VARIANTS["gpu2s96_nodr_s0"])
+    v.pop("preset")
     assert config.from_preset("gpu") == config.from_preset(
-        "gpu", **{**v, "islands": 24, "generations": 400, "dr": False})
+        "gpu", **{**v, "islands": 28, "generations": 400})
+    g = config.from_preset("gpu")
+    assert g.islands * 3 * g.slots * g.starts + g.confirm_starts == 16_136
 
 
 def test_bench_es_smoke(tmp_path, cache_env):
