@@ -86,5 +86,8 @@ pack
 # after the run, so that a call cut off at its limit loses this bench, not the run
 bench $AFTER
 kill $UTIL 2>/dev/null
+# the run's live robot-s/s (compiling generations left out) against this call's benches
+python3 benchmarks/run_throughput.py "$RUN" $(ls "$OUT"/rollout_gpu_evo_batch*.json 2>/dev/null) \
+  >> "$OUT/gpu.csv" 2>&1 || true
 if [ -n "${SWEEP:-}" ]; then wait $SWEEP; fi
 echo "all done $(date +%T)" >> "$OUT/gpu.csv"

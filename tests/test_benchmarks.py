@@ -225,6 +225,7 @@ def test_gpu_session_packs_the_run_and_resumes_it(tmp_path, cache_env):
     out1, run1 = tmp_path / "out1", tmp_path / "first" / "gpu_run"
     log1, names1, steps1 = session(out1, run1)
     assert "resuming" not in log1 and "gpu_run/best.json" in names1
+    assert "1 generations counted" in log1          # benchmarks/run_throughput.py ran
     assert "gpu_run/log.jsonl" in names1 and steps1 == {"1"}
     assert sorted(os.listdir(run1 / "checkpoints")) == ["1"]
     run2 = tmp_path / "out1_unpacked" / "gpu_run"   # what the next call carries
@@ -232,3 +233,43 @@ def test_gpu_session_packs_the_run_and_resumes_it(tmp_path, cache_env):
     assert "resuming" in log2 and steps2 == {"2"}
     rows = [json.loads(x) for x in (run2 / "log.jsonl").read_text().splitlines()]
     assert [r["generation"] for r in rows] == [0, 1]
+
+
+def test_run_throughput_counts_live_rows_without_compile_generations(tmp_path, capsys):
+    """benchmarks/run_throughput.py: live rows x episode over the generations' device
+    time, the compiling generations (over 3 x the median time) left out, against the
+    bench row of the same batch; hand-computed, then the CLI on the committed 24-island
+    C MuJoCo forecast run (no compilation there, but generations 18-19 ran 3-4 x slower
+    beside the test suite: the same rule leaves them out)."""
+    import shutil
+    sys.path.insert(0, str(BENCH))
+    try:
+        import run_throughput as rt
+    finally:
+        sys.path.remove(str(BENCH))
+    rows = [{"generation": g, "rollout_rows": 1000 + g, "sim_seconds": 2.0} for g in range(6)]
+    rows[0]["sim_seconds"] = rows[3]["sim_seconds"] = 90.0   # first call, resumed call
+    r = rt.run_throughput(rows, 4.0, 2000)
+    assert r["compile_generations"] == [0, 3] and r["counted"] == 4
+    assert math.isclose(r["live_robot_s_per_s"], (1001 + 1002 + 1004 + 1005) * 4.0 / 8.0)
+    assert math.isclose(r["static_robot_s_per_s"], 4 * 2000 * 4.0 / 8.0)
+    assert math.isclose(r["live_share"], 4012 / 8000)
+
+    src = BENCH / "results" / "gpu_forecast"
+    run = tmp_path / "run"
+    run.mkdir()
+    shutil.copy(src / "gpu24_nodr_s0.config.yaml", run / "config.yaml")
+    shutil.copy(src / "gpu24_nodr_s0.log.jsonl", run / "log.jsonl")
+    log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
+    log = log[:18]
+    live = sum(x["rollout_rows"] for x in log) * 4.0 / sum(x["sim_seconds"] for x in log)
+    bench = tmp_path / "bench.json"
+    bench.write_text(json.dumps({"device": {"device_kind": "test card"}, "rows": [
+        {"pop": 16136, "robot_s_per_s": 2 * live, "randomization": "obstacle"},
+        {"pop": 4096, "robot_s_per_s": 1.0}]}))
+    assert rt.main([str(run), str(bench)]) == 0
+    out = capsys.readouterr().out
+    assert "18 of 20 generations counted (compiled: [18, 19])" in out
+    assert f"live {live:.0f} robot-s/s" in out
+    assert "test card, randomization obstacle" in out and "live 0.500" in out
+    assert out.count(" vs ") == 1                              # only the same batch
