@@ -152,7 +152,7 @@ VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}
 #: 2026-12-15 bench, plus compilation); obstacle heights x U(0, 1) as the device session runs
 #: it (benchmarks/gpu_session.sh), with its domain randomisation on and off. ``dr`` is
 #: pinned: the gpu preset had it on when these ran, and has it off since (their result);
-#: so are the 112 slots of its islands then (28 x 96 since 2026-12-20, "gpu2s96")
+#: so are the 112 slots of its islands (the preset's; "gpu2s96" tries 96)
 GPU_FORECAST = dict(preset="gpu", islands=2, generations=30, obstacle_height_min=0.0,
                     dr=True, slots=112)
 VARIANTS |= {

@@ -176,17 +176,18 @@ PRESETS: dict[str, dict] = {
                  max_hidden=2, checkpoint_every=1, speed_trials=2, tune_iterations=1,
                  tune_pop=4, tune_episode_s=2.5, islands=2, starts=2, memory=4.0,
                  migrate_every=2, confirm_starts=2),
-    # one GPU (MJX): 28 islands x 3 populations x 96 slots, "best" pairing (E = 288 team
+    # one GPU (MJX): 24 islands x 3 populations x 112 slots, "best" pairing (E = 336 team
     # rows per island) x 2 common starts + 8 confirmation starts = 16,136 robots per
     # generation, the batch at which an H100 saturates (benchmarks/RESULTS.md: 2.27-2.36 M
     # physics steps/s from 16 k robots on). The program is static, so every slot is
-    # simulated; ENS3's populations (N-bar 56) hold ~80 members, so 0.72-0.91 of the rows
-    # are live teams from generation 2 on (24 x 112 slots: 0.66-0.76; RESULTS.md, "Shapes
-    # of the gpu preset's batch"). 4 s episodes; obstacle heights x U(0, 1) and no domain
-    # randomisation, as the cpu preset (RESULTS.md, "The gpu preset forecast on C MuJoCo":
-    # two islands for 30 generations walk 5.1 cm/s faster without --dr over 6 seeds; 2 x 112
-    # beats 4 x 56 and 1 x 224, and 3-s episodes do not pay)
-    "gpu": dict(generations=400, episode_s=4.0, islands=28, slots=96, mean_size=56.0,
+    # simulated; ENS3's populations (N-bar 56) hold ~80 of the 112 slots in 4-s runs, so
+    # 0.66-0.76 of the rows are live teams (16 x 170 slots: 53-57 %). 4 s episodes;
+    # obstacle heights x U(0, 1) and no domain randomisation, as the cpu preset
+    # (RESULTS.md, "The gpu preset forecast on C MuJoCo": two of these islands for 30
+    # generations walk 5.1 cm/s faster without --dr over 6 seeds; "Shapes of the gpu
+    # preset's batch": 2 x 112 beats 4 x 56, 1 x 224, 2 x 96 (fuller: 0.72-0.94 live, but
+    # 3.4 cm/s slower over 4 seeds) and 3-s episodes)
+    "gpu": dict(generations=400, episode_s=4.0, islands=24, slots=112, mean_size=56.0,
                 initial_size=56, starts=2, memory=4.0, gamma=2.0, migrate_every=5,
                 confirm_starts=8, leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1,
                 max_hidden=3, checkpoint_every=10, tune_iterations=300, tune_pop=512),

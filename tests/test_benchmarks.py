@@ -162,12 +162,10 @@ def test_sweep_gpu_forecast_is_the_gpu_preset():
     assert config.from_preset("gpu", **v) == config.from_preset(
         "gpu", islands=2, slots=112, generations=30, obstacle_height_min=0.0, dr=True,
         seed=0)
-    # the gpu preset itself since 2026-12-20: "gpu2s96_nodr" with 28 islands and 400
-    # generations (the same 16,136 rows as 24 x 112)
-    v = dict(sweep_evolution.VARIANTS["gpu2s96_nodr_s0"])
-    v.pop("preset")
+    # the gpu preset itself since the forecast: their "nodr" with 24 islands and 400
+    # generations
     assert config.from_preset("gpu") == config.from_preset(
-        "gpu", **{**v, "islands": 28, "generations": 400})
+        "gpu", **{**v, "islands": 24, "generations": 400, "dr": False})
     g = config.from_preset("gpu")
     assert g.islands * 3 * g.slots * g.starts + g.confirm_starts == 16_136
 

@@ -139,7 +139,7 @@ def test_config_sections(tmp_path):
     config.save_config(cfg, p)
     data = yaml.safe_load(p.read_text())
     assert list(data) == list(config.GROUPS)
-    assert data["evolution"]["islands"] == 28 and data["run"]["seed"] == 3
+    assert data["evolution"]["islands"] == 24 and data["run"]["seed"] == 3
     assert config.load_config(p) == cfg
     p.write_text(yaml.safe_dump(cfg.to_dict()))                 # flat, as before sections
     assert config.load_config(p) == cfg
