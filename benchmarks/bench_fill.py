@@ -3,11 +3,18 @@
 The MJX generation program has a static shape: every island simulates 3 x slots team
 rows x K starts whether the slots are alive or not. How many are alive is a property of
 ENS3's population dynamics, not of the physics backend, so it is measured here on the C
-backend (which skips dead rows) with 0.2-s episodes, for the ``gpu`` preset and the
-sizings given with ``--variant NAME=islands,slots,mean_size``:
+backend (which skips dead rows), for the ``gpu`` preset and the sizings given with
+``--variant NAME=islands,slots,mean_size``:
 
     python benchmarks/bench_fill.py --generations 10
     python benchmarks/bench_fill.py --variant old=16,170,56 --variant new=24,112,56
+    python benchmarks/bench_fill.py --episode-s 4 --variant 2x96=2,96,56
+
+The population sizes follow the fitness values, so the episode matters: the default
+0.2-s episodes (seconds a generation) overestimate the preset's 4-s runs (24 x 112:
+0.81-0.85 live here, 0.66-0.76 in the 4-s run of benchmarks/RESULTS.md, "All 24 islands
+of the gpu preset on C MuJoCo"); ``--episode-s 4`` measures what the preset runs, at
+minutes a generation for its 24 islands on 2 cores.
 
 Prints and saves ``benchmarks/results/bench_fill.json``: per generation the live rows,
 the static rows and their ratio, and the mean population sizes per island.
@@ -22,12 +29,12 @@ import tempfile
 from common import device_info, save, table
 
 
-def fill(overrides: dict, generations: int) -> dict:
+def fill(overrides: dict, generations: int, episode_s: float = 0.2) -> dict:
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
     from neuroevo import config, engine
 
     with tempfile.TemporaryDirectory() as d:
-        cfg = config.from_preset("gpu", run_dir=d, backend="cmujoco", episode_s=0.2,
+        cfg = config.from_preset("gpu", run_dir=d, backend="cmujoco", episode_s=episode_s,
                                  progress=False, generations=generations, **overrides)
         exp = engine.Experiment(cfg)
         state = exp.initial_state()
@@ -50,6 +57,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--generations", type=int, default=10)
+    ap.add_argument("--episode-s", type=float, default=0.2,
+                    help="episode seconds (0.2: fast, overestimates the fill; the preset: 4)")
     ap.add_argument("--variant", action="append", default=[],
                     help="NAME=islands,slots,mean_size (default: the gpu preset and 16,170,56)")
     args = ap.parse_args(argv)
@@ -59,7 +68,7 @@ def main(argv=None):
         i, s, n = vals.split(",")
         variants[name] = dict(islands=int(i), slots=int(s), mean_size=float(n),
                               initial_size=int(float(n)))
-    out = {name: fill(ov, args.generations) for name, ov in variants.items()}
+    out = {name: fill(ov, args.generations, args.episode_s) for name, ov in variants.items()}
     for name, r in out.items():
         print(f"{name}: {r['islands']} islands x {r['slots']} slots, mean size {r['mean_size']}")
         print(table(r["rows"], ["generation", "live_rows", "static_rows", "live_share",
