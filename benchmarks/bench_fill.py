@@ -26,7 +26,7 @@ import os
 import sys
 import tempfile
 
-from common import device_info, save, table
+from common import device_info, save, static_rows, table
 
 
 def fill(overrides: dict, generations: int, episode_s: float = 0.2) -> dict:
@@ -38,9 +38,7 @@ def fill(overrides: dict, generations: int, episode_s: float = 0.2) -> dict:
                                  progress=False, generations=generations, **overrides)
         exp = engine.Experiment(cfg)
         state = exp.initial_state()
-        # every island's team rows x K starts, plus the confirmation's Kc rows (live
-        # rows count both)
-        static = cfg.islands * 3 * cfg.slots * cfg.starts + cfg.confirm_starts
+        static = static_rows(cfg)   # live rows count the confirmation's rows too
         rows = []
         for g in range(generations):
             state, m = exp.generation(state, g)

@@ -96,6 +96,7 @@ def main(argv=None):
 
             c3, t_net, _ = timed(jax.jit(net_only), batch, a0, q0, repeats=args.repeats)
             t_tell = None
+            ticks = p * args.ticks
             for mode in args.randomization:
                 ranges = None if RANDOMIZATION[mode] is None else \
                     randomization.from_config(config.RunConfig(**RANDOMIZATION[mode]))
@@ -103,7 +104,6 @@ def main(argv=None):
                                         repeats=args.repeats)
                 if t_tell is None:
                     t_tell = timed(tell, key, state, res.fitness, pr, repeats=args.repeats)[1]
-                ticks = p * args.ticks
                 overhead = t_pair + t_tell
                 row = dict(timestep=dt, substeps=substeps, pop=p, ticks=args.ticks,
                            randomization=mode,

@@ -30,6 +30,15 @@ def device_info() -> dict:
     return info
 
 
+def static_rows(cfg) -> int:
+    """Rows of the generation program of a ``RunConfig`` with "best" pairing (3 teams a
+    slot): islands x 3 x slots x K starts + Kc confirmation starts, live or not."""
+    if cfg.pairing != "best":
+        raise ValueError(f"config field 'pairing' = {cfg.pairing!r}: only the rows of the "
+                         f"'best' pairing are counted here")
+    return cfg.islands * 3 * cfg.slots * cfg.starts + cfg.confirm_starts
+
+
 def peak_memory_bytes():
     import jax
 

@@ -23,20 +23,11 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from common import static_rows   # also puts the repository on sys.path
 
 COMPILE_FACTOR = 3.0
-
-
-def static_rows(cfg) -> int:
-    """Rows of the gpu preset's generation program ("best" pairing: 3 teams a slot)."""
-    if cfg.pairing != "best":
-        raise ValueError(f"config field 'pairing' = {cfg.pairing!r}: this script counts "
-                         f"the rows of the 'best' pairing only")
-    return cfg.islands * 3 * cfg.slots * cfg.starts + cfg.confirm_starts
 
 
 def run_throughput(rows: list[dict], episode_s: float, static: int) -> dict:
