@@ -109,7 +109,7 @@ def main(argv=None):
                            randomization=mode,
                            compile_rollout_s=c1 - t_roll, run_rollout_s=t_roll,
                            physics_steps_per_s=ticks * substeps / t_roll,
-                           ticks_per_s=ticks / t_roll, robot_s_per_s=ticks * 0.008 / t_roll,
+                           ticks_per_s=ticks / t_roll, robot_s_per_s=ticks * env.dt / t_roll,
                            net_updates_per_s=ticks / t_net, net_share_of_rollout=t_net / t_roll,
                            evo_overhead_s=overhead,
                            evo_share_of_generation=overhead / (overhead + t_roll),
