@@ -46,6 +46,12 @@ def run_throughput(rows: list[dict], episode_s: float, static: int) -> dict:
             "live_share": live / (len(kept) * static)}
 
 
+def ers7_timestep() -> float:
+    """The model's own physics step (what a run without ``timestep`` steps)."""
+    from neuroevo.envs import ers7
+    return float(ers7.ERS7Env(scene="ers7_obstacles.xml").mj_model.opt.timestep)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -55,6 +61,7 @@ def main(argv=None) -> int:
     from neuroevo import config
 
     cfg = config.load_config(args.run_dir / "config.yaml")
+    dt = cfg.timestep or ers7_timestep()
     rows = [json.loads(x) for x in (args.run_dir / "log.jsonl").read_text().splitlines()]
     r = run_throughput(rows, cfg.episode_s, static_rows(cfg))
     print(f"{args.run_dir}: {r['counted']} of {r['generations']} generations counted "
@@ -65,6 +72,10 @@ def main(argv=None) -> int:
         d = json.loads(path.read_text())
         for b in d["rows"]:
             if b["pop"] != r["static_rows"]:
+                continue
+            if abs(b.get("timestep", 0.002) - dt) > 1e-12:   # not the run's physics step
+                print(f"  {path.name}: row at timestep {b.get('timestep')} s left out "
+                      f"(the run's: {dt} s)")
                 continue
             print(f"  vs {path.name} ({d['device'].get('device_kind')}, randomization "
                   f"{b.get('randomization', 'none')}, {b['robot_s_per_s']:.0f} robot-s/s): "

@@ -176,6 +176,11 @@ VARIANTS |= {
     # a population, 0.72 of 112 slots; 28 x 96 islands give the same 16,136 rows, fuller
     **{f"gpu2s96_nodr_s{s}": {**GPU_FORECAST, "dr": False, "slots": 96, "seed": s}
        for s in range(0, 8)},
+    # evolution at a 4 ms physics step (2 substeps a tick; 2026-12-20, twelfth session): the
+    # bench's 9,375 robot-s/s against 4,721 at 2 ms, so the same device minutes run twice the
+    # generations (60 for 30); the speed protocol still measures at the model's 2 ms
+    **{f"gpu2dt4_nodr_s{s}": {**GPU_FORECAST, "dr": False, "timestep": 0.004,
+                              "generations": 60, "seed": s} for s in range(0, 8)},
 }
 
 

@@ -19,6 +19,8 @@ from neuroevo.files import repo_relative
 PAIRINGS = ("index", "best", "random-2", "random-4")
 BACKENDS = ("auto", "mjx", "cmujoco")
 SQUARES = ("signed", "plain")
+#: physics steps that divide the 8 ms control tick (8, 4, 2 and 1 substeps)
+TIMESTEPS = (0.001, 0.002, 0.004, 0.008)
 
 
 @dataclass(frozen=True)
@@ -36,6 +38,8 @@ class RunConfig:
     eval_scene: str = "ers7_scene.xml"       # flat scene of the speed protocol / export
     episode_s: float = 6.0                   # simulated seconds per evaluation
     init_noise: float = 0.02                 # rad, uniform joint perturbation at reset
+    timestep: float | None = None            # evolution's physics step, s (None: the model's
+                                             # 2 ms); the speed protocol keeps the model's
     alpha: float = 0.05                      # eq. 2 weight of the direction changes
     square: str = "signed"                   # "signed" x|x| or "plain" x^2 (eq. 2 verbatim)
     backend: str = "auto"                    # auto: MJX on an accelerator, C MuJoCo on a CPU
@@ -104,6 +108,9 @@ class RunConfig:
         need(self.generations >= 1, "generations", ">= 1")
         need(self.episode_s > 0, "episode_s", "> 0 seconds")
         need(0 <= self.init_noise <= 0.5, "init_noise", "0 .. 0.5 rad")
+        need(self.timestep is None or (isinstance(self.timestep, (int, float))
+                                       and self.timestep in TIMESTEPS),
+             "timestep", f"unset (the model's) or one of {TIMESTEPS} s")
         need(self.alpha >= 0, "alpha", ">= 0")
         need(self.square in SQUARES, "square", SQUARES)
         need(self.backend in BACKENDS, "backend", BACKENDS)
@@ -212,7 +219,7 @@ def from_preset(name: str, **overrides) -> RunConfig:
 #: of :class:`RunConfig` belongs to exactly one (tests/test_engine.py checks it).
 GROUPS: dict[str, tuple[str, ...]] = {
     "run": ("run_dir", "seed", "generations", "backend", "time_budget_min", "progress"),
-    "task": ("scene", "episode_s", "init_noise", "alpha", "square"),
+    "task": ("scene", "episode_s", "init_noise", "timestep", "alpha", "square"),
     "robustness": ("latency", "latency_cmd_ticks", "latency_sensor_ticks", "dr", "dr_torque",
                    "dr_speed", "dr_kp", "dr_armature", "dr_friction", "dr_payload",
                    "dr_slope_deg", "dr_latency_cmd_max", "dr_latency_sensor_max",

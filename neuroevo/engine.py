@@ -63,7 +63,8 @@ class Experiment:
         self.layout = modules.RobotLayout(self.leg_layout)
         self.io = ers7.default_io()
         self.spec = rollout.make_spec(self.layout, self.io)
-        self.env = ers7.ERS7Env(scene=cfg.scene, init_noise=cfg.init_noise)
+        self.env = ers7.ERS7Env(scene=cfg.scene, init_noise=cfg.init_noise,
+                                timestep=cfg.timestep)
         self.backend = backends.resolve_backend(cfg.backend)
         # MJX: the population axis is split over all local devices (one device: the same
         # code path with a trivial mesh); across hosts call jax.distributed.initialize()

@@ -236,7 +236,7 @@ def test_gpu_session_packs_the_run_and_resumes_it(tmp_path, cache_env):
 def test_run_throughput_counts_live_rows_without_compile_generations(tmp_path, capsys):
     """benchmarks/run_throughput.py: live rows x episode over the generations' device
     time, the compiling generations (over 3 x the median time) left out, against the
-    bench row of the same batch; hand-computed, then the CLI on the committed 24-island
+    bench row of the same batch and physics step; hand-computed, then the CLI on the committed 24-island
     C MuJoCo forecast run (no compilation there, but generations 18-19 ran 3-4 x slower
     beside the test suite: the same rule leaves them out)."""
     import shutil
@@ -263,11 +263,14 @@ def test_run_throughput_counts_live_rows_without_compile_generations(tmp_path, c
     live = sum(x["rollout_rows"] for x in log) * 4.0 / sum(x["sim_seconds"] for x in log)
     bench = tmp_path / "bench.json"
     bench.write_text(json.dumps({"device": {"device_kind": "test card"}, "rows": [
-        {"pop": 16136, "robot_s_per_s": 2 * live, "randomization": "obstacle"},
+        {"pop": 16136, "robot_s_per_s": 2 * live, "randomization": "obstacle",
+         "timestep": 0.002},
+        {"pop": 16136, "robot_s_per_s": 4 * live, "timestep": 0.004},   # not the run's
         {"pop": 4096, "robot_s_per_s": 1.0}]}))
     assert rt.main([str(run), str(bench)]) == 0
     out = capsys.readouterr().out
     assert "18 of 20 generations counted (compiled: [18, 19])" in out
     assert f"live {live:.0f} robot-s/s" in out
     assert "test card, randomization obstacle" in out and "live 0.500" in out
-    assert out.count(" vs ") == 1                              # only the same batch
+    assert out.count(" vs ") == 1                   # only the same batch and timestep
+    assert "row at timestep 0.004 s left out (the run's: 0.002 s)" in out

@@ -161,6 +161,23 @@ def test_config_sections(tmp_path):
     assert all(g in titles for g in config.GROUPS)
 
 
+def test_timestep_config():
+    """``timestep`` sets the evolution's physics step (the env both backends step, so
+    8 ms / 4 ms = 2 substeps a tick), unset keeps the model's 2 ms; a step that does not
+    divide the 8 ms tick is refused by name; a config.yaml from before the field loads
+    unset (the model's step, as those runs had)."""
+    exp = engine.Experiment(config.from_preset("tiny", backend="cmujoco", timestep=0.004))
+    assert exp.env.mj_model.opt.timestep == 0.004 and exp.env.substeps == 2
+    assert exp.rollout.substeps == 2
+    exp = engine.Experiment(config.from_preset("tiny", backend="cmujoco"))
+    assert exp.env.mj_model.opt.timestep == 0.002 and exp.env.substeps == 4
+    with pytest.raises(ValueError, match=r"'timestep' = 0.003.*0.004"):
+        config.from_preset("tiny", timestep=0.003)
+    old = config.from_preset("tiny").to_dict()
+    del old["timestep"]
+    assert config.RunConfig(**old).validate() == config.from_preset("tiny")
+
+
 def test_bad_config_is_reported():
     with pytest.raises(ValueError, match="episode_s"):
         config.from_preset("tiny", episode_s=-1)
