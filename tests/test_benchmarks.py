@@ -274,3 +274,25 @@ def test_run_throughput_counts_live_rows_without_compile_generations(tmp_path, c
     assert "test card, randomization obstacle" in out and "live 0.500" in out
     assert out.count(" vs ") == 1                   # only the same batch and timestep
     assert "row at timestep 0.004 s left out (the run's: 0.002 s)" in out
+
+
+def test_bench_timestep_is_the_speed_protocol_at_each_step(tmp_path, monkeypatch, capsys):
+    """benchmarks/bench_timestep.py: its 2-ms row is the speed protocol as the project
+    measures it (same trials and seed, the model as committed), its 4-ms row the same
+    protocol on 2 substeps a tick; saved under BENCH_OUT."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        import bench_timestep as bt
+    finally:
+        sys.path.remove(str(BENCH))
+    from neuroevo import evaluate
+    monkeypatch.setenv("BENCH_OUT", str(tmp_path))
+    ctrl = ROOT / "experiments" / "results" / "ers7_cpu.json"
+    assert bt.main([str(ctrl), "--trials", "1", "--workers", "1",
+                    "--timesteps", "0.002", "0.004"]) == 0
+    rows = json.loads((tmp_path / "timestep_transfer.json").read_text())["rows"]
+    ref = evaluate.speed_protocol(ctrl, trials=1, workers=1)
+    assert [r["substeps"] for r in rows] == [4, 2]
+    assert rows[0]["speed_cm_s"] == round(ref["mean_speed_cm_s"], 2)
+    assert rows[0]["controller"] == "experiments/results/ers7_cpu.json"
+    assert rows[1]["speed_cm_s"] != rows[0]["speed_cm_s"] and rows[1]["trials"] == 1

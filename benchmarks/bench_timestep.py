@@ -1,0 +1,54 @@
+"""The physics step's sim-to-sim gap: the speed protocol of controllers at several steps.
+
+A controller evolved at one physics step (``--timestep``, e.g. the 4 ms of two substeps a
+tick) is measured by the speed protocol at the model's 2 ms. This runs the protocol of
+each given controller at every step of ``--timesteps`` (the flat scene with only
+``opt.timestep`` changed, so 8, 4 or 2 substeps a tick), same trials and seed:
+
+    python benchmarks/bench_timestep.py benchmarks/results/gpu_forecast/gpu2dt4_nodr_s0.json
+    python benchmarks/bench_timestep.py CONTROLLER... --timesteps 0.001 0.002 0.004
+
+Prints and saves ``benchmarks/results/timestep_transfer.json`` (``--name``): per
+controller and step the mean speed, trials that reached the metre, falls.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from common import ROOT, device_info, save, table
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("controllers", type=Path, nargs="+", help="neuroevo-controller/1 JSON")
+    ap.add_argument("--timesteps", type=float, nargs="+", default=[0.001, 0.002, 0.004])
+    ap.add_argument("--trials", type=int, default=10)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--name", default="timestep_transfer")
+    args = ap.parse_args(argv)
+    from neuroevo import evaluate
+    from neuroevo.envs import ers7
+
+    envs = {dt: ers7.ERS7Env(scene="ers7_scene.xml", timestep=dt) for dt in args.timesteps}
+    rows = []
+    for path in args.controllers:
+        for dt, env in envs.items():
+            r = evaluate.speed_protocol(path, trials=args.trials, workers=args.workers,
+                                        mj_model=env.mj_model)
+            name = path.resolve().relative_to(ROOT) if path.resolve().is_relative_to(ROOT) \
+                else path.name
+            rows.append(dict(controller=str(name), timestep=dt,
+                             substeps=env.substeps,
+                             speed_cm_s=round(r["mean_speed_cm_s"], 2),
+                             success=r["n_success"], trials=r["n_trials"], falls=r["falls"]))
+            print(table([rows[-1]], list(rows[-1])).splitlines()[-1], flush=True)
+    print(table(rows, list(rows[0])))
+    save(args.name, {"device": device_info(), "args": {**vars(args), "controllers": [
+        r["controller"] for r in rows[::len(envs)]]}, "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
