@@ -152,9 +152,10 @@ VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}
 #: 2026-12-15 bench, plus compilation); obstacle heights x U(0, 1) as the device session runs
 #: it (benchmarks/gpu_session.sh), with its domain randomisation on and off. ``dr`` is
 #: pinned: the gpu preset had it on when these ran, and has it off since (their result);
-#: so are the 112 slots of its islands (the preset's; "gpu2s96" tries 96)
+#: so are the 112 slots of its islands (the preset's; "gpu2s96" tries 96) and the model's
+#: 2 ms physics step (the preset's 4 ms since "gpu2dt4", below)
 GPU_FORECAST = dict(preset="gpu", islands=2, generations=30, obstacle_height_min=0.0,
-                    dr=True, slots=112)
+                    dr=True, slots=112, timestep=None)
 VARIANTS |= {
     **{f"gpu2_dr_s{s}": {**GPU_FORECAST, "seed": s} for s in range(0, 8)},
     **{f"gpu2_nodr_s{s}": {**GPU_FORECAST, "dr": False, "seed": s} for s in range(0, 8)},

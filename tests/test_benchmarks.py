@@ -148,24 +148,31 @@ def test_sweep_preset_is_the_cpu_preset():
 def test_sweep_gpu_forecast_is_the_gpu_preset():
     """The "gpu2_*" variants start from the gpu preset (not the cpu preset and OLD): two
     islands of 112 slots (the preset's when they ran), 30 generations, obstacle heights x
-    U(0, 1), randomisation on (the preset's when they ran) and off for "nodr"; every
-    other field is the gpu preset's."""
+    U(0, 1), randomisation on (the preset's when they ran) and off for "nodr", the
+    model's 2 ms step (the preset's 4 ms since "gpu2dt4"); every other field is the gpu
+    preset's."""
     sweep_evolution = _sweep_module()
     from neuroevo import config
     v = dict(sweep_evolution.VARIANTS["gpu2_nodr_s3"])
     assert v.pop("preset") == "gpu"
     assert config.from_preset("gpu", **v) == config.from_preset(
         "gpu", islands=2, slots=112, generations=30, obstacle_height_min=0.0, dr=False,
-        seed=3)
+        seed=3, timestep=None)
     v = dict(sweep_evolution.VARIANTS["gpu2_dr_s0"])
     v.pop("preset")
     assert config.from_preset("gpu", **v) == config.from_preset(
         "gpu", islands=2, slots=112, generations=30, obstacle_height_min=0.0, dr=True,
-        seed=0)
-    # the gpu preset itself since the forecast: their "nodr" with 24 islands and 400
-    # generations
+        seed=0, timestep=None)
+    # the gpu preset itself since the forecast: their "nodr" with 24 islands, 400
+    # generations and the 4 ms step of "gpu2dt4" (which is the preset's two islands for 60)
     assert config.from_preset("gpu") == config.from_preset(
-        "gpu", **{**v, "islands": 24, "generations": 400, "dr": False})
+        "gpu", **{**v, "islands": 24, "generations": 400, "dr": False, "timestep": 0.004})
+    assert config.from_preset("gpu", **v).timestep is None
+    v = dict(sweep_evolution.VARIANTS["gpu2dt4_nodr_s1"])
+    v.pop("preset")
+    assert config.from_preset("gpu", **v) == config.from_preset(
+        "gpu", islands=2, generations=60, obstacle_height_min=0.0, seed=1)
+    assert config.from_preset("gpu", **v).timestep == 0.004
     g = config.from_preset("gpu")
     assert g.islands * 3 * g.slots * g.starts + g.confirm_starts == 16_136
 
