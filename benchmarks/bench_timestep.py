@@ -3,7 +3,9 @@
 A controller evolved at one physics step (``--timestep``, e.g. the 4 ms of two substeps a
 tick) is measured by the speed protocol at the model's 2 ms. This runs the protocol of
 each given controller at every step of ``--timesteps`` (the flat scene with only
-``opt.timestep`` changed, so 8, 4 or 2 substeps a tick), same trials and seed:
+``opt.timestep`` changed, so 8, 4 or 2 substeps a tick), same trials and seed (by
+default the controller's run seed, as the main job's protocol takes it, so that the 2-ms
+row is the committed ``speed.json``):
 
     python benchmarks/bench_timestep.py benchmarks/results/gpu_forecast/gpu2dt4_nodr_s0.json
     python benchmarks/bench_timestep.py CONTROLLER... --timesteps 0.001 0.002 0.004
@@ -25,22 +27,27 @@ def main(argv=None) -> int:
     ap.add_argument("controllers", type=Path, nargs="+", help="neuroevo-controller/1 JSON")
     ap.add_argument("--timesteps", type=float, nargs="+", default=[0.001, 0.002, 0.004])
     ap.add_argument("--trials", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=None,
+                    help="protocol seed (default: the controller's metadata seed, else 0)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--name", default="timestep_transfer")
     args = ap.parse_args(argv)
-    from neuroevo import evaluate
+    from neuroevo import evaluate, export
     from neuroevo.envs import ers7
 
     envs = {dt: ers7.ERS7Env(scene="ers7_scene.xml", timestep=dt) for dt in args.timesteps}
     rows = []
     for path in args.controllers:
+        seed = args.seed
+        if seed is None:
+            seed = int(export.load_controller(path).metadata.get("seed", 0))
         for dt, env in envs.items():
-            r = evaluate.speed_protocol(path, trials=args.trials, workers=args.workers,
-                                        mj_model=env.mj_model)
+            r = evaluate.speed_protocol(path, trials=args.trials, seed=seed,
+                                        workers=args.workers, mj_model=env.mj_model)
             name = path.resolve().relative_to(ROOT) if path.resolve().is_relative_to(ROOT) \
                 else path.name
             rows.append(dict(controller=str(name), timestep=dt,
-                             substeps=env.substeps,
+                             substeps=env.substeps, seed=seed,
                              speed_cm_s=round(r["mean_speed_cm_s"], 2),
                              success=r["n_success"], trials=r["n_trials"], falls=r["falls"]))
             print(table([rows[-1]], list(rows[-1])).splitlines()[-1], flush=True)

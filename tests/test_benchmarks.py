@@ -285,8 +285,9 @@ def test_run_throughput_counts_live_rows_without_compile_generations(tmp_path, c
 
 def test_bench_timestep_is_the_speed_protocol_at_each_step(tmp_path, monkeypatch, capsys):
     """benchmarks/bench_timestep.py: its 2-ms row is the speed protocol as the project
-    measures it (same trials and seed, the model as committed), its 4-ms row the same
-    protocol on 2 substeps a tick; saved under BENCH_OUT."""
+    measures it (same trials, the run's seed as the main job takes it, the model as
+    committed), its 4-ms row the same protocol on 2 substeps a tick; saved under
+    BENCH_OUT."""
     sys.path.insert(0, str(BENCH))
     try:
         import bench_timestep as bt
@@ -294,12 +295,15 @@ def test_bench_timestep_is_the_speed_protocol_at_each_step(tmp_path, monkeypatch
         sys.path.remove(str(BENCH))
     from neuroevo import evaluate
     monkeypatch.setenv("BENCH_OUT", str(tmp_path))
-    ctrl = ROOT / "experiments" / "results" / "ers7_cpu.json"
+    ctrl = BENCH / "results" / "gpu_forecast" / "gpu2dt4_nodr_s5.json"    # run seed 5
     assert bt.main([str(ctrl), "--trials", "1", "--workers", "1",
                     "--timesteps", "0.002", "0.004"]) == 0
     rows = json.loads((tmp_path / "timestep_transfer.json").read_text())["rows"]
-    ref = evaluate.speed_protocol(ctrl, trials=1, workers=1)
+    ref = evaluate.speed_protocol(ctrl, trials=1, seed=5, workers=1)
+    assert rows[0]["seed"] == 5
+    committed = json.loads(ctrl.with_suffix(".speed.json").read_text())["speeds"][0]
+    assert math.isclose(ref["mean_speed_cm_s"], committed, rel_tol=1e-12)
     assert [r["substeps"] for r in rows] == [4, 2]
     assert rows[0]["speed_cm_s"] == round(ref["mean_speed_cm_s"], 2)
-    assert rows[0]["controller"] == "experiments/results/ers7_cpu.json"
+    assert rows[0]["controller"] == "benchmarks/results/gpu_forecast/gpu2dt4_nodr_s5.json"
     assert rows[1]["speed_cm_s"] != rows[0]["speed_cm_s"] and rows[1]["trials"] == 1
