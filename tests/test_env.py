@@ -142,6 +142,18 @@ def test_bad_action_shape(env, fns, state0):
 # ------------------------------------------------------------------------ physics checks
 def test_mjx_matches_c_mujoco(env, fns):
     """Same initial state and set-point sequence for 1 s: MJX and C MuJoCo agree."""
+    _mjx_vs_c(env, fns)
+
+
+def test_mjx_matches_c_mujoco_at_4ms():
+    """The same at the gpu preset's 4 ms step (2 substeps a tick): the env's MjModel and
+    its MJX copy carry the step, and the two simulators still agree."""
+    env4 = ERS7Env("ers7_obstacles.xml", init_noise=0.03, timestep=0.004)
+    assert env4.substeps == 2 and np.float32(env4.mjx_model.opt.timestep) == np.float32(0.004)
+    _mjx_vs_c(env4, {"reset": jax.jit(env4.reset), "step": jax.jit(env4.step)})
+
+
+def _mjx_vs_c(env, fns):
     s = fns["reset"](jax.random.PRNGKey(1))
     m = env.mj_model
     d = mujoco.MjData(m)
