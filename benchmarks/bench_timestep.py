@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common import ROOT, device_info, save, table
+from common import device_info, save, table
 
 
 def main(argv=None) -> int:
@@ -32,21 +32,19 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--name", default="timestep_transfer")
     args = ap.parse_args(argv)
-    from neuroevo import evaluate, export
+    from neuroevo import evaluate, export, files
     from neuroevo.envs import ers7
 
     envs = {dt: ers7.ERS7Env(scene="ers7_scene.xml", timestep=dt) for dt in args.timesteps}
     rows = []
     for path in args.controllers:
-        seed = args.seed
-        if seed is None:
-            seed = int(export.load_controller(path).metadata.get("seed", 0))
+        ctrl = export.load_controller(path)
+        seed = int(ctrl.metadata.get("seed", 0)) if args.seed is None else args.seed
+        name = files.repo_relative(path)
         for dt, env in envs.items():
-            r = evaluate.speed_protocol(path, trials=args.trials, seed=seed,
+            r = evaluate.speed_protocol(ctrl, trials=args.trials, seed=seed,
                                         workers=args.workers, mj_model=env.mj_model)
-            name = path.resolve().relative_to(ROOT) if path.resolve().is_relative_to(ROOT) \
-                else path.name
-            rows.append(dict(controller=str(name), timestep=dt,
+            rows.append(dict(controller=name, timestep=dt,
                              substeps=env.substeps, seed=seed,
                              speed_cm_s=round(r["mean_speed_cm_s"], 2),
                              success=r["n_success"], trials=r["n_trials"], falls=r["falls"]))

@@ -55,12 +55,12 @@ pack() {  # RUN -> OUT/gpu_run.tgz (atomic rename), without all but the newest c
 }
 # BENCH_POPS=0 skips the benches (tests/test_benchmarks.py runs this script on a CPU)
 BENCH_POPS=${BENCH_POPS:-16136}
-# the physics step the gpu preset evolves at (its timestep field; unset: the model's 2 ms)
-BENCH_DT=$(python3 -c "from neuroevo import config; print(config.from_preset('gpu').timestep or 0.002)" 2>/dev/null || echo 0.002)
+# the physics step the gpu preset evolves at (its timestep field; empty: the model's own)
+BENCH_DT=$(python3 -c "from neuroevo import config; print(config.from_preset('gpu').timestep or '')")
 bench() {  # MODE NAME: bench_rollout at the run's batch and episode, appended to bench.txt
   [ "$BENCH_POPS" != 0 ] || return 0
   taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops "$BENCH_POPS" --ticks 500 \
-    --timestep "$BENCH_DT" --repeats 1 --randomization "$1" --name "$2" >> "$OUT/bench.txt" 2>&1
+    ${BENCH_DT:+--timestep "$BENCH_DT"} --repeats 1 --randomization "$1" --name "$2" >> "$OUT/bench.txt" 2>&1
   echo "bench $1 done $(date +%T)" >> "$OUT/gpu.csv"
 }
 RESUME=

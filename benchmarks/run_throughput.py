@@ -46,10 +46,12 @@ def run_throughput(rows: list[dict], episode_s: float, static: int) -> dict:
             "live_share": live / (len(kept) * static)}
 
 
-def ers7_timestep() -> float:
-    """The model's own physics step (what a run without ``timestep`` steps)."""
+def model_timestep(scene) -> float:
+    """The physics step of a scene's model file (what a run without ``timestep`` steps)."""
+    import mujoco
+
     from neuroevo.envs import ers7
-    return float(ers7.ERS7Env(scene="ers7_obstacles.xml").mj_model.opt.timestep)
+    return float(mujoco.MjModel.from_xml_path(str(ers7.resolve_model_path(scene))).opt.timestep)
 
 
 def main(argv=None) -> int:
@@ -61,7 +63,7 @@ def main(argv=None) -> int:
     from neuroevo import config
 
     cfg = config.load_config(args.run_dir / "config.yaml")
-    dt = cfg.timestep or ers7_timestep()
+    dt = cfg.timestep or model_timestep(cfg.scene)
     rows = [json.loads(x) for x in (args.run_dir / "log.jsonl").read_text().splitlines()]
     r = run_throughput(rows, cfg.episode_s, static_rows(cfg))
     print(f"{args.run_dir}: {r['counted']} of {r['generations']} generations counted "
@@ -73,8 +75,8 @@ def main(argv=None) -> int:
         for b in d["rows"]:
             if b["pop"] != r["static_rows"]:
                 continue
-            if abs(b.get("timestep", 0.002) - dt) > 1e-12:   # not the run's physics step
-                print(f"  {path.name}: row at timestep {b.get('timestep')} s left out "
+            if abs(b["timestep"] - dt) > 1e-12:   # not the run's physics step
+                print(f"  {path.name}: row at timestep {b['timestep']} s left out "
                       f"(the run's: {dt} s)")
                 continue
             print(f"  vs {path.name} ({d['device'].get('device_kind')}, randomization "

@@ -108,9 +108,8 @@ class RunConfig:
         need(self.generations >= 1, "generations", ">= 1")
         need(self.episode_s > 0, "episode_s", "> 0 seconds")
         need(0 <= self.init_noise <= 0.5, "init_noise", "0 .. 0.5 rad")
-        need(self.timestep is None or (isinstance(self.timestep, (int, float))
-                                       and self.timestep in TIMESTEPS),
-             "timestep", f"unset (the model's) or one of {TIMESTEPS} s")
+        need(self.timestep is None or self.timestep in TIMESTEPS, "timestep",
+             f"unset (the model's) or one of {TIMESTEPS} s")
         need(self.alpha >= 0, "alpha", ">= 0")
         need(self.square in SQUARES, "square", SQUARES)
         need(self.backend in BACKENDS, "backend", BACKENDS)
