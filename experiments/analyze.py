@@ -27,7 +27,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from neuroevo import analysis  # noqa: E402
-from neuroevo.export import ControllerFormatError, atomic_write_text  # noqa: E402
+from neuroevo.export import ControllerFormatError  # noqa: E402
+from neuroevo.files import atomic_write_text  # noqa: E402
 
 SECTIONS = ("duty_factor", "lesions", "inputs", "frequency", "posture", "heading", "signals")
 

@@ -32,17 +32,17 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from neuroevo import analysis, report  # noqa: E402
-from neuroevo.export import (atomic_write_text, load_controller, repo_relative,  # noqa: E402
-                             save_controller)
+from neuroevo.export import load_controller, save_controller  # noqa: E402
+from neuroevo.files import atomic_write_text, repo_relative  # noqa: E402
 
 P = analysis.PAPER
 
 
 def seed_controller(path: Path) -> Path:
-    from neuroevo import export
+    from neuroevo import modules
 
-    d = export.seed_controller(metadata={"origin": "seed controller (start of "
-                                                   "evolution), 2.2 Hz CPG"})
+    d = modules.seed_controller(metadata={"origin": "seed controller (start of "
+                                                    "evolution), 2.2 Hz CPG"})
     return save_controller(d, path)
 
 

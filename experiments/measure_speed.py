@@ -18,7 +18,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from neuroevo.evaluate import format_speed_table, speed_protocol  # noqa: E402
-from neuroevo.export import ControllerFormatError, atomic_write_text  # noqa: E402
+from neuroevo.export import ControllerFormatError  # noqa: E402
+from neuroevo.files import atomic_write_text  # noqa: E402
 
 
 def main(argv=None) -> int:

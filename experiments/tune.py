@@ -30,8 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from neuroevo import tune  # noqa: E402
 from neuroevo.config import RunConfig  # noqa: E402
 from neuroevo.evaluate import format_speed_table  # noqa: E402
-from neuroevo.export import (ControllerFormatError, atomic_write_text,  # noqa: E402
-                             load_controller, repo_relative, save_controller, save_cpp)
+from neuroevo.cpp import save_cpp  # noqa: E402
+from neuroevo.export import ControllerFormatError, load_controller, save_controller  # noqa: E402
+from neuroevo.files import atomic_write_text, repo_relative  # noqa: E402
 
 
 def build_parser():

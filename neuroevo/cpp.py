@@ -220,6 +220,3 @@ def save_cpp(ctrl, path, class_name: str = "Ers7Controller") -> Path:
     atomic_write_text(path, controller_to_cpp(as_controller(ctrl), class_name))
     return path
 
-
-#: The name used in docs/ARCHITECTURE.md.
-to_cpp = controller_to_cpp

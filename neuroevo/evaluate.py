@@ -44,8 +44,8 @@ import mujoco
 import numpy as np
 
 from neuroevo.envs import ers7
-from neuroevo.export import Controller, as_controller, controller_tick, repo_relative
-from neuroevo.files import REPO_ROOT
+from neuroevo.export import Controller, as_controller, controller_tick
+from neuroevo.files import REPO_ROOT, repo_relative
 
 # ======================================================================================
 # 1. Simulation binding

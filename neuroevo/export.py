@@ -37,12 +37,10 @@ Public API
   :func:`as_controller`
 * :func:`controller_tick` (numpy reference)
 
-Also importable from here, for the callers of the one module this was (each lives in
-the module of its job): :func:`neuroevo.cpp.controller_to_cpp`, :func:`neuroevo.cpp.save_cpp`
-(C++ class + the C ABI ``neuroevo_reset`` / ``neuroevo_step``),
-:func:`neuroevo.modules.seed_controller` (the seed network as a controller dict),
-:func:`neuroevo.files.repo_relative` (how paths are written into results),
-:func:`neuroevo.files.atomic_write_text`, ``REPO_ROOT``.
+The C++ of a controller (a class + the C ABI ``neuroevo_reset`` / ``neuroevo_step``) is
+:func:`neuroevo.cpp.save_cpp`; the seed network as a controller dict is
+:func:`neuroevo.modules.seed_controller`; paths and atomic writes are
+:mod:`neuroevo.files`.
 
 Errors in a controller file raise :class:`ControllerFormatError` (a ``ValueError``)
 whose message names the file, the field and the allowed values. Imports numpy only.
@@ -60,7 +58,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from neuroevo import controller   # the one tick of every backend (imports numpy only)
-from neuroevo.files import REPO_ROOT, atomic_write_text, repo_relative  # noqa: F401 (re-exported)
+from neuroevo.files import atomic_write_text
 from neuroevo.files import jsonable as _jsonable
 
 FORMAT = "neuroevo-controller/1"
@@ -545,22 +543,3 @@ def controller_tick(ctrl: Controller, a, sensor_values):
 #: The tick arrays of a Controller (the same arrays, frozen), built once per controller.
 _policy = functools.lru_cache(maxsize=64)(controller.from_export)
 
-
-# Names used in docs/ARCHITECTURE.md.
-to_controller_json = genome_to_controller
-
-#: Names that moved to the module of their job, still importable from here (loaded on
-#: first use: neuroevo.cpp imports this module, neuroevo.modules needs jax).
-_MOVED = {"controller_to_cpp": "neuroevo.cpp", "save_cpp": "neuroevo.cpp",
-          "to_cpp": "neuroevo.cpp", "seed_controller": "neuroevo.modules"}
-
-
-def __getattr__(name):
-    if name in _MOVED:
-        import importlib
-        return getattr(importlib.import_module(_MOVED[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_MOVED))

@@ -53,8 +53,6 @@ from neuroevo.network import (CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, STATIC
 
 #: Leg driven by CPG output k (= connector proxy C(k+1)), the paper's order.
 CPG_LEG_ORDER = ("RH", "RF", "LH", "LF")
-#: Leg kind of each leg in LEGS order.
-LEG_KIND = ("fore", "fore", "hind", "hind")
 
 # Leg module slots.
 SENSOR_SLOTS = (0, 1, 2)
@@ -238,10 +236,6 @@ class RobotLayout:
 
     leg: LegLayout = LegLayout()
 
-    @classmethod
-    def from_leg_capacity(cls, capacity: int) -> "RobotLayout":
-        return cls(LegLayout.from_capacity(capacity))
-
     @property
     def leg_capacity(self) -> int:
         return self.leg.capacity
@@ -249,10 +243,6 @@ class RobotLayout:
     @property
     def capacity(self) -> int:
         return 4 * self.leg.capacity + 4
-
-    def leg_offset(self, leg: str | int) -> int:
-        b = LEGS.index(leg) if isinstance(leg, str) else int(leg)
-        return b * self.leg.capacity
 
     @property
     def input_index(self) -> np.ndarray:

@@ -40,7 +40,7 @@ GL_CANDIDATES = ("egl", "osmesa")
 INSTALL_HINT = ("install an OpenGL backend for headless rendering: OSMesa "
                 "(`apt-get install libosmesa6`) or EGL (`apt-get install libegl1`, with "
                 "Mesa or a GPU driver); or set MUJOCO_GL to a working backend")
-#: Exit status of the command line when no GL backend works (render_video_subprocess).
+#: Exit status of the command line when no GL backend works (render_videos_subprocess).
 EXIT_NO_GL = 3
 
 _PROBE = ("import mujoco\n"
@@ -347,11 +347,6 @@ def render_videos_subprocess(jobs, seconds: float = 6.0, width: int = 640,
     if p.returncode == EXIT_NO_GL:
         why = why.removeprefix("error: ")
     return [results.get(i, (False, why)) for i in range(len(jobs))]
-
-
-def render_video_subprocess(controller_path, path, **kw) -> tuple[bool, str]:
-    """One job of :func:`render_videos_subprocess`: ``(ok, message)``."""
-    return render_videos_subprocess([(controller_path, path)], **kw)[0]
 
 
 def _batch(spec: dict) -> int:

@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 from neuroevo import analysis as A
-from neuroevo import cpg, export
+from neuroevo import cpg, export, modules
+from neuroevo.analysis.gait import _close_gaps
+from neuroevo.analysis.transforms import cpg_ring, input_neurons
 from neuroevo.envs import ers7
-from neuroevo.evaluate import REPO_ROOT
+from neuroevo.files import REPO_ROOT
 
 # Short protocol for tests: the seed controller walks slowly, so cap the timeout.
 FAST = {"timeout_s": 2.0, "runup_s": 1.0}
@@ -20,7 +22,7 @@ FAST = {"timeout_s": 2.0, "runup_s": 1.0}
 
 @pytest.fixture(scope="module")
 def seed_ctrl():
-    return export.seed_controller()
+    return modules.seed_controller()
 
 
 def _ticks(d, n=30, seed=0):
@@ -66,10 +68,10 @@ def test_lesion_m1_modes_differ(seed_ctrl):
 
 
 def test_with_input_lesion(seed_ctrl):
-    info = A.input_neurons(seed_ctrl)
+    info = input_neurons(seed_ctrl)
     assert info["LH_j1_pos"][2] == ["LH_M3"] and info["LH_j2_pos"][2] == []
     d = A.with_input_lesion(seed_ctrl, ["LH_j1_pos", "RF_S1"])
-    info2 = A.input_neurons(d)
+    info2 = input_neurons(d)
     assert info2["LH_j1_pos"][2] == [] and info2["RF_j1_pos"][2] == []
     assert info2["LF_j1_pos"][2] == ["LF_M3"]
     assert len(d["synapses"]) == len(seed_ctrl["synapses"]) - 2
@@ -77,7 +79,7 @@ def test_with_input_lesion(seed_ctrl):
 
 def test_with_cpg_frequency(seed_ctrl):
     d = A.with_cpg_frequency(seed_ctrl, 1.8)
-    idx, alpha, phi, f = A.cpg_ring(d)
+    idx, alpha, phi, f = cpg_ring(d)
     assert f == pytest.approx(1.8, abs=1e-3) and alpha == pytest.approx(1.05, abs=1e-6)
     c = export.as_controller(d)
     np.testing.assert_allclose(c.W[np.ix_(idx, idx)], cpg.ring_weights(1.8, 125, 1.05),
@@ -99,7 +101,7 @@ def test_with_posture(seed_ctrl):
 
 def test_close_gaps():
     x = np.array([0, 1, 1, 0, 1, 0, 0, 0, 1, 0, 0], bool)
-    np.testing.assert_array_equal(A._close_gaps(x, 2).astype(int),
+    np.testing.assert_array_equal(_close_gaps(x, 2).astype(int),
                                   [0, 1, 1, 1, 1, 0, 0, 0, 1, 0, 0])
 
 

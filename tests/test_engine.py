@@ -82,7 +82,7 @@ def test_corrupt_latest_checkpoint_falls_back(full_run, tmp_path):
         if p.is_file():
             p.write_bytes(b"garbage")
     msgs = []
-    summary = engine.run(cfg, resume=True, finish=False, log=msgs.append)
+    engine.run(cfg, resume=True, finish=False, log=msgs.append)
     assert any("unreadable" in m and "step 3" in m for m in msgs), msgs
     assert any("continuing at generation 2" in m for m in msgs), msgs
     # generation 2 was recomputed from checkpoint 2: the result is still the uninterrupted one

@@ -147,7 +147,7 @@ def test_foot_contacts_match_contact_list():
 
 def test_seed_robot_network_runs():
     """The real pipeline: seed modules -> assemble -> export -> C MuJoCo."""
-    from neuroevo.export import seed_controller
+    from neuroevo.modules import seed_controller
 
     d = seed_controller(metadata={"seed": 0})
     r = run_controller(d, seconds=2.0, record=True)

@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 
 from neuroevo import network as nw
+from neuroevo.cpp import controller_to_cpp, save_cpp
 from neuroevo.export import (FORMAT, ControllerFormatError, controller_from_dict,
-                             controller_tick, controller_to_cpp, genome_to_controller,
-                             load_controller, save_controller, save_cpp)
+                             controller_tick, genome_to_controller, load_controller,
+                             save_controller)
 
 IOMap = namedtuple("IOMap", "input_scale input_offset output_scale output_offset")
 LEGS = ("LF", "RF", "LH", "RH")
@@ -429,7 +430,7 @@ def test_c_abi_text_and_relative_source(tmp_path):
 
 
 def test_repo_relative():
-    from neuroevo.export import REPO_ROOT, repo_relative
+    from neuroevo.files import REPO_ROOT, repo_relative
     assert repo_relative(REPO_ROOT / "experiments" / "results" / "x.json") == \
         "experiments/results/x.json"
     assert repo_relative("/somewhere/else/run/best.json") == "best.json"
@@ -457,6 +458,6 @@ def test_committed_cpp_files_are_regenerated():
         want = controller_to_cpp(load_controller(j))
         have = (_ROOT / rel).read_text()
         assert _without_source_line(have) == _without_source_line(want), \
-            f"{rel} is stale: rerun export.save_cpp({j.name!r}, {Path(rel).name!r})"
+            f"{rel} is stale: rerun cpp.save_cpp({j.name!r}, {Path(rel).name!r})"
         source = next(x for x in have.splitlines() if x.startswith("// Source: "))
         assert not re.search(r"(^|[^\w.])/(tmp|home|root|work|Users)/", source), source

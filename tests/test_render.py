@@ -3,7 +3,6 @@
 The tests that render skip, with the renderer's own reason, where no OpenGL backend works
 (`apt-get install libosmesa6` or `libegl1` provides one); the others need no GL.
 """
-import json
 import os
 import shutil
 import subprocess

@@ -11,7 +11,7 @@ import pytest
 from neuroevo import network
 from neuroevo import selection as S
 from neuroevo import variation as V
-from neuroevo.network import DYNAMIC, HIDDEN, INPUT, OUTPUT
+from neuroevo.network import HIDDEN, INPUT, OUTPUT
 
 # Compilation dominates on CPU: every select call below uses P = 96 slots and a batch of
 # either K or KS keys, so the whole file compiles select only a handful of times.

@@ -8,13 +8,13 @@ import json
 import numpy as np
 import pytest
 
-from neuroevo import cpg, export, rollout, tune
+from neuroevo import cpg, cpp, export, modules, rollout, tune
 from neuroevo.envs import ers7
 
 
 @pytest.fixture(scope="module")
 def seed_ctrl():
-    return export.seed_controller(metadata={"origin": "seed"})
+    return modules.seed_controller(metadata={"origin": "seed"})
 
 
 def test_round_trip_exact(seed_ctrl):
@@ -143,7 +143,7 @@ def test_tune_physics_tiny_deterministic(seed_ctrl, tmp_path):
     c = export.load_controller(p)
     assert c.n == len(seed_ctrl["neurons"])
     json.dumps(h1)  # JSON-ready
-    export.save_cpp(c, tmp_path / "t.cpp")
+    cpp.save_cpp(c, tmp_path / "t.cpp")
     assert "class Ers7Controller" in (tmp_path / "t.cpp").read_text()
 
 
@@ -210,7 +210,6 @@ def test_param_space_from_assembled_genome(tie):
     neuron; roles from the layout) is the space of its exported controller file."""
     import jax
 
-    from neuroevo import modules
     lay = modules.RobotLayout(modules.LegLayout(max_hidden=3))
     s = modules.seed_genomes(lay.leg, freq_hz=1.9)
     for k, w in (("fore", 0.7), ("hind", -0.4)):     # H8 alive (H7, H9 dead): S2 -> H8 -> M2

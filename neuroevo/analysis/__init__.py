@@ -37,36 +37,22 @@ Neuron names follow ``modules.RobotLayout.names``: ``{leg}_S1..S3`` inputs,
 """
 from __future__ import annotations
 
-# Re-exports: the public names and the helpers that were module-level before the split.
-from neuroevo.analysis.gait import (  # noqa: F401
-    _close_gaps, _stride_bounds, duty_factor, heading_drift)
-from neuroevo.analysis.paper import PAPER, _fig_signals, analyze  # noqa: F401
-from neuroevo.analysis.robustness import (  # noqa: F401
-    PLAUSIBLE, _default_ranges, _random_variants, _variant, _variant_speed,
-    format_robustness, robustness, robustness_grid, variant_model)
-from neuroevo.analysis.speed import _pct, speed_summary  # noqa: F401
-from neuroevo.analysis.sweeps import (  # noqa: F401
-    frequency_sweep, input_lesions, lesion_study, posture_sweep)
-from neuroevo.analysis.transforms import (  # noqa: F401
-    DEFAULT_LESIONS, FORE, HIND, LEGS, OUTPUT_GROUPS, _finish, _neuron_ids, _raw, cpg_ring,
-    input_neurons, resolve_outputs, with_cpg_frequency, with_input_lesion, with_lesion,
-    with_posture)
+# Re-exports: the public names of the submodules.
+from neuroevo.analysis.gait import duty_factor, heading_drift
+from neuroevo.analysis.paper import PAPER, analyze
+from neuroevo.analysis.robustness import (PLAUSIBLE, format_robustness, robustness,
+                                          robustness_grid, variant_model)
+from neuroevo.analysis.speed import speed_summary
+from neuroevo.analysis.sweeps import frequency_sweep, input_lesions, lesion_study, posture_sweep
+from neuroevo.analysis.transforms import (DEFAULT_LESIONS, OUTPUT_GROUPS, resolve_outputs,
+                                          with_cpg_frequency, with_input_lesion, with_lesion,
+                                          with_posture)
 
 __all__ = [
     "OUTPUT_GROUPS", "speed_summary", "resolve_outputs", "duty_factor", "with_lesion",
     "lesion_study", "with_input_lesion", "input_lesions", "with_cpg_frequency",
     "frequency_sweep", "with_posture", "posture_sweep", "heading_drift", "analyze",
     "PLAUSIBLE", "robustness_grid", "variant_model", "robustness", "format_robustness",
+    "PAPER", "DEFAULT_LESIONS",
 ]
 
-
-def _plot_multi(x, series, path, xlabel, title):
-    """:func:`neuroevo.plots.speed_curves` (its name here before the split)."""
-    from neuroevo import plots
-    return plots.speed_curves(x, series, path, xlabel, title)
-
-
-def _plot_robustness(res, path):
-    """:func:`neuroevo.plots.robustness_figure` (its name here before the split)."""
-    from neuroevo import plots
-    return plots.robustness_figure(res, path)

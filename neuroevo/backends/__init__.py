@@ -22,7 +22,7 @@ import jax
 
 BACKENDS = ("auto", "mjx", "cmujoco")
 
-__all__ = ["BACKENDS", "resolve_backend", "make_population_rollout", "make_rollout_cmujoco"]
+__all__ = ["BACKENDS", "resolve_backend", "make_population_rollout"]
 
 
 def resolve_backend(backend: str = "auto") -> str:
@@ -80,9 +80,3 @@ def make_population_rollout(backend: str, env, spec, n_ticks: int, **kw):
         kw = {k: v for k, v in kw.items() if k != "sharding"}
     return make_rollout_cmujoco(env, spec, n_ticks, **kw)
 
-
-def make_rollout_cmujoco(*args, **kw):
-    """Lazy alias of :func:`neuroevo.backends.cmujoco.make_rollout_cmujoco`."""
-    from neuroevo.backends.cmujoco import make_rollout_cmujoco as f
-
-    return f(*args, **kw)
