@@ -219,4 +219,3 @@ def save_cpp(ctrl, path, class_name: str = "Ers7Controller") -> Path:
     path = Path(path)
     atomic_write_text(path, controller_to_cpp(as_controller(ctrl), class_name))
     return path
-

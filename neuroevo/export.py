@@ -542,4 +542,3 @@ def controller_tick(ctrl: Controller, a, sensor_values):
 
 #: The tick arrays of a Controller (the same arrays, frozen), built once per controller.
 _policy = functools.lru_cache(maxsize=64)(controller.from_export)
-

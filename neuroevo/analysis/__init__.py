@@ -55,4 +55,3 @@ __all__ = [
     "PLAUSIBLE", "robustness_grid", "variant_model", "robustness", "format_robustness",
     "PAPER", "DEFAULT_LESIONS",
 ]
-

@@ -79,4 +79,3 @@ def make_population_rollout(backend: str, env, spec, n_ticks: int, **kw):
             raise TypeError("sharding is an option of the mjx backend only")
         kw = {k: v for k, v in kw.items() if k != "sharding"}
     return make_rollout_cmujoco(env, spec, n_ticks, **kw)
-
