@@ -244,8 +244,8 @@ def test_run_throughput_counts_live_rows_without_compile_generations(tmp_path, c
     """benchmarks/run_throughput.py: live rows x episode over the generations' device
     time, the compiling generations (over 3 x the median time) left out, against the
     bench row of the same batch and physics step; hand-computed, then the CLI on the
-    committed 24-island C MuJoCo forecast run (no compilation there, but generations 18-19 ran 3-4 x slower
-    beside the test suite: the same rule leaves them out)."""
+    committed 24-island C MuJoCo forecast run (no compilation there, but generations 18-19
+    ran 3-4 x slower beside the test suite: the same rule leaves them out)."""
     import shutil
     sys.path.insert(0, str(BENCH))
     try:
