@@ -111,7 +111,7 @@ class Experiment:
             return jax.tree.map(jnp.asarray, state)
         from jax.sharding import NamedSharding, PartitionSpec
 
-        return jax.device_put(state, NamedSharding(self.sharding.mesh, PartitionSpec()))
+        return rollout.put_global(state, NamedSharding(self.sharding.mesh, PartitionSpec()))
 
     # ------------------------------------------------------------- generation
     def _host_metrics(self, m: dict, t_sim: float) -> dict:

@@ -235,10 +235,19 @@ def shard_population(tree, sharding=None):
     if lead % n_dev:
         raise ValueError(f"population size {lead} is not a multiple of the {n_dev} devices "
                          f"of the mesh; pad it (neuroevo.rollout.pad_population)")
+    return put_global(tree, sharding)
+
+
+def put_global(tree, sharding):
+    """``tree`` (the same host values in every process) as global arrays on ``sharding``.
+
+    One process: ``jax.device_put``. Several (jax.distributed): each process puts its
+    own devices' shards (``jax.make_array_from_callback``), without device_put's check
+    that every process passed the same values (a collective, and false for NaN leaves).
+    """
     if jax.process_count() == 1:
         return jax.device_put(tree, sharding)
-    # Several processes (jax.distributed): every process holds the same full population
-    # (same seed, same program); each puts its own devices' shards.
+
     def put(x):
         x = np.asarray(x)
         return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])

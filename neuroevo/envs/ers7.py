@@ -354,7 +354,10 @@ class ERS7Env:
         self.world = w
         self.scene_path = path
         self.mj_model = m
-        self.mjx_model = mjx.put_model(m)
+        # this process's own device (jax.devices()[0], MJX's default, belongs to process 0
+        # under jax.distributed)
+        device = jax.local_devices()[0]
+        self.mjx_model = mjx.put_model(m, device=device)
         self.control_hz = float(control_hz)
         self.dt = ctrl_dt
         self.substeps = substeps
@@ -368,7 +371,7 @@ class ERS7Env:
                      "home_ctrl"):
             setattr(self, name, getattr(w, name))
         # Template physics state (host, once): zeros with MJX's fixed contact layout.
-        self._data0 = mjx.make_data(self.mjx_model)
+        self._data0 = mjx.make_data(self.mjx_model, device=device)
 
     # ------------------------------------------------------------------ pure functions
     def _observe(self, data: mjx.Data):
