@@ -33,18 +33,9 @@ SCRIPT = textwrap.dedent("""
         from jax.experimental import multihost_utils
         multihost_utils.sync_global_devices("start")
     import numpy as np
-    from neuroevo import modules, network, rollout, variation
-    from neuroevo.envs import ers7
-    layout = modules.RobotLayout(modules.LegLayout(max_hidden=1))
-    env = ers7.ERS7Env(scene="ers7_scene.xml", init_noise=0.02)
-    spec = rollout.make_spec(layout, ers7.default_io())
-    fore = network.as_jax(modules.seed_leg_genome("fore", layout.leg))
-    hind = network.as_jax(modules.seed_leg_genome("hind", layout.leg))
-    coord = network.as_jax(modules.coordination_genome(2.2, 125.0, 1.05))
-    params = variation.default_variation_params(max_hidden=1)
-    keys = jax.random.split(jax.random.PRNGKey(3), 4)
-    fores = jax.vmap(lambda k: variation.mutate(k, fore, params))(keys)
-    pop = jax.vmap(modules.assemble, in_axes=(0, None, None))(fores, hind, coord)
+    from neuroevo import rollout
+    from sharded_population import population    # tests/sharded_population.py
+    env, spec, pop = population()
     pop = jax.tree.map(np.asarray, pop)       # the same host population in every process
     sh = rollout.population_sharding()        # the mesh over every process's devices
     fn = rollout.make_rollout(env, spec, 25, common_random_numbers=False, sharding=sh)
@@ -72,7 +63,8 @@ def _result(stdout: str) -> dict:
 
 
 def test_two_processes_match_one():
-    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, JAX_PLATFORMS="cpu",
+               PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
     env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()
                                 if "device_count" not in f)   # one device per process
     port = str(_free_port())

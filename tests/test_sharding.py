@@ -13,20 +13,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 SCRIPT = textwrap.dedent("""
-    import json, jax, jax.numpy as jnp, numpy as np
-    from neuroevo import modules, network, rollout, variation
-    from neuroevo.envs import ers7
+    import json, jax, numpy as np
+    from neuroevo import rollout
+    from sharded_population import population
     assert len(jax.devices()) == 2, jax.devices()
-    layout = modules.RobotLayout(modules.LegLayout(max_hidden=1))
-    env = ers7.ERS7Env(scene="ers7_scene.xml", init_noise=0.02)
-    spec = rollout.make_spec(layout, ers7.default_io())
-    fore = network.as_jax(modules.seed_leg_genome("fore", layout.leg))
-    hind = network.as_jax(modules.seed_leg_genome("hind", layout.leg))
-    coord = network.as_jax(modules.coordination_genome(2.2, 125.0, 1.05))
-    params = variation.default_variation_params(max_hidden=1)
-    keys = jax.random.split(jax.random.PRNGKey(3), 4)
-    fores = jax.vmap(lambda k: variation.mutate(k, fore, params))(keys)
-    pop = jax.vmap(modules.assemble, in_axes=(0, None, None))(fores, hind, coord)
+    env, spec, pop = population()
     key = jax.random.PRNGKey(0)
     single = rollout.make_rollout(env, spec, 25, common_random_numbers=False)
     r1 = single(pop, key, 0.1)
@@ -42,7 +33,8 @@ SCRIPT = textwrap.dedent("""
 def test_two_device_sharding_matches_single_device():
     flags = os.environ.get("XLA_FLAGS", "")    # tests/conftest.py's, plus two devices
     env = dict(os.environ, XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+               JAX_PLATFORMS="cpu",
+               PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
     out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
                          text=True, timeout=600, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-3000:]
