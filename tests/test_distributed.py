@@ -2,9 +2,10 @@
 population rollout and give the single-process result.
 
 This is the multi-host path of README §3 on one machine: the coordinator on localhost,
-CPU collectives over gloo (connected right after start-up), ``rollout.shard_population`` building each process's shards
-with ``jax.make_array_from_callback`` and ``rollout.gather_population`` reading the
-result back with ``multihost_utils.process_allgather``. Each process is a subprocess
+CPU collectives over gloo (connected right after start-up), ``rollout.shard_population``
+building each process's shards with ``jax.make_array_from_callback`` and
+``rollout.gather_population`` reading the result back with
+``multihost_utils.process_allgather``. Each process is a subprocess
 (``jax.distributed.initialize`` must come before any other JAX call).
 """
 import json
@@ -71,16 +72,15 @@ def test_two_processes_match_one():
     procs = [subprocess.Popen([sys.executable, "-c", SCRIPT, str(i), "2", port], env=env,
                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True) for i in range(2)]
-    single = subprocess.run([sys.executable, "-c", SCRIPT, "-1", "1", "0"], env=env,
-                            cwd=ROOT, capture_output=True, text=True, timeout=900)
+    try:   # a process left waiting for its peer would hold the port: kill both on failure
+        single = subprocess.run([sys.executable, "-c", SCRIPT, "-1", "1", "0"], env=env,
+                                cwd=ROOT, capture_output=True, text=True, timeout=900)
+        done = [p.communicate(timeout=900) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
     outs = []
-    for p in procs:
-        try:
-            so, se = p.communicate(timeout=900)
-        except subprocess.TimeoutExpired:
-            for q in procs:
-                q.kill()
-            raise
+    for p, (so, se) in zip(procs, done):
         assert p.returncode == 0, se[-3000:]
         outs.append(_result(so))
     assert single.returncode == 0, single.stderr[-3000:]
@@ -89,10 +89,12 @@ def test_two_processes_match_one():
     for r in outs:
         assert r["processes"] == 2 and r["devices"] == 2
         # every process holds one half of the 4 rows, and the halves differ
-        assert len(r["local_rows"]) == 1 and r["local_rows"][0][1] - r["local_rows"][0][0] == 2
+        (start, stop), = r["local_rows"]
+        assert stop - start == 2
     assert outs[0]["local_rows"] != outs[1]["local_rows"]
     # both processes read back the same whole result ...
-    assert outs[0]["fitness"] == outs[1]["fitness"] and outs[0]["distance"] == outs[1]["distance"]
+    assert outs[0]["fitness"] == outs[1]["fitness"]
+    assert outs[0]["distance"] == outs[1]["distance"]
     # ... which is the one-process result (the tolerances of tests/test_sharding.py: the
     # same program split over devices, equal up to float reassociation)
     f1, f2 = np.array(ref["fitness"]), np.array(outs[0]["fitness"])
