@@ -71,8 +71,6 @@ _TOP_KEYS_REQUIRED = ("format", "model", "update_hz", "neurons", "synapses", "in
 _TOP_KEYS_OPTIONAL = ("metadata",)
 _NEURON_KEYS = ("id", "kind", "bias", "name")
 _SYNAPSE_KEYS = ("from", "to", "weight")
-_INPUT_KEYS = ("neuron", "sensor", "scale", "offset")
-_OUTPUT_KEYS = ("neuron", "actuator", "scale", "offset")
 
 # Roles of neuroevo.network (kept literal so this module does not need jax).
 _ROLE_INPUT, _ROLE_OUTPUT, _ROLE_HIDDEN = 0, 1, 2
@@ -136,11 +134,6 @@ class Controller:
 # --------------------------------------------------------------------------------------
 # Genome -> dict
 # --------------------------------------------------------------------------------------
-
-def _default_joint_names() -> list[str]:
-    from neuroevo.envs.ers7 import JOINT_NAMES  # lazy: only needed for the defaults
-    return list(JOINT_NAMES)
-
 
 def _finite_float(x, what: str) -> float:
     v = float(x)
@@ -247,7 +240,7 @@ def _io_maps(io, sensor_names, actuator_names, in_idx, out_idx):
     """Sensor / actuator names (ERS-7 defaults where None) and the I/O scales and
     offsets (``io``; None: ERS-7 defaults), one per input / output index."""
     if sensor_names is None or actuator_names is None:
-        joints = _default_joint_names()
+        from neuroevo.envs.ers7 import JOINT_NAMES as joints  # lazy: only for the defaults
         if sensor_names is None:
             sensor_names = [f"{j}_pos" for j in joints]
         if actuator_names is None:
@@ -257,10 +250,9 @@ def _io_maps(io, sensor_names, actuator_names, in_idx, out_idx):
     if io is None:
         from neuroevo.envs.ers7 import default_io
         io = default_io()
-    in_scale = np.asarray(io.input_scale, np.float64).reshape(-1)
-    in_off = np.asarray(io.input_offset, np.float64).reshape(-1)
-    out_scale = np.asarray(io.output_scale, np.float64).reshape(-1)
-    out_off = np.asarray(io.output_offset, np.float64).reshape(-1)
+    in_scale, in_off, out_scale, out_off = (np.asarray(getattr(io, a), np.float64).reshape(-1)
+                                            for a in ("input_scale", "input_offset",
+                                                      "output_scale", "output_offset"))
     for what, arr, ref in (("sensor_names", sensor_names, in_idx),
                            ("io.input_scale", in_scale, in_idx),
                            ("io.input_offset", in_off, in_idx),
@@ -398,8 +390,10 @@ def controller_from_dict(d: Mapping, source: str = "<dict>") -> Controller:
     n = len(kinds)
     is_input = np.array([k == "input" for k in kinds], bool)
     W = _parse_synapses(d, source, is_input, names)
-    in_neuron, in_sensor, in_scale, in_off = _parse_inputs(d, source, is_input, kinds, names)
-    out_neuron, out_act, out_scale, out_off = _parse_outputs(d, source, kinds, names)
+    in_neuron, in_sensor, in_scale, in_off = _parse_io(d, source, kinds, names, "inputs",
+                                                       "sensor")
+    out_neuron, out_act, out_scale, out_off = _parse_io(d, source, kinds, names, "outputs",
+                                                        "actuator")
 
     a0_list = _list(d["initial_activation"], source, "initial_activation")
     if len(a0_list) != n:
@@ -460,49 +454,31 @@ def _parse_synapses(d, source, is_input, names) -> np.ndarray:
     return W
 
 
-def _parse_inputs(d, source, is_input, kinds, names):
-    """(neuron ids, sensor names, scales, offsets) of ``d["inputs"]`` (input neurons,
-    each fed once)."""
-    n = len(names)
-    in_neuron, in_sensor, in_scale, in_off = [], [], [], []
-    for k, sd in enumerate(_list(d["inputs"], source, "inputs")):
-        where = f"inputs[{k}]"
-        _keys(sd, _INPUT_KEYS, (), source, where)
+def _parse_io(d, source, kinds, names, key, label_key):
+    """(neuron ids, sensor / actuator names, scales, offsets) of ``d["inputs"]`` (input
+    neurons, each fed once) or ``d["outputs"]`` (output neurons, each actuator driven
+    once)."""
+    n, want = len(names), key[:-1]
+    nids, labels, scales, offsets = [], [], [], []
+    for k, sd in enumerate(_list(d[key], source, key)):
+        where = f"{key}[{k}]"
+        _keys(sd, ("neuron", label_key, "scale", "offset"), (), source, where)
         nid = _neuron_ref(sd["neuron"], n, source, f"{where}.neuron")
-        if not is_input[nid]:
+        if kinds[nid] != want:
             raise _err(source, f"{where}.neuron", f"neuron {nid} ({names[nid]}) has kind "
-                                                  f"{kinds[nid]!r}, expected 'input'")
-        if nid in in_neuron:
+                                                  f"{kinds[nid]!r}, expected {want!r}")
+        if want == "input" and nid in nids:
             raise _err(source, f"{where}.neuron", f"neuron {nid} ({names[nid]}) is fed "
                                                   f"by more than one sensor")
-        in_neuron.append(nid)
-        in_sensor.append(_str(sd["sensor"], source, f"{where}.sensor"))
-        in_scale.append(_num(sd["scale"], source, f"{where}.scale"))
-        in_off.append(_num(sd["offset"], source, f"{where}.offset"))
-    return in_neuron, in_sensor, in_scale, in_off
-
-
-def _parse_outputs(d, source, kinds, names):
-    """(neuron ids, actuator names, scales, offsets) of ``d["outputs"]`` (output neurons,
-    each actuator driven once)."""
-    n = len(names)
-    out_neuron, out_act, out_scale, out_off = [], [], [], []
-    for k, sd in enumerate(_list(d["outputs"], source, "outputs")):
-        where = f"outputs[{k}]"
-        _keys(sd, _OUTPUT_KEYS, (), source, where)
-        nid = _neuron_ref(sd["neuron"], n, source, f"{where}.neuron")
-        if kinds[nid] != "output":
-            raise _err(source, f"{where}.neuron", f"neuron {nid} ({names[nid]}) has kind "
-                                                  f"{kinds[nid]!r}, expected 'output'")
-        act = _str(sd["actuator"], source, f"{where}.actuator")
-        if act in out_act:
-            raise _err(source, f"{where}.actuator", f"duplicated actuator {act!r} (each "
+        label = _str(sd[label_key], source, f"{where}.{label_key}")
+        if want == "output" and label in labels:
+            raise _err(source, f"{where}.actuator", f"duplicated actuator {label!r} (each "
                                                     f"actuator may be driven only once)")
-        out_neuron.append(nid)
-        out_act.append(act)
-        out_scale.append(_num(sd["scale"], source, f"{where}.scale"))
-        out_off.append(_num(sd["offset"], source, f"{where}.offset"))
-    return out_neuron, out_act, out_scale, out_off
+        nids.append(nid)
+        labels.append(label)
+        scales.append(_num(sd["scale"], source, f"{where}.scale"))
+        offsets.append(_num(sd["offset"], source, f"{where}.offset"))
+    return nids, labels, scales, offsets
 
 
 def as_controller(c) -> Controller:
