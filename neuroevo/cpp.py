@@ -88,18 +88,15 @@ def _header_comment(ctrl: Controller, class_name: str) -> str:
     L.append("//\n// One tick: (1) a[input] = scale*sensor + offset; (2) o = a (inputs), "
              "tanh(a) (others);\n// (3) a[i] = bias[i] + sum_j w_ij o[j] for non-inputs "
              "(synchronous); (4) ctrl = offset + scale*tanh(a[out]).\n//\n")
-    L.append("// sensors[k] (tick input), k: sensor -> neuron, scale, offset\n")
-    for k in range(n_in):
-        nid = int(ctrl.input_neuron[k])
-        L.append(f"//   {k:3d}: {_ccomment(ctrl.input_sensor[k])} -> neuron {nid} "
-                 f"({_ccomment(ctrl.names[nid])}), {ctrl.input_scale[k]:.6g}, "
-                 f"{ctrl.input_offset[k]:.6g}\n")
-    L.append("// ctrl[k] (tick output), k: actuator <- neuron, scale, offset\n")
-    for k in range(n_out):
-        nid = int(ctrl.output_neuron[k])
-        L.append(f"//   {k:3d}: {_ccomment(ctrl.output_actuator[k])} <- neuron {nid} "
-                 f"({_ccomment(ctrl.names[nid])}), {ctrl.output_scale[k]:.6g}, "
-                 f"{ctrl.output_offset[k]:.6g}\n")
+    for head, arrow, nids, labels, scale, offset in (
+            ("sensors[k] (tick input), k: sensor", "->", ctrl.input_neuron, ctrl.input_sensor,
+             ctrl.input_scale, ctrl.input_offset),
+            ("ctrl[k] (tick output), k: actuator", "<-", ctrl.output_neuron,
+             ctrl.output_actuator, ctrl.output_scale, ctrl.output_offset)):
+        L.append(f"// {head} {arrow} neuron, scale, offset\n")
+        for k, nid in enumerate(nids):
+            L.append(f"//   {k:3d}: {_ccomment(labels[k])} {arrow} neuron {nid} "
+                     f"({_ccomment(ctrl.names[nid])}), {scale[k]:.6g}, {offset[k]:.6g}\n")
     L.append("// Neurons: id kind name\n")
     for i in range(n):
         L.append(f"//   {i:3d} {ctrl.kinds[i]:6s} {_ccomment(ctrl.names[i])}\n")
