@@ -65,22 +65,22 @@ def controller_to_genome(ctrl, capacity: int | None = None):
     ik = np.array([sens[f"{j}_pos"] for j in joints])
     ok = np.array([acts[j] for j in joints])
 
-    w = np.zeros((cap, cap), np.float32)
+    pad = (0, cap - n)
+    w = np.pad(c.W, (pad, pad)).astype(np.float32)
     mask = np.zeros((cap, cap), bool)
     for s in c.raw["synapses"]:
-        w[s["to"], s["from"]] = s["weight"]
         mask[s["to"], s["from"]] = True
-    bias = np.zeros(cap, np.float32)
-    bias[:n] = c.bias  # (input biases are ignored by eq. 1 but kept for the round trip)
-    role = np.full(cap, HIDDEN, np.int8)
-    role[:n] = [{"input": INPUT, "output": OUTPUT, "hidden": HIDDEN}[k] for k in c.kinds]
-    alive = np.zeros(cap, bool)
-    alive[:n] = True
+    # (input biases are ignored by eq. 1 but kept for the round trip)
+    bias = np.pad(c.bias, pad).astype(np.float32)
+    role = np.pad([{"input": INPUT, "output": OUTPUT, "hidden": HIDDEN}[k] for k in c.kinds],
+                  pad, constant_values=HIDDEN).astype(np.int8)
+    alive = np.arange(cap) < n
     g = Genome(weights=w, syn_mask=mask, syn_mode=np.full((cap, cap), DYNAMIC, np.int8),
                bias=bias, alive=alive, role=role,
                neuron_mode=np.where(alive, CONSISTENT, DYNAMIC).astype(np.int8))
-    a0 = np.zeros(cap, np.float32)
-    a0[:n] = c.a0
+    r = c.roles  # the file's roles (its neuron names), padded to cap neurons
+    roles = type(r)(np.pad(r.leg, pad, constant_values=-1), np.pad(r.connector, pad),
+                    np.pad(r.cpg, pad))
     import jax.numpy as jnp
     spec = rollout.ControllerSpec(
         input_index=jnp.asarray(c.input_neuron[ik], jnp.int32),
@@ -89,16 +89,8 @@ def controller_to_genome(ctrl, capacity: int | None = None):
         input_offset=jnp.asarray(c.input_offset[ik], jnp.float32),
         output_scale=jnp.asarray(c.output_scale[ok], jnp.float32),
         output_offset=jnp.asarray(c.output_offset[ok], jnp.float32),
-        initial_activation=jnp.asarray(a0, jnp.float32), roles=_padded_roles(c, cap))
+        initial_activation=jnp.asarray(np.pad(c.a0, pad), jnp.float32), roles=roles)
     return g, spec
-
-
-def _padded_roles(c, cap: int):
-    """The file's ``controller.Roles`` (its neuron names), padded to ``cap`` neurons."""
-    r = c.roles
-    pad = cap - len(r.leg)
-    return type(r)(np.pad(r.leg, (0, pad), constant_values=-1), np.pad(r.connector, (0, pad)),
-                   np.pad(r.cpg, (0, pad)))
 
 
 def genome_to_controller_dict(genome, spec, like, metadata: Mapping | None = None) -> dict:
@@ -113,8 +105,7 @@ def genome_to_controller_dict(genome, spec, like, metadata: Mapping | None = Non
     g = Genome(*(np.asarray(x) for x in genome))
     if g.alive[n:].any():
         raise ValueError("genome has alive slots beyond the controller's neurons")
-    g = Genome(g.weights[:n, :n], g.syn_mask[:n, :n], g.syn_mode[:n, :n], g.bias[:n],
-               g.alive[:n], g.role[:n], g.neuron_mode[:n])
+    g = Genome(*(x[:n, :n] if x.ndim == 2 else x[:n] for x in g))
     joints = list(_joint_names())
     # File order of the inputs / outputs: spec lists them in JOINT_NAMES order.
     ik = [joints.index(s[:-4]) for s in c.input_sensor]
