@@ -7,6 +7,7 @@ JSON-ready with :func:`jsonable`. Imports nothing of ``neuroevo`` (numpy only).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -48,10 +49,8 @@ def atomic_write_text(path, text: str) -> None:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        try:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
-        except OSError:
-            pass
         raise
 
 
