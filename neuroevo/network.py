@@ -82,15 +82,8 @@ def empty_genome(capacity: int) -> Genome:
 
 def as_jax(g: Genome) -> Genome:
     """Convert a (numpy) genome to jax arrays with canonical dtypes."""
-    return Genome(
-        weights=jnp.asarray(g.weights, jnp.float32),
-        syn_mask=jnp.asarray(g.syn_mask, bool),
-        syn_mode=jnp.asarray(g.syn_mode, jnp.int8),
-        bias=jnp.asarray(g.bias, jnp.float32),
-        alive=jnp.asarray(g.alive, bool),
-        role=jnp.asarray(g.role, jnp.int8),
-        neuron_mode=jnp.asarray(g.neuron_mode, jnp.int8),
-    )
+    return Genome(*(jnp.asarray(x, dt) for x, dt in zip(g, (
+        jnp.float32, bool, jnp.int8, jnp.float32, bool, jnp.int8, jnp.int8))))
 
 
 def stack(genomes) -> Genome:
