@@ -111,13 +111,12 @@ def _as_leg_layout(layout) -> LegLayout:
 
 
 def _base_leg_genome(layout: LegLayout) -> Genome:
-    g = empty_genome(layout.capacity)
-    for s in SENSOR_SLOTS:
-        g.alive[s], g.role[s], g.neuron_mode[s] = True, INPUT, CONSISTENT
-    for m in MOTOR_SLOTS:
-        g.alive[m], g.role[m], g.neuron_mode[m] = True, OUTPUT, CONSISTENT
-    c = CONNECTOR_SLOT
-    g.alive[c], g.role[c], g.neuron_mode[c] = True, HIDDEN, CONSISTENT
+    g = empty_genome(layout.capacity)   # every role HIDDEN (the connector's)
+    fixed = list(SENSOR_SLOTS + MOTOR_SLOTS) + [CONNECTOR_SLOT]
+    g.alive[fixed] = True
+    g.neuron_mode[fixed] = CONSISTENT
+    g.role[list(SENSOR_SLOTS)] = INPUT
+    g.role[list(MOTOR_SLOTS)] = OUTPUT
     return g
 
 
@@ -278,19 +277,13 @@ class RobotLayout:
                      np.isin(i, self.cpg_index))
 
 
-def _as_robot_layout(layout) -> RobotLayout:
-    if isinstance(layout, RobotLayout):
-        return layout
-    return RobotLayout(_as_leg_layout(layout))
-
-
 def initial_activation(layout: RobotLayout | LegLayout | int = RobotLayout(),
                        kick_amplitude: float = 0.1) -> np.ndarray:
     """Start state of the robot network, (capacity,) float32: zeros except the CPG kick.
 
     ``layout`` is a RobotLayout, a LegLayout or a leg-module capacity.
     """
-    layout = _as_robot_layout(layout)
+    layout = RobotLayout(_as_leg_layout(layout))
     a = np.zeros((layout.capacity,), np.float32)
     a[layout.cpg_index] = cpg.kick(kick_amplitude)
     return a
