@@ -65,11 +65,6 @@ def _check_rates(freq_hz, update_hz) -> tuple[float, float]:
     return freq_hz, update_hz
 
 
-def _transient_steps(alpha: float) -> int:
-    # Radial convergence to the invariant curve goes roughly like (1 - 2 (alpha-1))^t.
-    return int(min(20000, max(500, math.ceil(12.0 / (alpha - 1.0)))))
-
-
 def _rotation(phi: float, alpha: float, n_measure: int) -> tuple[float, float]:
     """Mean rotation per step (rad) of the 2-neuron map, and the final amplitude.
 
@@ -81,7 +76,8 @@ def _rotation(phi: float, alpha: float, n_measure: int) -> tuple[float, float]:
     r0 = min(0.9, 2.0 * math.sqrt((alpha - 1.0) / alpha))
     x, y = r0, 0.0
     tanh = math.tanh
-    for _ in range(_transient_steps(alpha)):
+    # Radial convergence to the invariant curve goes roughly like (1 - 2 (alpha-1))^t.
+    for _ in range(int(min(20000, max(500, math.ceil(12.0 / (alpha - 1.0)))))):
         x, y = tanh(c * x + s * y), tanh(-s * x + c * y)
     total = 0.0
     atan2 = math.atan2
@@ -195,9 +191,13 @@ def ring_weights(freq_hz: float, update_hz: float, alpha: float = 1.05) -> np.nd
     alpha = float(alpha)
     a = 0.5 * alpha * np.array(
         [math.cos(phi), math.sin(phi), -math.cos(phi), -math.sin(phi)], np.float64)
-    i = np.arange(4)[:, None]
-    j = np.arange(4)[None, :]
-    return a[(j - i) % 4].astype(np.float32)
+    return _circulant(a)
+
+
+def _circulant(a) -> np.ndarray:
+    """``W[..., i, j] = a[..., (j - i) mod 4]`` as float32: the ring of coefficients ``a``
+    (4,), or a batch of rings (P, 4) -> (P, 4, 4)."""
+    return a[..., (np.arange(4)[None, :] - np.arange(4)[:, None]) % 4].astype(np.float32)
 
 
 def kick(amplitude: float = 0.1) -> np.ndarray:

@@ -64,6 +64,4 @@ def _ring_batch(freqs, update_hz, alpha, bounds, anchor=None) -> np.ndarray:
     if anchor is not None:
         phi = phi + (anchor[1] - np.interp(anchor[0], grid, phis))
     a = 0.5 * alpha * np.stack([np.cos(phi), np.sin(phi), -np.cos(phi), -np.sin(phi)], -1)
-    i = np.arange(4)[:, None]
-    j = np.arange(4)[None, :]
-    return a[:, (j - i) % 4].astype(np.float32)
+    return cpg._circulant(a)
