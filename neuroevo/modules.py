@@ -49,7 +49,7 @@ import numpy as np
 from neuroevo import cpg
 from neuroevo.controller import LEGS, Roles  # LEGS: the robot leg order
 from neuroevo.network import (CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, STATIC, Genome,
-                              empty_genome)
+                              as_jax, empty_genome)
 
 #: Leg driven by CPG output k (= connector proxy C(k+1)), the paper's order.
 CPG_LEG_ORDER = ("RH", "RF", "LH", "LF")
@@ -325,41 +325,31 @@ def assemble(fore: Genome, hind: Genome, coord: Genome) -> Genome:
     blocks = np.arange(4)[:, None] * nl + np.arange(nl)[None, :]   # (4, Nl)
     rows, cols = blocks[:, :, None], blocks[:, None, :]              # (4, Nl, 1), (4, 1, Nl)
 
-    def legs(x, y):
-        x, y = jnp.asarray(x), jnp.asarray(y)
-        return jnp.stack([x, x, y, y])
+    fore, hind, coord = as_jax(fore), as_jax(hind), as_jax(coord)   # canonical dtypes
 
-    fw = jnp.where(jnp.asarray(fore.syn_mask), jnp.asarray(fore.weights, jnp.float32), 0.0)
-    hw = jnp.where(jnp.asarray(hind.syn_mask), jnp.asarray(hind.weights, jnp.float32), 0.0)
-    weights = jnp.zeros((n, n), jnp.float32).at[rows, cols].set(legs(fw, hw))
-    syn_mask = jnp.zeros((n, n), bool).at[rows, cols].set(legs(fore.syn_mask, hind.syn_mask))
-    syn_mode = jnp.full((n, n), DYNAMIC, jnp.int8).at[rows, cols].set(
-        legs(fore.syn_mode, hind.syn_mode).astype(jnp.int8))
-    bias = jnp.zeros((n,), jnp.float32).at[blocks].set(legs(fore.bias, hind.bias))
-    alive = jnp.zeros((n,), bool).at[blocks].set(legs(fore.alive, hind.alive))
-    role = jnp.full((n,), HIDDEN, jnp.int8).at[blocks].set(
-        legs(fore.role, hind.role).astype(jnp.int8))
-    neuron_mode = jnp.full((n,), DYNAMIC, jnp.int8).at[blocks].set(
-        legs(fore.neuron_mode, hind.neuron_mode).astype(jnp.int8))
+    def legs(f, h, fill):   # one field: copies of fore (LF, RF) and hind (LH, RH), else fill
+        at = (rows, cols) if f.ndim == 2 else blocks
+        return jnp.full((n,) * f.ndim, fill, f.dtype).at[at].set(jnp.stack([f, f, h, h]))
+
+    weights, syn_mask, syn_mode, bias, alive, role, neuron_mode = (
+        legs(f, h, fill) for f, h, fill in zip(fore, hind, Genome(
+            weights=0.0, syn_mask=False, syn_mode=DYNAMIC, bias=0.0, alive=False,
+            role=HIDDEN, neuron_mode=DYNAMIC)))
+    weights = jnp.where(syn_mask, weights, 0.0)   # absent synapses: weight 0
 
     # Coordination module.
     ci = layout.coord_index
     cr, cc = ci[:, None], ci[None, :]
-    c_mask = jnp.asarray(coord.syn_mask, bool)
-    c_w = jnp.where(c_mask, jnp.asarray(coord.weights, jnp.float32), 0.0)
     prev_mask = syn_mask[cr, cc]
-    weights = weights.at[cr, cc].add(c_w)
-    syn_mask = syn_mask.at[cr, cc].set(prev_mask | c_mask)
-    syn_mode = syn_mode.at[cr, cc].set(
-        jnp.where(prev_mask, syn_mode[cr, cc], jnp.asarray(coord.syn_mode, jnp.int8)))
+    weights = weights.at[cr, cc].add(jnp.where(coord.syn_mask, coord.weights, 0.0))
+    syn_mask = syn_mask.at[cr, cc].set(prev_mask | coord.syn_mask)
+    syn_mode = syn_mode.at[cr, cc].set(jnp.where(prev_mask, syn_mode[cr, cc], coord.syn_mode))
 
     conn, cpgi = ci[:4], ci[4:]
-    c_bias = jnp.asarray(coord.bias, jnp.float32)
-    c_alive = jnp.asarray(coord.alive, bool)
-    bias = bias.at[ci].set(c_bias)
-    alive = alive.at[conn].set(alive[conn] & c_alive[:4]).at[cpgi].set(c_alive[4:])
-    role = role.at[cpgi].set(jnp.asarray(coord.role, jnp.int8)[4:])
-    neuron_mode = neuron_mode.at[cpgi].set(jnp.asarray(coord.neuron_mode, jnp.int8)[4:])
+    bias = bias.at[ci].set(coord.bias)
+    alive = alive.at[conn].set(alive[conn] & coord.alive[:4]).at[cpgi].set(coord.alive[4:])
+    role = role.at[cpgi].set(coord.role[4:])
+    neuron_mode = neuron_mode.at[cpgi].set(coord.neuron_mode[4:])
     return Genome(weights=weights, syn_mask=syn_mask, syn_mode=syn_mode, bias=bias,
                   alive=alive, role=role, neuron_mode=neuron_mode)
 
