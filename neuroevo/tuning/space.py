@@ -231,24 +231,17 @@ class ParamSpace:
     def genomes(self, thetas) -> Genome:
         """A batch of genomes (numpy, leading axis P) for a (P, D) batch of theta."""
         v = self.values(thetas)
-        p = v.shape[0]
-        g = self.genome
-        w = np.broadcast_to(g.weights, (p,) + g.weights.shape).copy()
-        b = np.broadcast_to(g.bias, (p,) + g.bias.shape).copy()
-        if len(self._kb):
-            b[:, self._bias_idx] = v[:, self._kb]
-        if len(self._kw):
-            w[:, self._w_to, self._w_from] = v[:, self._kw]
+        g = Genome(*(np.broadcast_to(x, (v.shape[0],) + x.shape) for x in self.genome))
+        w, b = g.weights.copy(), g.bias.copy()
+        b[:, self._bias_idx] = v[:, self._kb]
+        w[:, self._w_to, self._w_from] = v[:, self._kw]
         if self._kf:
             ring = _ring_batch(v[:, self._kf[0]], self.update_hz, self.ring["alpha"],
                                self.freq_bounds,
                                anchor=(self.ring["freq_hz"], self.ring["phi"]))
             ri = self.ring["index"]
             w[:, ri[:, None], ri[None, :]] = ring
-        rep = lambda x: np.broadcast_to(x, (p,) + x.shape)  # noqa: E731
-        return Genome(weights=w, syn_mask=rep(g.syn_mask), syn_mode=rep(g.syn_mode),
-                      bias=b, alive=rep(g.alive), role=rep(g.role),
-                      neuron_mode=rep(g.neuron_mode))
+        return g._replace(weights=w, bias=b)
 
     def controller(self, theta, metadata: Mapping | None = None) -> dict:
         """The controller dict at ``theta`` (exact :func:`cpg.ring_weights` ring; the
