@@ -82,32 +82,28 @@ class SpeedObjective:
 
     def episode(self, genomes, key, randomize=True):
         import jax
-        p = int(np.shape(genomes.bias)[0])
         g = jax.tree.map(np.ascontiguousarray, genomes)
-        rkw = self._rkw if randomize else {}
-        full = self.full(g, key, 0.0, **rkw)
+        full = self.full(g, key, 0.0, **(self._rkw if randomize else {}))
         x1, y1, yaw1 = np.asarray(full.end_pose, np.float64).T
         x0, y0, yaw0 = np.asarray(full.mark_pose, np.float64).T
-        d0 = np.asarray(full.mark_distance, np.float64)
-        d1 = np.asarray(full.distance, np.float64)
         fallen = np.asarray(full.fallen, bool)
         valid = np.asarray(full.valid, bool)
-        ticks = np.asarray(full.ticks, np.float64)
+        bad = fallen | ~valid
+        d0 = np.asarray(full.mark_distance, np.float64)
+        d1 = np.asarray(full.distance, np.float64)
         speed = 100.0 * (d1 - d0) / self.measure_s
-        out = {"speed_cm_s": np.where(fallen | ~valid, np.nan, speed),
-               "fallen": fallen.astype(np.float64)}
-        score = speed.copy()
-        dx = x1 - x0
-        drift = 100.0 * np.abs(y1 - y0) / np.maximum(dx, 0.05)
-        turn = np.degrees(np.angle(np.exp(1j * (yaw1 - yaw0)))) / np.maximum(dx, 0.05)
-        out["drift_cm_per_m"] = np.where(fallen | ~valid, np.nan, drift)
-        out["turn_deg_per_m"] = np.where(fallen | ~valid, np.nan, turn)
+        dx = np.maximum(x1 - x0, 0.05)
+        turn = np.degrees(np.angle(np.exp(1j * (yaw1 - yaw0)))) / dx
+        out = {"speed_cm_s": np.where(bad, np.nan, speed), "fallen": fallen.astype(np.float64),
+               "drift_cm_per_m": np.where(bad, np.nan, 100.0 * np.abs(y1 - y0) / dx),
+               "turn_deg_per_m": np.where(bad, np.nan, turn)}
+        score = speed
         if self.drift_weight:  # lateral speed, cm/s: drift_weight * speed * drift/100
             score = score - self.drift_weight * 100.0 * np.abs(y1 - y0) / self.measure_s
+        ticks = np.asarray(full.ticks, np.float64)
         score = np.where(fallen, FALL_SCORE + 10.0 * ticks / self.n_ticks, score)
-        score = np.where(valid, score, WORST_SCORE)
-        out["score"] = score
-        self.evaluations += p
+        out["score"] = np.where(valid, score, WORST_SCORE)
+        self.evaluations += len(speed)
         return out
 
     def __call__(self, thetas, key):
