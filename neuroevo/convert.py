@@ -22,11 +22,6 @@ from neuroevo.network import CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, Genome
 __all__ = ["controller_to_genome", "genome_to_controller_dict"]
 
 
-def _joint_names():
-    from neuroevo.envs import ers7
-    return ers7.JOINT_NAMES
-
-
 def controller_to_genome(ctrl, capacity: int | None = None):
     """A flat controller -> ``(Genome, ControllerSpec)`` for the population rollout.
 
@@ -53,7 +48,7 @@ def controller_to_genome(ctrl, capacity: int | None = None):
     cap = n if capacity is None else int(capacity)
     if cap < n:
         raise ValueError(f"capacity {cap} is smaller than the controller's {n} neurons")
-    joints = _joint_names()
+    from neuroevo.envs.ers7 import JOINT_NAMES as joints
     sens = {s: k for k, s in enumerate(c.input_sensor)}
     acts = {a: k for k, a in enumerate(c.output_actuator)}
     missing = [f"{j}_pos" for j in joints if f"{j}_pos" not in sens] + \
@@ -106,7 +101,7 @@ def genome_to_controller_dict(genome, spec, like, metadata: Mapping | None = Non
     if g.alive[n:].any():
         raise ValueError("genome has alive slots beyond the controller's neurons")
     g = Genome(*(x[:n, :n] if x.ndim == 2 else x[:n] for x in g))
-    joints = list(_joint_names())
+    from neuroevo.envs.ers7 import JOINT_NAMES as joints
     # File order of the inputs / outputs: spec lists them in JOINT_NAMES order.
     ik = [joints.index(s[:-4]) for s in c.input_sensor]
     ok = [joints.index(a) for a in c.output_actuator]
