@@ -192,15 +192,12 @@ class ParamSpace:
                             self.update_hz)
         entries = _entries(genome, roles, names, self.groups, tie, self.ring)
         self.entries = tuple(entries)
-        first = {}
-        for n, e in enumerate(entries):
-            first.setdefault(e.tie, n)
-        self._first = np.array(list(first.values()), np.int64)
+        col = {}   # theta component of each tie key, in order of first appearance
+        self._col = np.array([col.setdefault(e.tie, len(col)) for e in entries], np.int64)
+        self._first = np.unique(self._col, return_index=True)[1]   # first entry of each
         self.names = tuple(entries[n].name for n in self._first)
         self.group_of = tuple(entries[n].group for n in self._first)
-        self.dim = len(first)
-        col = {k: n for n, k in enumerate(first)}
-        self._col = np.array([col[e.tie] for e in entries], np.int64)
+        self.dim = len(col)
         self._scale = np.array([self.scales[e.group] for e in entries], np.float64)
         self._base = np.array([e.base for e in entries], np.float64)
         at = {k: [n for n, e in enumerate(entries) if e.kind == k]
