@@ -52,14 +52,10 @@ __all__ = [
 ]
 
 
-#: The tuning defaults are the run config's (one set: ``config.RunConfig``'s tune_*).
-_DEFAULTS = RunConfig
-
-
-def tune(ctrl, iterations: int = _DEFAULTS.tune_iterations,
-         pop_size: int = _DEFAULTS.tune_pop, sigma: float = _DEFAULTS.tune_sigma,
-         lr: float = _DEFAULTS.tune_lr, seed: int = 0, backend: str = "auto",
-         episode_s: float = _DEFAULTS.tune_episode_s,
+def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the run config's
+         pop_size: int = RunConfig.tune_pop, sigma: float = RunConfig.tune_sigma,
+         lr: float = RunConfig.tune_lr, seed: int = 0, backend: str = "auto",
+         episode_s: float = RunConfig.tune_episode_s,
          runup_s: float = 1.5, *, groups: Sequence[str] = DEFAULT_GROUPS,
          scales: Mapping[str, float] | None = None, tie: str = "pairs",
          drift_weight: float = 0.5, init_noise: float = 0.05, episodes: int = 1,

@@ -34,14 +34,6 @@ def _scores(out) -> tuple[np.ndarray, dict]:
     return np.asarray(out, np.float64), {}
 
 
-def _check(pop_size: int, select: str) -> None:
-    if pop_size < 2 or pop_size % 2:
-        raise ValueError(f"pop_size must be an even number >= 2 (antithetic pairs), "
-                         f"got {pop_size}")
-    if select not in ("final", "best"):
-        raise ValueError(f"select must be 'final' or 'best', got {select!r}")
-
-
 def _optimizer(lr, lr_final, iterations):
     """optax.adam at ``lr``, cosine-decayed to ``lr_final`` over the run if given."""
     import optax
@@ -50,13 +42,6 @@ def _optimizer(lr, lr_final, iterations):
     sched = lr if lr_final is None else optax.cosine_decay_schedule(
         float(lr), n_it, alpha=float(lr_final) / float(lr))
     return optax.adam(sched)
-
-
-def _sigma_ratio(sigma, sigma_final, iterations) -> float:
-    """Per-iteration factor of the geometric sigma decay (1 without ``sigma_final``)."""
-    n_it = max(int(iterations), 1)
-    return 1.0 if sigma_final is None else (float(sigma_final) / float(sigma)) ** (
-        1.0 / max(n_it - 1, 1))
 
 
 def _row(it, s_pop, s_center, extra, grad, theta, sig, pop_size, t0) -> dict:
@@ -104,13 +89,19 @@ def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16
     import jax
     import jax.numpy as jnp
 
-    _check(pop_size, select)
+    if pop_size < 2 or pop_size % 2:
+        raise ValueError(f"pop_size must be an even number >= 2 (antithetic pairs), "
+                         f"got {pop_size}")
+    if select not in ("final", "best"):
+        raise ValueError(f"select must be 'final' or 'best', got {select!r}")
     theta = np.asarray(theta0, np.float64).reshape(-1).copy()
     d = theta.shape[0]
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7E5]))
     base_key = jax.random.PRNGKey(int(seed))
     opt = _optimizer(lr, lr_final, iterations)
-    sig_ratio = _sigma_ratio(sigma, sigma_final, iterations)
+    # per-iteration factor of the geometric sigma decay (1 without sigma_final)
+    sig_ratio = 1.0 if sigma_final is None else (float(sigma_final) / float(sigma)) ** (
+        1.0 / max(int(iterations) - 1, 1))
     state = opt.init(jnp.asarray(theta, jnp.float32))
     half = pop_size // 2
     rows = []
