@@ -189,10 +189,9 @@ def genome_to_controller(genome, names: Sequence[str], input_index, output_index
                         "bias": _finite_float(bias[s], f"bias of slot {s}"),
                         "name": names[s]})
     live = syn & alive[:, None] & alive[None, :] & (role != _ROLE_INPUT)[:, None]
-    synapses = []
-    for to, frm in zip(*np.nonzero(live)):  # row-major: sorted by (to, from)
-        synapses.append({"from": int(new_id[frm]), "to": int(new_id[to]),
-                         "weight": _finite_float(w[to, frm], f"weight[{to}, {frm}]")})
+    synapses = [{"from": int(new_id[frm]), "to": int(new_id[to]),
+                 "weight": _finite_float(w[to, frm], f"weight[{to}, {frm}]")}
+                for to, frm in zip(*np.nonzero(live))]  # row-major: sorted by (to, from)
     inputs = [{"neuron": int(new_id[s]), "sensor": sensor_names[k],
                "scale": _finite_float(in_scale[k], f"io.input_scale[{k}]"),
                "offset": _finite_float(in_off[k], f"io.input_offset[{k}]")}
@@ -240,11 +239,9 @@ def _io_maps(io, sensor_names, actuator_names, in_idx, out_idx):
     """Sensor / actuator names (ERS-7 defaults where None) and the I/O scales and
     offsets (``io``; None: ERS-7 defaults), one per input / output index."""
     if sensor_names is None or actuator_names is None:
-        from neuroevo.envs.ers7 import JOINT_NAMES as joints  # lazy: only for the defaults
-        if sensor_names is None:
-            sensor_names = [f"{j}_pos" for j in joints]
-        if actuator_names is None:
-            actuator_names = list(joints)
+        from neuroevo.envs import ers7  # lazy: only needed for the defaults
+        sensor_names = ers7.SENSOR_NAMES if sensor_names is None else sensor_names
+        actuator_names = ers7.JOINT_NAMES if actuator_names is None else actuator_names
     sensor_names = [str(s) for s in sensor_names]
     actuator_names = [str(s) for s in actuator_names]
     if io is None:
