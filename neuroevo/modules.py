@@ -203,8 +203,7 @@ def coordination_genome(freq_hz: float = 2.2, update_hz: float = 125.0,
     cpg_bias = np.asarray(cpg_bias, np.float32).reshape(4)
     connector_bias = np.asarray(connector_bias, np.float32).reshape(4)
     g = empty_genome(COORD_CAPACITY)
-    g.alive[:] = True
-    g.role[:] = HIDDEN
+    g.alive[:] = True   # every role HIDDEN (empty_genome's)
     g.neuron_mode[:] = CONSISTENT
     g.bias[:4] = connector_bias
     g.bias[4:] = cpg_bias
