@@ -174,9 +174,7 @@ def so2_phi(freq_hz: float, update_hz: float, alpha: float = 1.05) -> float:
     Raises:
       ValueError: for arguments out of range, or when the map does not oscillate.
     """
-    freq_hz, update_hz = _check_rates(freq_hz, update_hz)
-    alpha = _check_alpha(alpha)
-    return _so2_phi_cached(freq_hz, update_hz, alpha)
+    return _so2_phi_cached(*_check_rates(freq_hz, update_hz), _check_alpha(alpha))
 
 
 def ring_weights(freq_hz: float, update_hz: float, alpha: float = 1.05) -> np.ndarray:
