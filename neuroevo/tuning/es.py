@@ -95,7 +95,6 @@ def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16
     if select not in ("final", "best"):
         raise ValueError(f"select must be 'final' or 'best', got {select!r}")
     theta = np.asarray(theta0, np.float64).reshape(-1).copy()
-    d = theta.shape[0]
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7E5]))
     base_key = jax.random.PRNGKey(int(seed))
     opt = _optimizer(lr, lr_final, iterations)
@@ -103,13 +102,12 @@ def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16
     sig_ratio = 1.0 if sigma_final is None else (float(sigma_final) / float(sigma)) ** (
         1.0 / max(int(iterations) - 1, 1))
     state = opt.init(jnp.asarray(theta, jnp.float32))
-    half = pop_size // 2
     rows = []
     best = (-math.inf, theta.copy(), -1)
     for it in range(int(iterations)):
         t0 = time.perf_counter()
         sig = float(sigma) * sig_ratio ** it
-        eps = rng.standard_normal((half, d))
+        eps = rng.standard_normal((pop_size // 2, theta.shape[0]))
         eps = np.concatenate([eps, -eps])
         cand = np.concatenate([theta + sig * eps, theta[None]])
         scores, extra = _scores(objective(cand, jax.random.fold_in(base_key, it)))
