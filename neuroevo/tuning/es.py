@@ -38,9 +38,8 @@ def _optimizer(lr, lr_final, iterations):
     """optax.adam at ``lr``, cosine-decayed to ``lr_final`` over the run if given."""
     import optax
 
-    n_it = max(int(iterations), 1)
     sched = lr if lr_final is None else optax.cosine_decay_schedule(
-        float(lr), n_it, alpha=float(lr_final) / float(lr))
+        float(lr), max(int(iterations), 1), alpha=float(lr_final) / float(lr))
     return optax.adam(sched)
 
 
