@@ -141,11 +141,6 @@ def count_synapses(g: Genome) -> jax.Array:
 def check_invariants(g: Genome) -> list[str]:
     """Host-side structural checks for one genome (numpy); returns a list of problems."""
     g = jax.tree.map(np.asarray, g)
-    problems = []
-    dead_touch = g.syn_mask & ~(g.alive[:, None] & g.alive[None, :])
-    if dead_touch.any():
-        problems.append(f"{int(dead_touch.sum())} synapses touch absent neurons")
-    into_input = g.syn_mask & (g.role == INPUT)[:, None]
-    if into_input.any():
-        problems.append(f"{int(into_input.sum())} synapses end on input neurons")
-    return problems
+    bad = (("touch absent neurons", g.syn_mask & ~(g.alive[:, None] & g.alive[None, :])),
+           ("end on input neurons", g.syn_mask & (g.role == INPUT)[:, None]))
+    return [f"{int(m.sum())} synapses {what}" for what, m in bad if m.any()]
