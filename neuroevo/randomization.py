@@ -113,7 +113,6 @@ _STREAM_OBSTACLE = 0x0B57
 _FLOAT_FIELDS = ("torque", "speed", "kp", "armature", "friction", "payload", "slope",
                  "obstacle")
 _INT_FIELDS = ("latency_cmd", "latency_sensor")
-_PHYSICAL = _FLOAT_FIELDS
 
 
 class Ranges(NamedTuple):
@@ -216,7 +215,7 @@ def fixed(**values) -> Ranges:
 
 def physical(x) -> bool:
     """Whether Ranges / Params ``x`` touches the physics model (static: which fields are set)."""
-    return x is not None and any(getattr(x, n) is not None for n in _PHYSICAL)
+    return x is not None and any(getattr(x, n) is not None for n in _FLOAT_FIELDS)
 
 
 def has_latency(x) -> bool:
@@ -298,23 +297,40 @@ def indices(model) -> Indices:
                    trunk=int(trunk), obstacles=obstacles)
 
 
+#: The touched model entries: (model field, ``Indices`` field or None, column or None,
+#: _derive key, the Params fields that change it). Shapes of the entries: forcerange
+#: (12, 2); damping, gain0, bias1, armature (12,); friction0 (G,); trunk_mass ();
+#: trunk_inertia (3,); gravity (3,); obstacle_r (radius), obstacle_z (centre height) (O,).
+_WRITES = (
+    ("actuator_forcerange", "act", None, "forcerange", ("torque",)),
+    ("dof_damping", "dof", None, "damping", ("torque", "speed")),
+    ("actuator_gainprm", "act", 0, "gain0", ("kp",)),
+    ("actuator_biasprm", "act", 1, "bias1", ("kp",)),
+    ("dof_armature", "dof", None, "armature", ("armature",)),
+    ("geom_friction", "friction_geoms", 0, "friction0", ("friction",)),
+    ("body_mass", "trunk", None, "trunk_mass", ("payload",)),
+    ("body_inertia", "trunk", None, "trunk_inertia", ("payload",)),
+    ("opt.gravity", None, None, "gravity", ("slope",)),
+    ("geom_size", "obstacles", 0, "obstacle_r", ("obstacle",)),
+    ("geom_pos", "obstacles", 2, "obstacle_z", ("obstacle",)),
+)
+
+
+def _model_array(model, field):
+    return model.opt.gravity if field == "opt.gravity" else getattr(model, field)
+
+
+def _sel(idx: Indices, where, col) -> tuple:
+    """The index of a write's entries in its model field."""
+    return (() if where is None else (getattr(idx, where),)) + (() if col is None else (col,))
+
+
 def _nominal(model, idx: Indices, xp) -> dict:
-    """The nominal values of the touched entries (xp arrays)."""
-    a = lambda x: xp.asarray(x)  # noqa: E731
-    return dict(
-        forcerange=a(model.actuator_forcerange)[idx.act],            # (12, 2)
-        damping=a(model.dof_damping)[idx.dof],                       # (12,)
-        gain0=a(model.actuator_gainprm)[idx.act, 0],                 # (12,)
-        bias1=a(model.actuator_biasprm)[idx.act, 1],                 # (12,)
-        armature=a(model.dof_armature)[idx.dof],                     # (12,)
-        friction0=a(model.geom_friction)[idx.friction_geoms, 0],     # (G,)
-        trunk_mass=a(model.body_mass)[idx.trunk],                    # ()
-        total_mass=a(model.body_mass).sum(),                         # ()
-        trunk_inertia=a(model.body_inertia)[idx.trunk],              # (3,)
-        gravity=a(model.opt.gravity),                                # (3,)
-        obstacle_r=a(model.geom_size)[idx.obstacles, 0],             # (O,) radius
-        obstacle_z=a(model.geom_pos)[idx.obstacles, 2],              # (O,) centre height
-    )
+    """The nominal values of the touched entries (xp arrays), plus ``total_mass``."""
+    nom = {key: xp.asarray(_model_array(model, field))[_sel(idx, where, col)]
+           for field, where, col, key, _ in _WRITES}
+    nom["total_mass"] = xp.asarray(model.body_mass).sum()
+    return nom
 
 
 def _derive(xp, nom: dict, p: Params) -> dict:
@@ -365,70 +381,21 @@ def apply_mjx(mjx_model, params: Params, idx: Optional[Indices] = None):
     m = mjx_model
     v = _derive(jnp, _nominal(m, idx, jnp), params)
     rep = {}
-    if "forcerange" in v:
-        rep["actuator_forcerange"] = m.actuator_forcerange.at[idx.act].set(v["forcerange"])
-    if "damping" in v:
-        rep["dof_damping"] = m.dof_damping.at[idx.dof].set(v["damping"])
-    if "gain0" in v:
-        rep["actuator_gainprm"] = m.actuator_gainprm.at[idx.act, 0].set(v["gain0"])
-        rep["actuator_biasprm"] = m.actuator_biasprm.at[idx.act, 1].set(v["bias1"])
-    if "armature" in v:
-        rep["dof_armature"] = m.dof_armature.at[idx.dof].set(v["armature"])
-    if "friction0" in v:
-        rep["geom_friction"] = m.geom_friction.at[idx.friction_geoms, 0].set(v["friction0"])
-    if "trunk_mass" in v:
-        rep["body_mass"] = m.body_mass.at[idx.trunk].set(v["trunk_mass"])
-        rep["body_inertia"] = m.body_inertia.at[idx.trunk].set(v["trunk_inertia"])
-    if "gravity" in v:
-        rep["opt"] = m.opt.replace(gravity=v["gravity"].astype(m.opt.gravity.dtype))
-    if "obstacle_r" in v:
-        rep["geom_size"] = m.geom_size.at[idx.obstacles, 0].set(v["obstacle_r"])
-        rep["geom_pos"] = m.geom_pos.at[idx.obstacles, 2].set(v["obstacle_z"])
+    for field, where, col, key, _ in _WRITES:
+        if key not in v:
+            continue
+        if field == "opt.gravity":
+            rep["opt"] = m.opt.replace(gravity=v[key].astype(m.opt.gravity.dtype))
+        else:
+            rep[field] = getattr(m, field).at[_sel(idx, where, col)].set(v[key])
     return m.replace(**rep)
-
-
-#: (model field, column or None, _derive key) of the C-side writes.
-_WRITES = (
-    ("actuator_forcerange", "act", None, "forcerange"),
-    ("dof_damping", "dof", None, "damping"),
-    ("actuator_gainprm", "act", 0, "gain0"),
-    ("actuator_biasprm", "act", 1, "bias1"),
-    ("dof_armature", "dof", None, "armature"),
-    ("geom_friction", "friction_geoms", 0, "friction0"),
-    ("body_mass", "trunk", None, "trunk_mass"),
-    ("body_inertia", "trunk", None, "trunk_inertia"),
-    ("opt.gravity", None, None, "gravity"),
-    ("geom_size", "obstacles", 0, "obstacle_r"),
-    ("geom_pos", "obstacles", 2, "obstacle_z"),
-)
 
 
 def model_fields(params: Params) -> list[str]:
     """Names (``mujoco.batch`` spelling: ``opt.gravity``) of the MjModel fields that
     ``params`` (Params or Ranges: which fields are set) changes."""
-    keys = set()
-    if params is not None:
-        if params.torque is not None:
-            keys.add("forcerange")
-        if params.torque is not None or params.speed is not None:
-            keys.add("damping")
-        if params.kp is not None:
-            keys |= {"gain0", "bias1"}
-        if params.armature is not None:
-            keys.add("armature")
-        if params.friction is not None:
-            keys.add("friction0")
-        if params.payload is not None:
-            keys |= {"trunk_mass", "trunk_inertia"}
-        if params.slope is not None:
-            keys.add("gravity")
-        if params.obstacle is not None:
-            keys |= {"obstacle_r", "obstacle_z"}
-    return [f for f, _, _, k in _WRITES if k in keys]
-
-
-def _model_array(mj_model, field):
-    return mj_model.opt.gravity if field == "opt.gravity" else getattr(mj_model, field)
+    return [f for f, _, _, _, src in _WRITES
+            if params is not None and any(getattr(params, n) is not None for n in src)]
 
 
 def write_fields(arrays: dict, mj_model, params: Optional[Params],
@@ -448,16 +415,14 @@ def write_fields(arrays: dict, mj_model, params: Optional[Params],
     else:
         v = {}
     lead = (slice(None),) if batched else ()
-    for field, where, col, key in _WRITES:
+    for field, where, col, key, _ in _WRITES:
         if field not in arrays:
             continue
         dst = arrays[field]
         if key not in v:                # nominal (the whole field: also other entries)
             dst[...] = _model_array(mj_model, field)
             continue
-        sel = () if where is None else (getattr(idx, where),)
-        sel = lead + sel + (() if col is None else (col,))
-        dst[sel] = v[key]
+        dst[lead + _sel(idx, where, col)] = v[key]
     return arrays
 
 
@@ -476,12 +441,10 @@ def apply_mjmodel(mj_model, params: Params, idx: Optional[Indices] = None):
 # ------------------------------------------------------------------ latency
 def latency_ticks(params: Optional[Params], p: int):
     """(cmd, sensor) (P,) int arrays of the delays in ``params`` (zeros where unset)."""
-    def get(v):
-        if params is None or v is None:
-            return np.zeros(p, np.intp)
-        return np.broadcast_to(np.asarray(v, np.intp), (p,)).copy()
-    return get(None if params is None else params.latency_cmd), \
-        get(None if params is None else params.latency_sensor)
+    params = Params() if params is None else params
+    return tuple(np.zeros(p, np.intp) if v is None
+                 else np.broadcast_to(np.asarray(v, np.intp), (p,)).copy()
+                 for v in (params.latency_cmd, params.latency_sensor))
 
 
 class DelayLine:
