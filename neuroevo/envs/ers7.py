@@ -331,12 +331,10 @@ class ERS7Env:
     ):
         path = resolve_model_path(scene)
         m = _load_model(path)
-        if timestep is not None:
-            m.opt.timestep = float(timestep)
-        if iterations is not None:
-            m.opt.iterations = int(iterations)
-        if ls_iterations is not None:
-            m.opt.ls_iterations = int(ls_iterations)
+        for name, v, cast in (("timestep", timestep, float), ("iterations", iterations, int),
+                              ("ls_iterations", ls_iterations, int)):
+            if v is not None:
+                setattr(m.opt, name, cast(v))
 
         ctrl_dt = 1.0 / float(control_hz)
         if substeps is None:
@@ -374,9 +372,13 @@ class ERS7Env:
         self._data0 = mjx.make_data(self.mjx_model, device=device)
 
     # ------------------------------------------------------------------ pure functions
-    def _observe(self, data: mjx.Data):
+    def _state(self, data: mjx.Data, t, valid, fallen=False) -> EnvState:
+        """The EnvState of ``data`` (:func:`observe`); ``fallen`` (the previous state's)
+        or the fall criterion where ``valid``."""
         o = observe(self.world, data.qpos, data.sensordata)
-        return o.joints, o.pos, o.quat, o.contacts, o.fallen
+        return EnvState(data=data, obs=o.joints, x=o.pos[0], height=o.pos[2], quat=o.quat,
+                        fallen=fallen | (o.fallen & valid), t=t, valid=valid,
+                        contacts=o.contacts)
 
     def pose(self, state: EnvState) -> jax.Array:
         """Pure. (3,) trunk x, y (m) and heading (rad, :func:`heading`) of a state."""
@@ -404,12 +406,7 @@ class ERS7Env:
             qvel=jnp.zeros_like(self._data0.qvel),
             ctrl=jnp.asarray(self.home_ctrl),
         )
-        data = mjx.forward(m, data)
-        obs, pos, quat, contacts, fallen = self._observe(data)
-        return EnvState(
-            data=data, obs=obs, x=pos[0], height=pos[2], quat=quat, fallen=fallen,
-            t=jnp.zeros((), jnp.int32), valid=jnp.ones((), bool), contacts=contacts,
-        )
+        return self._state(mjx.forward(m, data), jnp.zeros((), jnp.int32), jnp.ones((), bool))
 
     def step(self, state: EnvState, action: jax.Array,
              model: Optional[mjx.Model] = None) -> EnvState:
@@ -439,15 +436,4 @@ class ERS7Env:
         # Keep the last finite physics state once invalid (masks, no Python branching).
         data = jax.tree_util.tree_map(lambda new, old: jnp.where(valid, new, old),
                                       data, state.data)
-        obs, pos, quat, contacts, fallen = self._observe(data)
-        return EnvState(
-            data=data,
-            obs=obs,
-            x=pos[0],
-            height=pos[2],
-            quat=quat,
-            fallen=state.fallen | (fallen & valid),
-            t=state.t + 1,
-            valid=valid,
-            contacts=contacts,
-        )
+        return self._state(data, state.t + 1, valid, state.fallen)
