@@ -105,10 +105,7 @@ def bind_controller(ctrl, model_path=None, mj_model=None) -> SimBinding:
         m = mj_model
     else:
         path = resolve_model_path(ctrl, model_path)
-        try:
-            m = mujoco.MjModel.from_xml_path(str(path))
-        except Exception as e:
-            raise ValueError(f"cannot load MJCF model {path}: {e}") from e
+        m = ers7._load_model(path)
     src = ctrl.source
     S = mujoco.mjtObj
 
@@ -191,14 +188,11 @@ class _Episode:
         if self.sens_delay:  # reading of tick k - delay (tick 0's before)
             s = self.sens_line.through(self.k, s[None])[0].copy()
         self.a, u = controller_tick(self.ctrl, self.a, s)
-        if self.cmd_delay:   # set point of tick k - delay (the keyframe ctrl before)
-            d.ctrl[b.actuator_id] = self.cmd_line.through(self.k, u[None])[0]
-        else:
-            d.ctrl[b.actuator_id] = u
+        # with a command delay: the set point of tick k - delay (the keyframe ctrl before)
+        d.ctrl[b.actuator_id] = self.cmd_line.through(self.k, u[None])[0] if self.cmd_delay else u
         mujoco.mj_step(m, d, b.n_substeps)
         self.k += 1
-        if not self.diverged and any(d.warning[w].number for w in _BAD_WARNINGS):
-            self.diverged = True
+        self.diverged = self.diverged or any(d.warning[w].number for w in _BAD_WARNINGS)
         if record is not None:
             record["sensors"].append(s)
             record["ctrl"].append(u)
