@@ -26,6 +26,7 @@ Command line: ``python experiments/replay.py CONTROLLER.json [--video out.mp4]
 from __future__ import annotations
 
 import argparse
+import importlib
 import math
 import os
 import subprocess
@@ -56,20 +57,14 @@ class RenderUnavailable(RuntimeError):
     """No OpenGL backend can render here (the message says what to install)."""
 
 
-def _gl_env(backend: str) -> dict:
-    env = dict(os.environ)
-    env["MUJOCO_GL"] = backend
-    env["PYOPENGL_PLATFORM"] = backend
-    return env
-
-
 def probe_gl_backend(backend: str, timeout: float = 60.0) -> tuple[bool, str]:
     """Whether ``backend`` ("egl", "osmesa", "glfw") can create an OpenGL context, tried in
     a fresh subprocess (a broken driver cannot hurt this process). ``(ok, detail)``."""
     if backend in _probe_cache:
         return _probe_cache[backend]
     try:
-        p = subprocess.run([sys.executable, "-c", _PROBE], env=_gl_env(backend),
+        env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+        p = subprocess.run([sys.executable, "-c", _PROBE], env=env,
                            capture_output=True, text=True, timeout=timeout)
         ok = p.returncode == 0 and "gl-ok" in p.stdout
         lines = (p.stderr or p.stdout).strip().splitlines()
@@ -105,8 +100,7 @@ def choose_gl_backend() -> str:
         for cand in GL_CANDIDATES:
             ok, detail = probe_gl_backend(cand)
             if ok:
-                os.environ["MUJOCO_GL"] = cand
-                os.environ["PYOPENGL_PLATFORM"] = cand
+                os.environ.update(MUJOCO_GL=cand, PYOPENGL_PLATFORM=cand)
                 _chosen = cand
                 break
             tried.append(f"{cand}: {detail}")
@@ -121,7 +115,7 @@ def choose_gl_backend() -> str:
 def _check_mujoco_import(backend: str) -> None:
     """mujoco picks its GL backend when imported: if it was imported before the choice
     and picked another one, point its renderer at the chosen backend."""
-    if "mujoco" not in sys.modules or backend == "glfw":
+    if "mujoco" not in sys.modules or backend not in ("egl", "osmesa"):
         return
     try:
         from mujoco.rendering.classic import gl_context
@@ -130,12 +124,7 @@ def _check_mujoco_import(backend: str) -> None:
     if getattr(gl_context, "_MUJOCO_GL", backend) == backend:
         return
     try:
-        if backend == "egl":
-            from mujoco.egl import GLContext
-        elif backend == "osmesa":
-            from mujoco.osmesa import GLContext
-        else:
-            return
+        GLContext = importlib.import_module(f"mujoco.{backend}").GLContext
     except Exception as e:  # noqa: BLE001 (any import failure means: unusable here)
         raise RenderUnavailable(f"mujoco was imported before the GL backend was chosen and "
                                 f"{backend} cannot be loaded now ({e}); set MUJOCO_GL="
@@ -274,11 +263,9 @@ def render_video(controller, path, seconds: float = 10.0, scene=None, fps: int =
     font = _font(max(12, height // 26))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=n_frames, unit="frame", desc=f"rendering {path.name}",
-                   dynamic_ncols=True)
+    from tqdm.auto import tqdm
+    bar = tqdm(total=n_frames, unit="frame", desc=f"rendering {path.name}",
+               dynamic_ncols=True, disable=not progress)
     renderer = mujoco.Renderer(m, height=height, width=width)
     writer = imageio.get_writer(str(path), format="FFMPEG", mode="I", fps=fps,
                                 codec="libx264", pixelformat="yuv420p", quality=7,
@@ -301,13 +288,11 @@ def render_video(controller, path, seconds: float = 10.0, scene=None, fps: int =
             if fell or ep.diverged:
                 lines.append("fallen" if not ep.diverged else "physics diverged")
             writer.append_data(draw_overlay(frame, lines, font, warn=fell or ep.diverged))
-            if bar is not None:
-                bar.update(1)
+            bar.update(1)
     finally:
         writer.close()
         renderer.close()
-        if bar is not None:
-            bar.close()
+        bar.close()
     x, y, *_ = ep.pose()
     return {"path": str(path), "frames": n_frames, "fps": fps, "seconds": n_frames / fps,
             "width": width, "height": height, "gl_backend": backend, "fell": bool(fell),
@@ -468,12 +453,9 @@ def main(argv=None) -> int:
             replay_viewer(args.controller, scene=args.scene, seconds=args.seconds,
                           seed=args.seed, noise=args.noise, camera_distance=args.distance,
                           azimuth=args.azimuth, elevation=args.elevation)
-    except RenderUnavailable as e:
+    except (RenderUnavailable, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
-        return EXIT_NO_GL
-    except (FileNotFoundError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_NO_GL if isinstance(e, RenderUnavailable) else 2
     return 0
 
 
