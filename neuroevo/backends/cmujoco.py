@@ -202,9 +202,24 @@ def _fitness_fn(spec: rollout.ControllerSpec, signed: bool):
 
 
 class CMujocoRollout:
-    """``fn(genomes, key, alpha, randomization=None, *, slot_mask=None) -> RolloutResult``.
+    """The C MuJoCo population rollout (:func:`make_rollout_cmujoco` is this class):
+    ``fn(genomes, key, alpha, randomization=None, *, slot_mask=None) -> RolloutResult``.
 
-    See the module docstring and :func:`make_rollout_cmujoco`.
+    Same arguments and semantics as :func:`neuroevo.rollout.make_rollout` (see the module
+    docstring for the two documented differences: masking of done worlds, ``slot_mask``).
+
+    env_or_scene: an ``envs.ers7.ERS7Env`` (its ``mj_model``, ``substeps``,
+      ``init_noise`` are used) or a scene name / path (``ERS7Env(scene=...)``).
+    spec: :class:`rollout.ControllerSpec`. n_ticks: control ticks of ``env.dt``.
+    square: ``"signed"`` or ``"plain"`` (eq. 2). common_random_numbers: one reset key for
+    the population (else ``jax.random.split(key, P)``), as the MJX rollout.
+    nthread: C threads (including the caller's), default ``os.cpu_count()``.
+    mask_done: stop stepping fallen / diverged worlds (default True).
+    controller: the network tick between control steps. ``"numpy"`` (default): the
+      tick :func:`neuroevo.controller.tick` in numpy float32, no JAX dispatch per
+      tick; ``"jax"``: the same function jitted, as the MJX rollout runs it. Measured
+      per tick on the 2-core CPU: 32 vs 118 us at P = 16, 73 vs 234 us at P = 64 (JAX
+      dispatch dominates), which is 4-20 % of the physics; see the module docstring.
     """
 
     def __init__(self, env_or_scene, spec: rollout.ControllerSpec, n_ticks: int, *,
@@ -449,30 +464,6 @@ class CMujocoRollout:
         return res
 
 
-def make_rollout_cmujoco(env_or_scene, spec: rollout.ControllerSpec, n_ticks: int, *,
-                         square: str = "signed", common_random_numbers: bool = True,
-                         nthread: Optional[int] = None,
-                         mask_done: bool = True, controller: str = "numpy",
-                         mark_tick: int = 0) -> CMujocoRollout:
-    """The C MuJoCo population rollout:
-    ``fn(genomes, key, alpha, randomization=None, *, slot_mask=None) -> RolloutResult``.
-
-    Same arguments and semantics as :func:`neuroevo.rollout.make_rollout` (see the module
-    docstring for the two documented differences: masking of done worlds, ``slot_mask``).
-
-    env_or_scene: an ``envs.ers7.ERS7Env`` (its ``mj_model``, ``substeps``,
-      ``init_noise`` are used) or a scene name / path (``ERS7Env(scene=...)``).
-    spec: :class:`rollout.ControllerSpec`. n_ticks: control ticks of ``env.dt``.
-    square: ``"signed"`` or ``"plain"`` (eq. 2). common_random_numbers: one reset key for
-    the population (else ``jax.random.split(key, P)``), as the MJX rollout.
-    nthread: C threads (including the caller's), default ``os.cpu_count()``.
-    mask_done: stop stepping fallen / diverged worlds (default True).
-    controller: the network tick between control steps. ``"numpy"`` (default): the
-      tick :func:`neuroevo.controller.tick` in numpy float32, no JAX dispatch per
-      tick; ``"jax"``: the same function jitted, as the MJX rollout runs it. Measured
-      per tick on the 2-core CPU: 32 vs 118 us at P = 16, 73 vs 234 us at P = 64 (JAX
-      dispatch dominates), which is 4-20 % of the physics; see the module docstring.
-    """
-    return CMujocoRollout(env_or_scene, spec, n_ticks, square=square,
-                          common_random_numbers=common_random_numbers, nthread=nthread,
-                          mask_done=mask_done, controller=controller, mark_tick=mark_tick)
+#: The C MuJoCo population rollout: ``make_rollout_cmujoco(env_or_scene, spec, n_ticks,
+#: **options)`` builds a :class:`CMujocoRollout` (its docstring: the options).
+make_rollout_cmujoco = CMujocoRollout
