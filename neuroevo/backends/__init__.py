@@ -74,8 +74,6 @@ def make_population_rollout(backend: str, env, spec, n_ticks: int, **kw):
         return rollout.make_rollout(env, spec, n_ticks, **kw)
     from neuroevo.backends.cmujoco import make_rollout_cmujoco
 
-    if "sharding" in kw:
-        if kw["sharding"] is not None:
-            raise TypeError("sharding is an option of the mjx backend only")
-        kw = {k: v for k, v in kw.items() if k != "sharding"}
+    if kw.pop("sharding", None) is not None:
+        raise TypeError("sharding is an option of the mjx backend only")
     return make_rollout_cmujoco(env, spec, n_ticks, **kw)
