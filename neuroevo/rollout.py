@@ -286,14 +286,13 @@ def population_keys(key, p: int, common_random_numbers: bool = True):
     ``key[i]`` whatever ``common_random_numbers`` says. Works on jax values and inside jit
     (the distinction is by shape, static). Raises ValueError for another shape.
     """
-    key = jnp.asarray(key) if not _is_typed_key(key) else key
-    single = 0 if _is_typed_key(key) else 1
-    tail = () if single == 0 else (2,)
-    if key.ndim == single and key.shape == tail:
+    tail = () if _is_typed_key(key) else (2,)
+    key = jnp.asarray(key) if tail else key
+    if key.shape == tail:
         if common_random_numbers:
             return jnp.broadcast_to(key, (p,) + key.shape)
         return jax.random.split(key, p)
-    if key.ndim == single + 1 and key.shape[1:] == tail:
+    if key.shape[1:] == tail:
         if key.shape[0] != p:
             raise ValueError(f"per-row keys: got {key.shape[0]} keys for a population of {p}")
         return key
