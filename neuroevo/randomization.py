@@ -333,6 +333,12 @@ def _nominal(model, idx: Indices, xp) -> dict:
     return nom
 
 
+#: The entries that are their nominal value times one Params factor (forcerange: both
+#: limits; gain0, bias1: kp; obstacle_r, obstacle_z: radius and centre height both x f).
+_FACTORS = {"forcerange": "torque", "gain0": "kp", "bias1": "kp", "armature": "armature",
+            "friction0": "friction", "obstacle_r": "obstacle", "obstacle_z": "obstacle"}
+
+
 def _derive(xp, nom: dict, p: Params) -> dict:
     """New values of the touched entries: ``{name: array}`` with the shapes of ``nom``
     plus the leading axes of the Params fields. THE formulas (both backends)."""
@@ -340,20 +346,12 @@ def _derive(xp, nom: dict, p: Params) -> dict:
         v = xp.asarray(v)
         return v.reshape(v.shape + (1,) * extra)
 
-    out = {}
-    if p.torque is not None:
-        out["forcerange"] = nom["forcerange"] * c(p.torque, 2)
+    out = {key: nom[key] * c(getattr(p, f), nom[key].ndim) for key, f in _FACTORS.items()
+           if getattr(p, f) is not None}
     if p.torque is not None or p.speed is not None:
         t = 1.0 if p.torque is None else xp.asarray(p.torque)
         s = 1.0 if p.speed is None else xp.asarray(p.speed)
         out["damping"] = nom["damping"] * c(t / s)
-    if p.kp is not None:
-        out["gain0"] = nom["gain0"] * c(p.kp)
-        out["bias1"] = nom["bias1"] * c(p.kp)
-    if p.armature is not None:
-        out["armature"] = nom["armature"] * c(p.armature)
-    if p.friction is not None:
-        out["friction0"] = nom["friction0"] * c(p.friction)
     if p.payload is not None:
         m_new = nom["trunk_mass"] + xp.asarray(p.payload) * nom["total_mass"]
         out["trunk_mass"] = m_new
@@ -364,9 +362,6 @@ def _derive(xp, nom: dict, p: Params) -> dict:
         g = xp.sqrt(xp.sum(nom["gravity"] ** 2))
         out["gravity"] = g * xp.stack([-xp.sin(pitch) * xp.cos(roll), xp.sin(roll),
                                        -xp.cos(pitch) * xp.cos(roll)], axis=-1)
-    if p.obstacle is not None:
-        out["obstacle_r"] = nom["obstacle_r"] * c(p.obstacle)
-        out["obstacle_z"] = nom["obstacle_z"] * c(p.obstacle)
     return out
 
 
