@@ -348,8 +348,7 @@ class ERS7Env:
         if substeps < 1:
             raise ValueError(f"substeps must be >= 1, got {substeps}")
 
-        w = bind(m, path)
-        self.world = w
+        self.world = w = bind(m, path)
         self.scene_path = path
         self.mj_model = m
         # this process's own device (jax.devices()[0], MJX's default, belongs to process 0
@@ -427,11 +426,8 @@ class ERS7Env:
         data = state.data.replace(ctrl=action.astype(state.data.ctrl.dtype))
 
         m = self.mjx_model if model is None else model
-
-        def substep(d, _):
-            return mjx.step(m, d), None
-
-        data, _ = jax.lax.scan(substep, data, None, length=self.substeps)
+        data, _ = jax.lax.scan(lambda d, _: (mjx.step(m, d), None), data, None,
+                               length=self.substeps)
         valid = state.valid & valid_state(data.qpos, data.qvel, data.sensordata)
         # Keep the last finite physics state once invalid (masks, no Python branching).
         data = jax.tree_util.tree_map(lambda new, old: jnp.where(valid, new, old),
