@@ -140,12 +140,9 @@ def resolve_scene(scene) -> Path | None:
     """``None`` (the controller's own model), an existing path, or a name in ``models/``."""
     if scene is None:
         return None
-    p = Path(scene)
-    if p.is_file():
-        return p
-    q = REPO_ROOT / "models" / str(scene)
-    if q.is_file():
-        return q
+    for p in (Path(scene), REPO_ROOT / "models" / str(scene)):
+        if p.is_file():
+            return p
     raise FileNotFoundError(f"scene {str(scene)!r}: neither a file nor a name in models/ "
                             f"(e.g. ers7_scene.xml, ers7_obstacles.xml)")
 
@@ -176,9 +173,8 @@ class _ForwardSpeed:
 
     def __init__(self, dt: float, window_s: float = 0.5):
         from collections import deque
-        self.n = max(1, int(round(window_s / dt)))
         self.dt = dt
-        self.hist = deque(maxlen=self.n + 1)
+        self.hist = deque(maxlen=max(1, int(round(window_s / dt))) + 1)
 
     def update(self, x: float, y: float, yaw: float) -> float:
         self.hist.append((x, y))
