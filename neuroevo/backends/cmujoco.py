@@ -137,8 +137,7 @@ class _Worlds:
 
     def __init__(self, model: mujoco.MjModel, n: int, nthread: int):
         self.n = n
-        self.batch = mujoco.batch.Batch(model, n, nthread=nthread)
-        b = self.batch
+        self.batch = b = mujoco.batch.Batch(model, n, nthread=nthread)
         self.qpos = b.bind("qpos")          # (P, nq) live views of the state rows
         self.qvel = b.bind("qvel")
         self.ctrl = b.bind("ctrl")
