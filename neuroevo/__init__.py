@@ -39,15 +39,12 @@ class _LineFilter:
                 self._stream.write(line + "\n")
         return len(s)
 
-    def flush(self):
-        self._stream.flush()
-
     def close_filter(self):
         if self._buf and not self._pattern.match(self._buf):
             self._stream.write(self._buf)
         self._buf = ""
 
-    def __getattr__(self, name):  # isatty, encoding, fileno, ...
+    def __getattr__(self, name):  # flush, isatty, encoding, fileno, ...
         return getattr(self._stream, name)
 
 

@@ -7,16 +7,12 @@ falls back to the previous one.
 """
 from __future__ import annotations
 
-import logging
 import shutil
 import time
 from pathlib import Path
 
 import jax
 import orbax.checkpoint as ocp
-
-log = logging.getLogger("neuroevo.checkpoint")
-
 
 def manager(directory, keep: int = 3) -> ocp.CheckpointManager:
     opts = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
