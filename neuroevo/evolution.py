@@ -113,10 +113,6 @@ class Rows(NamedTuple):
 
 # --------------------------------------------------------------------------- init
 
-def _stack(trees):
-    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
-
-
 def init_islands(key: jax.Array, seeds: Mapping[str, Genome], islands: int, slots: int,
                  initial_size: int, var_params: Mapping, sel_params: Mapping
                  ) -> coevolution.CoevoState:
@@ -134,47 +130,36 @@ def init_islands(key: jax.Array, seeds: Mapping[str, Genome], islands: int, slot
                                                initial_size, var_params[n], sel_params[n])
                 for j, n in enumerate(POPULATIONS)}
         states.append(coevolution.init_state(pops))
-    return _stack(states)
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *states)
 
 
 def init_run_state(evo: coevolution.CoevoState, seeds: Mapping[str, Genome],
                    alpha: float) -> RunState:
     """The run state before generation 0: record and candidate hold the seed team."""
     g = {n: network.as_jax(seeds[n]) for n in POPULATIONS}
-    best = BestRecord(**g, fitness=jnp.asarray(rollout.WORST_FITNESS, jnp.float32),
-                      spread=jnp.zeros((), jnp.float32), distance=jnp.zeros((), jnp.float32),
-                      estimate=jnp.asarray(rollout.WORST_FITNESS, jnp.float32),
-                      generation=jnp.asarray(-1, jnp.int32))
-    cand = Candidate(**g, fitness=jnp.asarray(rollout.WORST_FITNESS, jnp.float32),
-                     generation=jnp.asarray(-1, jnp.int32))
+    worst = jnp.asarray(rollout.WORST_FITNESS, jnp.float32)
+    none = jnp.asarray(-1, jnp.int32)
+    best = BestRecord(**g, fitness=worst, spread=jnp.zeros((), jnp.float32),
+                      distance=jnp.zeros((), jnp.float32), estimate=worst, generation=none)
+    cand = Candidate(**g, fitness=worst, generation=none)
     return RunState(evo=evo, best=best, candidate=cand, alpha=jnp.asarray(alpha, jnp.float32))
 
 
 # --------------------------------------------------------------------------- keys
 
 def _keys(plan: Plan, gen):
-    key = jax.random.fold_in(jax.random.PRNGKey(plan.seed), gen)
-    k_pair, k_eval, k_conf, k_tell = jax.random.split(key, 4)
-    return k_pair, k_eval, k_conf, k_tell
-
-
-def n_teams(evo: coevolution.CoevoState, plan: Plan) -> int:
-    """E, teams per island (static)."""
-    one = jax.tree.map(lambda x: x[0], evo)
-    return coevolution.n_evaluations(one, plan.scheme)
+    """(pairing, evaluation, confirmation, tell) keys of generation ``gen``."""
+    return jax.random.split(jax.random.fold_in(jax.random.PRNGKey(plan.seed), gen), 4)
 
 
 def n_rows(evo: coevolution.CoevoState, plan: Plan) -> int:
-    """R, rows of one generation's rollout (padded)."""
-    r = plan.islands * n_teams(evo, plan) * plan.starts + plan.confirm_starts
+    """R, rows of one generation's rollout (padded; E teams per island, static)."""
+    E = coevolution.n_evaluations(jax.tree.map(lambda x: x[0], evo), plan.scheme)
+    r = plan.islands * E * plan.starts + plan.confirm_starts
     return r + (-r) % plan.pad_multiple
 
 
 # --------------------------------------------------------------------------- prepare
-
-def _flat(tree, lead: int):
-    return jax.tree.map(lambda x: x.reshape((lead,) + x.shape[2:]), tree)
-
 
 def prepare(state: RunState, gen, plan: Plan) -> Rows:
     """Pairing, assembly and the rollout rows of generation ``gen`` (pure, jittable)."""
@@ -185,10 +170,9 @@ def prepare(state: RunState, gen, plan: Plan) -> Rows:
         jax.random.split(k_pair, I), evo)
     teams = jax.vmap(coevolution.assemble_batch)(evo, pair)            # (I, E, ...)
     E = pair.valid.shape[1]
-    teams = _flat(teams, I * E)
+    teams = jax.tree.map(lambda x: x.reshape((I * E,) + x.shape[2:]), teams)
     genomes = jax.tree.map(lambda x: jnp.repeat(x, K, axis=0), teams)  # row = t * K + k
-    start_keys = jax.random.split(k_eval, K)
-    keys = jnp.tile(start_keys, (I * E, 1))
+    keys = jnp.tile(jax.random.split(k_eval, K), (I * E, 1))
     mask = jnp.repeat(pair.valid.reshape(-1), K)
     c = state.candidate
     cand = modules.assemble(c.fore, c.hind, c.coord)
@@ -278,20 +262,20 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
     f = jnp.asarray(res.fitness, jnp.float32)
     ok_row = jnp.asarray(res.valid, bool) & (f > _VIABLE) & rows.mask
     F, sd, good = team_fitness(f[:T * K].reshape(T, K), ok_row[:T * K].reshape(T, K))
-    dist = jnp.mean(jnp.asarray(res.distance, jnp.float32)[:T * K].reshape(T, K), axis=-1)
+    dist_row = jnp.asarray(res.distance, jnp.float32)
+    dist = jnp.mean(dist_row[:T * K].reshape(T, K), axis=-1)
     chg = jnp.mean(jnp.asarray(res.direction_changes, jnp.float32)[:T * K].reshape(T, K), -1)
     team_valid = pair.valid.reshape(-1)
     scored = team_valid & good
 
-    evo = state.evo
-    pops_before = evo.populations
-    new_evo = jax.vmap(coevolution.tell)(jax.random.split(k_tell, I), evo, F.reshape(I, E), pair)
+    new_evo = jax.vmap(coevolution.tell)(jax.random.split(k_tell, I), state.evo, F.reshape(I, E),
+                                         pair)
 
     # candidate: the generation's best team by its K-start mean
     Fs = jnp.where(scored, F, -jnp.inf)
     t = jnp.argmax(Fs)
     has = jnp.any(scored)
-    team = _pick(pops_before, t // E, pair, t % E)
+    team = _pick(state.evo.populations, t // E, pair, t % E)
     old = state.candidate
     cand = Candidate(**{n: jax.tree.map(lambda a, b: jnp.where(has, a.astype(b.dtype), b),
                                         team[n], getattr(old, n)) for n in POPULATIONS},
@@ -299,33 +283,28 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
                      generation=jnp.where(has, jnp.asarray(gen, jnp.int32), -1).astype(jnp.int32))
 
     # confirmation of the previous candidate on Kc fresh starts
-    best, cf, csd, confirmed = confirm(state.best, old, f[T * K:T * K + Kc],
-                                       ok_row[T * K:T * K + Kc],
-                                       jnp.asarray(res.distance, jnp.float32)[T * K:T * K + Kc])
+    c = slice(T * K, T * K + Kc)
+    best, cf, csd, confirmed = confirm(state.best, old, f[c], ok_row[c], dist_row[c])
 
+    migrated = jnp.asarray(False)
     if I > 1 and plan.migrate_every > 0:
-        do = (jnp.asarray(gen) + 1) % plan.migrate_every == 0
-        moved = migrate(new_evo)
-        new_evo = jax.tree.map(lambda a, c: jnp.where(do, a, c), moved, new_evo)
-        migrated = do
-    else:
-        migrated = jnp.asarray(False)
+        migrated = (jnp.asarray(gen) + 1) % plan.migrate_every == 0
+        new_evo = jax.tree.map(lambda a, c: jnp.where(migrated, a, c), migrate(new_evo), new_evo)
 
     n_scored = jnp.maximum(jnp.sum(scored), 1)
-    valid_rows = rows.mask
-    island_F = jnp.max(jnp.where(scored, F, -jnp.inf).reshape(I, E), axis=1)
+    island_F = jnp.max(Fs.reshape(I, E), axis=1)
     metrics = {
         "generation": jnp.asarray(gen, jnp.int32),
         "evaluations": jnp.sum(team_valid).astype(jnp.int32),
-        "rollout_rows": jnp.sum(valid_rows).astype(jnp.int32),
+        "rollout_rows": jnp.sum(rows.mask).astype(jnp.int32),
         "best_fitness": jnp.where(has, F[t], jnp.nan),
         "best_spread": jnp.where(has, sd[t], jnp.nan),
         "mean_fitness": jnp.where(has, jnp.sum(jnp.where(scored, F, 0.0)) / n_scored, jnp.nan),
         "mean_spread": jnp.where(has, jnp.sum(jnp.where(scored, sd, 0.0)) / n_scored, jnp.nan),
         "best_distance_m": dist[t],
         "best_direction_changes": chg[t],
-        "falls": jnp.sum(jnp.asarray(res.fallen, bool) & valid_rows).astype(jnp.int32),
-        "diverged": jnp.sum(~jnp.asarray(res.valid, bool) & valid_rows).astype(jnp.int32),
+        "falls": jnp.sum(jnp.asarray(res.fallen, bool) & rows.mask).astype(jnp.int32),
+        "diverged": jnp.sum(~jnp.asarray(res.valid, bool) & rows.mask).astype(jnp.int32),
         "alpha": state.alpha,
         "confirmed_fitness": jnp.where(confirmed, cf, jnp.nan),
         "confirmed_spread": jnp.where(confirmed, csd, jnp.nan),
@@ -361,21 +340,20 @@ def make_generation(plan: Plan, rollout_fn: Callable, scan: int = 1):
     recompile. With ``scan > 1``, ``fn`` runs generations ``gen .. gen + scan - 1`` in
     one ``lax.scan`` and returns metrics stacked on a leading axis.
     """
-    def one(state, gen, rnd):
+    def one(state, gen, randomization=None):
         rows = prepare(state, gen, plan)
-        res = rollout_fn(rows.genomes, rows.keys, state.alpha, rnd)
+        res = rollout_fn(rows.genomes, rows.keys, state.alpha, randomization)
         return finish(state, gen, plan, rows, res)
 
     if scan <= 1:
-        single = jax.jit(one)
-        return lambda state, gen, randomization=None: single(state, gen, randomization)
+        return jax.jit(one)
 
     @jax.jit
-    def many(state, gen0, rnd):
+    def many(state, gen0, randomization=None):
         gens = jnp.asarray(gen0, jnp.int32) + jnp.arange(scan, dtype=jnp.int32)
-        return jax.lax.scan(lambda s, g: one(s, g, rnd), state, gens)
+        return jax.lax.scan(lambda s, g: one(s, g, randomization), state, gens)
 
-    return lambda state, gen, randomization=None: many(state, gen, randomization)
+    return many
 
 
 def make_host_generation(plan: Plan, rollout_fn: Callable):
