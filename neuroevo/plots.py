@@ -50,13 +50,11 @@ def fitness_curve(rows, path, final=None):
     if final is not None and (not rows or final[1] != rows[-1].get("best_so_far")):
         ax[0].plot([final[0]], [final[1]], "k*", ms=9,
                    label=f"exported best: F {final[1]:.1f}, g {final[0]} (confirmed at the end)")
-    ax[0].set_xlabel("generation")
-    ax[0].set_ylabel("fitness F (eq. 2)")
+    ax[0].set(xlabel="generation", ylabel="fitness F (eq. 2)")
     ax[0].legend(fontsize=8)
     ax[1].plot(g, _col(rows, "best_speed_cm_s"), color="C2")
-    ax[1].set_xlabel("generation")
-    ax[1].set_ylabel("best team's mean speed (cm/s)")
-    ax[1].set_title("evolution scene, whole episode")
+    ax[1].set(xlabel="generation", ylabel="best team's mean speed (cm/s)",
+              title="evolution scene, whole episode")
     return _save(fig, path)
 
 
@@ -65,9 +63,7 @@ def connector_signals(t, signals, names, path, title="connector neurons"):
     fig, ax = plt.subplots(figsize=(7, 3.2))
     for k in range(signals.shape[1]):
         ax.plot(t, signals[:, k], label=names[k])
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("output")
-    ax.set_title(title)
+    ax.set(xlabel="time (s)", ylabel="output", title=title)
     ax.legend(ncol=4, fontsize=8)
     return _save(fig, path)
 
@@ -77,9 +73,7 @@ def setpoint_vs_sensor(t, setpoint, sensor, path, title="right fore leg M1 / S1"
     fig, ax = plt.subplots(figsize=(7, 3.2))
     ax.plot(t, np.degrees(setpoint), label="M1 set point")
     ax.plot(t, np.degrees(sensor), label="S1 joint angle")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("angle (deg)")
-    ax.set_title(title)
+    ax.set(xlabel="time (s)", ylabel="angle (deg)", title=title)
     ax.legend()
     return _save(fig, path)
 
@@ -94,8 +88,7 @@ def gait_diagram(t, contacts, legs, path, title="gait diagram (bars: foot on the
         spans = [(t[s], (e - s) * dt) for s, e in zip(edges[::2], edges[1::2])]
         ax.broken_barh(spans, (k - 0.4, 0.8), color=f"C{k}")
     ax.set_yticks(range(len(legs)), legs)
-    ax.set_xlabel("time (s)")
-    ax.set_title(title)
+    ax.set(xlabel="time (s)", title=title)
     return _save(fig, path)
 
 
@@ -104,8 +97,7 @@ def sweep(x, y, path, xlabel, ylabel="speed (cm/s)", title=None, mark=None):
     ax.plot(x, y, "o-")
     if mark is not None:
         ax.axvline(mark, color="k", ls="--", lw=1)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
+    ax.set(xlabel=xlabel, ylabel=ylabel)
     if title:
         ax.set_title(title)
     return _save(fig, path)
@@ -118,12 +110,9 @@ def speed_curves(x, series: Mapping[str, Sequence[float]], path, xlabel, title):
     for name, y in series.items():
         ax.plot(x, y, "o-", label=name)
     ax.axvline(0.0, color="k", ls="--", lw=1)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel("speed (cm/s)")
-    ax.set_title(title)
+    ax.set(xlabel=xlabel, ylabel="speed (cm/s)", title=title)
     ax.legend(fontsize=8)
     return _save(fig, path)
-
 
 
 def robustness_figure(res, path):
@@ -161,8 +150,7 @@ def robustness_figure(res, path):
             if fr.get("controller_freq_hz"):
                 a.axvline(fr["controller_freq_hz"], color="k", ls="--", lw=1)
             a.axvline(1.8, color="C2", ls=":", lw=1)
-            a.set_xlabel("CPG frequency (Hz)")
-            a.set_ylabel(lab)
+            a.set(xlabel="CPG frequency (Hz)", ylabel=lab)
             a.legend(fontsize=8)
         ax[1].set_title("speed vs frequency (dotted: paper's 1.8 Hz)", fontsize=9)
         ax[2].set_title("stride per cycle vs frequency", fontsize=9)
