@@ -19,6 +19,7 @@ import math
 from pathlib import Path
 
 import jax.numpy as jnp
+import numpy as np
 import yaml
 
 from neuroevo import selection, variation
@@ -28,16 +29,6 @@ SETTINGS_FILE = "settings.yaml"
 
 class SettingsError(ValueError):
     pass
-
-
-def _check_value(path, key, field, value):
-    """Validate one value with the library's own host-side validators."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SettingsError(f"{path}: {key!r} must be a finite number, got {value!r}")
-    if field in selection.SelectionParams._fields:
-        selection.default_selection_params(**{field: value})
-    elif field in variation.VariationParams._fields:
-        variation.default_variation_params(**{field: value})
 
 
 def parse_settings(path, populations) -> dict:
@@ -59,23 +50,25 @@ def parse_settings(path, populations) -> dict:
     for key, value in data.items():
         key = str(key)
         pop, _, field = key.rpartition(".")
-        if key == "alpha":
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not math.isfinite(value) or value < 0:
-                raise SettingsError(f"{path}: 'alpha' must be a finite number >= 0, got {value!r}")
-            out[(None, "alpha")] = float(value)
-            continue
-        if pop and pop not in populations:
+        alpha = key == "alpha"
+        if pop and pop not in populations and not alpha:
             raise SettingsError(f"{path}: {key!r}: unknown population {pop!r}; "
                                 f"allowed {sorted(populations)}")
-        if field not in fields_ok:
+        if field not in fields_ok and not alpha:
             raise SettingsError(f"{path}: unknown setting {key!r}; allowed: 'alpha' or "
                                 f"[population.]one of {sorted(fields_ok)}")
-        try:
-            _check_value(path, key, field, value)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value) or (alpha and value < 0):
+            raise SettingsError(f"{path}: {key!r} must be a finite number"
+                                f"{' >= 0' if alpha else ''}, got {value!r}")
+        try:    # the library's own host-side validators
+            if field in selection.SelectionParams._fields:
+                selection.default_selection_params(**{field: value})
+            elif field in variation.VariationParams._fields:
+                variation.default_variation_params(**{field: value})
         except ValueError as e:
             raise SettingsError(f"{path}: {key!r}: {e}") from e
-        out[(pop or None, field)] = value
+        out[(pop or None, field)] = float(value) if alpha else value
     return out
 
 
@@ -91,26 +84,13 @@ def apply_settings(state, alpha, parsed: dict):
         if field == "alpha":
             alpha = jnp.asarray(value, jnp.float32)
             continue
-        targets = [pop] if pop else list(pops)
-        for name in targets:
+        for name in [pop] if pop else list(pops):
             p = pops[name]
-            if field in p.sel_params._fields:
-                old = getattr(p.sel_params, field)
-                p = p._replace(sel_params=p.sel_params._replace(
-                    **{field: jnp.full(jnp.shape(old), value, jnp.asarray(old).dtype)}))
-            else:
-                old = getattr(p.var_params, field)
-                p = p._replace(var_params=p.var_params._replace(
-                    **{field: jnp.full(jnp.shape(old), value, jnp.asarray(old).dtype)}))
-            pops[name] = p
+            group = "sel_params" if field in p.sel_params._fields else "var_params"
+            old = getattr(getattr(p, group), field)
+            pops[name] = p._replace(**{group: getattr(p, group)._replace(
+                **{field: jnp.full(jnp.shape(old), value, jnp.asarray(old).dtype)})})
     return state._replace(populations=pops), alpha
-
-
-def _first(x) -> float:
-    """A parameter's value (of island 0 in a stacked island state)."""
-    import numpy as np
-
-    return float(np.ravel(np.asarray(x))[0])
 
 
 def write_template(run_dir, alpha, state) -> Path:
@@ -122,9 +102,8 @@ def write_template(run_dir, alpha, state) -> Path:
              "# Uncomment and edit; a bad value is reported and the old value kept.",
              f"# alpha: {float(alpha)}"]
     for name, p in dict(state.populations).items():
-        for f in p.sel_params._fields:
-            lines.append(f"# {name}.{f}: {_first(getattr(p.sel_params, f))}")
-        for f in p.var_params._fields:
-            lines.append(f"# {name}.{f}: {_first(getattr(p.var_params, f))}")
+        for params in (p.sel_params, p.var_params):     # (of island 0 in a stacked state)
+            lines += [f"# {name}.{f}: {float(np.ravel(np.asarray(v))[0])}"
+                      for f, v in zip(params._fields, params)]
     path.write_text("\n".join(lines) + "\n")
     return path
