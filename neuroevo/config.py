@@ -142,9 +142,8 @@ class RunConfig:
         need(1 <= self.scan_generations <= 1000, "scan_generations", "1 .. 1000")
         need(1 <= self.initial_size <= self.slots, "initial_size", f"1 .. slots ({self.slots})")
         need(0 < self.mean_size <= self.slots, "mean_size", f"(0, slots = {self.slots}]")
-        need(self.gamma >= 0, "gamma", ">= 0")
-        need(self.cost_neuron >= 0, "cost_neuron", ">= 0")
-        need(self.cost_synapse >= 0, "cost_synapse", ">= 0")
+        for name in ("gamma", "cost_neuron", "cost_synapse"):
+            need(getattr(self, name) >= 0, name, ">= 0")
         need(self.variation in ("gentle", "isee"), "variation", ("gentle", "isee"))
         need(self.coord_weight_limit > 0, "coord_weight_limit", "> 0")
         for name in ("leg_p_w", "leg_p_b"):
@@ -214,8 +213,7 @@ PRESETS: dict[str, dict] = {
 def from_preset(name: str, **overrides) -> RunConfig:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; allowed: {sorted(PRESETS)}")
-    values = {**PRESETS[name], **overrides}
-    return RunConfig(**values).validate()
+    return RunConfig(**{**PRESETS[name], **overrides}).validate()
 
 
 #: The config's sections, in the order of ``--help`` and of ``config.yaml``: every field
@@ -240,8 +238,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
 
 def grouped(cfg: RunConfig) -> dict[str, dict]:
     """The config as ``{section: {field: value}}`` (the layout of ``config.yaml``)."""
-    d = cfg.to_dict()
-    return {g: {name: d[name] for name in names} for g, names in GROUPS.items()}
+    return {g: {name: getattr(cfg, name) for name in names} for g, names in GROUPS.items()}
 
 
 def save_config(cfg: RunConfig, path) -> None:
@@ -262,11 +259,8 @@ def load_config(path) -> RunConfig:
         raise ValueError(f"cannot read run config {path}: {e}") from e
     if not isinstance(data, dict):
         raise ValueError(f"run config {path}: expected a mapping of fields")
-    data = _flatten(data, path)
-    for name, value in ADDED_LATER.items():      # a run folder from before the field
-        data.setdefault(name, value)
-    known = {f.name for f in fields(RunConfig)}
-    unknown = sorted(set(data) - known)
+    data = {**ADDED_LATER, **_flatten(data, path)}   # ADDED_LATER: a folder from before them
+    unknown = sorted(set(data) - {f.name for f in fields(RunConfig)})
     if unknown:
         raise ValueError(f"run config {path}: unknown fields {unknown}")
     return RunConfig(**data).validate()
