@@ -15,15 +15,10 @@ from neuroevo.files import REPO_ROOT, atomic_write_text, repo_relative
 def _shown(p, run_dir) -> str:
     """A path as written into the summary: repo-relative inside the repository, else
     relative to the run folder (no machine's absolute paths in results)."""
-    p, run_dir = Path(p), Path(run_dir)
-    try:
-        p.resolve().relative_to(REPO_ROOT)
-        return repo_relative(p)
-    except ValueError:
-        try:
-            return p.resolve().relative_to(run_dir.resolve()).as_posix()
-        except ValueError:
-            return repo_relative(p)
+    r, run_dir = Path(p).resolve(), Path(run_dir).resolve()
+    if not r.is_relative_to(REPO_ROOT) and r.is_relative_to(run_dir):
+        return r.relative_to(run_dir).as_posix()
+    return repo_relative(Path(p))
 
 
 def controller_figures(ctrl_path, out_dir, seconds=4.0, prefix="") -> dict:
@@ -31,19 +26,29 @@ def controller_figures(ctrl_path, out_dir, seconds=4.0, prefix="") -> dict:
     ctrl = export.load_controller(ctrl_path)
     rec = evaluate.run_controller(ctrl, seconds=seconds, record=True)
     t = rec.t[:-1]
-    names = list(ctrl.names)
-    conn = [names.index(f"{leg}_C") for leg in ("RH", "RF", "LH", "LF")]
+    legs = ("RH", "RF", "LH", "LF")
+    conn = [list(ctrl.names).index(f"{leg}_C") for leg in legs]
     out = Path(out_dir)
-    files = {}
-    files[f"{prefix}connectors"] = plots.connector_signals(
-        t, np.tanh(rec.activation[:, conn]), [f"C{k + 1} ({leg})" for k, leg in
-                                              enumerate(("RH", "RF", "LH", "LF"))],
-        out / f"{prefix}connectors.png")
     j = ers7.JOINT_NAMES.index("RF_j1")
-    files[f"{prefix}m1_s1"] = plots.setpoint_vs_sensor(t, rec.ctrl[:, j], rec.sensors[:, j],
-                                              out / f"{prefix}rf_m1_s1.png")
-    files[f"{prefix}gait"] = plots.gait_diagram(t, rec.contact, ers7.LEGS, out / f"{prefix}gait.png")
+    files = {
+        f"{prefix}connectors": plots.connector_signals(
+            t, np.tanh(rec.activation[:, conn]),
+            [f"C{k + 1} ({leg})" for k, leg in enumerate(legs)], out / f"{prefix}connectors.png"),
+        f"{prefix}m1_s1": plots.setpoint_vs_sensor(t, rec.ctrl[:, j], rec.sensors[:, j],
+                                                   out / f"{prefix}rf_m1_s1.png"),
+        f"{prefix}gait": plots.gait_diagram(t, rec.contact, ers7.LEGS, out / f"{prefix}gait.png")}
     return {k: str(v) for k, v in files.items()}
+
+
+#: summary entry (after a prefix "evolved_", "tuned_" or none: the final controller) ->
+#: the speed protocol's key
+_SPEED_FIELDS = {"speed_mean_cm_s": "mean_speed_cm_s", "speed_top_cm_s": "top_speed_cm_s",
+                 "speed_successes": "n_success", "speed_falls": "falls",
+                 "lateral_drift_cm_per_m": "lateral_drift_cm_per_m"}
+
+
+def _speed_fields(sp, prefix="") -> dict:
+    return {prefix + k: sp[v] for k, v in _SPEED_FIELDS.items()}
 
 
 def _speed(path, cfg, run_dir, name, log):
@@ -61,16 +66,14 @@ def tune_best(cfg, evolved_path, run_dir, log=print) -> Path:
     parameters (CPG frequency, posture, drive weights, feedback), on the flat scene."""
     from neuroevo import tune
 
-    bar = None
-    if cfg.progress:
-        from tqdm.auto import tqdm
+    from tqdm.auto import tqdm
 
-        bar = tqdm(total=cfg.tune_iterations, unit="it", desc="tuning", dynamic_ncols=True)
+    bar = tqdm(total=cfg.tune_iterations, unit="it", desc="tuning", dynamic_ncols=True,
+               disable=not cfg.progress)
 
     def cb(row):
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(score=f"{row['center_score']:.1f}")
+        bar.update(1)
+        bar.set_postfix(score=f"{row['center_score']:.1f}")
 
     tuned, history = tune.tune(evolved_path, iterations=cfg.tune_iterations, pop_size=cfg.tune_pop,
                                sigma=cfg.tune_sigma, lr=cfg.tune_lr, seed=cfg.seed,
@@ -79,8 +82,7 @@ def tune_best(cfg, evolved_path, run_dir, log=print) -> Path:
                                # the run's latency / domain randomisation (--dr, --latency)
                                # applies to the tuning stage too; None = the nominal robot
                                randomization=randomization.from_config(cfg))
-    if bar is not None:
-        bar.close()
+    bar.close()
     tuned["metadata"]["tuned"]["command"] = run_command(cfg)  # the stage's own command
     path = export.save_controller(tuned, Path(run_dir) / "tuned.json")
     cpp.save_cpp(export.load_controller(path), Path(run_dir) / "tuned.cpp")
@@ -106,10 +108,8 @@ def render_videos(run_dir, names, seconds=VIDEO_SECONDS, log=print) -> dict:
                                               height=VIDEO_SIZE[1])
     except Exception as e:  # noqa: BLE001 (a video must never fail the run)
         res = [(False, f"{type(e).__name__}: {e}")] * len(jobs)
-    files = {}
-    for n, (_, mp4), (ok, msg) in zip(names, jobs, res):
-        if ok:
-            files[f"{n}_video"] = _shown(mp4, run_dir)
+    files = {f"{n}_video": _shown(mp4, run_dir)
+             for n, (_, mp4), (ok, _) in zip(names, jobs, res) if ok}
     if files:
         log(f"videos: {', '.join(Path(p).name for p in files.values())} ({seconds:g} s each, "
             f"longer ones: experiments/replay.py)")
@@ -137,10 +137,7 @@ def finish_run(cfg, run_dir, log=print) -> dict:
     files |= controller_figures(path, run_dir / "plots")
     videos = ["best"]
     sp = _speed(path, cfg, run_dir, "speed", log)
-    out = {"evolved_speed_mean_cm_s": sp["mean_speed_cm_s"],
-           "evolved_speed_top_cm_s": sp["top_speed_cm_s"],
-           "evolved_speed_successes": sp["n_success"], "evolved_speed_falls": sp["falls"],
-           "evolved_lateral_drift_cm_per_m": sp["lateral_drift_cm_per_m"]}
+    out = _speed_fields(sp, "evolved_")
     final, final_sp = path, sp
     if cfg.tune_iterations > 0:
         log(f"tuning stage: {cfg.tune_iterations} ES iterations x {cfg.tune_pop} samples")
@@ -149,21 +146,14 @@ def finish_run(cfg, run_dir, log=print) -> dict:
         files |= {"tuned_controller": str(tpath), "tuned_cpp": str(tpath.with_suffix(".cpp"))}
         files |= controller_figures(tpath, run_dir / "plots", prefix="tuned_")
         videos.append("tuned")
-        out |= {"tuned_speed_mean_cm_s": tsp["mean_speed_cm_s"],
-                "tuned_speed_top_cm_s": tsp["top_speed_cm_s"],
-                "tuned_speed_successes": tsp["n_success"], "tuned_speed_falls": tsp["falls"],
-                "tuned_lateral_drift_cm_per_m": tsp["lateral_drift_cm_per_m"]}
+        out |= _speed_fields(tsp, "tuned_")
         final, final_sp = tpath, tsp
     # best.mp4 / tuned.mp4: at most VIDEO_SECONDS, no longer than an evolution episode
     files |= render_videos(run_dir, videos, min(VIDEO_SECONDS, max(1.0, cfg.episode_s)), log)
     files = {k: _shown(v, run_dir) for k, v in files.items()}
     # (run_dir also overrides engine.run's summary entry: no absolute paths in results)
-    return out | {"run_dir": repo_relative(run_dir),
-                  "final_controller": _shown(final, run_dir),
-                  "speed_mean_cm_s": final_sp["mean_speed_cm_s"],
-                  "speed_top_cm_s": final_sp["top_speed_cm_s"],
-                  "speed_successes": final_sp["n_success"], "speed_falls": final_sp["falls"],
-                  "lateral_drift_cm_per_m": final_sp["lateral_drift_cm_per_m"], "files": files}
+    return out | {"run_dir": repo_relative(run_dir), "final_controller": _shown(final, run_dir),
+                  **_speed_fields(final_sp), "files": files}
 
 
 def main_job(cfg, resume: bool = False, log=print) -> dict:
