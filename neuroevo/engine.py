@@ -24,29 +24,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo import checkpoint, coevolution, config as config_lib, evolution, modules, network, randomization
+from neuroevo import checkpoint, coevolution, config as config_lib, evolution, modules, randomization
 from neuroevo import rollout, settings as settings_lib
 from neuroevo.envs import ers7
 from neuroevo.files import atomic_write_text
 
 POPULATIONS = coevolution.POPULATIONS
 
-
 # The run state and its best record live with the device program (neuroevo.evolution).
-BestRecord = evolution.BestRecord
 RunState = evolution.RunState
-
-
-def _variation_params(cfg: config_lib.RunConfig, kind: str):
-    return coevolution.variation_params(
-        kind, cfg.max_hidden, cfg.variation, cfg.coord_weight_limit, p_w=cfg.leg_p_w,
-        sigma_w=cfg.leg_sigma_w, p_b=cfg.leg_p_b, sigma_b=cfg.leg_sigma_b)
-
-
-def _selection_params(cfg: config_lib.RunConfig, kind: str):
-    return coevolution.selection_params(kind, cost_neuron=cfg.cost_neuron,
-                                        cost_synapse=cfg.cost_synapse, gamma=cfg.gamma,
-                                        mean_size=cfg.mean_size, memory=cfg.memory)
 
 
 @dataclass
@@ -96,10 +82,14 @@ class Experiment:
         key = jax.random.PRNGKey(cfg.seed)
         seeds = modules.seed_genomes(self.leg_layout, cfg.cpg_freq_hz, float(ers7.CONTROL_HZ),
                                      cfg.cpg_alpha)
-        evo = evolution.init_islands(
-            jax.random.fold_in(key, 10_000_019), seeds, cfg.islands, cfg.slots,
-            cfg.initial_size, {n: _variation_params(cfg, n) for n in POPULATIONS},
-            {n: _selection_params(cfg, n) for n in POPULATIONS})
+        var = {n: coevolution.variation_params(
+            n, cfg.max_hidden, cfg.variation, cfg.coord_weight_limit, p_w=cfg.leg_p_w,
+            sigma_w=cfg.leg_sigma_w, p_b=cfg.leg_p_b, sigma_b=cfg.leg_sigma_b) for n in POPULATIONS}
+        sel = {n: coevolution.selection_params(
+            n, cost_neuron=cfg.cost_neuron, cost_synapse=cfg.cost_synapse, gamma=cfg.gamma,
+            mean_size=cfg.mean_size, memory=cfg.memory) for n in POPULATIONS}
+        evo = evolution.init_islands(jax.random.fold_in(key, 10_000_019), seeds, cfg.islands,
+                                     cfg.slots, cfg.initial_size, var, sel)
         return self.place(evolution.init_run_state(evo, seeds, cfg.alpha))
 
     def place(self, state: RunState) -> RunState:
@@ -144,28 +134,18 @@ class Experiment:
         from neuroevo.backends import device_description
 
         cfg = self.cfg
+        best = state.best
         d = export.genome_to_controller(
-            self.best_network(state.best), self.layout.names, self.layout.input_index,
-            self.layout.output_index, self.io, np.asarray(self.spec.initial_activation),
-            model=f"models/{cfg.eval_scene}",
-            metadata={"generation": int(state.best.generation),
-                      "fitness": float(state.best.fitness), "seed": cfg.seed,
-                      "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
+            jax.tree.map(np.asarray, modules.assemble(best.fore, best.hind, best.coord)),
+            self.layout.names, self.layout.input_index, self.layout.output_index, self.io,
+            np.asarray(self.spec.initial_activation), model=f"models/{cfg.eval_scene}",
+            metadata={"generation": int(best.generation), "fitness": float(best.fitness),
+                      "seed": cfg.seed, "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
                       "backend": self.backend, "command": config_lib.run_command(cfg),
                       "device": device_description(self.backend)})
         path = export.save_controller(d, Path(run_dir) / f"{name}.json")
         cpp.save_cpp(export.load_controller(path), Path(run_dir) / f"{name}.cpp")
         return path
-
-    def confirm_last(self, state: RunState, next_gen: int) -> RunState:
-        """Confirm the last generation's candidate before the run's export."""
-        return evolution.confirm_last(state, self.plan, next_gen, self.rollout,
-                                      host=self.backend != "mjx",
-                                      randomization=self.randomization)
-
-    # --------------------------------------------------------------- export
-    def best_network(self, best: BestRecord) -> network.Genome:
-        return jax.tree.map(np.asarray, modules.assemble(best.fore, best.hind, best.coord))
 
 
 def _write_jsonl(path: Path, rows):
@@ -250,10 +230,10 @@ def _read_settings(state: RunState, settings_path: Path, applied: dict, gen: int
 
 
 def _show(rows, bar, log):
-    """Progress of the generations ``rows``: the bar's postfix, or without a bar every
-    10th generation's metrics logged."""
+    """Progress of the generations ``rows``: the bar's postfix, or with the bar disabled
+    every 10th generation's metrics logged."""
     for m in rows:
-        if bar is not None:
+        if not bar.disable:
             bar.update(1)
             bar.set_postfix(best=f"{(m['best_fitness'] or 0):.4g}",
                             mean=f"{(m['mean_fitness'] or 0):.4g}",
@@ -263,7 +243,7 @@ def _show(rows, bar, log):
             log(json.dumps(m))
 
 
-def _best_fields(best: BestRecord) -> dict:
+def _best_fields(best: evolution.BestRecord) -> dict:
     return {"best_fitness": float(best.fitness), "best_generation": int(best.generation),
             "best_mjx_or_c_distance_m": float(best.distance)}
 
@@ -279,7 +259,8 @@ def _summary(exp: Experiment, state: RunState, run_dir: Path, gen: int, stopped:
     if stopped:
         return summary | {"stopped_at": gen}
     if finish:
-        state = exp.confirm_last(state, gen)
+        state = evolution.confirm_last(state, exp.plan, gen, exp.rollout, exp.backend != "mjx",
+                                       randomization=exp.randomization)
         summary |= {**_best_fields(state.best), "best_fitness_spread": float(state.best.spread)}
         exp.export_best(state, run_dir)
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
@@ -303,11 +284,10 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
     settings_path = settings_lib.write_template(run_dir, state.alpha, state.evo)
     applied = {}
 
-    bar = None
-    if cfg.progress:
-        from tqdm.auto import tqdm
+    from tqdm.auto import tqdm
 
-        bar = tqdm(total=cfg.generations, initial=start, unit="gen", dynamic_ncols=True)
+    bar = tqdm(total=cfg.generations, initial=start, unit="gen", dynamic_ncols=True,
+               disable=not cfg.progress)
     t_start = time.perf_counter()
     gen = start
     while gen < cfg.generations:
@@ -332,8 +312,7 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
             break
         if stop_after is not None and gen - start >= stop_after:
             break
-    if bar is not None:
-        bar.close()
+    bar.close()
     mgr.close()
     return _summary(exp, state, run_dir, gen, stop_after is not None and gen < cfg.generations,
                     finish, log)
