@@ -66,15 +66,13 @@ class Experiment:
                                    confirm_starts=cfg.confirm_starts,
                                    migrate_every=cfg.migrate_every, scheme=cfg.pairing,
                                    pad_multiple=n_dev, seed=cfg.seed)
-        if self.backend == "mjx":
-            # one device program per generation (several with scan_generations > 1)
-            self.step = evolution.make_generation(self.plan, self.rollout)
-            self.scan = max(1, int(cfg.scan_generations))
-            self.step_many = (evolution.make_generation(self.plan, self.rollout, scan=self.scan)
-                              if self.scan > 1 else None)
-        else:
-            self.step = evolution.make_host_generation(self.plan, self.rollout)
-            self.scan, self.step_many = 1, None
+        # MJX: one device program per generation (several with scan_generations > 1)
+        mjx = self.backend == "mjx"
+        self.step = (evolution.make_generation if mjx else evolution.make_host_generation)(
+            self.plan, self.rollout)
+        self.scan = max(1, int(cfg.scan_generations)) if mjx else 1
+        self.step_many = (evolution.make_generation(self.plan, self.rollout, scan=self.scan)
+                          if self.scan > 1 else None)
 
     # ------------------------------------------------------------------ state
     def initial_state(self) -> RunState:
@@ -167,9 +165,7 @@ def _truncate_log(path: Path, upto_gen: int):
                 keep.append(line)
         except (ValueError, KeyError):
             pass
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text("".join(x + "\n" for x in keep))
-    os.replace(tmp, path)
+    atomic_write_text(path, "".join(x + "\n" for x in keep))
 
 
 def _run_config(cfg: config_lib.RunConfig, resume: bool, log):
