@@ -49,9 +49,9 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .network import Genome, count_hidden, count_synapses
+from .variation import _validated, mutate
 
 __all__ = [
     "WORST_FITNESS",
@@ -99,27 +99,8 @@ def default_selection_params(**overrides) -> SelectionParams:
     evaluation decides) with validated ``overrides`` (host function). Raises ValueError
     for an unknown field, a negative or NaN cost or gamma, a mean_size that is not > 0
     and finite, or a memory below 1."""
-    unknown = sorted(set(overrides) - set(_SEL_KINDS))
-    if unknown:
-        raise ValueError(f"unknown SelectionParams field(s) {unknown}; valid fields: "
-                         f"{list(_SEL_KINDS)}")
-    values = {**ISEE_SELECTION_DEFAULTS, **overrides}
-    out = {}
-    for name in SelectionParams._fields:
-        lo, hi, text = _SEL_RANGES[_SEL_KINDS[name]]
-        try:
-            v = np.asarray(values[name], dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise ValueError(f"SelectionParams.{name} must be a number, got "
-                             f"{values[name]!r}") from e
-        ok = (v >= lo) & (v <= hi) & np.isfinite(v)
-        if name == "mean_size":
-            ok &= v > 0
-        if not np.all(ok):
-            raise ValueError(f"SelectionParams.{name} must be finite and in {text}, got "
-                             f"{values[name]!r}")
-        out[name] = jnp.asarray(v, jnp.float32)
-    return SelectionParams(**out)
+    return _validated(SelectionParams, _SEL_KINDS, _SEL_RANGES, ISEE_SELECTION_DEFAULTS,
+                      overrides, finite=True)
 
 
 class Selection(NamedTuple):
@@ -131,6 +112,11 @@ class Selection(NamedTuple):
     n_offspring: jax.Array   # (P,) int32 per OLD slot, n_x drawn (best >= 1), before overflow
     overflow: jax.Array      # () int32, offspring dropped because the P slots were full
     lam: jax.Array           # (P,) float32 per OLD slot, lambda_x (0 for dead / not ranked)
+
+
+def _take(tree, idx):
+    """Every leaf of ``tree`` indexed by ``idx`` along its leading axis."""
+    return jax.tree.map(lambda x: jnp.take(jnp.asarray(x), idx, axis=0), tree)
 
 
 def _clean(s: jax.Array) -> jax.Array:
@@ -149,8 +135,7 @@ def selection_fitness(F: jax.Array, genomes: Genome, params: SelectionParams) ->
     F = jnp.asarray(F, jnp.float32)
     cost = (params.cost_neuron * count_hidden(genomes).astype(jnp.float32)
             + params.cost_synapse * count_synapses(genomes).astype(jnp.float32))
-    s = F - cost
-    return jnp.where(jnp.isfinite(F), _clean(s), WORST_FITNESS)
+    return _clean(F - cost)   # a non-finite F gives a non-finite s
 
 
 def _ranking(s: jax.Array, alive: jax.Array):
@@ -189,11 +174,10 @@ def select(key: jax.Array, s: jax.Array, alive: jax.Array,
     Returns a :class:`Selection`. Layout and overflow rule: module docstring. Pure,
     jit-able with traced params; the same key gives the same result.
     """
-    s = jnp.asarray(s, jnp.float32)
     alive = jnp.asarray(alive, bool)
-    P = s.shape[-1]
-    lam = offspring_rates(s, alive, params)
     s, ranked, best = _ranking(s, alive)
+    P = s.shape[-1]
+    lam = offspring_rates(s, alive, params)   # re-cleaning s changes nothing
     n = jax.random.poisson(key, lam, shape=(P,), dtype=jnp.int32)
     n = jnp.where(ranked, n, 0)
     n = n.at[best].max(jnp.where(alive.any(), 1, 0).astype(jnp.int32))
@@ -231,10 +215,10 @@ def apply_selection(key: jax.Array, genomes: Genome, selection: Selection,
     (``static_argnums=3``) or close over it.
     """
     if mutate_fn is None:
-        from .variation import mutate as mutate_fn
+        mutate_fn = mutate
     idx = selection.parent_index
     P = idx.shape[0]
-    parents = jax.tree.map(lambda x: jnp.take(jnp.asarray(x), idx, axis=0), genomes)
+    parents = _take(genomes, idx)
     keys = jax.random.split(key, P)
     children = jax.vmap(mutate_fn, in_axes=(0, 0, None))(keys, parents, var_params)
 

@@ -142,8 +142,14 @@ GENTLE_DEFAULTS = dict(
 )
 
 
-def _validated(cls, kinds: dict, ranges: dict, defaults: dict, overrides: dict):
-    """Host-side: merge, validate (ValueError naming the field and range), convert."""
+def _validated(cls, kinds: dict, ranges: dict, defaults: dict, overrides: dict,
+               finite: bool = False):
+    """Host-side: merge, validate (ValueError naming the field and range), convert.
+
+    ``ranges``: kind -> (lo, hi, text); a text opening with "(" excludes ``lo``.
+    ``finite``: inf is rejected too. Kind "count" is int32, the others float32.
+    Shared by :func:`default_variation_params` and ``selection.default_selection_params``.
+    """
     unknown = sorted(set(overrides) - set(kinds))
     if unknown:
         raise ValueError(
@@ -158,9 +164,15 @@ def _validated(cls, kinds: dict, ranges: dict, defaults: dict, overrides: dict):
         except (TypeError, ValueError) as e:
             raise ValueError(f"{cls.__name__}.{name} must be a number, got "
                              f"{values[name]!r}") from e
-        if not np.all((v >= lo) & (v <= hi)):  # also rejects NaN
-            raise ValueError(
-                f"{cls.__name__}.{name} must be in {text}, got {values[name]!r}")
+        ok = (v >= lo) & (v <= hi)  # also rejects NaN
+        if finite:
+            ok &= np.isfinite(v)
+        if text.startswith("("):
+            ok &= v > lo
+        if not np.all(ok):
+            fin = "finite and " if finite else ""
+            raise ValueError(f"{cls.__name__}.{name} must be {fin}in {text}, got "
+                             f"{values[name]!r}")
         if kind == "count":
             if not np.all(v == np.round(v)) or not np.all(v < 2**31):
                 raise ValueError(
@@ -232,13 +244,26 @@ def deletable_neurons(g: Genome) -> jax.Array:
     return g.alive & (g.role == HIDDEN) & (g.neuron_mode == DYNAMIC) & ~has_protected
 
 
+def _set_synapses(g: Genome, where: jax.Array, weights, present: bool) -> Genome:
+    """The synapses at ``where`` (N, N) get ``weights``, mask ``present``, mode DYNAMIC."""
+    return g._replace(
+        weights=jnp.where(where, jnp.asarray(weights, g.weights.dtype), g.weights),
+        syn_mask=(g.syn_mask | where) if present else (g.syn_mask & ~where),
+        syn_mode=jnp.where(where, jnp.asarray(DYNAMIC, g.syn_mode.dtype), g.syn_mode))
+
+
+def _perturb(key: jax.Array, x: jax.Array, eligible: jax.Array, p, sigma, limit):
+    """Operators 1 and 2: each ``eligible`` element of ``x``, with prob. ``p``, gets
+    ``bounded_step(x, N(0, sigma), limit)``."""
+    ku, kd = jax.random.split(key)
+    sel = eligible & (jax.random.uniform(ku, x.shape) < p)
+    delta = sigma * jax.random.normal(kd, x.shape, x.dtype)
+    return jnp.where(sel, bounded_step(x, delta, limit).astype(x.dtype), x)
+
+
 def _remove_neurons(g: Genome, kill: jax.Array) -> Genome:
     """Delete the neurons in ``kill`` (N,) and every synapse touching them."""
-    touch = kill[:, None] | kill[None, :]
-    return Genome(
-        weights=jnp.where(touch, jnp.zeros((), g.weights.dtype), g.weights),
-        syn_mask=g.syn_mask & ~touch,
-        syn_mode=jnp.where(touch, jnp.asarray(DYNAMIC, g.syn_mode.dtype), g.syn_mode),
+    return _set_synapses(g, kill[:, None] | kill[None, :], 0, False)._replace(
         bias=jnp.where(kill, jnp.zeros((), g.bias.dtype), g.bias),
         alive=g.alive & ~kill,
         role=jnp.where(kill, jnp.asarray(HIDDEN, g.role.dtype), g.role),
@@ -253,26 +278,17 @@ def mutate_weights(key: jax.Array, genome: Genome, params: VariationParams) -> G
     """Operator 1 (ENS3.md §3): each present non-STATIC synapse, with ``p_w``, gets
     ``bounded_step(w, N(0, sigma_w), limit_w)``. One genome, weights (N, N)."""
     g = _as_jnp(genome)
-    n = g.bias.shape[-1]
-    ku, kd = jax.random.split(key)
-    sel = (g.syn_mask & (g.syn_mode != STATIC)
-           & (jax.random.uniform(ku, (n, n)) < params.p_w))
-    delta = params.sigma_w * jax.random.normal(kd, (n, n), g.weights.dtype)
-    new = bounded_step(g.weights, delta, params.limit_w).astype(g.weights.dtype)
-    return g._replace(weights=jnp.where(sel, new, g.weights))
+    return g._replace(weights=_perturb(key, g.weights, g.syn_mask & (g.syn_mode != STATIC),
+                                       params.p_w, params.sigma_w, params.limit_w))
 
 
 def mutate_biases(key: jax.Array, genome: Genome, params: VariationParams) -> Genome:
     """Operator 2 (ENS3.md §3): each alive non-STATIC non-INPUT neuron, with ``p_b``, gets
     ``bounded_step(theta, N(0, sigma_b), limit_b)`` (sign-aware shrink). bias (N,)."""
     g = _as_jnp(genome)
-    n = g.bias.shape[-1]
-    ku, kd = jax.random.split(key)
-    sel = (g.alive & (g.neuron_mode != STATIC) & (g.role != INPUT)
-           & (jax.random.uniform(ku, (n,)) < params.p_b))
-    delta = params.sigma_b * jax.random.normal(kd, (n,), g.bias.dtype)
-    new = bounded_step(g.bias, delta, params.limit_b).astype(g.bias.dtype)
-    return g._replace(bias=jnp.where(sel, new, g.bias))
+    eligible = g.alive & (g.neuron_mode != STATIC) & (g.role != INPUT)
+    return g._replace(bias=_perturb(key, g.bias, eligible, params.p_b, params.sigma_b,
+                                    params.limit_b))
 
 
 def insert_synapses(key: jax.Array, genome: Genome, params: VariationParams) -> Genome:
@@ -286,12 +302,7 @@ def insert_synapses(key: jax.Array, genome: Genome, params: VariationParams) -> 
     tgt_ok = src_ok & (g.role != INPUT)
     add = (~g.syn_mask & tgt_ok[:, None] & src_ok[None, :]
            & (jax.random.uniform(ku, (n, n)) < params.p_insert_synapse))
-    w = _new_weights(kw, (n, n), params, g.weights.dtype)
-    return g._replace(
-        weights=jnp.where(add, w, g.weights),
-        syn_mask=g.syn_mask | add,
-        syn_mode=jnp.where(add, jnp.asarray(DYNAMIC, g.syn_mode.dtype), g.syn_mode),
-    )
+    return _set_synapses(g, add, _new_weights(kw, (n, n), params, g.weights.dtype), True)
 
 
 def insert_neurons(key: jax.Array, genome: Genome, params: VariationParams) -> Genome:
@@ -334,19 +345,19 @@ def insert_neurons(key: jax.Array, genome: Genome, params: VariationParams) -> G
             a = a.at[:, m].set(jnp.where(commit, col, a[:, m]))
             return a.at[m, :].set(jnp.where(commit, row, a[m, :]))
 
+        def put1(a, v):
+            return a.at[m].set(jnp.where(commit, jnp.asarray(v, a.dtype), a[m]))
+
         zero_w = jnp.zeros((), g.weights.dtype)
         return Genome(
             weights=put(g.weights, jnp.where(out_links, w_out[k], zero_w),
                         jnp.where(in_links, w_in[k], zero_w)),
             syn_mask=put(g.syn_mask, out_links, in_links),
             syn_mode=put(g.syn_mode, jnp.full((n,), dyn_s), jnp.full((n,), dyn_s)),
-            bias=g.bias.at[m].set(jnp.where(commit, jnp.zeros((), g.bias.dtype), g.bias[m])),
-            alive=g.alive.at[m].set(g.alive[m] | commit),
-            role=g.role.at[m].set(
-                jnp.where(commit, jnp.asarray(HIDDEN, g.role.dtype), g.role[m])),
-            neuron_mode=g.neuron_mode.at[m].set(
-                jnp.where(commit, jnp.asarray(DYNAMIC, g.neuron_mode.dtype),
-                          g.neuron_mode[m])),
+            bias=put1(g.bias, 0),
+            alive=put1(g.alive, True),
+            role=put1(g.role, HIDDEN),
+            neuron_mode=put1(g.neuron_mode, DYNAMIC),
         )
 
     return jax.lax.fori_loop(0, n, body, g)
@@ -361,11 +372,7 @@ def delete_synapses(key: jax.Array, genome: Genome, params: VariationParams) -> 
     n = g.bias.shape[-1]
     dele = (g.syn_mask & (g.syn_mode == DYNAMIC)
             & (jax.random.uniform(key, (n, n)) < params.p_delete_synapse))
-    g = g._replace(
-        weights=jnp.where(dele, jnp.zeros((), g.weights.dtype), g.weights),
-        syn_mask=g.syn_mask & ~dele,
-        syn_mode=jnp.where(dele, jnp.asarray(DYNAMIC, g.syn_mode.dtype), g.syn_mode),
-    )
+    g = _set_synapses(g, dele, 0, False)
     lost = dele.any(axis=0) | dele.any(axis=1)
     off = g.syn_mask & ~jnp.eye(n, dtype=bool)
     linked = off.any(axis=0) | off.any(axis=1)
@@ -390,10 +397,8 @@ def mutate(key: jax.Array, genome: Genome, params: VariationParams) -> Genome:
     Pure and jit-able; for a population use ``jax.vmap(mutate, in_axes=(0, 0, None))``
     with one key per genome.
     """
-    keys = jax.random.split(key, 6)
-    g = mutate_weights(keys[0], genome, params)
-    g = mutate_biases(keys[1], g, params)
-    g = insert_synapses(keys[2], g, params)
-    g = insert_neurons(keys[3], g, params)
-    g = delete_synapses(keys[4], g, params)
-    return delete_neurons(keys[5], g, params)
+    ops = (mutate_weights, mutate_biases, insert_synapses, insert_neurons, delete_synapses,
+           delete_neurons)
+    for k, op in zip(jax.random.split(key, 6), ops):
+        genome = op(k, genome, params)
+    return genome
