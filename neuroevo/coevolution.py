@@ -169,10 +169,6 @@ def pairing_indices(p: Pairing) -> dict:
     return {name: getattr(p, name) for name in POPULATIONS}
 
 
-def _take(tree, idx):
-    return jax.tree.map(lambda x: jnp.take(jnp.asarray(x), idx, axis=0), tree)
-
-
 # --------------------------------------------------------------------------- init
 
 #: (P,) keys, one genome, params -> P mutated copies (compiled once per shape).
@@ -273,12 +269,9 @@ def pairing(key: jax.Array, state: CoevoState, scheme: str = DEFAULT_SCHEME,
     if scheme == "index":
         E = max(slots)
         e = jnp.arange(E, dtype=jnp.int32)
-        idx, counts = [], []
-        for p in pops:
-            order, n = _alive_order(p.alive)
-            idx.append(order[e % jnp.maximum(n, 1)])
-            counts.append(n)
-        n_max = jnp.max(jnp.stack(counts))
+        orders = [_alive_order(p.alive) for p in pops]
+        idx = [order[e % jnp.maximum(n, 1)] for order, n in orders]
+        n_max = jnp.max(jnp.stack([n for _, n in orders]))
         return Pairing(*idx, focus=jnp.full((E,), -1, jnp.int32), valid=e < n_max)
 
     reps = 1 if scheme == "best" else k
@@ -311,7 +304,7 @@ def pairing(key: jax.Array, state: CoevoState, scheme: str = DEFAULT_SCHEME,
 def assemble_batch(state: CoevoState, p: Pairing) -> Genome:
     """The E robot networks of a pairing: ``vmap(modules.assemble)`` of the paired
     genomes. Returns Genome with leading axis (E,), capacity ``4 Nl + 4``."""
-    g = {n: _take(state.populations[n].genomes, getattr(p, n)) for n in POPULATIONS}
+    g = {n: selection._take(state.populations[n].genomes, getattr(p, n)) for n in POPULATIONS}
     return jax.vmap(modules.assemble)(g["fore"], g["hind"], g["coord"])
 
 
@@ -381,13 +374,11 @@ def _tell_population(pop: PopulationState, key: jax.Array, new_fit: jax.Array
     best_old = sel.parent_index[best_new]
     fitness = jnp.where(survivor, jnp.take(fit, sel.parent_index), jnp.nan)
     evaluations = jnp.where(survivor, jnp.take(count, sel.parent_index), 0)
-    return PopulationState(
+    return pop._replace(
         genomes=genomes,
         alive=sel.alive,
         fitness=fitness.astype(jnp.float32),
-        var_params=pop.var_params,
-        sel_params=pop.sel_params,
-        best_genome=_take(genomes, best_new),
+        best_genome=selection._take(genomes, best_new),
         best_fitness=fit[best_old].astype(jnp.float32),
         best_index=best_new,
         evaluations=evaluations.astype(jnp.int32),
