@@ -20,13 +20,10 @@ from neuroevo.analysis.transforms import LEGS
 def _close_gaps(on: np.ndarray, max_gap: int) -> np.ndarray:
     """Fill runs of False no longer than ``max_gap`` between True runs (contact chatter)."""
     on = np.asarray(on, bool).copy()
-    if max_gap <= 0:
-        return on
-    n = len(on)
     d = np.diff(np.r_[1, on.astype(np.int8), 1])
     starts, ends = np.flatnonzero(d == -1), np.flatnonzero(d == 1)
     for s, e in zip(starts, ends):
-        if s > 0 and e < n and e - s <= max_gap:
+        if s > 0 and e < len(on) and e - s <= max_gap:
             on[s:e] = True
     return on
 
@@ -40,8 +37,7 @@ def _stride_bounds(res, ctrl: export.Controller, contacts: np.ndarray, skip: int
         up = np.flatnonzero((a[:-1] < 0) & (a[1:] >= 0)) + 1
         if len(up) >= 3:
             return up, f"{ctrl.names[ring[0]]} zero crossings"
-    c = contacts[:, 0].astype(np.int8)
-    td = np.flatnonzero(np.diff(c) > 0) + 1
+    td = np.flatnonzero(np.diff(contacts[:, 0].astype(np.int8)) > 0) + 1
     return td, "LF touchdowns"
 
 
@@ -82,9 +78,8 @@ def duty_factor(ctrl, seconds: float = 8.0, skip_s: float = 3.0, trials: int = 3
                                       binding=b)
         if res.fell:
             fell += 1
-        T = res.contact.shape[0]
         skip = int(round(skip_s / res.control_dt))
-        if skip >= T - 2:
+        if skip >= res.contact.shape[0] - 2:
             continue
         con = np.stack([_close_gaps(res.contact[skip:, k], max_gap_ticks)
                         for k in range(4)], 1)
@@ -124,8 +119,7 @@ def _collect_strides(con, bounds, dt, per_leg, phases, strides) -> None:
 
 def _summary(per_leg, strides) -> dict:
     """Duty factor mean +- std over all strides of all legs, per leg, and the stride."""
-    allb = np.concatenate([np.asarray(v) for v in per_leg.values()]) if strides else \
-        np.zeros(0)
+    allb = np.concatenate([np.asarray(v, np.float64) for v in per_leg.values()])
     return {
         "duty_factor": float(allb.mean()) if allb.size else None,
         "duty_factor_std": float(allb.std()) if allb.size else None,

@@ -120,13 +120,9 @@ def analyze(ctrl, out_dir, trials: int = 10, sweep_trials: int = 10,
 def _controller_summary(c, ring) -> dict:
     """The ``controller`` part of :func:`analyze` (source, sizes, metadata, CPG frequency)
     and the connector -> CPG ``feedback_weights``."""
-    res = {"controller": {"source": repo_relative(c.source), "n_neurons": c.n,
-                          "n_synapses": c.n_synapses, "metadata": c.metadata}}
-    res["controller"]["cpg_freq_hz"] = None if ring is None else ring[3]
-    fb = {}
-    for s in c.raw["synapses"]:
-        fn, tn = c.names[s["from"]], c.names[s["to"]]
-        if fn.endswith("_C") and tn.startswith("CPG"):
-            fb[f"{fn}->{tn}"] = s["weight"]
-    res["feedback_weights"] = fb
-    return res
+    ends = [(c.names[s["from"]], c.names[s["to"]], s["weight"]) for s in c.raw["synapses"]]
+    return {"controller": {"source": repo_relative(c.source), "n_neurons": c.n,
+                           "n_synapses": c.n_synapses, "metadata": c.metadata,
+                           "cpg_freq_hz": None if ring is None else ring[3]},
+            "feedback_weights": {f"{fn}->{tn}": w for fn, tn, w in ends
+                                 if fn.endswith("_C") and tn.startswith("CPG")}}

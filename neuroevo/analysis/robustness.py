@@ -99,11 +99,6 @@ def _random_variants(n, seed, ranges) -> list[dict]:
     return out
 
 
-def _default_ranges():
-    from neuroevo import randomization as R
-    return R.DEFAULT_RANGES
-
-
 def robustness(ctrl, trials: int = 4, n_random: int = 8, seed: int = 0, ranges=None,
                grid: Sequence[Mapping] | None = None, freqs: Iterable[float] | None = None,
                freq_trials: int = 4, freq_random: int = 4, scene="ers7_scene.xml",
@@ -125,6 +120,7 @@ def robustness(ctrl, trials: int = 4, n_random: int = 8, seed: int = 0, ranges=N
     Returns a JSON-ready dict; ``wall_s`` its cost. (Split: :func:`_frequency_robustness`,
     :func:`_plausible_summary`.)
     """
+    from neuroevo import randomization as R
     t0 = time.perf_counter()
     c = export.as_controller(ctrl)
     protocol = dict(protocol or {})
@@ -155,7 +151,7 @@ def robustness(ctrl, trials: int = 4, n_random: int = 8, seed: int = 0, ranges=N
                               "mean_speed_cm_s": float(rv.mean()) if rand else None,
                               "min_speed_cm_s": float(rv.min()) if rand else None,
                               "falls": int(sum(r["falls"] for r in rand)),
-                              "ranges": jsonable(dict(ranges or _default_ranges()))},
+                              "ranges": jsonable(dict(ranges or R.DEFAULT_RANGES))},
            "plausible": _plausible_summary(rows),
            "frequency": freq, "trials": int(trials), "seed": int(seed),
            "protocol": protocol}

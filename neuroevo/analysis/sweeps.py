@@ -114,10 +114,9 @@ def frequency_sweep(ctrl, freqs: Iterable[float] | None = None, trials: int = 10
     for f in freqs:
         s = speed_summary(with_cpg_frequency(ctrl, float(f), alpha), trials, seed,
                           **protocol)
-        rows.append({"freq_hz": float(f), **s})
+        # stride: body travel per CPG cycle (paper Fig. 3: longer steps at low f)
+        rows.append({"freq_hz": float(f), **s, "stride_cm": s["mean_speed_cm_s"] / float(f)})
     v = np.array([r["mean_speed_cm_s"] for r in rows])
-    for r in rows:  # body travel per CPG cycle (paper Fig. 3: longer steps at low f)
-        r["stride_cm"] = r["mean_speed_cm_s"] / r["freq_hz"]
     out = {"freq_hz": [float(f) for f in freqs], "mean_speed_cm_s": v.tolist(),
            "stride_cm": [r["stride_cm"] for r in rows],
            "top_speed_cm_s": [r["top_speed_cm_s"] for r in rows], "points": rows,
@@ -151,8 +150,7 @@ def posture_sweep(ctrl, groups: Sequence[str] = ("fore_J1", "fore_J3", "hind_J1"
         rows = []
         for dl in deltas:
             if dl == 0.0:
-                zero = zero or speed_summary(ctrl, trials, seed, **protocol)
-                s = zero
+                s = zero = zero or speed_summary(ctrl, trials, seed, **protocol)
             else:
                 s = speed_summary(with_posture(ctrl, {g: dl}), trials, seed, **protocol)
             rows.append({"delta": dl, **s})

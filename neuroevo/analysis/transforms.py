@@ -142,15 +142,12 @@ def with_input_lesion(ctrl, sensors) -> dict:
     if isinstance(sensors, str):
         sensors = [sensors]
     info = input_neurons(d)
-    by_name = {v[1]: v[0] for v in info.values()}
-    ids = set()
+    # neuron id by input neuron name and by sensor name (a sensor name wins)
+    by_name = {**{v[1]: v[0] for v in info.values()}, **{k: v[0] for k, v in info.items()}}
     for s in sensors:
-        if s in info:
-            ids.add(info[s][0])
-        elif s in by_name:
-            ids.add(by_name[s])
-        else:
+        if s not in by_name:
             raise ValueError(f"unknown sensor / input neuron {s!r}")
+    ids = {by_name[s] for s in sensors}
     d["synapses"] = [s for s in d["synapses"] if s["from"] not in ids]
     return _finish(d, {"op": "input_lesion", "sensors": list(sensors)})
 
@@ -185,12 +182,10 @@ def with_cpg_frequency(ctrl, freq_hz: float, alpha: float | None = None) -> dict
     alpha = float(a_own if alpha is None else alpha)
     alpha = min(alpha, cpg.ALPHA_MAX) if alpha > 1.0 else alpha
     W = cpg.ring_weights(float(freq_hz), d["update_hz"], alpha)
-    pos = {int(v): k for k, v in enumerate(idx)}
-    syn = [s for s in d["synapses"] if not (s["from"] in pos and s["to"] in pos)]
-    for to in idx:
-        for frm in idx:
-            syn.append({"from": int(frm), "to": int(to),
-                        "weight": float(W[pos[int(to)], pos[int(frm)]])})
+    ring_ids = {int(v) for v in idx}
+    syn = [s for s in d["synapses"] if not (s["from"] in ring_ids and s["to"] in ring_ids)]
+    syn += [{"from": int(frm), "to": int(to), "weight": float(W[i, j])}
+            for i, to in enumerate(idx) for j, frm in enumerate(idx)]
     syn.sort(key=lambda s: (s["to"], s["from"]))
     d["synapses"] = syn
     return _finish(d, {"op": "cpg_frequency", "freq_hz": float(freq_hz), "alpha": alpha,
