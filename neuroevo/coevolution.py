@@ -194,15 +194,8 @@ def init_population(key: jax.Array, seed_genome: Genome, slots: int, initial_siz
     keys = jax.random.split(key, slots)
     mutated = _mutate_copies(keys, seed, var_params)
     k = jnp.arange(slots)
-    use_mut = (k >= 1) & (k < initial_size)
-
-    def pick(m, s):
-        c = use_mut.reshape((slots,) + (1,) * s.ndim)
-        return jnp.where(c, m.astype(s.dtype), s[None])
-
-    genomes = jax.tree.map(pick, mutated, seed)
     return PopulationState(
-        genomes=genomes,
+        genomes=selection._pick((k >= 1) & (k < initial_size), mutated, seed),
         alive=k < initial_size,
         fitness=jnp.full((slots,), jnp.nan, jnp.float32),
         var_params=var_params,
@@ -265,11 +258,11 @@ def pairing(key: jax.Array, state: CoevoState, scheme: str = DEFAULT_SCHEME,
     pops = [state.populations[n] for n in POPULATIONS]
     slots = [p.alive.shape[-1] for p in pops]
     best = [jnp.asarray(p.best_index, jnp.int32) for p in pops]
+    orders = [_alive_order(p.alive) for p in pops]
 
     if scheme == "index":
         E = max(slots)
         e = jnp.arange(E, dtype=jnp.int32)
-        orders = [_alive_order(p.alive) for p in pops]
         idx = [order[e % jnp.maximum(n, 1)] for order, n in orders]
         n_max = jnp.max(jnp.stack([n for _, n in orders]))
         return Pairing(*idx, focus=jnp.full((E,), -1, jnp.int32), valid=e < n_max)
@@ -284,13 +277,12 @@ def pairing(key: jax.Array, state: CoevoState, scheme: str = DEFAULT_SCHEME,
         ok = jnp.repeat(pf.alive, reps)
         own = jnp.where(ok, own, best[f])
         kq = jax.random.split(keys[f], len(pops))
-        for q, pq in enumerate(pops):
+        for q, (order, n) in enumerate(orders):
             if q == f:
                 cols[q].append(own)
             elif scheme == "best":
                 cols[q].append(jnp.full((P * reps,), best[q], jnp.int32))
             else:
-                order, n = _alive_order(pq.alive)
                 r = jax.random.randint(kq[q], (P * reps,), 0, jnp.maximum(n, 1))
                 cols[q].append(order[r])
         focus.append(jnp.full((P * reps,), f, jnp.int32))
@@ -396,8 +388,7 @@ def tell(key: jax.Array, state: CoevoState, composite_fitness: jax.Array,
     jittable as a whole (``jax.jit(tell)``); same inputs give bit-identical results.
     """
     fits = assign_fitness(state, composite_fitness, p)
-    keys = jax.random.split(key, len(POPULATIONS))
-    pops = {n: _tell_population(state.populations[n], keys[i], fits[n])
-            for i, n in enumerate(POPULATIONS)}
+    pops = {n: _tell_population(state.populations[n], k, fits[n])
+            for n, k in zip(POPULATIONS, jax.random.split(key, len(POPULATIONS)))}
     return CoevoState(populations=pops,
                       generation=(jnp.asarray(state.generation) + 1).astype(jnp.int32))

@@ -81,11 +81,10 @@ class SelectionParams(NamedTuple):
                              # average with weight 1/memory)
 
 
-_SEL_KINDS = {"cost_neuron": "cost", "cost_synapse": "cost", "gamma": "gamma",
+_SEL_KINDS = {"cost_neuron": "nonneg", "cost_synapse": "nonneg", "gamma": "nonneg",
               "mean_size": "size", "memory": "memory"}
 _SEL_RANGES = {
-    "cost": (0.0, math.inf, "[0, inf)"),
-    "gamma": (0.0, math.inf, "[0, inf)"),
+    "nonneg": (0.0, math.inf, "[0, inf)"),   # costs and gamma
     "size": (0.0, math.inf, "(0, inf)"),
     "memory": (1.0, math.inf, "[1, inf)"),
 }
@@ -117,6 +116,13 @@ class Selection(NamedTuple):
 def _take(tree, idx):
     """Every leaf of ``tree`` indexed by ``idx`` along its leading axis."""
     return jax.tree.map(lambda x: jnp.take(jnp.asarray(x), idx, axis=0), tree)
+
+
+def _pick(mask: jax.Array, a, b):
+    """Per slot: the leaves of ``a`` (leading axis (P,)) where ``mask`` (P,), else those of
+    ``b`` (same shapes, or without the slot axis), in ``b``'s dtypes."""
+    return jax.tree.map(lambda x, y: jnp.where(
+        mask.reshape(mask.shape + (1,) * (x.ndim - 1)), x.astype(y.dtype), y), a, b)
 
 
 def _clean(s: jax.Array) -> jax.Array:
@@ -192,8 +198,7 @@ def select(key: jax.Array, s: jax.Array, alive: jax.Array,
     overflow = (jnp.sum(c) - total_kept).astype(jnp.int32)
 
     k = jnp.arange(P, dtype=jnp.int32)
-    j = k - n_surv
-    off_rank = jnp.searchsorted(jnp.cumsum(kept), j, side="right")
+    off_rank = jnp.searchsorted(jnp.cumsum(kept), k - n_surv, side="right")
     rank = jnp.clip(jnp.where(k < n_surv, k, off_rank), 0, P - 1)
     new_alive = k < n_surv + total_kept
     is_off = new_alive & (k >= n_surv)
@@ -221,9 +226,4 @@ def apply_selection(key: jax.Array, genomes: Genome, selection: Selection,
     parents = _take(genomes, idx)
     keys = jax.random.split(key, P)
     children = jax.vmap(mutate_fn, in_axes=(0, 0, None))(keys, parents, var_params)
-
-    def pick(child, parent):
-        m = selection.is_offspring.reshape((P,) + (1,) * (parent.ndim - 1))
-        return jnp.where(m, child.astype(parent.dtype), parent)
-
-    return jax.tree.map(pick, children, parents)
+    return _pick(selection.is_offspring, children, parents)

@@ -109,16 +109,15 @@ class VariationParams(NamedTuple):
 
 # field -> kind; kinds give the allowed range checked on the host.
 _VAR_KINDS = {
-    "p_w": "prob", "sigma_w": "width", "limit_w": "limit",
-    "p_b": "prob", "sigma_b": "width", "limit_b": "limit",
+    "p_w": "prob", "sigma_w": "nonneg", "limit_w": "nonneg",
+    "p_b": "prob", "sigma_b": "nonneg", "limit_b": "nonneg",
     "p_insert_synapse": "prob", "p_insert_neuron": "prob", "p_connect": "prob",
     "max_hidden": "count",
     "p_delete_synapse": "prob", "p_delete_neuron": "prob",
 }
 _RANGES = {
     "prob": (0.0, 1.0, "[0, 1]"),
-    "width": (0.0, math.inf, "[0, inf)"),
-    "limit": (0.0, math.inf, "[0, inf)"),
+    "nonneg": (0.0, math.inf, "[0, inf)"),   # widths and limits
     "count": (0, math.inf, "integers >= 0"),
 }
 
