@@ -72,8 +72,7 @@ def analyze(ctrl, out_dir, trials: int = 10, sweep_trials: int = 10,
     ring = cpg_ring(c)
     res = _controller_summary(c, ring)
     log(f"[analyze] {c.source}: speed protocol ({trials} trials)")
-    base = speed_summary(c, trials, seed, **protocol)
-    res["speed"] = base
+    res["speed"] = base = speed_summary(c, trials, seed, **protocol)
     log(f"  {base['mean_speed_cm_s']:.2f} cm/s (top {base['top_speed_cm_s']:.2f}), "
         f"{base['n_success']}/{trials} ok, drift {base['lateral_drift_cm_per_m']}")
     figs = {}

@@ -48,10 +48,7 @@ def robustness_grid() -> list[dict]:
          ("battery sag -20 % (torque, speed)", {"torque": 0.8, "speed": 0.8}),
          ("kp x0.5", {"kp": 0.5}), ("kp x0.75", {"kp": 0.75}), ("kp x1.5", {"kp": 1.5}),
          ("armature x0.6", {"armature": 0.6}), ("armature x1.4", {"armature": 1.4}),
-         ("foot friction x0.5", {"friction": 0.5}),
-         ("foot friction x0.7", {"friction": 0.7}),
-         ("foot friction x1.2", {"friction": 1.2}),
-         ("foot friction x1.5", {"friction": 1.5}),
+         *[(f"foot friction x{f}", {"friction": f}) for f in (0.5, 0.7, 1.2, 1.5)],
          ("payload +5 %", {"payload": 0.05}), ("payload +10 %", {"payload": 0.10}),
          ("floor slope +2 deg (uphill)", {"slope": [two, 0.0]}),
          ("floor slope -2 deg (downhill)", {"slope": [-two, 0.0]})]

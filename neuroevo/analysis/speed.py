@@ -22,10 +22,9 @@ def speed_summary(ctrl, trials: int = 10, seed: int = 0, **protocol) -> dict:
     r = evaluate.speed_protocol(ctrl, trials=trials, seed=seed, **protocol)
     lat = [t["lateral_cm"] for t in r["trials"] if t["success"]]
     dist = r["protocol"]["distance_m"]
-    keys = ("mean_speed_cm_s", "std_speed_cm_s", "top_speed_cm_s", "mean_speed_all_cm_s",
-            "speeds", "n_success", "n_trials", "falls", "timeouts",
-            "lateral_drift_cm_per_m")
-    s = {k: r[k] for k in keys}
+    s = {k: r[k] for k in ("mean_speed_cm_s", "std_speed_cm_s", "top_speed_cm_s",
+                           "mean_speed_all_cm_s", "speeds", "n_success", "n_trials", "falls",
+                           "timeouts", "lateral_drift_cm_per_m")}
     s["lateral_signed_cm_per_m"] = float(np.mean(lat)) / dist if lat else None
     s["wall_s"] = time.perf_counter() - t0
     return s

@@ -179,8 +179,7 @@ def with_cpg_frequency(ctrl, freq_hz: float, alpha: float | None = None) -> dict
     if ring is None:
         raise ValueError("controller has no CPG ring (neurons CPG5..CPG8)")
     idx, a_own, _, f_old = ring
-    alpha = float(a_own if alpha is None else alpha)
-    alpha = min(alpha, cpg.ALPHA_MAX) if alpha > 1.0 else alpha
+    alpha = min(float(a_own if alpha is None else alpha), cpg.ALPHA_MAX)  # ALPHA_MAX > 1
     W = cpg.ring_weights(float(freq_hz), d["update_hz"], alpha)
     ring_ids = {int(v) for v in idx}
     syn = [s for s in d["synapses"] if not (s["from"] in ring_ids and s["to"] in ring_ids)]
