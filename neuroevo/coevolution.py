@@ -191,8 +191,7 @@ def init_population(key: jax.Array, seed_genome: Genome, slots: int, initial_siz
     if not 1 <= initial_size <= slots:
         raise ValueError(f"initial_size must be in [1, slots = {slots}], got {initial_size}")
     seed = network.as_jax(seed_genome)
-    keys = jax.random.split(key, slots)
-    mutated = _mutate_copies(keys, seed, var_params)
+    mutated = _mutate_copies(jax.random.split(key, slots), seed, var_params)
     k = jnp.arange(slots)
     return PopulationState(
         genomes=selection._pick((k >= 1) & (k < initial_size), mutated, seed),

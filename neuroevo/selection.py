@@ -222,8 +222,7 @@ def apply_selection(key: jax.Array, genomes: Genome, selection: Selection,
     if mutate_fn is None:
         mutate_fn = mutate
     idx = selection.parent_index
-    P = idx.shape[0]
     parents = _take(genomes, idx)
-    keys = jax.random.split(key, P)
+    keys = jax.random.split(key, idx.shape[0])
     children = jax.vmap(mutate_fn, in_axes=(0, 0, None))(keys, parents, var_params)
     return _pick(selection.is_offspring, children, parents)

@@ -329,7 +329,6 @@ def insert_neurons(key: jax.Array, genome: Genome, params: VariationParams) -> G
     def body(k, g: Genome) -> Genome:
         free = ~g.alive
         m = jnp.argmax(free)                       # lowest free slot (0 if none)
-        has_free = free.any()
         room = jnp.sum(g.alive & (g.role == HIDDEN)) < params.max_hidden
         is_m = idx == m
         non_static = g.alive & (g.neuron_mode != STATIC)
@@ -338,7 +337,7 @@ def insert_neurons(key: jax.Array, genome: Genome, params: VariationParams) -> G
         in_links = src_ok & (u_in[k] < params.p_connect)     # weights[m, j]
         out_links = tgt_ok & (u_out[k] < params.p_connect)   # weights[i, m]
         has_link = (in_links & ~is_m).any() | out_links.any()
-        commit = trials[k] & has_free & room & has_link
+        commit = trials[k] & free.any() & room & has_link
 
         def put(a, col, row):
             a = a.at[:, m].set(jnp.where(commit, col, a[:, m]))
