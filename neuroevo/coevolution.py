@@ -169,10 +169,6 @@ def pairing_indices(p: Pairing) -> dict:
     return {name: getattr(p, name) for name in POPULATIONS}
 
 
-def _take(tree, idx):
-    return jax.tree.map(lambda x: jnp.take(jnp.asarray(x), idx, axis=0), tree)
-
-
 # --------------------------------------------------------------------------- init
 
 #: (P,) keys, one genome, params -> P mutated copies (compiled once per shape).
@@ -195,18 +191,10 @@ def init_population(key: jax.Array, seed_genome: Genome, slots: int, initial_siz
     if not 1 <= initial_size <= slots:
         raise ValueError(f"initial_size must be in [1, slots = {slots}], got {initial_size}")
     seed = network.as_jax(seed_genome)
-    keys = jax.random.split(key, slots)
-    mutated = _mutate_copies(keys, seed, var_params)
+    mutated = _mutate_copies(jax.random.split(key, slots), seed, var_params)
     k = jnp.arange(slots)
-    use_mut = (k >= 1) & (k < initial_size)
-
-    def pick(m, s):
-        c = use_mut.reshape((slots,) + (1,) * s.ndim)
-        return jnp.where(c, m.astype(s.dtype), s[None])
-
-    genomes = jax.tree.map(pick, mutated, seed)
     return PopulationState(
-        genomes=genomes,
+        genomes=selection._pick((k >= 1) & (k < initial_size), mutated, seed),
         alive=k < initial_size,
         fitness=jnp.full((slots,), jnp.nan, jnp.float32),
         var_params=var_params,
@@ -269,16 +257,13 @@ def pairing(key: jax.Array, state: CoevoState, scheme: str = DEFAULT_SCHEME,
     pops = [state.populations[n] for n in POPULATIONS]
     slots = [p.alive.shape[-1] for p in pops]
     best = [jnp.asarray(p.best_index, jnp.int32) for p in pops]
+    orders = [_alive_order(p.alive) for p in pops]
 
     if scheme == "index":
         E = max(slots)
         e = jnp.arange(E, dtype=jnp.int32)
-        idx, counts = [], []
-        for p in pops:
-            order, n = _alive_order(p.alive)
-            idx.append(order[e % jnp.maximum(n, 1)])
-            counts.append(n)
-        n_max = jnp.max(jnp.stack(counts))
+        idx = [order[e % jnp.maximum(n, 1)] for order, n in orders]
+        n_max = jnp.max(jnp.stack([n for _, n in orders]))
         return Pairing(*idx, focus=jnp.full((E,), -1, jnp.int32), valid=e < n_max)
 
     reps = 1 if scheme == "best" else k
@@ -291,13 +276,12 @@ def pairing(key: jax.Array, state: CoevoState, scheme: str = DEFAULT_SCHEME,
         ok = jnp.repeat(pf.alive, reps)
         own = jnp.where(ok, own, best[f])
         kq = jax.random.split(keys[f], len(pops))
-        for q, pq in enumerate(pops):
+        for q, (order, n) in enumerate(orders):
             if q == f:
                 cols[q].append(own)
             elif scheme == "best":
                 cols[q].append(jnp.full((P * reps,), best[q], jnp.int32))
             else:
-                order, n = _alive_order(pq.alive)
                 r = jax.random.randint(kq[q], (P * reps,), 0, jnp.maximum(n, 1))
                 cols[q].append(order[r])
         focus.append(jnp.full((P * reps,), f, jnp.int32))
@@ -311,7 +295,7 @@ def pairing(key: jax.Array, state: CoevoState, scheme: str = DEFAULT_SCHEME,
 def assemble_batch(state: CoevoState, p: Pairing) -> Genome:
     """The E robot networks of a pairing: ``vmap(modules.assemble)`` of the paired
     genomes. Returns Genome with leading axis (E,), capacity ``4 Nl + 4``."""
-    g = {n: _take(state.populations[n].genomes, getattr(p, n)) for n in POPULATIONS}
+    g = {n: selection._take(state.populations[n].genomes, getattr(p, n)) for n in POPULATIONS}
     return jax.vmap(modules.assemble)(g["fore"], g["hind"], g["coord"])
 
 
@@ -381,13 +365,11 @@ def _tell_population(pop: PopulationState, key: jax.Array, new_fit: jax.Array
     best_old = sel.parent_index[best_new]
     fitness = jnp.where(survivor, jnp.take(fit, sel.parent_index), jnp.nan)
     evaluations = jnp.where(survivor, jnp.take(count, sel.parent_index), 0)
-    return PopulationState(
+    return pop._replace(
         genomes=genomes,
         alive=sel.alive,
         fitness=fitness.astype(jnp.float32),
-        var_params=pop.var_params,
-        sel_params=pop.sel_params,
-        best_genome=_take(genomes, best_new),
+        best_genome=selection._take(genomes, best_new),
         best_fitness=fit[best_old].astype(jnp.float32),
         best_index=best_new,
         evaluations=evaluations.astype(jnp.int32),
@@ -405,8 +387,7 @@ def tell(key: jax.Array, state: CoevoState, composite_fitness: jax.Array,
     jittable as a whole (``jax.jit(tell)``); same inputs give bit-identical results.
     """
     fits = assign_fitness(state, composite_fitness, p)
-    keys = jax.random.split(key, len(POPULATIONS))
-    pops = {n: _tell_population(state.populations[n], keys[i], fits[n])
-            for i, n in enumerate(POPULATIONS)}
+    pops = {n: _tell_population(state.populations[n], k, fits[n])
+            for n, k in zip(POPULATIONS, jax.random.split(key, len(POPULATIONS)))}
     return CoevoState(populations=pops,
                       generation=(jnp.asarray(state.generation) + 1).astype(jnp.int32))

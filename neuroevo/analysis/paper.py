@@ -72,8 +72,7 @@ def analyze(ctrl, out_dir, trials: int = 10, sweep_trials: int = 10,
     ring = cpg_ring(c)
     res = _controller_summary(c, ring)
     log(f"[analyze] {c.source}: speed protocol ({trials} trials)")
-    base = speed_summary(c, trials, seed, **protocol)
-    res["speed"] = base
+    res["speed"] = base = speed_summary(c, trials, seed, **protocol)
     log(f"  {base['mean_speed_cm_s']:.2f} cm/s (top {base['top_speed_cm_s']:.2f}), "
         f"{base['n_success']}/{trials} ok, drift {base['lateral_drift_cm_per_m']}")
     figs = {}
@@ -120,13 +119,9 @@ def analyze(ctrl, out_dir, trials: int = 10, sweep_trials: int = 10,
 def _controller_summary(c, ring) -> dict:
     """The ``controller`` part of :func:`analyze` (source, sizes, metadata, CPG frequency)
     and the connector -> CPG ``feedback_weights``."""
-    res = {"controller": {"source": repo_relative(c.source), "n_neurons": c.n,
-                          "n_synapses": c.n_synapses, "metadata": c.metadata}}
-    res["controller"]["cpg_freq_hz"] = None if ring is None else ring[3]
-    fb = {}
-    for s in c.raw["synapses"]:
-        fn, tn = c.names[s["from"]], c.names[s["to"]]
-        if fn.endswith("_C") and tn.startswith("CPG"):
-            fb[f"{fn}->{tn}"] = s["weight"]
-    res["feedback_weights"] = fb
-    return res
+    ends = [(c.names[s["from"]], c.names[s["to"]], s["weight"]) for s in c.raw["synapses"]]
+    return {"controller": {"source": repo_relative(c.source), "n_neurons": c.n,
+                           "n_synapses": c.n_synapses, "metadata": c.metadata,
+                           "cpg_freq_hz": None if ring is None else ring[3]},
+            "feedback_weights": {f"{fn}->{tn}": w for fn, tn, w in ends
+                                 if fn.endswith("_C") and tn.startswith("CPG")}}

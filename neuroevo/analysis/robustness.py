@@ -48,10 +48,7 @@ def robustness_grid() -> list[dict]:
          ("battery sag -20 % (torque, speed)", {"torque": 0.8, "speed": 0.8}),
          ("kp x0.5", {"kp": 0.5}), ("kp x0.75", {"kp": 0.75}), ("kp x1.5", {"kp": 1.5}),
          ("armature x0.6", {"armature": 0.6}), ("armature x1.4", {"armature": 1.4}),
-         ("foot friction x0.5", {"friction": 0.5}),
-         ("foot friction x0.7", {"friction": 0.7}),
-         ("foot friction x1.2", {"friction": 1.2}),
-         ("foot friction x1.5", {"friction": 1.5}),
+         *[(f"foot friction x{f}", {"friction": f}) for f in (0.5, 0.7, 1.2, 1.5)],
          ("payload +5 %", {"payload": 0.05}), ("payload +10 %", {"payload": 0.10}),
          ("floor slope +2 deg (uphill)", {"slope": [two, 0.0]}),
          ("floor slope -2 deg (downhill)", {"slope": [-two, 0.0]})]
@@ -99,11 +96,6 @@ def _random_variants(n, seed, ranges) -> list[dict]:
     return out
 
 
-def _default_ranges():
-    from neuroevo import randomization as R
-    return R.DEFAULT_RANGES
-
-
 def robustness(ctrl, trials: int = 4, n_random: int = 8, seed: int = 0, ranges=None,
                grid: Sequence[Mapping] | None = None, freqs: Iterable[float] | None = None,
                freq_trials: int = 4, freq_random: int = 4, scene="ers7_scene.xml",
@@ -125,6 +117,7 @@ def robustness(ctrl, trials: int = 4, n_random: int = 8, seed: int = 0, ranges=N
     Returns a JSON-ready dict; ``wall_s`` its cost. (Split: :func:`_frequency_robustness`,
     :func:`_plausible_summary`.)
     """
+    from neuroevo import randomization as R
     t0 = time.perf_counter()
     c = export.as_controller(ctrl)
     protocol = dict(protocol or {})
@@ -155,7 +148,7 @@ def robustness(ctrl, trials: int = 4, n_random: int = 8, seed: int = 0, ranges=N
                               "mean_speed_cm_s": float(rv.mean()) if rand else None,
                               "min_speed_cm_s": float(rv.min()) if rand else None,
                               "falls": int(sum(r["falls"] for r in rand)),
-                              "ranges": jsonable(dict(ranges or _default_ranges()))},
+                              "ranges": jsonable(dict(ranges or R.DEFAULT_RANGES))},
            "plausible": _plausible_summary(rows),
            "frequency": freq, "trials": int(trials), "seed": int(seed),
            "protocol": protocol}
