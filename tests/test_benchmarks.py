@@ -307,3 +307,22 @@ def test_bench_timestep_is_the_speed_protocol_at_each_step(tmp_path, monkeypatch
     assert rows[0]["speed_cm_s"] == round(ref["mean_speed_cm_s"], 2)
     assert rows[0]["controller"] == "benchmarks/results/gpu_forecast/gpu2dt4_nodr_s5.json"
     assert rows[1]["speed_cm_s"] != rows[0]["speed_cm_s"] and rows[1]["trials"] == 1
+
+
+def test_same_results_compares_bit_for_bit():
+    """benchmarks/same_results.py's comparison: one ulp, a dtype, a key order or a NaN
+    against a number is a difference; NaN against NaN is not."""
+    import importlib.util
+    import numpy as np
+    spec = importlib.util.spec_from_file_location("same_results", BENCH / "same_results.py")
+    sr = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sr)
+    a = {"x": np.array([1.0, np.nan], np.float32), "n": 3, "s": [0.5, float("nan")]}
+    assert sr.same(a, {"x": a["x"].copy(), "n": 3, "s": [0.5, float("nan")]})
+    ulp = a["x"].copy()
+    ulp[0] = np.nextafter(np.float32(1.0), np.float32(2.0))
+    assert not sr.same(a, {**a, "x": ulp})
+    assert not sr.same(a, {**a, "x": a["x"].astype(np.float64)})
+    assert not sr.same(a, {"n": 3, "x": a["x"], "s": a["s"]})
+    assert not sr.same(a, {**a, "s": [0.5, 0.0]})
+    assert not sr.same(a, {**a, "n": 4})
