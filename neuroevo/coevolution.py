@@ -194,7 +194,7 @@ def init_population(key: jax.Array, seed_genome: Genome, slots: int, initial_siz
     mutated = _mutate_copies(jax.random.split(key, slots), seed, var_params)
     k = jnp.arange(slots)
     return PopulationState(
-        genomes=selection._pick((k >= 1) & (k < initial_size), mutated, seed),
+        genomes=network.where_slots((k >= 1) & (k < initial_size), mutated, seed),
         alive=k < initial_size,
         fitness=jnp.full((slots,), jnp.nan, jnp.float32),
         var_params=var_params,
@@ -295,7 +295,7 @@ def pairing(key: jax.Array, state: CoevoState, scheme: str = DEFAULT_SCHEME,
 def assemble_batch(state: CoevoState, p: Pairing) -> Genome:
     """The E robot networks of a pairing: ``vmap(modules.assemble)`` of the paired
     genomes. Returns Genome with leading axis (E,), capacity ``4 Nl + 4``."""
-    g = {n: selection._take(state.populations[n].genomes, getattr(p, n)) for n in POPULATIONS}
+    g = {n: network.take(state.populations[n].genomes, getattr(p, n)) for n in POPULATIONS}
     return jax.vmap(modules.assemble)(g["fore"], g["hind"], g["coord"])
 
 
@@ -369,7 +369,7 @@ def _tell_population(pop: PopulationState, key: jax.Array, new_fit: jax.Array
         genomes=genomes,
         alive=sel.alive,
         fitness=fitness.astype(jnp.float32),
-        best_genome=selection._take(genomes, best_new),
+        best_genome=network.take(genomes, best_new),
         best_fitness=fit[best_old].astype(jnp.float32),
         best_index=best_new,
         evaluations=evaluations.astype(jnp.int32),

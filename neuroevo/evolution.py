@@ -130,7 +130,7 @@ def init_islands(key: jax.Array, seeds: Mapping[str, Genome], islands: int, slot
                                                initial_size, var_params[n], sel_params[n])
                 for j, n in enumerate(POPULATIONS)}
         states.append(coevolution.init_state(pops))
-    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *states)
+    return network.stack(states)
 
 
 def init_run_state(evo: coevolution.CoevoState, seeds: Mapping[str, Genome],

@@ -87,8 +87,21 @@ def as_jax(g: Genome) -> Genome:
 
 
 def stack(genomes) -> Genome:
-    """Stack a sequence of equal-capacity genomes into a population ``(P, ...)``."""
+    """Stack a sequence of equal-capacity genomes into a population ``(P, ...)`` (works on
+    any sequence of equal-shaped pytrees: island states too)."""
     return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *genomes)
+
+
+def take(tree, idx):
+    """Every leaf of ``tree`` (a population) indexed by ``idx`` along its leading axis."""
+    return jax.tree.map(lambda x: jnp.take(jnp.asarray(x), idx, axis=0), tree)
+
+
+def where_slots(mask: jax.Array, a, b):
+    """Per slot: the leaves of ``a`` (leading axis (P,)) where ``mask`` (P,), else those of
+    ``b`` (same shapes, or without the slot axis), in ``b``'s dtypes."""
+    return jax.tree.map(lambda x, y: jnp.where(
+        mask.reshape(mask.shape + (1,) * (x.ndim - 1)), x.astype(y.dtype), y), a, b)
 
 
 def effective_weights(g: Genome) -> jax.Array:

@@ -50,7 +50,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .network import Genome, count_hidden, count_synapses
+from .network import Genome, count_hidden, count_synapses, take, where_slots
 from .variation import _validated, mutate
 
 __all__ = [
@@ -111,18 +111,6 @@ class Selection(NamedTuple):
     n_offspring: jax.Array   # (P,) int32 per OLD slot, n_x drawn (best >= 1), before overflow
     overflow: jax.Array      # () int32, offspring dropped because the P slots were full
     lam: jax.Array           # (P,) float32 per OLD slot, lambda_x (0 for dead / not ranked)
-
-
-def _take(tree, idx):
-    """Every leaf of ``tree`` indexed by ``idx`` along its leading axis."""
-    return jax.tree.map(lambda x: jnp.take(jnp.asarray(x), idx, axis=0), tree)
-
-
-def _pick(mask: jax.Array, a, b):
-    """Per slot: the leaves of ``a`` (leading axis (P,)) where ``mask`` (P,), else those of
-    ``b`` (same shapes, or without the slot axis), in ``b``'s dtypes."""
-    return jax.tree.map(lambda x, y: jnp.where(
-        mask.reshape(mask.shape + (1,) * (x.ndim - 1)), x.astype(y.dtype), y), a, b)
 
 
 def _clean(s: jax.Array) -> jax.Array:
@@ -222,7 +210,7 @@ def apply_selection(key: jax.Array, genomes: Genome, selection: Selection,
     if mutate_fn is None:
         mutate_fn = mutate
     idx = selection.parent_index
-    parents = _take(genomes, idx)
+    parents = take(genomes, idx)
     keys = jax.random.split(key, idx.shape[0])
     children = jax.vmap(mutate_fn, in_axes=(0, 0, None))(keys, parents, var_params)
-    return _pick(selection.is_offspring, children, parents)
+    return where_slots(selection.is_offspring, children, parents)
