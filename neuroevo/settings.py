@@ -49,26 +49,31 @@ def parse_settings(path, populations) -> dict:
     out = {}
     for key, value in data.items():
         key = str(key)
+        number = (not isinstance(value, bool) and isinstance(value, (int, float))
+                  and math.isfinite(value))
+        if key == "alpha":
+            if not number or value < 0:
+                raise SettingsError(f"{path}: 'alpha' must be a finite number >= 0, got "
+                                    f"{value!r}")
+            out[(None, "alpha")] = float(value)
+            continue
         pop, _, field = key.rpartition(".")
-        alpha = key == "alpha"
-        if pop and pop not in populations and not alpha:
+        if pop and pop not in populations:
             raise SettingsError(f"{path}: {key!r}: unknown population {pop!r}; "
                                 f"allowed {sorted(populations)}")
-        if field not in fields_ok and not alpha:
+        if field not in fields_ok:
             raise SettingsError(f"{path}: unknown setting {key!r}; allowed: 'alpha' or "
                                 f"[population.]one of {sorted(fields_ok)}")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value) or (alpha and value < 0):
-            raise SettingsError(f"{path}: {key!r} must be a finite number"
-                                f"{' >= 0' if alpha else ''}, got {value!r}")
+        if not number:
+            raise SettingsError(f"{path}: {key!r} must be a finite number, got {value!r}")
         try:    # the library's own host-side validators
             if field in selection.SelectionParams._fields:
                 selection.default_selection_params(**{field: value})
-            elif field in variation.VariationParams._fields:
+            else:
                 variation.default_variation_params(**{field: value})
         except ValueError as e:
             raise SettingsError(f"{path}: {key!r}: {e}") from e
-        out[(pop or None, field)] = float(value) if alpha else value
+        out[(pop or None, field)] = value
     return out
 
 
