@@ -145,6 +145,11 @@
           <inertial pos="0.020 0 0.015" mass="0.190" diaginertia="2.0e-4 2.2e-4 1.8e-4"/>
           <geom class="visual" type="box" size="0.050 0.040 0.040" pos="0.020 0 0.020"/>
           <geom class="visual" type="box" size="0.020 0.025 0.018" pos="0.080 0 0.000"/>
+          <!-- Nose camera: the front of the muzzle, looking forward, pitched 20 deg down
+               (the head held tilted so that a ball on the floor stays in view from
+               ~0.2 m); MuJoCo cameras look along their -z, x right, y up. -->
+          <camera name="nose" pos="0.100 0 0.000" xyaxes="0 -1 0 0.34202014 0 0.93969262"
+                  fovy="45.2"/>
         </body>
       </body>
       <!-- Tail: tilt axis (-102, 0, +33) mm, welded. -->
