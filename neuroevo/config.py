@@ -21,6 +21,9 @@ BACKENDS = ("auto", "mjx", "cmujoco")
 SQUARES = ("signed", "plain")
 #: physics steps that divide the 8 ms control tick (8, 4, 2 and 1 substeps)
 TIMESTEPS = (0.001, 0.002, 0.004, 0.008)
+#: walk: eq. 2 (walk straight ahead); follow-ball: walk to balls seen by the nose camera
+#: (neuroevo/ball.py; C MuJoCo backend, use a ball scene such as ers7_ball.xml)
+TASKS = ("walk", "follow-ball")
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,7 @@ class RunConfig:
     seed: int = 0
     generations: int = 200
     # --- task -------------------------------------------------------------------
+    task: str = "walk"                       # "walk" (eq. 2) or "follow-ball" (neuroevo/ball.py)
     scene: str = "ers7_obstacles.xml"        # evolution scene (low obstacles, as the paper)
     eval_scene: str = "ers7_scene.xml"       # flat scene of the speed protocol / export
     episode_s: float = 6.0                   # simulated seconds per evaluation
@@ -112,6 +116,9 @@ class RunConfig:
              f"unset (the model's) or one of {TIMESTEPS} s")
         need(self.alpha >= 0, "alpha", ">= 0")
         need(self.square in SQUARES, "square", SQUARES)
+        need(self.task in TASKS, "task", TASKS)
+        need(self.task == "walk" or self.backend in ("auto", "cmujoco"), "backend",
+             "'cmujoco' or 'auto' for task 'follow-ball' (no MJX version yet)")
         need(self.backend in BACKENDS, "backend", BACKENDS)
         need(self.latency in ("none", "openr"), "latency", ("none", "openr"))
         for name in ("latency_cmd_ticks", "latency_sensor_ticks", "dr_latency_cmd_max",
@@ -220,7 +227,7 @@ def from_preset(name: str, **overrides) -> RunConfig:
 #: of :class:`RunConfig` belongs to exactly one (tests/test_engine.py checks it).
 GROUPS: dict[str, tuple[str, ...]] = {
     "run": ("run_dir", "seed", "generations", "backend", "time_budget_min", "progress"),
-    "task": ("scene", "episode_s", "init_noise", "timestep", "alpha", "square"),
+    "task": ("task", "scene", "episode_s", "init_noise", "timestep", "alpha", "square"),
     "robustness": ("latency", "latency_cmd_ticks", "latency_sensor_ticks", "dr", "dr_torque",
                    "dr_speed", "dr_kp", "dr_armature", "dr_friction", "dr_payload",
                    "dr_slope_deg", "dr_latency_cmd_max", "dr_latency_sensor_max",

@@ -51,7 +51,8 @@ def controller_to_cpp(ctrl: Controller, class_name: str = "Ers7Controller") -> s
     static instance of the class: ``extern "C" void neuroevo_reset(void);`` and
     ``extern "C" void neuroevo_step(const double* inputs, double* outputs);`` -- inputs:
     the sensor values in ``inputs`` order (ERS-7: the 12 joint angles in rad, joint order
-    LF_j1 .. RH_j3), outputs: the set points in ``outputs`` order (the 12 servo set points
+    LF_j1 .. RH_j3; a follow-ball controller then gets the four tropism values,
+    ``tropism.INPUT_NAMES`` order), outputs: the set points in ``outputs`` order (the 12 servo set points
     in rad). ``#define NEUROEVO_NO_C_ABI`` before including the file leaves them out.
     The header comment names the source file by its repository-relative path (or just
     its file name when it lies outside the repository).
@@ -182,6 +183,13 @@ def _c_abi_text(ctrl: Controller, class_name: str) -> str:
     joint_in = [x[:-4] if x.endswith("_pos") else x for x in ctrl.input_sensor]
     in_desc = (f"joint angles in rad: {', '.join(joint_in)}" if all(
         x.endswith("_pos") for x in ctrl.input_sensor) else ", ".join(ctrl.input_sensor))
+    n_joint = next((k for k, x in enumerate(ctrl.input_sensor) if not x.endswith("_pos")), 0)
+    if n_joint and not any(x.endswith("_pos") for x in ctrl.input_sensor[n_joint:]):
+        # a follow-ball controller: the joint angles, then the tropism sensor's values
+        in_desc = (f"joint angles in rad: {', '.join(joint_in[:n_joint])}; then the ball "
+                   f"in the nose camera (neuroevo/tropism.py, bearing and elevation in "
+                   f"[-1, 1], size in [0, 1], seen 0/1): "
+                   f"{', '.join(ctrl.input_sensor[n_joint:])}")
     out_desc = f"set points in rad: {', '.join(ctrl.output_actuator)}"
     return f"""// ---- C ABI ---------------------------------------------------------------------------
 // For callers in C (or any language with a C FFI), backed by ONE static instance of

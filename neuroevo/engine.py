@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import checkpoint, coevolution, config as config_lib, evolution, modules, randomization
-from neuroevo import rollout, settings as settings_lib
+from neuroevo import ball, rollout, settings as settings_lib
 from neuroevo.envs import ers7
 from neuroevo.files import atomic_write_text
 
@@ -46,17 +46,24 @@ class Experiment:
         from neuroevo import backends
 
         self.leg_layout = modules.LegLayout(max_hidden=cfg.max_hidden)
-        self.layout = modules.RobotLayout(self.leg_layout)
-        self.io = ers7.default_io()
+        ball_task = cfg.task == "follow-ball"   # the tropism inputs (neuroevo/ball.py)
+        self.layout = modules.RobotLayout(self.leg_layout, ball.tropism.N_INPUTS if ball_task else 0)
+        self.io = ball.io_map() if ball_task else ers7.default_io()
         self.spec = rollout.make_spec(self.layout, self.io)
         self.env = ers7.ERS7Env(scene=cfg.scene, init_noise=cfg.init_noise,
                                 timestep=cfg.timestep)
         self.backend = backends.resolve_backend(cfg.backend)
+        if ball_task and self.backend != "cmujoco":
+            raise ValueError(f"config field 'task' = 'follow-ball' runs on the cmujoco "
+                             f"backend only (got backend {self.backend!r})")
         # MJX: the population axis is split over all local devices (one device: the same
         # code path with a trivial mesh); across hosts call jax.distributed.initialize()
         # first and the mesh spans every process's devices.
         self.sharding = rollout.population_sharding() if self.backend == "mjx" else None
         kw = {"sharding": self.sharding} if self.sharding is not None else {}
+        if ball_task:
+            kw["task"] = ball.BallTask(   # camera rate, delay, noise drawn with --dr
+                self.env.mj_model, camera_ranges=ball.tropism.CameraRanges() if cfg.dr else None)
         self.rollout = backends.make_population_rollout(
             self.backend, self.env, self.spec, cfg.n_ticks, square=cfg.square, **kw)
         # latency and domain randomisation (None: off), traced arguments of the program
@@ -79,7 +86,7 @@ class Experiment:
         cfg = self.cfg
         key = jax.random.PRNGKey(cfg.seed)
         seeds = modules.seed_genomes(self.leg_layout, cfg.cpg_freq_hz, float(ers7.CONTROL_HZ),
-                                     cfg.cpg_alpha)
+                                     cfg.cpg_alpha, tropism=self.layout.tropism)
         var = {n: coevolution.variation_params(
             n, cfg.max_hidden, cfg.variation, cfg.coord_weight_limit, p_w=cfg.leg_p_w,
             sigma_w=cfg.leg_sigma_w, p_b=cfg.leg_p_b, sigma_b=cfg.leg_sigma_b) for n in POPULATIONS}
@@ -137,6 +144,7 @@ class Experiment:
             jax.tree.map(np.asarray, modules.assemble(best.fore, best.hind, best.coord)),
             self.layout.names, self.layout.input_index, self.layout.output_index, self.io,
             np.asarray(self.spec.initial_activation), model=f"models/{cfg.eval_scene}",
+            sensor_names=ball.SENSOR_NAMES if self.layout.tropism else None,
             metadata={"generation": int(best.generation), "fitness": float(best.fitness),
                       "seed": cfg.seed, "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
                       "backend": self.backend, "command": config_lib.run_command(cfg),

@@ -23,14 +23,23 @@ Coordination module (capacity 8, :func:`coordination_genome`)::
     slot 4-7  CPG5-8  HIDDEN CONSISTENT  the SO(2) ring (paper neurons 5-8); biases
                                          evolvable (Table 1 column ba), ring STATIC
 
+Tropism inputs (the follow-ball task, ``tropism = K > 0``; none by default)::
+
+    slot 8..  T1-TK   INPUT  CONSISTENT  the sensor values of neuroevo/tropism.py
+                                         (INPUT_NAMES order); each feeds C1-C4 through
+                                         a CONSISTENT synapse of weight 0 that evolution
+                                         weighs like the feedback weights, so left and
+                                         right legs' connectors can differ (steering)
+
 CPG output k drives leg ``CPG_LEG_ORDER[k]`` (C1 = RH, C2 = RF, C3 = LH, C4 = LF, the
 paper's order). With the ring of :mod:`neuroevo.cpg` output k+1 leads output k by a
 quarter period, so the drive signals peak in the order LF, LH, RF, RH; with the seed
 legs (same drive sign, OPEN-R J1 convention) the legs reach forward in the order RH, RF,
 LH, LF, a lateral-sequence walk (see :func:`seed_leg_genome`).
 
-Robot network (capacity ``4 Nl + 4``, :class:`RobotLayout`): leg block b (``LEGS``
-order LF, RF, LH, RH) at ``b Nl .. b Nl + Nl - 1``, the CPG at ``4 Nl .. 4 Nl + 3``. Each
+Robot network (capacity ``4 Nl + 4 + K``, :class:`RobotLayout`): leg block b (``LEGS``
+order LF, RF, LH, RH) at ``b Nl .. b Nl + Nl - 1``, the CPG at ``4 Nl .. 4 Nl + 3``, the
+K tropism inputs after it (their network inputs follow the 12 joint angles). Each
 leg's connector takes its bias from the coordination genome, and the coordination
 genome's synapses (CPG -> C drive, C -> CPG feedback, and any evolution inserts between
 those eight neurons) are placed between the CPG neurons and the legs' connectors.
@@ -43,6 +52,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Mapping
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -177,8 +187,8 @@ def seed_leg_genome(kind: str, layout: LegLayout | int = LegLayout()) -> Genome:
 def coordination_genome(freq_hz: float = 2.2, update_hz: float = 125.0,
                         alpha: float = 1.05, *, cpg_bias=(0.0, 0.0, 0.0, 0.0),
                         connector_bias=(0.0, 0.0, 0.0, 0.0),
-                        drive_weight: float = 1.0) -> Genome:
-    """The coordination module (numpy ``Genome`` of capacity 8).
+                        drive_weight: float = 1.0, tropism: int = 0) -> Genome:
+    """The coordination module (numpy ``Genome`` of capacity ``8 + tropism``).
 
     Slots 0-3: connector proxies C1-C4 (HIDDEN, CONSISTENT; their biases are the legs'
     connector biases, Table 1, default 0 = column "bo"). Slots 4-7: the SO(2) ring
@@ -195,6 +205,9 @@ def coordination_genome(freq_hz: float = 2.2, update_hz: float = 125.0,
     * C(k+1) -> CPG k, weight 0.0, CONSISTENT: the feedback the paper evolved (it found
       ``|w| <= 0.08``). Evolution changes the value; the link is never deleted.
 
+    ``tropism`` K > 0 adds slots 8 .. 7 + K, INPUT CONSISTENT neurons (module docstring),
+    each with a CONSISTENT weight-0 synapse to C1-C4.
+
     To reproduce the paper, evolve the coordination population with zero structural
     insertion rates (ENS3 would otherwise let it insert synapses between these eight
     CONSISTENT neurons; assembly places any such synapse correctly).
@@ -202,17 +215,21 @@ def coordination_genome(freq_hz: float = 2.2, update_hz: float = 125.0,
     ring = cpg.ring_weights(freq_hz, update_hz, alpha)
     cpg_bias = np.asarray(cpg_bias, np.float32).reshape(4)
     connector_bias = np.asarray(connector_bias, np.float32).reshape(4)
-    g = empty_genome(COORD_CAPACITY)
+    g = empty_genome(COORD_CAPACITY + int(tropism))
     g.alive[:] = True   # every role HIDDEN (empty_genome's)
     g.neuron_mode[:] = CONSISTENT
     g.bias[:4] = connector_bias
-    g.bias[4:] = cpg_bias
-    g.weights[4:, 4:] = ring
-    g.syn_mask[4:, 4:] = True
-    g.syn_mode[4:, 4:] = STATIC
+    g.bias[4:8] = cpg_bias
+    g.weights[4:8, 4:8] = ring
+    g.syn_mask[4:8, 4:8] = True
+    g.syn_mode[4:8, 4:8] = STATIC
     for k in range(4):
         _add_synapse(g, 4 + k, k, float(drive_weight), STATIC)   # CPG k -> C(k+1)
         _add_synapse(g, k, 4 + k, 0.0, CONSISTENT)               # C(k+1) -> CPG k
+    for s in range(COORD_CAPACITY, COORD_CAPACITY + int(tropism)):
+        g.role[s] = INPUT
+        for k in range(4):
+            _add_synapse(g, s, k, 0.0, CONSISTENT)               # T -> C(k+1)
     return g
 
 
@@ -221,18 +238,22 @@ class RobotLayout:
     """Index maps of the assembled robot network (hashable; arrays are built on access).
 
     Attributes (all numpy int arrays of flat robot-network indices):
-      capacity: ``4 Nl + 4``.
-      input_index (12,): S1-S3 of each leg, joint order LF_j1, LF_j2, LF_j3, RF_j1, ...
+      tropism: K, the number of tropism inputs (0: the walk-straight network).
+      capacity: ``4 Nl + 4 + K``.
+      input_index (12 + K,): S1-S3 of each leg, joint order LF_j1, LF_j2, LF_j3, RF_j1,
+        ..., then the tropism inputs T1-TK.
       output_index (12,): M1-M3 of each leg, same order.
       connector_index (4,): connector of each leg, LEGS order.
       cpg_index (4,): CPG neurons 5-8.
-      coord_index (8,): where coordination slot k lands (C1-C4 -> connectors of
-        CPG_LEG_ORDER, then the CPG).
-      names: neuron names for export ("LF_S1", "LF_M1", "LF_C", "LF_H7", "CPG5", ...).
+      coord_index (8 + K,): where coordination slot k lands (C1-C4 -> connectors of
+        CPG_LEG_ORDER, then the CPG, then the tropism inputs).
+      names: neuron names for export ("LF_S1", "LF_M1", "LF_C", "LF_H7", "CPG5", ...,
+        "T1", ...).
       roles(): the network's ``controller.Roles`` (legs, connectors, CPG), from these.
     """
 
     leg: LegLayout = LegLayout()
+    tropism: int = 0
 
     @property
     def leg_capacity(self) -> int:
@@ -240,12 +261,17 @@ class RobotLayout:
 
     @property
     def capacity(self) -> int:
-        return 4 * self.leg.capacity + 4
+        return 4 * self.leg.capacity + 4 + self.tropism
+
+    @property
+    def tropism_index(self) -> np.ndarray:
+        return 4 * self.leg.capacity + 4 + np.arange(self.tropism)
 
     @property
     def input_index(self) -> np.ndarray:
         nl = self.leg.capacity
-        return (np.arange(4)[:, None] * nl + np.asarray(SENSOR_SLOTS)).reshape(-1)
+        legs = (np.arange(4)[:, None] * nl + np.asarray(SENSOR_SLOTS)).reshape(-1)
+        return np.concatenate([legs, self.tropism_index]) if self.tropism else legs
 
     @property
     def output_index(self) -> np.ndarray:
@@ -263,12 +289,13 @@ class RobotLayout:
     @property
     def coord_index(self) -> np.ndarray:
         conn = self.connector_index[[LEGS.index(l) for l in CPG_LEG_ORDER]]
-        return np.concatenate([conn, self.cpg_index])
+        return np.concatenate([conn, self.cpg_index, self.tropism_index])
 
     @property
     def names(self) -> tuple[str, ...]:
         return (tuple(f"{leg}_{n}" for leg in LEGS for n in self.leg.names)
-                + tuple(f"CPG{k}" for k in range(5, 9)))
+                + tuple(f"CPG{k}" for k in range(5, 9))
+                + tuple(f"T{k}" for k in range(1, self.tropism + 1)))
 
     def roles(self) -> Roles:
         i, nl = np.arange(self.capacity, dtype=np.int64), self.leg.capacity
@@ -282,7 +309,7 @@ def initial_activation(layout: RobotLayout | LegLayout | int = RobotLayout(),
 
     ``layout`` is a RobotLayout, a LegLayout or a leg-module capacity.
     """
-    layout = RobotLayout(_as_leg_layout(layout))
+    layout = layout if isinstance(layout, RobotLayout) else RobotLayout(_as_leg_layout(layout))
     a = np.zeros((layout.capacity,), np.float32)
     a[layout.cpg_index] = cpg.kick(kick_amplitude)
     return a
@@ -294,12 +321,13 @@ def assemble(fore: Genome, hind: Genome, coord: Genome) -> Genome:
     Args:
       fore, hind: leg module genomes, capacity Nl each (single genomes; ``vmap`` for
         populations).
-      coord: coordination genome, capacity 8.
+      coord: coordination genome, capacity ``8 + K`` (K tropism inputs).
     Returns:
-      Genome of capacity ``4 Nl + 4`` (layout :class:`RobotLayout`):
+      Genome of capacity ``4 Nl + 4 + K`` (layout :class:`RobotLayout`):
 
       * leg block b (LEGS order) is a copy of the fore (LF, RF) or hind (LH, RH) genome;
-      * CPG neurons 4Nl..4Nl+3 are coordination slots 4-7 (bias, alive, role, mode);
+      * CPG neurons 4Nl..4Nl+3 are coordination slots 4-7 (bias, alive, role, mode),
+        the tropism inputs 4Nl+4.. its slots 8..;
       * each connector keeps the leg's role and mode, is alive if alive in both modules,
         and takes its bias from its coordination proxy C_k (leg CPG_LEG_ORDER[k]);
       * the coordination synapses go to ``coord_index``. Only the connector self-loops can
@@ -316,10 +344,13 @@ def assemble(fore: Genome, hind: Genome, coord: Genome) -> Genome:
     if hind.bias.shape[-1] != nl:
         raise ValueError(f"fore and hind modules must have the same capacity, "
                          f"got {nl} and {hind.bias.shape[-1]}")
-    if coord.bias.shape[-1] != COORD_CAPACITY:
-        raise ValueError(f"coordination genome must have capacity {COORD_CAPACITY}, "
-                         f"got {coord.bias.shape[-1]}")
-    layout = RobotLayout(LegLayout.from_capacity(nl))
+    role = coord.role[COORD_CAPACITY:]
+    if coord.bias.shape[-1] < COORD_CAPACITY or (
+            not isinstance(role, jax.core.Tracer) and np.any(np.asarray(role) != INPUT)):
+        raise ValueError(f"coordination genome must have capacity {COORD_CAPACITY} "
+                         f"(+ tropism inputs, role INPUT), got {coord.bias.shape[-1]} "
+                         f"slots")
+    layout = RobotLayout(LegLayout.from_capacity(nl), coord.bias.shape[-1] - COORD_CAPACITY)
     n = layout.capacity
     blocks = np.arange(4)[:, None] * nl + np.arange(nl)[None, :]   # (4, Nl)
     rows, cols = blocks[:, :, None], blocks[:, None, :]              # (4, Nl, 1), (4, 1, Nl)
@@ -354,11 +385,12 @@ def assemble(fore: Genome, hind: Genome, coord: Genome) -> Genome:
 
 
 def seed_genomes(layout: LegLayout | int = LegLayout(), freq_hz: float = 2.2,
-                 update_hz: float = 125.0, alpha: float = 1.05) -> dict:
+                 update_hz: float = 125.0, alpha: float = 1.05, tropism: int = 0) -> dict:
     """The three starting genomes of co-evolution (numpy): ``{"fore", "hind", "coord"}``
-    = :func:`seed_leg_genome` of each kind and :func:`coordination_genome`."""
+    = :func:`seed_leg_genome` of each kind and :func:`coordination_genome` (with
+    ``tropism`` inputs)."""
     return {"fore": seed_leg_genome("fore", layout), "hind": seed_leg_genome("hind", layout),
-            "coord": coordination_genome(freq_hz, update_hz, alpha)}
+            "coord": coordination_genome(freq_hz, update_hz, alpha, tropism=tropism)}
 
 
 def seed_controller(layout=None, freq_hz: float = 2.2, metadata: Mapping | None = None) -> dict:

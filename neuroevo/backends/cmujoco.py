@@ -214,6 +214,10 @@ class CMujocoRollout:
     the population (else ``jax.random.split(key, P)``), as the MJX rollout.
     nthread: C threads (including the caller's), default ``os.cpu_count()``.
     mask_done: stop stepping fallen / diverged worlds (default True).
+    task: None (walk straight, eq. 2) or a task object such as ``ball.BallTask``:
+      ``task.reset(row_keys, trunk_qpos)`` after the reset, ``task.inputs(t, q)`` the
+      network's inputs of tick t (the joint angles q, then the task's), and
+      ``task.update(t, trunk_qpos, active)`` after the physics, eq. 2's x(t).
     controller: the network tick between control steps. ``"numpy"`` (default): the
       tick :func:`neuroevo.controller.tick` in numpy float32, no JAX dispatch per
       tick; ``"jax"``: the same function jitted, as the MJX rollout runs it. Measured
@@ -224,7 +228,7 @@ class CMujocoRollout:
     def __init__(self, env_or_scene, spec: rollout.ControllerSpec, n_ticks: int, *,
                  square: str = "signed", common_random_numbers: bool = True,
                  nthread: Optional[int] = None, mask_done: bool = True,
-                 controller: str = "numpy", mark_tick: int = 0):
+                 controller: str = "numpy", mark_tick: int = 0, task=None):
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         if square not in ("signed", "plain"):
@@ -243,6 +247,7 @@ class CMujocoRollout:
         self.nthread = nthread
         self.mask_done = bool(mask_done)
         self.mark_tick = int(mark_tick)
+        self.task = task
         self.model = m = env.mj_model
         self.substeps = int(env.substeps)
         if m.nu != 12:
@@ -329,6 +334,8 @@ class CMujocoRollout:
         w.qvel[:] = 0.0
         w.ctrl[:] = self._home_ctrl
         w.batch.forward()
+        if self.task is not None:
+            self.task.reset(np.asarray(rows), w.qpos[:, self._root:self._root + 7].copy())
         o = self._observe(w)
         valid = self._finite(w)
         if slot_mask is not None:
@@ -427,12 +434,14 @@ class CMujocoRollout:
         ticks_run = 0
         steps_run = 0
         ctrl64 = np.empty((p, 12))
+        task = self.task
         for t in range(T):
             done = fallen | ~valid
             step_mask = ~done if self.mask_done else valid.copy()
             # the network keeps running after a world is done (eq. 2 counts the direction
             # changes of its set points over the whole episode), on frozen inputs
-            act, us[t] = tick(act, sense(t, q_cur))   # eq. 2 counts the commanded set points
+            q_in = sense(t, q_cur) if task is None else task.inputs(t, sense(t, q_cur))
+            act, us[t] = tick(act, q_in)   # eq. 2 counts the commanded set points
             valid, step_mask = self._set_points(command(t, us[t]), ctrl64, valid, step_mask)
             n_step = int(np.count_nonzero(step_mask))
             if n_step == 0:      # every world is done: only the networks keep running
@@ -444,7 +453,8 @@ class CMujocoRollout:
             fell = o.fallen & new_valid & step_mask
             on = ~done & new_valid
             active[t] = on
-            xs[t] = o.pos[:, 0]
+            xs[t] = (o.pos[:, 0] if task is None
+                     else task.update(t, w.qpos[:, self._root:self._root + 7], on))
             pose = rollout.pose_update(pose, self._pose(w), on, t < self.mark_tick)
             # sensor inputs freeze once a world is done (as in the MJX rollout)
             joints = o.joints.astype(np.float32)      # float64 -> float32 (MJX's dtype)
@@ -452,7 +462,7 @@ class CMujocoRollout:
             valid = new_valid
             fallen |= fell
         t_loop = time.perf_counter()
-        res = self._fitness(x0, us, xs, active, fallen, valid,
+        res = self._fitness(x0 if task is None else task.x0, us, xs, active, fallen, valid,
                             jnp.asarray(alpha, jnp.float32))
         res = jax.block_until_ready(res)
         res = rollout.with_pose(res, x0, pose)     # the poses stay numpy float64

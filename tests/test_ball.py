@@ -1,0 +1,201 @@
+"""The follow-ball task: tropism inputs in the network, export / C ABI, the C MuJoCo task."""
+import shutil
+import subprocess
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from neuroevo import ball, controller, cpp, export, modules, network, rollout, tropism
+from neuroevo.backends import cmujoco
+from neuroevo.envs import ers7
+
+LEG = modules.LegLayout(max_hidden=2)
+LAY = modules.RobotLayout(LEG, tropism.N_INPUTS)
+
+
+def ball_network(seed=0, steer=0.08):
+    """The seed network with tropism inputs and random (bounded) tropism weights."""
+    s = modules.seed_genomes(LEG, 3.0, 125.0, 1.05, tropism=tropism.N_INPUTS)
+    c = s["coord"]
+    rng = np.random.default_rng(seed)
+    c.weights[:4, 8:] = rng.uniform(-steer, steer, (4, tropism.N_INPUTS))
+    return jax.tree.map(np.asarray, modules.assemble(s["fore"], s["hind"], c))
+
+
+def test_walk_layout_and_coordination_unchanged():
+    lay = modules.RobotLayout(LEG)
+    assert lay.tropism == 0 and lay.capacity == 4 * LEG.capacity + 4
+    assert lay.names[-1] == "CPG8" and len(lay.input_index) == 12
+    assert modules.coordination_genome().bias.shape == (8,)
+    with pytest.raises(ValueError, match="capacity 8"):   # a leg genome is no coordination
+        f = modules.seed_leg_genome("fore", modules.LegLayout(5))
+        modules.assemble(f, f, f)
+
+
+def test_tropism_inputs_feed_the_connectors():
+    net = ball_network()
+    n = LAY.capacity
+    assert net.bias.shape == (n,) and n == 4 * LEG.capacity + 8
+    t = LAY.tropism_index
+    np.testing.assert_array_equal(LAY.input_index[12:], t)
+    assert LAY.names[-4:] == ("T1", "T2", "T3", "T4")
+    assert (net.role[t] == network.INPUT).all() and net.alive[t].all()
+    conn = LAY.coord_index[:4]           # C1-C4: connectors of RH, RF, LH, LF
+    assert net.syn_mask[np.ix_(conn, t)].all()
+    assert net.syn_mask[:, t].sum() == 16          # nothing else reads them
+    # a ball on the left changes the tick only through the connectors
+    spec = rollout.make_spec(LAY, ball.io_map())
+    p = network.policy(net, spec)
+    a0 = jnp.asarray(spec.initial_activation)
+    q = jnp.concatenate([jnp.asarray(ers7.HOME), jnp.zeros(4)])
+    q_ball = q.at[12:].set(jnp.array([0.5, -0.2, 0.1, 1.0]))
+    a1, _ = controller.tick(p, a0, q, jnp)
+    a2, _ = controller.tick(p, a0, q_ball, jnp)
+    diff = np.flatnonzero(np.abs(np.asarray(a2 - a1)) > 0)
+    assert set(diff) == set(conn) | set(t)
+    w = np.asarray(net.weights)[np.ix_(conn, t)]
+    np.testing.assert_allclose(np.asarray(a2 - a1)[conn],
+                               w @ (ball.TROPISM_INPUT_SCALE * np.array([0.5, -0.2, 0.1, 1.0])),
+                               rtol=1e-5)
+
+
+def _controller(net):
+    return export.genome_to_controller(net, LAY.names, LAY.input_index, LAY.output_index,
+                                       ball.io_map(), modules.initial_activation(LAY),
+                                       sensor_names=ball.SENSOR_NAMES)
+
+
+def test_export_order_and_reference_tick(tmp_path):
+    net = ball_network(1)
+    path = export.save_controller(_controller(net), tmp_path / "b.json")
+    c = export.load_controller(path)
+    assert c.input_sensor == ball.SENSOR_NAMES and ball.is_ball_controller(c)
+    spec = rollout.make_spec(LAY, ball.io_map())
+    p = controller.as_numpy(network.policy(net, spec), np.float64)
+    rng = np.random.default_rng(0)
+    a_ref, a = c.a0, np.asarray(spec.initial_activation, np.float64)
+    for _ in range(50):
+        s = np.concatenate([ers7.HOME + rng.normal(0, 0.2, 12), rng.uniform(-1, 1, 4)])
+        a_ref, u_ref = export.controller_tick(c, a_ref, s)
+        a, u = controller.tick(p, a, s, np)
+        np.testing.assert_allclose(u_ref, u, atol=1e-12)
+    # back to a genome + spec for the C backend (file numbering): the same ticks
+    g, spec2 = ball.controller_to_genome(c)
+    p2 = controller.as_numpy(network.policy(jax.tree.map(jnp.asarray, g), spec2), np.float64)
+    np.testing.assert_array_equal(np.asarray(spec2.input_scale)[12:], ball.TROPISM_INPUT_SCALE)
+    a_ref, a = c.a0, np.asarray(spec2.initial_activation, np.float64)
+    for _ in range(50):
+        s = np.concatenate([ers7.HOME + rng.normal(0, 0.2, 12), rng.uniform(-1, 1, 4)])
+        a_ref, u_ref = export.controller_tick(c, a_ref, s)
+        a, u = controller.tick(p2, a, s, np)
+        np.testing.assert_allclose(u_ref, u, atol=1e-6)   # float32 weights in the genome
+    with pytest.raises(ValueError, match="not a follow-ball controller"):
+        ball.controller_to_genome(modules.seed_controller(modules.RobotLayout(LEG)))
+
+
+C_MAIN = r"""
+#include <stdio.h>
+void neuroevo_reset(void);
+void neuroevo_step(const double* inputs, double* outputs);
+int main(void) {
+  int T, t, k; double s[16], u[12];
+  if (scanf("%d", &T) != 1) return 2;
+  neuroevo_reset();
+  for (t = 0; t < T; ++t) {
+    for (k = 0; k < 16; ++k) if (scanf("%lf", &s[k]) != 1) return 3;
+    neuroevo_step(s, u);
+    for (k = 0; k < 12; ++k) printf("%.17g ", u[k]);
+    printf("\n");
+  }
+  return 0;
+}
+"""
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("g++") is None,
+                    reason="gcc/g++ not installed")
+def test_c_abi_takes_tropism_after_joints(tmp_path):
+    c = export.controller_from_dict(_controller(ball_network(2)))
+    src = cpp.save_cpp(c, tmp_path / "ctrl.cpp")
+    assert "then the ball in the nose camera" in src.read_text()
+    (tmp_path / "main.c").write_text(C_MAIN)
+    for cmd in (["gcc", "-std=c99", "-O2", "-c", "main.c", "-o", "main.o"],
+                ["g++", "-std=c++11", "-O2", "-c", "ctrl.cpp", "-o", "ctrl.o"],
+                ["g++", "main.o", "ctrl.o", "-o", "caller"]):
+        r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    rng = np.random.default_rng(3)
+    S = np.concatenate([ers7.HOME + rng.normal(0, 0.3, (200, 12)),
+                        rng.uniform(-1, 1, (200, 4))], axis=1)
+    r = subprocess.run([str(tmp_path / "caller")], capture_output=True, text=True,
+                       input=f"{len(S)}\n" + "\n".join(" ".join(map(repr, map(float, row)))
+                                                       for row in S))
+    out = np.array([[float(x) for x in ln.split()] for ln in r.stdout.strip().splitlines()])
+    a, ref = c.a0, []
+    for s in S:
+        a, u = export.controller_tick(c, a, s)
+        ref.append(u)
+    assert np.abs(out - np.array(ref)).max() < 1e-12
+    # the tropism inputs matter: zeroing them changes the set points
+    a, ref0 = c.a0, []
+    for s in S:
+        a, u = export.controller_tick(c, a, np.concatenate([s[:12], np.zeros(4)]))
+        ref0.append(u)
+    assert np.abs(np.array(ref0) - np.array(ref)).max() > 1e-3
+
+
+@pytest.fixture(scope="module")
+def env():
+    return ers7.ERS7Env("ers7_ball.xml", init_noise=0.02)
+
+
+def test_task_progress_is_eq2_x(env):
+    """Fixed balls ahead: the result's distance is d0 - d at the end, sum_x2 the signed
+    squares of the recorded progress."""
+    net = ball_network(0, steer=0.0)
+    spec = rollout.make_spec(LAY, ball.io_map())
+    balls = np.array([[[1.0, 0.3]], [[1.2, -0.1]]])
+    task = ball.BallTask(env.mj_model, balls=balls, record=True)
+    fn = cmujoco.CMujocoRollout(env, spec, 150, task=task, common_random_numbers=False)
+    res = fn(network.stack([net, net]), jax.random.PRNGKey(1), 0.05)
+    tr = task.trace
+    assert tr.dist.shape == (150, 2) and (tr.reached == 0).all()
+    np.testing.assert_allclose(tr.ball[-1], balls[:, 0], atol=0)
+    nose0 = tropism.camera_pose(np.array(ers7.ERS7Env("ers7_ball.xml").home_qpos[:3],
+                                         np.float64), np.array([1.0, 0, 0, 0]),
+                                task.mount)[0][:2]
+    d0 = np.linalg.norm(balls[:, 0] - nose0, axis=1)   # the start is near home
+    prog = task.d0 - tr.dist                    # (T, P)
+    np.testing.assert_allclose(task.d0, d0, atol=0.02)
+    np.testing.assert_allclose(np.asarray(res.distance), prog[-1], rtol=1e-5, atol=1e-6)
+    p32 = prog.astype(np.float32)
+    np.testing.assert_allclose(np.asarray(res.sum_x2), (p32 * np.abs(p32)).sum(0), rtol=1e-4)
+    assert tr.seen[5:, 1].min() == 1.0 and tr.seen[5, 0] == 1.0   # in view (21 deg, 6 deg)
+
+
+def test_task_new_ball_when_reached(env):
+    net = ball_network(0, steer=0.0)
+    spec = rollout.make_spec(LAY, ball.io_map())
+    # balls put down 0.1 m from the trunk centre: inside the reach of the nose (0.23 m
+    # ahead) when straight ahead, so each tick reaches a ball and draws the next one
+    task = ball.BallTask(env.mj_model, distance=(0.2, 0.2), bearing_deg=0.0, record=True,
+                         reach=0.15)
+    fn = cmujoco.CMujocoRollout(env, spec, 5, task=task)
+    fn(network.stack([net]), jax.random.PRNGKey(0), 0.05)
+    tr = task.trace
+    np.testing.assert_array_equal(tr.reached[:, 0], np.arange(1, 6))
+    np.testing.assert_allclose(np.linalg.norm(tr.ball[:, 0] - tr.pose[:, 0, :2], axis=1),
+                               0.2, atol=1e-9)
+    # random bearings: within +-100 deg of the heading, distances in range, repeatable
+    t1 = ball.BallTask(env.mj_model)
+    root = np.tile(np.r_[0.0, 0.0, 0.14, 1.0, 0.0, 0.0, 0.0], (64, 1))
+    t1.reset(np.asarray(jax.random.split(jax.random.PRNGKey(5), 64)), root)
+    ang = np.degrees(np.arctan2(t1.ball[:, 1], t1.ball[:, 0]))
+    r = np.linalg.norm(t1.ball, axis=1)
+    assert np.abs(ang).max() <= 100 and np.abs(ang).max() > 60
+    assert 0.5 <= r.min() and r.max() <= 1.5
+    t2 = ball.BallTask(env.mj_model)
+    t2.reset(np.asarray(jax.random.split(jax.random.PRNGKey(5), 64)), root)
+    np.testing.assert_array_equal(t1.ball, t2.ball)
