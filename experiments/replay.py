@@ -11,7 +11,9 @@ Without --video: ``mujoco.viewer.launch_passive``, real time, the controller tic
 camera tracking the trunk, time and forward speed drawn on every frame, a progress bar.
 On a machine without a display the OpenGL backend is chosen automatically (EGL, else
 OSMesa; ``MUJOCO_GL`` overrides); if neither works the error says what to install
-(``apt-get install libosmesa6`` or ``libegl1``). The logic is ``neuroevo.render``.
+(``apt-get install libosmesa6`` or ``libegl1``). A follow-ball controller (tropism
+inputs, ``--task follow-ball``) follows random balls (a new one when reached) in its ball
+scene, the ball shown. The logic is ``neuroevo.render``.
 """
 import sys
 from pathlib import Path

@@ -251,3 +251,66 @@ def controller_to_genome(ctrl, capacity: int | None = None):
     return g, spec._replace(input_index=cat(spec.input_index, "neuron"),
                             input_scale=cat(spec.input_scale, "scale"),
                             input_offset=cat(spec.input_offset, "offset"))
+
+
+class BallEpisode:
+    """One C MuJoCo run of a follow-ball controller with balls to follow (the viewer and
+    videos of ``experiments/replay.py``): ``evaluate``'s episode of its joint inputs, the
+    tropism inputs from a one-world :class:`BallTask` (random balls from ``seed``, a new
+    one when reached), the scene's ``ball`` mocap body moved to the current ball.
+    Attributes as ``evaluate._Episode``: ``d``, ``k``, ``diverged``, ``pose()``,
+    ``tick()``; ``b`` the binding; ``reached`` the balls reached so far."""
+
+    def __init__(self, ctrl, scene=None, seed: int = 0, noise: float = 0.0, **task_kw):
+        import copy
+
+        import mujoco
+
+        from neuroevo import evaluate, export
+
+        self.ctrl = export.as_controller(ctrl)
+        d = copy.deepcopy(self.ctrl.raw)
+        d["inputs"] = [i for i in d["inputs"] if i["sensor"] not in tropism.INPUT_NAMES]
+        joints = export.controller_from_dict(d, str(self.ctrl.source))
+        self.b = evaluate.bind_controller(joints, scene)
+        self._ep = evaluate._Episode(self.b, joints, float(noise), np.random.default_rng(seed))
+        self.d = self._ep.d
+        m = self.b.model
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ball")
+        self._mocap = int(m.body_mocapid[bid]) if bid >= 0 else -1
+        self.task = BallTask(m, **task_kw)
+        r = self.b.world.root_qpos_adr
+        self._root = slice(r, r + 7)
+        self.task.reset(np.asarray(jax.random.PRNGKey(seed))[None], self.d.qpos[None, self._root])
+        order = {s: k for k, s in enumerate(self.ctrl.input_sensor)}
+        self._order = np.array([order[s] for s in SENSOR_NAMES])   # file order of inputs
+        self.a = self.ctrl.a0.copy()
+        self.k, self.diverged, self.reached = 0, False, 0
+        self._show()
+
+    def _show(self):
+        if self._mocap >= 0:
+            self.d.mocap_pos[self._mocap] = [*self.task.ball[0], tropism.BALL_RADIUS]
+
+    def pose(self):
+        return self._ep.pose()
+
+    def tick(self):
+        import mujoco
+
+        from neuroevo.export import controller_tick
+
+        q = self.d.sensordata[self.b.sensor_adr][None]
+        x = np.empty(len(SENSOR_NAMES))
+        x[self._order] = self.task.inputs(self.k, q)[0]
+        self.a, u = controller_tick(self.ctrl, self.a, x)
+        self.d.ctrl[self.b.actuator_id] = u
+        mujoco.mj_step(self.b.model, self.d, self.b.n_substeps)
+        self.task.update(self.k, self.d.qpos[None, self._root], np.array([True]))
+        self.k += 1
+        self._ep.k = self.k
+        self.reached = int(self.task.k[0])
+        self.diverged = self.diverged or any(
+            self.d.warning[w].number for w in (mujoco.mjtWarning.mjWARN_BADQPOS,
+                                               mujoco.mjtWarning.mjWARN_BADQVEL))
+        self._show()

@@ -212,3 +212,33 @@ def top_view(result: dict, path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def finish_ball_run(cfg, run_dir, log=print) -> dict:
+    """The end of a ``--task follow-ball`` run (after ``engine.run`` wrote ``best.json``):
+    the fitness curve, :func:`ball_protocol` of ``best.json`` (``best.protocol.json``)
+    and its top view (``plots/top_view.png``); the walk's speed protocol and tuning stage
+    do not apply. Returns the summary's entries."""
+    import json
+
+    from neuroevo import plots
+    from neuroevo.files import atomic_write_text, jsonable, repo_relative
+
+    run_dir = Path(run_dir)
+    path = run_dir / "best.json"
+    rows = [json.loads(x) for x in (run_dir / "log.jsonl").read_text().splitlines() if x.strip()]
+    fit = plots.fitness_curve(rows, run_dir / "plots" / "fitness.png")
+    log("follow-ball protocol of best.json (C MuJoCo)")
+    res = ball_protocol(path, seed=cfg.seed, scene=cfg.eval_scene,
+                        init_noise=cfg.init_noise, keep_traces=True)
+    top = top_view(res, run_dir / "plots" / "top_view.png")
+    res.pop("traces")
+    res["controller"] = repo_relative(path)
+    atomic_write_text(run_dir / "best.protocol.json", json.dumps(jsonable(res), indent=2))
+    for t in res["targets"].values():
+        log(f"  {t['target']}: {t['value']} ({'met' if t['met'] else 'NOT met'})")
+    return {"run_dir": repo_relative(run_dir), "final_controller": "best.json",
+            "ball_protocol": {k: res[k] for k in TARGETS},
+            "files": {"controller": "best.json", "cpp": "best.cpp",
+                      "protocol": "best.protocol.json", "fitness_plot": "plots/fitness.png",
+                      "top_view": "plots/top_view.png"} if fit and top else {}}

@@ -152,6 +152,10 @@ def _episode(controller, scene, seed: int, noise: float):
 
     import numpy as np
     ctrl = export.as_controller(controller)
+    from neuroevo import ball
+    if ball.is_ball_controller(ctrl):   # tropism inputs: balls to follow, shown in the scene
+        ep = ball.BallEpisode(ctrl, resolve_scene(scene), seed, float(noise))
+        return ctrl, ep.b, ep
     b = evaluate.bind_controller(ctrl, resolve_scene(scene))
     ep = evaluate._Episode(b, ctrl, float(noise), np.random.default_rng(seed))
     return ctrl, b, ep

@@ -166,7 +166,10 @@ def main_job(cfg, resume: bool = False, log=print) -> dict:
     if "stopped_at" in summary:
         return summary
     run_dir = Path(cfg.run_dir)       # its config.yaml is the resolved one (on resume too)
-    summary |= finish_run(load_config(run_dir / "config.yaml"), run_dir, log=log)
+    finish = finish_run
+    if cfg.task == "follow-ball":     # its own protocol (no speed protocol, no tuning)
+        from neuroevo.ball_protocol import finish_ball_run as finish
+    summary |= finish(load_config(run_dir / "config.yaml"), run_dir, log=log)
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
     return summary
 

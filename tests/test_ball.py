@@ -199,3 +199,26 @@ def test_task_new_ball_when_reached(env):
     t2 = ball.BallTask(env.mj_model)
     t2.reset(np.asarray(jax.random.split(jax.random.PRNGKey(5), 64)), root)
     np.testing.assert_array_equal(t1.ball, t2.ball)
+
+
+def test_replay_episode_moves_the_ball(env):
+    c = export.controller_from_dict(_controller(ball_network(0)))
+    ep = ball.BallEpisode(c, ers7.MODELS_DIR / "ers7_ball.xml", seed=3, noise=0.02)
+    first = ep.task.ball[0].copy()
+    np.testing.assert_allclose(ep.d.mocap_pos[0, :2], first)
+    for _ in range(20):
+        ep.tick()
+    assert ep.k == 20 and not ep.diverged
+    np.testing.assert_allclose(ep.d.mocap_pos[0], [*ep.task.ball[0], tropism.BALL_RADIUS])
+    assert 0.5 <= np.linalg.norm(first - ep.d.qpos[:2]) <= 1.6
+
+
+def test_task_config():
+    from neuroevo import config
+
+    assert config.RunConfig().task == "walk"
+    with pytest.raises(ValueError, match="'task'"):
+        config.from_preset("tiny", task="chase")
+    with pytest.raises(ValueError, match="backend"):
+        config.from_preset("tiny", task="follow-ball", backend="mjx")
+    assert "--task follow-ball" in config.run_command(config.from_preset("cpu", task="follow-ball"))
