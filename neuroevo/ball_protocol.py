@@ -10,8 +10,8 @@ MuJoCo batch each (``backends.cmujoco.CMujocoRollout`` with a recording
   init_noise)``, one PRNG key per trial from ``seed``), ``limit_s`` (10 s) each. Per
   bearing: the share reached (the nose within ``ball.REACH_RADIUS`` of the ball, before
   any fall) within the limit, the mean time to reach (of the reached), and the path
-  ratio: the nose's path length until reached over its straight distance to the reach
-  circle (initial nose-ball distance minus the reach radius).
+  ratio: the trunk's path length until reached over the straight distance from its
+  start to where it was then (1: a straight line; the gait's sway adds a little).
 * **Turning radius**: over the bearing trials' trunk paths (until reached or fallen),
   windows of ``turn_window_s`` (2 s, several strides, so the gait's sway averages out)
   every 0.2 s whose heading turns by at least 20 deg: radius = path length / |heading
@@ -119,7 +119,8 @@ def ball_protocol(ctrl, *, bearings_deg=tuple(np.linspace(-90.0, 90.0, 9)), tria
             radii += _turn_radii(tr.pose[:end, r], int(turn_window_s * hz), int(0.2 * hz))
             if reached[r]:
                 times.append((hit[r] + 1) / hz)
-                ratios.append(_path_len(tr.nose[:end, r]) / (d_start[r] - ball.REACH_RADIUS))
+                xy = tr.pose[:end, r, :2]
+                ratios.append(_path_len(xy) / np.linalg.norm(xy[-1] - start))
         per.append({"bearing_deg": float(bearings[i]),
                     "share_reached": float(np.mean(reached[list(rows)])),
                     "mean_time_s": float(np.mean(times)) if times else None,

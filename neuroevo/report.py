@@ -251,7 +251,12 @@ def readme_results(root=None) -> str:
         machine = tuned.get("device") or meta.get("device") or \
             (f"backend {meta['backend']}" if meta.get("backend") else "not recorded")
         rel = p.relative_to(root).as_posix()
-        if sp is None:
+        ball_file = p.with_name(p.stem + ".protocol.json")
+        if sp is None and ball_file.is_file():   # a follow-ball controller: its protocol
+            speed = (f"follow-ball, see [`{ball_file.name}`]"
+                     f"({ball_file.relative_to(root).as_posix()}) | | | |")
+            where = "—"
+        elif sp is None:
             speed = (f"not measured (`python experiments/measure_speed.py {rel}` writes "
                      f"`{Path(rel).with_suffix('.speed.json').as_posix()}`) | | | |")
             where = "—"

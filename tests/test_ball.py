@@ -222,3 +222,23 @@ def test_task_config():
     with pytest.raises(ValueError, match="backend"):
         config.from_preset("tiny", task="follow-ball", backend="mjx")
     assert "--task follow-ball" in config.run_command(config.from_preset("cpu", task="follow-ball"))
+
+
+def test_protocol_reach_rule_and_turn_radius():
+    from neuroevo import ball_protocol as bp
+
+    c = _controller(ball_network(0, steer=0.0))
+    # 0.3 m ahead of the trunk centre = 0.07 m from the nose: reached at the first tick;
+    # behind the robot: never in 0.4 s
+    r = bp.ball_protocol(c, bearings_deg=(0.0, 180.0), trials=2, distance=0.3, limit_s=0.4,
+                         moving_s=0.2)
+    assert [b["share_reached"] for b in r["bearings"]] == [1.0, 0.0]
+    assert r["bearings"][0]["mean_time_s"] == pytest.approx(1 / 125)
+    assert r["targets"]["min_share_reached"]["met"] is False
+    assert set(r["targets"]) == set(bp.TARGETS)
+    # a circle of radius 0.4 m walked at 0.2 m/s: windows of 2 s give radius 0.4
+    t = np.arange(0, 10, 1 / 125)
+    psi = 0.5 * t
+    pose = np.stack([0.4 * np.sin(psi), 0.4 * (1 - np.cos(psi)), psi], 1)
+    radii = bp._turn_radii(pose, 250, 25)
+    np.testing.assert_allclose(radii, 0.4, rtol=1e-4)
