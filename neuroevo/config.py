@@ -278,7 +278,9 @@ def _flatten(data: dict, path) -> dict:
     config mapping -> flat ``{field: value}``; a field in the wrong section is an error."""
     flat = {}
     for key, value in data.items():
-        if key not in GROUPS:
+        # (a field may share its section's name: the task section's "task")
+        if key not in GROUPS or (not isinstance(value, dict)
+                                 and key in {f.name for f in fields(RunConfig)}):
             flat[key] = value
             continue
         if not isinstance(value, dict):
