@@ -402,7 +402,11 @@ def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "sign
     @jax.jit
     def run(genomes, keys, alpha, params):
         genomes, keys, params = _constrain((genomes, keys, params), sharding)
-        out = jax.vmap(single, in_axes=(0, 0, None, 0))(
+        one = single
+        if hasattr(env, "for_batch"):   # Warp: contact buffers for the whole batch
+            one = functools.partial(_rollout_one, env.for_batch(keys.shape[0]),
+                                    *single.args[1:])
+        out = jax.vmap(one, in_axes=(0, 0, None, 0))(
             genomes, keys, jnp.asarray(alpha, jnp.float32), params)
         return _constrain(out, sharding)
 

@@ -13,6 +13,7 @@ the MJCF, so C MuJoCo and MJX simulate the same robot.
 """
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 from typing import NamedTuple, Optional, Union
@@ -311,6 +312,14 @@ class ERS7Env:
       iterations, ls_iterations, timestep: optional solver / integrator overrides applied
         to the MjModel before ``mjx.put_model`` (so C MuJoCo users of ``env.mj_model``
         see the same values).
+      physics: MJX implementation, ``"jax"`` (default), ``"warp"`` (MuJoCo Warp) or
+        ``"auto"`` (:func:`neuroevo.physics.resolve`); ``env.physics`` is the resolved one.
+      contacts_per_world, constraints_per_world: Warp's contact and constraint buffers
+        per world (default: MJX's fixed layout of the scene, :func:`physics.buffer_sizes`);
+        a batch of B worlds gets ``naconmax = B * contacts_per_world`` (see
+        :meth:`for_batch`). A step whose contacts or constraint rows overflow them marks
+        the world(s) invalid (``valid`` False: fitness ``WORST_FITNESS``, counted in the
+        log's ``diverged``), so no contact is dropped silently.
 
     Attributes (host constants): ``mj_model``, ``mjx_model``, ``scene_path``, ``dt``
     (control period, s), ``substeps``, ``qpos_adr`` (12,), ``dof_adr`` (12,),
@@ -328,7 +337,12 @@ class ERS7Env:
         iterations: Optional[int] = None,
         ls_iterations: Optional[int] = None,
         timestep: Optional[float] = None,
+        physics: str = "jax",
+        contacts_per_world: Optional[int] = None,
+        constraints_per_world: Optional[int] = None,
     ):
+        from neuroevo import physics as physics_lib
+
         path = resolve_model_path(scene)
         m = _load_model(path)
         for name, v, cast in (("timestep", timestep, float), ("iterations", iterations, int),
@@ -354,7 +368,17 @@ class ERS7Env:
         # this process's own device (jax.devices()[0], MJX's default, belongs to process 0
         # under jax.distributed)
         device = jax.local_devices()[0]
-        self.mjx_model = mjx.put_model(m, device=device)
+        self.physics = physics_lib.resolve(physics, device)
+        if self.physics == "warp":
+            self.mjx_model = physics_lib.put_model_warp(m, device=device)
+            nc, nj = physics_lib.buffer_sizes(m)
+            self.contacts_per_world = int(contacts_per_world or nc)
+            self.constraints_per_world = int(constraints_per_world or nj)
+        else:
+            self.mjx_model = mjx.put_model(m, device=device)
+            self.contacts_per_world = self.constraints_per_world = None
+        self.batch = 1
+        self._templates = {}
         self.control_hz = float(control_hz)
         self.dt = ctrl_dt
         self.substeps = substeps
@@ -367,8 +391,43 @@ class ERS7Env:
                      "trunk_body_id", "foot_geom_ids", "floor_geom_id", "home_qpos",
                      "home_ctrl"):
             setattr(self, name, getattr(w, name))
-        # Template physics state (host, once): zeros with MJX's fixed contact layout.
-        self._data0 = mjx.make_data(self.mjx_model, device=device)
+        # Template physics state (host, once): zeros with MJX's fixed contact layout
+        # (Warp: buffers for a batch of ``self.batch`` worlds, :meth:`for_batch`).
+        self._device = device
+        self._data0 = self._template(1)
+
+    def _template(self, batch: int):
+        if batch not in self._templates:
+            if self.physics == "warp":
+                self._templates[batch] = mjx.make_data(
+                    self.mj_model, device=self._device, impl="warp",
+                    naconmax=int(batch) * self.contacts_per_world,
+                    njmax=self.constraints_per_world)
+            else:
+                self._templates[batch] = mjx.make_data(self.mjx_model, device=self._device)
+        return self._templates[batch]
+
+    def for_batch(self, batch: int) -> "ERS7Env":
+        """The env for ``vmap`` over ``batch`` worlds: with Warp a shallow copy whose
+        template holds the contact buffer of the whole batch (``naconmax`` is the total
+        over the vmapped worlds); with jax the env itself."""
+        batch = int(batch)
+        if self.physics != "warp" or batch == self.batch:
+            return self
+        env = copy.copy(self)
+        env.batch = batch
+        env._data0 = self._template(batch)
+        return env
+
+    def overflowed(self, data) -> jax.Array:
+        """() bool: Warp's contact or constraint buffer overflowed in the last physics step
+        (it counts every contact / row it found, also those it had no room for). False for
+        jax (its layout is fixed)."""
+        if self.physics != "warp":
+            return jnp.zeros((), bool)
+        impl = data._impl
+        return (jnp.any(impl.nacon > impl.naconmax)
+                | jnp.any(impl.nefc > self.constraints_per_world))
 
     # ------------------------------------------------------------------ pure functions
     def _state(self, data: mjx.Data, t, valid, fallen=False) -> EnvState:
@@ -426,6 +485,21 @@ class ERS7Env:
         data = state.data.replace(ctrl=action.astype(state.data.ctrl.dtype))
 
         m = self.mjx_model if model is None else model
+        if self.physics == "warp":
+            def sub(carry, _):
+                d, over = carry
+                d = mjx.step(m, d)
+                return (d, over | self.overflowed(d)), None
+            (data, over), _ = jax.lax.scan(sub, (data, jnp.zeros((), bool)), None,
+                                           length=self.substeps)
+            # Warp clamps a NaN set point into ctrlrange (jax's physics goes NaN): a
+            # non-finite action makes the world invalid here as it does with jax
+            valid = (state.valid & ~over & jnp.all(jnp.isfinite(action))
+                     & valid_state(data.qpos, data.qvel, data.sensordata))
+            # Keep the last finite physics state once invalid (Warp's contact buffer is
+            # shared by the batch: Data.where leaves it alone).
+            data = state.data.where(valid, data)
+            return self._state(data, state.t + 1, valid, state.fallen)
         data, _ = jax.lax.scan(lambda d, _: (mjx.step(m, d), None), data, None,
                                length=self.substeps)
         valid = state.valid & valid_state(data.qpos, data.qvel, data.sensordata)
