@@ -17,6 +17,11 @@ cpu and gpu presets evolve (``obstacle``: ``RunConfig(obstacle_height_min=0)``) 
 the domain randomisation of ``--dr`` on top (``dr``: ``RunConfig(dr=True,
 obstacle_height_min=0)``, the config's default ranges): each drawn robot has its own
 model fields, which is what the randomisation costs the device.
+
+``--physics jax,warp`` (or ``--physics jax warp``) runs the same rollouts with MJX's JAX
+physics and with MuJoCo Warp side by side in one process and prints / saves the ratio of
+their robot-s/s (``ratios``: warp / jax per timestep, population and randomisation mode).
+Default ``auto``: warp on a GPU with warp-lang installed, else jax.
 """
 from __future__ import annotations
 
@@ -42,17 +47,24 @@ def main(argv=None):
     ap.add_argument("--randomization", nargs="+", default=["none"],
                     choices=list(RANDOMIZATION),
                     help="none | obstacle (heights drawn per robot) | dr (and --dr)")
+    ap.add_argument("--physics", nargs="+", default=["auto"],
+                    help="MJX physics: auto | jax | warp, several (or comma-separated) "
+                         "side by side, e.g. jax,warp")
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--name", default=None, help="result file name (default by platform)")
     args = ap.parse_args(argv)
     if args.smoke:
         args.pops, args.ticks, args.repeats = [4], 10, 1
+    args.physics = [x for v in args.physics for x in v.split(",") if x]
+    bad = [x for x in args.physics if x not in ("auto", "jax", "warp")]
+    if bad:
+        ap.error(f"--physics {bad}: allowed auto, jax, warp")
 
     import jax
     import jax.numpy as jnp
     import numpy as np
 
-    from neuroevo import coevolution, config, modules, network, randomization, rollout
+    from neuroevo import coevolution, config, modules, network, physics, randomization, rollout
     from neuroevo.envs import ers7
 
     info = device_info()
@@ -60,8 +72,10 @@ def main(argv=None):
     spec = rollout.make_spec(layout, ers7.default_io())
     seeds = modules.seed_genomes(layout.leg)
     rows = []
-    for dt in args.timestep:
-        env = ers7.ERS7Env(scene=args.scene, init_noise=0.02, timestep=dt)
+    impls = list(dict.fromkeys(physics.resolve(x) for x in args.physics))
+    for dt, impl in [(dt, impl) for dt in args.timestep for impl in impls]:
+        env = ers7.ERS7Env(scene=args.scene, init_noise=0.02, timestep=dt, physics=impl)
+        physics.announce(impl)
         substeps = env.substeps
         for p in args.pops:
             # a real, varied population: co-evolution state of p slots, "index" pairing
@@ -106,7 +120,7 @@ def main(argv=None):
                     t_tell = timed(tell, key, state, res.fitness, pr, repeats=args.repeats)[1]
                 overhead = t_pair + t_tell
                 row = dict(timestep=dt, substeps=substeps, pop=p, ticks=args.ticks,
-                           randomization=mode,
+                           randomization=mode, physics=impl,
                            compile_rollout_s=c1 - t_roll, run_rollout_s=t_roll,
                            physics_steps_per_s=ticks * substeps / t_roll,
                            ticks_per_s=ticks / t_roll, robot_s_per_s=ticks * env.dt / t_roll,
@@ -118,14 +132,31 @@ def main(argv=None):
                            peak_memory_bytes=peak_memory_bytes())
                 rows.append(row)
                 print(table([row], list(row)), flush=True)
-    cols = ["timestep", "pop", "ticks", "randomization", "compile_rollout_s", "run_rollout_s", "physics_steps_per_s",
+    cols = ["physics", "timestep", "pop", "ticks", "randomization", "compile_rollout_s", "run_rollout_s", "physics_steps_per_s",
             "ticks_per_s", "robot_s_per_s", "net_share_of_rollout", "evo_share_of_generation",
             "diverged", "peak_memory_bytes"]
     print(f"\n{info['device_kind']} ({info['platform']}), jax {info['jax']}, mujoco {info['mujoco']}")
     print(table(rows, cols))
+    ratios = physics_ratios(rows)
+    if ratios:
+        print("\nwarp / jax robot-s/s (same process, same card):")
+        print(table(ratios, list(ratios[0])))
     name = args.name or f"rollout_{info['platform']}" + ("_smoke" if args.smoke else "")
-    path = save(name, {"device": info, "args": vars(args), "rows": rows})
+    path = save(name, {"device": info, "args": vars(args), "rows": rows, "ratios": ratios})
     print(f"wrote {path}")
+
+
+def physics_ratios(rows):
+    """warp / jax robot-s/s of the rows measured with both physics (same timestep,
+    population, ticks and randomisation mode)."""
+    by = {}
+    for row in rows:
+        k = (row["timestep"], row["pop"], row["ticks"], row["randomization"])
+        by.setdefault(k, {})[row["physics"]] = row["robot_s_per_s"]
+    return [dict(timestep=k[0], pop=k[1], ticks=k[2], randomization=k[3],
+                 jax_robot_s_per_s=v["jax"], warp_robot_s_per_s=v["warp"],
+                 warp_over_jax=v["warp"] / v["jax"])
+            for k, v in by.items() if "jax" in v and "warp" in v]
 
 
 if __name__ == "__main__":

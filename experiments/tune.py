@@ -52,6 +52,9 @@ def build_parser():
                    help="decay sigma geometrically to this value")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", default="auto", choices=("auto", "mjx", "cmujoco"))
+    p.add_argument("--physics", default="auto", choices=("auto", "jax", "warp"),
+                   help="MJX physics: jax, warp (MuJoCo Warp) or auto (warp on a GPU "
+                        "with warp-lang, else jax); MJX backend only")
     p.add_argument("--episode", type=float, default=5.0, help="episode length, s")
     p.add_argument("--runup", type=float, default=1.5, help="flying-start run-up, s")
     p.add_argument("--episodes", type=int, default=1,
@@ -118,7 +121,8 @@ def main(argv=None) -> int:
                             weight_decay=args.weight_decay, select=args.select,
                             lr_final=args.lr_final, sigma_final=args.sigma_final,
                             verbose=not args.quiet, randomization=ranges,
-                            nthread=args.nthread, dr_nominal=args.dr_nominal)
+                            nthread=args.nthread, dr_nominal=args.dr_nominal,
+                            physics=args.physics)
     from neuroevo.evaluate import speed_protocol
     after_full = speed_protocol(tuned, trials=args.trials, seed=0)
     print(format_speed_table(after_full))

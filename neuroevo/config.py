@@ -18,6 +18,8 @@ from neuroevo.files import repo_relative
 
 PAIRINGS = ("index", "best", "random-2", "random-4")
 BACKENDS = ("auto", "mjx", "cmujoco")
+#: MJX physics implementations (neuroevo/physics.py)
+PHYSICS = ("auto", "jax", "warp")
 SQUARES = ("signed", "plain")
 #: physics steps that divide the 8 ms control tick (8, 4, 2 and 1 substeps)
 TIMESTEPS = (0.001, 0.002, 0.004, 0.008)
@@ -43,6 +45,8 @@ class RunConfig:
     alpha: float = 0.05                      # eq. 2 weight of the direction changes
     square: str = "signed"                   # "signed" x|x| or "plain" x^2 (eq. 2 verbatim)
     backend: str = "auto"                    # auto: MJX on an accelerator, C MuJoCo on a CPU
+    physics: str = "auto"                    # MJX physics: "jax", "warp" (MuJoCo Warp) or
+                                             # auto: warp on a GPU with warp-lang, else jax
     # --- robustness: latency and domain randomisation (neuroevo/randomization.py) ---
     latency: str = "none"                    # "none" (0, 0) or "openr": command 4, sensor 1 ticks
     latency_cmd_ticks: int = 0               # + extra command delay, 8 ms ticks
@@ -113,6 +117,7 @@ class RunConfig:
         need(self.alpha >= 0, "alpha", ">= 0")
         need(self.square in SQUARES, "square", SQUARES)
         need(self.backend in BACKENDS, "backend", BACKENDS)
+        need(self.physics in PHYSICS, "physics", PHYSICS)
         need(self.latency in ("none", "openr"), "latency", ("none", "openr"))
         for name in ("latency_cmd_ticks", "latency_sensor_ticks", "dr_latency_cmd_max",
                      "dr_latency_sensor_max"):   # randomization.MAX_LATENCY_TICKS = 8
@@ -219,7 +224,8 @@ def from_preset(name: str, **overrides) -> RunConfig:
 #: The config's sections, in the order of ``--help`` and of ``config.yaml``: every field
 #: of :class:`RunConfig` belongs to exactly one (tests/test_engine.py checks it).
 GROUPS: dict[str, tuple[str, ...]] = {
-    "run": ("run_dir", "seed", "generations", "backend", "time_budget_min", "progress"),
+    "run": ("run_dir", "seed", "generations", "backend", "physics", "time_budget_min",
+            "progress"),
     "task": ("scene", "episode_s", "init_noise", "timestep", "alpha", "square"),
     "robustness": ("latency", "latency_cmd_ticks", "latency_sensor_ticks", "dr", "dr_torque",
                    "dr_speed", "dr_kp", "dr_armature", "dr_friction", "dr_payload",
@@ -248,7 +254,7 @@ def save_config(cfg: RunConfig, path) -> None:
 #: Fields whose default changed when they were added, with the value every run before them
 #: had: a config.yaml without the field (an older run folder, e.g. resumed) keeps it, so
 #: that ``--resume`` continues the same program.
-ADDED_LATER = {"obstacle_height_min": 1.0}
+ADDED_LATER = {"obstacle_height_min": 1.0, "physics": "jax"}
 
 
 def load_config(path) -> RunConfig:

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import checkpoint, coevolution, config as config_lib, evolution, modules, randomization
-from neuroevo import rollout, settings as settings_lib
+from neuroevo import physics, rollout, settings as settings_lib
 from neuroevo.envs import ers7
 from neuroevo.files import atomic_write_text
 
@@ -49,9 +49,13 @@ class Experiment:
         self.layout = modules.RobotLayout(self.leg_layout)
         self.io = ers7.default_io()
         self.spec = rollout.make_spec(self.layout, self.io)
-        self.env = ers7.ERS7Env(scene=cfg.scene, init_noise=cfg.init_noise,
-                                timestep=cfg.timestep)
         self.backend = backends.resolve_backend(cfg.backend)
+        # MJX physics (jax / MuJoCo Warp); the C backend simulates with C MuJoCo
+        self.physics = physics.resolve(cfg.physics) if self.backend == "mjx" else "jax"
+        self.env = ers7.ERS7Env(scene=cfg.scene, init_noise=cfg.init_noise,
+                                timestep=cfg.timestep, physics=self.physics)
+        if self.backend == "mjx":
+            physics.announce(self.physics)
         # MJX: the population axis is split over all local devices (one device: the same
         # code path with a trivial mesh); across hosts call jax.distributed.initialize()
         # first and the mesh spans every process's devices.
@@ -140,7 +144,8 @@ class Experiment:
             metadata={"generation": int(best.generation), "fitness": float(best.fitness),
                       "seed": cfg.seed, "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
                       "backend": self.backend, "command": config_lib.run_command(cfg),
-                      "device": device_description(self.backend)})
+                      "device": device_description(self.backend),
+                      **({"physics": self.physics} if self.backend == "mjx" else {})})
         path = export.save_controller(d, Path(run_dir) / f"{name}.json")
         cpp.save_cpp(export.load_controller(path), Path(run_dir) / f"{name}.cpp")
         return path

@@ -81,7 +81,8 @@ def tune_best(cfg, evolved_path, run_dir, log=print) -> Path:
                                episode_s=cfg.tune_episode_s, callback=cb,
                                # the run's latency / domain randomisation (--dr, --latency)
                                # applies to the tuning stage too; None = the nominal robot
-                               randomization=randomization.from_config(cfg))
+                               randomization=randomization.from_config(cfg),
+                               physics=cfg.physics)
     bar.close()
     tuned["metadata"]["tuned"]["command"] = run_command(cfg)  # the stage's own command
     path = export.save_controller(tuned, Path(run_dir) / "tuned.json")

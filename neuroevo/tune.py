@@ -63,7 +63,7 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
          lr_final: float | None = 0.02, sigma_final: float | None = None,
          objective: Callable | None = None, nthread: int | None = None,
          callback: Callable | None = None, verbose: bool = False, randomization=None,
-         dr_nominal: bool = False, scene=None):
+         dr_nominal: bool = False, scene=None, physics: str = "auto"):
     """Tune a controller's continuous parameters with OpenAI-ES + Adam.
 
     ctrl: Controller / dict / JSON path (a controller of the ERS-7).
@@ -71,7 +71,8 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
       controller's own ``model``, the scene its speed protocol measures on (the flat
       scene for every controller the main job exports).
     iterations, pop_size (even), sigma (normalised units), lr (Adam), seed: the ES
-      (:func:`es_optimize`). backend: ``"auto"``, ``"mjx"`` or ``"cmujoco"``.
+      (:func:`es_optimize`). backend: ``"auto"``, ``"mjx"`` or ``"cmujoco"``; physics:
+      MJX's implementation (``"jax"``, ``"warp"``, ``"auto"``; MJX backend only).
     episode_s, runup_s: episode length and flying-start run-up (s); init_noise: rad,
       joint-angle reset noise (the speed protocol's 0.05); episodes: episodes per
       candidate per iteration (different keys, averaged); drift_weight: score penalty
@@ -107,7 +108,8 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
                                          runup_s=runup_s, drift_weight=drift_weight,
                                          init_noise=init_noise, episodes=episodes,
                                          nthread=nthread, randomization=randomization,
-                                         dr_nominal=dr_nominal, scene=scene)
+                                         dr_nominal=dr_nominal, scene=scene,
+                                         physics=physics)
         used_backend = objective.backend
 
     def cb(row):

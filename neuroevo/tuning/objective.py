@@ -54,7 +54,8 @@ class SpeedObjective:
 
     def __init__(self, space: ParamSpace, backend="auto", episode_s=5.0, runup_s=1.5,
                  drift_weight=0.0, init_noise=0.05, episodes=1, scene="ers7_scene.xml",
-                 nthread=None, env=None, randomization=None, dr_nominal=False):
+                 nthread=None, env=None, randomization=None, dr_nominal=False,
+                 physics="auto"):
         from neuroevo import backends
         from neuroevo.envs import ers7
 
@@ -62,8 +63,13 @@ class SpeedObjective:
             raise ValueError(f"need 0 <= runup_s < episode_s, got {runup_s}, {episode_s}")
         self.space = space
         self.backend = backends.resolve_backend(backend)
-        self.env = env if env is not None else ers7.ERS7Env(scene=scene,
-                                                            init_noise=float(init_noise))
+        if env is None:   # MJX physics: jax or MuJoCo Warp (the C backend: C MuJoCo)
+            from neuroevo import physics as physics_lib
+            impl = physics_lib.resolve(physics) if self.backend == "mjx" else "jax"
+            if self.backend == "mjx":
+                physics_lib.announce(impl)
+            env = ers7.ERS7Env(scene=scene, init_noise=float(init_noise), physics=impl)
+        self.env = env
         dt = self.env.dt
         self.n_ticks = int(round(episode_s / dt))
         self.n_runup = int(round(runup_s / dt))
