@@ -102,6 +102,14 @@ def put_model_warp(mj_model, device=None):
         warn_overflow=int(mx.opt._impl.warn_overflow) & ~_iterations_flag())))
 
 
+def buffer_overflow_bits() -> int:
+    """The bits of mujoco_warp's per-world ``overflow`` mask that mean a full buffer
+    (contacts, constraint rows, collision candidates ...): all but the solver's
+    iteration limits and a bad acceleration."""
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType as O
+    return int(O.ALL) & ~int(O.ITERATIONS | O.LS_ITERATIONS | O.BADQACC)
+
+
 def _iterations_flag() -> int:
     from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
     return int(OverflowType.ITERATIONS) | int(OverflowType.LS_ITERATIONS)

@@ -425,8 +425,11 @@ class ERS7Env:
         jax (its layout is fixed)."""
         if self.physics != "warp":
             return jnp.zeros((), bool)
+        from neuroevo import physics as physics_lib
+
         impl = data._impl
-        return (jnp.any(impl.nacon > impl.naconmax)
+        return (jnp.any((impl.overflow & physics_lib.buffer_overflow_bits()) != 0)
+                | jnp.any(impl.nacon > impl.naconmax)
                 | jnp.any(impl.nefc > self.constraints_per_world))
 
     # ------------------------------------------------------------------ pure functions
