@@ -79,7 +79,8 @@ def main(argv=None) -> int:
                 print(f"  {path.name}: row at timestep {b['timestep']} s left out "
                       f"(the run's: {dt} s)")
                 continue
-            print(f"  vs {path.name} ({d['device'].get('device_kind')}, randomization "
+            print(f"  vs {path.name} ({d['device'].get('device_kind')}, physics "
+                  f"{b.get('physics', 'jax')}, randomization "
                   f"{b.get('randomization', 'none')}, {b['robot_s_per_s']:.0f} robot-s/s): "
                   f"live {r['live_robot_s_per_s'] / b['robot_s_per_s']:.3f}, static "
                   f"{r['static_robot_s_per_s'] / b['robot_s_per_s']:.3f}")
