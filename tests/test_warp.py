@@ -86,6 +86,7 @@ def test_warp_agrees_with_jax(population):
     _assert_agree(a, b)
 
 
+@pytest.mark.slow
 def test_warp_agrees_with_jax_randomized(population):
     """--dr with obstacle heights and latency: the same draws (made from the same keys
     outside the physics) reach Warp's per-world (batched) model fields."""
@@ -132,9 +133,10 @@ def test_missing_warp_message(monkeypatch):
     assert physics.resolve("auto") == "jax"
 
 
-def test_tiny_preset_evolves_with_warp(tmp_path):
+@pytest.mark.slow
+def test_tiny_preset_evolves_with_warp(tmp_path, capsys):
     """The tiny preset (shortened to 0.4 s episodes: Warp is slow on a CPU) evolves two
-    generations on MJX with Warp physics, the log and best.json say so."""
+    generations on MJX with Warp physics, and says so."""
     import json
 
     from neuroevo import engine
@@ -142,10 +144,10 @@ def test_tiny_preset_evolves_with_warp(tmp_path):
     cfg = config.from_preset("tiny", run_dir=str(tmp_path / "run"), backend="mjx",
                              physics="warp", generations=2, episode_s=0.4, progress=False)
     engine.run(cfg, finish=False, log=lambda *a: None)
+    assert "physics: warp (MuJoCo Warp)" in capsys.readouterr().err
     rows = [json.loads(line) for line in
             (tmp_path / "run" / "log.jsonl").read_text().splitlines() if line]
-    assert [r["generation"] for r in rows][-1] == 1 or len(rows) == 2
+    assert len(rows) == 2
     assert all(r["diverged"] == 0 for r in rows)
-    assert np.isfinite(rows[-1]["best_fitness"])
-    best = json.loads((tmp_path / "run" / "best.json").read_text())
-    assert best["metadata"]["physics"] == "warp" and best["metadata"]["backend"] == "mjx"
+    assert all(np.isfinite(r["best_fitness"]) for r in rows)
+    assert config.load_config(tmp_path / "run" / "config.yaml").physics == "warp"
