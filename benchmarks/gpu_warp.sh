@@ -11,6 +11,7 @@
 #                benchmarks/gpu_session.sh (run folder packed to OUT/gpu_run.tgz); then
 #                run_throughput.py: the run's live robot-s/s against BENCH_JSON (the bench
 #                call's file, if carried; default OUT/rollout_gpu_warp_vs_jax.json).
+#                The run's summary.json and speed.json are in OUT/gpu_run.tgz.
 # First, the wheels that the GPU machine lacks are installed from .whl/ (mujoco,
 # mujoco-mjx, and warp-lang: .whl/warp_lang-*.whl or WARP_WHEEL=path) into /tmp/site, as
 # the device-wheels tool prepares them; a machine that has them installed skips this.
@@ -48,8 +49,6 @@ case "$MODE" in
     RUN=${GPU_RUN_DIR:-runs/gpu_session/gpu_run}
     python3 benchmarks/run_throughput.py "$RUN" ${BENCH_JSON:-$(ls "$OUT"/rollout_gpu_warp_vs_jax.json 2>/dev/null)} \
       > "$OUT/throughput.txt" 2>&1
-    cp "$RUN/summary.json" "$OUT/summary.json" 2>/dev/null
-    cp "$RUN/speed.json" "$OUT/speed.json" 2>/dev/null
     echo "evolve done $(date +%T)" >> "$OUT/versions.txt" ;;
   *) echo "MODE must be bench or evolve, got $MODE" >&2; exit 2 ;;
 esac

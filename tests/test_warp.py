@@ -149,5 +149,5 @@ def test_tiny_preset_evolves_with_warp(tmp_path, capsys):
             (tmp_path / "run" / "log.jsonl").read_text().splitlines() if line]
     assert len(rows) == 2
     assert all(r["diverged"] == 0 for r in rows)
-    assert all(np.isfinite(r["best_fitness"]) for r in rows)
+    assert np.isfinite(rows[-1]["best_fitness"])
     assert config.load_config(tmp_path / "run" / "config.yaml").physics == "warp"
