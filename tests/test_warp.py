@@ -159,3 +159,17 @@ def test_tiny_preset_evolves_with_warp(tmp_path, capsys):
     assert all(r["diverged"] == 0 for r in rows)
     assert np.isfinite(rows[-1]["best_fitness"])
     assert config.load_config(tmp_path / "run" / "config.yaml").physics == "warp"
+
+
+def test_one_env_serves_two_programs(population):
+    """Two jitted rollouts of one Warp env at a new batch size (the second with obstacle
+    heights drawn per robot): the batch's buffers are built eagerly, so the second program
+    does not reuse the first one's tracers."""
+    genomes, spec = population
+    g = jax.tree.map(lambda x: x[:2], genomes)
+    env = ers7.ERS7Env(scene="ers7_obstacles.xml", init_noise=0.02, physics="warp")
+    key = jax.random.PRNGKey(0)
+    a = rollout.make_rollout(env, spec, 3, common_random_numbers=False)(g, key, 0.05, None)
+    ranges = randomization.from_config(config.RunConfig(obstacle_height_min=0.0))
+    b = rollout.make_rollout(env, spec, 3, common_random_numbers=False)(g, key, 0.05, ranges)
+    assert np.isfinite(np.asarray(a.distance)).all() and np.isfinite(np.asarray(b.distance)).all()

@@ -397,15 +397,21 @@ class ERS7Env:
         self._data0 = self._template(1)
 
     def _template(self, batch: int):
+        # Built eagerly even when first asked for inside a traced function (``for_batch``
+        # under ``jit``): the cached arrays must be concrete, or a second program reusing
+        # them would see the first program's tracers.
         if batch not in self._templates:
-            if self.physics == "warp":
-                self._templates[batch] = mjx.make_data(
-                    self.mj_model, device=self._device, impl="warp",
-                    naconmax=int(batch) * self.contacts_per_world,
-                    njmax=self.constraints_per_world)
-            else:
-                self._templates[batch] = mjx.make_data(self.mjx_model, device=self._device)
+            with jax.ensure_compile_time_eval():
+                self._templates[batch] = self._make_template(batch)
         return self._templates[batch]
+
+    def _make_template(self, batch: int):
+        if self.physics == "warp":
+            return mjx.make_data(
+                self.mj_model, device=self._device, impl="warp",
+                naconmax=int(batch) * self.contacts_per_world,
+                njmax=self.constraints_per_world)
+        return mjx.make_data(self.mjx_model, device=self._device)
 
     def for_batch(self, batch: int) -> "ERS7Env":
         """The env for ``vmap`` over ``batch`` worlds: with Warp a shallow copy whose
