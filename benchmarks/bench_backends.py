@@ -6,7 +6,7 @@ Compares, for each population size P, on the same cores and the same worlds:
   the loop (eq. 1 tick between control steps, by default in numpy; eq. 2 afterwards in
   jitted JAX), with ``mask_done=False`` so that every world is stepped every tick (the
   same physics workload as the baselines); also with ``controller="jax"`` (the jitted
-  ``rollout.population_tick``) and with the default ``mask_done=True`` (reported with
+  ``controller.tick``) and with the default ``mask_done=True`` (reported with
   the physics steps it actually ran);
 * ``bare rollout``: ``mujoco.rollout.Rollout(nthread).rollout`` replaying the very set
   points the closed-loop run produced (open loop, one call for all P x T x substeps

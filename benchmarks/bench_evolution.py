@@ -4,7 +4,7 @@
 For each population size P (slots of each of the three co-evolved populations, all
 alive) and leg-module capacity Nl = 7 + max_hidden (robot network capacity 4 Nl + 4):
 
-* network: ``rollout.population_tick`` of P assembled robot networks, ``lax.scan``-ned
+* network: ``controller.tick`` of P assembled robot networks, ``lax.scan``-ned
   over ``--ticks`` control ticks with the set points fed back as the next joint angles
   (no physics): network updates/s = P * ticks / run time;
 * evolution: one generation's non-physics work with the engine's own jitted functions
@@ -61,7 +61,7 @@ def bench_one(p, max_hidden, ticks, scheme, repeats):
     import jax.numpy as jnp
     import numpy as np
 
-    from neuroevo import coevolution, rollout
+    from neuroevo import coevolution, controller, network, rollout
     from neuroevo.envs import ers7
 
     state, layout = coevo_state(p, max_hidden)
@@ -76,7 +76,7 @@ def bench_one(p, max_hidden, ticks, scheme, repeats):
     def net_scan(g, a, q):
         def body(carry, _):
             a, q = carry
-            a, u = rollout.population_tick(g, a, q, spec)
+            a, u = controller.tick(network.to_controller(g, spec), a, q, xp=jnp)
             return (a, u), None        # set points fed back as the next joint angles
         return jax.lax.scan(body, (a, q), None, length=ticks)[0]
 

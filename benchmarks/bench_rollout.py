@@ -52,7 +52,7 @@ def main(argv=None):
     import jax.numpy as jnp
     import numpy as np
 
-    from neuroevo import coevolution, config, modules, network, randomization, rollout
+    from neuroevo import coevolution, config, controller, modules, network, randomization, rollout
     from neuroevo.envs import ers7
 
     info = device_info()
@@ -84,7 +84,7 @@ def main(argv=None):
                 return pr, batch
 
             c0, t_pair, (pr, batch) = timed(generation_overhead, state, key, repeats=args.repeats)
-            net_fn = jax.jit(lambda g, a, q: rollout.population_tick(g, a, q, spec))
+            net_fn = jax.jit(lambda g, a, q: controller.tick(network.to_controller(g, spec), a, q, xp=jnp))
             a0 = jnp.broadcast_to(spec.initial_activation, (p, layout.capacity))
             q0 = jnp.zeros((p, 12))
 

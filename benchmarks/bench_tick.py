@@ -1,5 +1,5 @@
 """Cost of one network tick alone: the C backend's numpy float32 tick (P = 16, 64) and
-the float64 reference ``export.controller_tick`` (experiments/results/ers7_tuned.json).
+the float64 reference tick (``controller.tick`` of a loaded file) (experiments/results/ers7_tuned.json).
 
 Usage: ``python benchmarks/bench_tick.py [TREE]``: times the ``neuroevo`` of the repository
 checkout TREE (default: this one), e.g. a ``git worktree`` of an older commit; before
@@ -31,8 +31,10 @@ def numpy_tick(genomes, spec):
         return cmujoco._NumpyTick(genomes, jax.jit(network.effective_weights)(genomes),
                                   jax.tree.map(np.asarray, spec))
     from neuroevo import controller as C
-    policy = C.as_numpy(jax.jit(network.policy)(genomes, spec), np.float32)
-    return functools.partial(cmujoco._numpy_tick, policy)
+    if hasattr(network, "policy"):        # trees before the one controller record
+        policy = C.as_numpy(jax.jit(network.policy)(genomes, spec), np.float32)
+        return functools.partial(cmujoco._numpy_tick, policy)
+    return functools.partial(C.tick, C.cast(jax.jit(network.to_controller)(genomes, spec)))
 
 
 def best_per_call(fn, a0, inputs, runs):
@@ -55,9 +57,13 @@ def main():
         q = np.random.default_rng(0).uniform(-0.5, 0.5, (125, p, 12)).astype(np.float32)
         out[f"numpy_tick_P{p}_us"] = best_per_call(numpy_tick(genomes, spec), a0, q, 40)
     c = export.load_controller(TREE / "experiments" / "results" / "ers7_tuned.json")
-    s = np.random.default_rng(1).uniform(-0.5, 0.5, (200, len(c.input_neuron)))
-    out["reference_tick_us"] = best_per_call(functools.partial(export.controller_tick, c),
-                                             c.a0, s, 40)
+    if hasattr(export, "controller_tick"):   # trees before the one controller record
+        tick, a0, k_in = functools.partial(export.controller_tick, c), c.a0, len(c.input_neuron)
+    else:
+        from neuroevo import controller as C
+        tick, a0, k_in = functools.partial(C.tick, c), c.initial_activation, len(c.input_index)
+    s = np.random.default_rng(1).uniform(-0.5, 0.5, (200, k_in))
+    out["reference_tick_us"] = best_per_call(tick, a0, s, 40)
     print(json.dumps(out))
 
 

@@ -23,7 +23,7 @@ output ``k`` by 90 deg (0-based ``o_k ~ cos(omega t + k pi / 2)``); the peaks oc
 the order 3, 2, 1, 0.
 
 In the robot network the ring's neurons update with eq. 1 through
-:func:`neuroevo.network.step` like every other neuron (activation ``a``, output
+:func:`neuroevo.controller.update` like every other neuron (activation ``a``, output
 ``tanh(a)``, which is the same map written in activations); their biases are evolvable
 (paper Table 1), the ring weights are STATIC. The zero state is a fixed point, so the
 ring starts from :func:`kick`.

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import checkpoint, coevolution, config as config_lib, evolution, modules, randomization
-from neuroevo import rollout, settings as settings_lib
+from neuroevo import network, rollout, settings as settings_lib
 from neuroevo.envs import ers7
 from neuroevo.files import atomic_write_text
 
@@ -47,8 +47,7 @@ class Experiment:
 
         self.leg_layout = modules.LegLayout(max_hidden=cfg.max_hidden)
         self.layout = modules.RobotLayout(self.leg_layout)
-        self.io = ers7.default_io()
-        self.spec = rollout.make_spec(self.layout, self.io)
+        self.spec = rollout.make_spec(self.layout, ers7.default_io())
         self.env = ers7.ERS7Env(scene=cfg.scene, init_noise=cfg.init_noise,
                                 timestep=cfg.timestep)
         self.backend = backends.resolve_backend(cfg.backend)
@@ -133,14 +132,14 @@ class Experiment:
 
         cfg = self.cfg
         best = state.best
-        d = export.genome_to_controller(
-            jax.tree.map(np.asarray, modules.assemble(best.fore, best.hind, best.coord)),
-            self.layout.names, self.layout.input_index, self.layout.output_index, self.io,
-            np.asarray(self.spec.initial_activation), model=f"models/{cfg.eval_scene}",
-            metadata={"generation": int(best.generation), "fitness": float(best.fitness),
-                      "seed": cfg.seed, "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
-                      "backend": self.backend, "command": config_lib.run_command(cfg),
-                      "device": device_description(self.backend)})
+        net = jax.tree.map(np.asarray, modules.assemble(best.fore, best.hind, best.coord))
+        ctrl = network.to_controller(net, self.spec)
+        d = export.to_dict(ctrl._replace(info=ctrl.info.replace(
+            model=f"models/{cfg.eval_scene}")), metadata={
+                "generation": int(best.generation), "fitness": float(best.fitness),
+                "seed": cfg.seed, "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
+                "backend": self.backend, "command": config_lib.run_command(cfg),
+                "device": device_description(self.backend)})
         path = export.save_controller(d, Path(run_dir) / f"{name}.json")
         cpp.save_cpp(export.load_controller(path), Path(run_dir) / f"{name}.cpp")
         return path

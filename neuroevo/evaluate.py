@@ -15,7 +15,7 @@ Simulation of one control tick (``dt = 1 / update_hz``, ``n_substeps = dt / time
 the same sequence as the MJX environment ``neuroevo.envs.ers7.ERS7Env.step``: read the
 input sensors from ``data.sensordata`` (MuJoCo computes them at the start of each
 physics step, so after a tick they describe the state one timestep (2 ms) before its
-end -- the same in MJX), :func:`neuroevo.export.controller_tick`, write ``data.ctrl``,
+end -- the same in MJX), :func:`neuroevo.controller.tick` (float64), write ``data.ctrl``,
 ``mj_step`` ``n_substeps`` times. The trunk pose is read from the freejoint ``qpos``
 (the pose at the end of the tick). Falls use ``ers7.fall_check`` (trunk below
 ``ers7.MIN_HEIGHT``, tilted beyond ``ers7.MAX_TILT_DEG``, or the trunk capsule touching
@@ -44,7 +44,9 @@ import mujoco
 import numpy as np
 
 from neuroevo.envs import ers7
-from neuroevo.export import Controller, as_controller, controller_tick
+from neuroevo import controller
+from neuroevo.controller import Controller
+from neuroevo.export import as_controller
 from neuroevo.files import REPO_ROOT, repo_relative
 
 # ======================================================================================
@@ -110,14 +112,14 @@ def bind_controller(ctrl, model_path=None, mj_model=None) -> SimBinding:
     S = mujoco.mjtObj
 
     sensor_adr = []
-    for name in ctrl.input_sensor:
+    for name in ctrl.sensors:
         sid = _name_id(m, S.mjOBJ_SENSOR, name, "sensor", f"{src} (model {path})")
         if m.sensor_dim[sid] != 1:
             raise ValueError(f"{src}: sensor {name!r} has dimension {m.sensor_dim[sid]}, "
                              f"controller inputs must be scalar sensors")
         sensor_adr.append(m.sensor_adr[sid])
     actuator_id = [_name_id(m, S.mjOBJ_ACTUATOR, name, "actuator", f"{src} (model {path})")
-                   for name in ctrl.output_actuator]
+                   for name in ctrl.actuators]
 
     world = ers7.bind(m, path)   # trunk, feet, touch sensors, keyframe, joints
     dt = 1.0 / ctrl.update_hz
@@ -162,7 +164,7 @@ class _Episode:
             self.cmd_line = DelayLine(self.d.ctrl[b.actuator_id][None], [self.cmd_delay])
             self.sens_line = DelayLine(self.d.sensordata[b.sensor_adr][None],
                                        [self.sens_delay])
-        self.a = ctrl.a0.copy()
+        self.a = ctrl.initial_activation.copy()
         self.k = 0  # ticks done
         self.diverged = False  # MuJoCo hit NaN / huge values (and reset the state)
 
@@ -187,7 +189,7 @@ class _Episode:
         s = d.sensordata[b.sensor_adr]
         if self.sens_delay:  # reading of tick k - delay (tick 0's before)
             s = self.sens_line.through(self.k, s[None])[0].copy()
-        self.a, u = controller_tick(self.ctrl, self.a, s)
+        self.a, u = controller.tick(self.ctrl, self.a, s)
         # with a command delay: the set point of tick k - delay (the keyframe ctrl before)
         d.ctrl[b.actuator_id] = self.cmd_line.through(self.k, u[None])[0] if self.cmd_delay else u
         mujoco.mj_step(m, d, b.n_substeps)

@@ -1,5 +1,5 @@
-"""Controller export: the ``neuroevo-controller/1`` JSON format, its validating loader,
-the :class:`Controller` it gives and the numpy reference tick.
+"""Controller export: a :class:`neuroevo.controller.Controller` <-> the
+``neuroevo-controller/1`` JSON format, with its validation.
 
 File format (``FORMAT = "neuroevo-controller/1"``)
 -------------------------------------------------
@@ -18,8 +18,8 @@ File format (``FORMAT = "neuroevo-controller/1"``)
 Neuron ids are ``0..n-1`` in array order. The names serialise the neurons' roles
 (``controller.Roles``, read by ``controller.roles_from_names``): ``{leg}_{slot}`` for a
 leg module's neurons (leg LF, RF, LH, RH; ``LF_S1``, ``LF_M1``, ``LF_H7``), ``{leg}_C``
-(hidden) its connector, ``CPG5``..``CPG8`` the CPG ring. One control tick (reference:
-:func:`controller_tick`, C++: :func:`neuroevo.cpp.controller_to_cpp`):
+(hidden) its connector, ``CPG5``..``CPG8`` the CPG ring. One control tick
+(:func:`neuroevo.controller.tick`, C++: :func:`neuroevo.cpp.controller_to_cpp`):
 
 1. each listed input neuron's activation is set to ``scale * sensor + offset``;
 2. every neuron's output is ``o_j = a_j`` for inputs and ``tanh(a_j)`` otherwise;
@@ -32,10 +32,10 @@ then the physics runs ``1 / update_hz`` seconds. This is eq. 1 of
 
 Public API
 ----------
-* :func:`genome_to_controller` (one assembled network -> dict), :func:`save_controller`
-* :func:`load_controller` (file -> :class:`Controller`), :func:`controller_from_dict`,
-  :func:`as_controller`
-* :func:`controller_tick` (numpy reference)
+* :func:`to_dict` (one Controller -> dict; a genome's Controller is
+  ``network.to_controller(genome, wiring)``), :func:`save_controller`
+* :func:`load_controller` (file -> Controller, float64 arrays, the file's input and
+  output order), :func:`controller_from_dict`, :func:`as_controller`
 
 The C++ of a controller (a class + the C ABI ``neuroevo_reset`` / ``neuroevo_step``) is
 :func:`neuroevo.cpp.save_cpp`; the seed network as a controller dict is
@@ -47,17 +47,16 @@ whose message names the file, the field and the allowed values. Imports numpy on
 """
 from __future__ import annotations
 
-import functools
 import json
 import math
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Mapping
 
 import numpy as np
 
-from neuroevo import controller   # the one tick of every backend (imports numpy only)
+from neuroevo import controller   # the record and its tick (imports numpy only)
+from neuroevo.controller import Controller
 from neuroevo.files import atomic_write_text
 from neuroevo.files import jsonable as _jsonable
 
@@ -72,212 +71,111 @@ _TOP_KEYS_OPTIONAL = ("metadata",)
 _NEURON_KEYS = ("id", "kind", "bias", "name")
 _SYNAPSE_KEYS = ("from", "to", "weight")
 
-# Roles of neuroevo.network (kept literal so this module does not need jax).
-_ROLE_INPUT, _ROLE_OUTPUT, _ROLE_HIDDEN = 0, 1, 2
-_ROLE_KIND = {_ROLE_INPUT: "input", _ROLE_OUTPUT: "output", _ROLE_HIDDEN: "hidden"}
-
-
 
 
 class ControllerFormatError(ValueError):
     """A controller dict / file violates the ``neuroevo-controller/1`` format."""
 
 
-# --------------------------------------------------------------------------------------
-# The loaded controller
-# --------------------------------------------------------------------------------------
+_KEEP = object()
 
-@dataclass(frozen=True, eq=False)
-class Controller:
-    """A validated controller with dense numpy arrays (float64).
-
-    ``n`` neurons, ``n_in`` listed inputs, ``n_out`` listed outputs.
-    """
-
-    W: np.ndarray                 # (n, n) float64, W[to, from]
-    bias: np.ndarray              # (n,) float64 (ignored for inputs)
-    is_input: np.ndarray          # (n,) bool
-    kinds: tuple                  # (n,) str, "input" | "output" | "hidden"
-    names: tuple                  # (n,) str, neuron names
-    input_neuron: np.ndarray      # (n_in,) int64, neuron id of each input
-    input_sensor: tuple           # (n_in,) str, MJCF sensor names
-    input_scale: np.ndarray       # (n_in,) float64
-    input_offset: np.ndarray      # (n_in,) float64
-    output_neuron: np.ndarray     # (n_out,) int64, neuron id of each output
-    output_actuator: tuple        # (n_out,) str, MJCF actuator names
-    output_scale: np.ndarray      # (n_out,) float64, rad (for position servos)
-    output_offset: np.ndarray     # (n_out,) float64, rad
-    a0: np.ndarray                # (n,) float64, initial activation
-    model: str                    # repo-relative MJCF path of the flat scene
-    update_hz: float              # control rate, Hz
-    raw: dict = field(repr=False)  # the validated source dict
-    source: str = "<dict>"        # file path (for messages)
-
-    @property
-    def n(self) -> int:
-        return int(self.bias.shape[0])
-
-    @property
-    def n_synapses(self) -> int:
-        return len(self.raw["synapses"])
-
-    @property
-    def metadata(self) -> dict:
-        return dict(self.raw.get("metadata", {}))
-
-    @property
-    def roles(self) -> controller.Roles:
-        """Legs, connectors and CPG ring of the neurons (``controller.roles_from_names``)."""
-        return controller.roles_from_names(self.names, self.kinds)
-
-
-# --------------------------------------------------------------------------------------
-# Genome -> dict
-# --------------------------------------------------------------------------------------
 
 def _finite_float(x, what: str) -> float:
     v = float(x)
     if not math.isfinite(v):
-        raise ValueError(f"genome_to_controller: {what} is not finite ({v!r})")
+        raise ValueError(f"to_dict: {what} is not finite ({v!r})")
     return v
 
 
+def to_dict(c: Controller, metadata=_KEEP) -> dict:
+    """ONE controller (no population axis) as a validated ``neuroevo-controller/1`` dict.
 
-def genome_to_controller(genome, names: Sequence[str], input_index, output_index, io,
-                         initial_activation, model: str = DEFAULT_MODEL,
-                         update_hz: float = DEFAULT_UPDATE_HZ,
-                         sensor_names: Sequence[str] | None = None,
-                         actuator_names: Sequence[str] | None = None,
-                         metadata: Mapping | None = None) -> dict:
-    """Flatten ONE assembled network into a ``neuroevo-controller/1`` dict.
-
-    genome: a ``neuroevo.network.Genome`` of capacity ``N`` (numpy or jax, no batch axis).
-    names: (N,) neuron names (``RobotLayout.names``).
-    input_index: (k_in,) flat slot of the input neuron fed by each sensor.
-    output_index: (k_out,) flat slot of the output neuron driving each actuator.
-    io: an ``IOMap`` (attributes ``input_scale``, ``input_offset`` of shape (k_in,) and
-        ``output_scale``, ``output_offset`` of shape (k_out,)); ``None``: ERS-7 defaults.
-    initial_activation: (N,) activation at reset (``modules.initial_activation``).
-    model: repo-relative MJCF path of the flat scene; update_hz: control rate in Hz.
-    sensor_names / actuator_names: MJCF names per input / output (default: the ERS-7
-        ``{leg}_j{k}_pos`` / ``{leg}_j{k}``, ``neuroevo.envs.ers7.JOINT_NAMES``).
-    metadata: optional free dict stored under ``"metadata"`` (must be JSON-serialisable).
-
-    Only alive neurons and present synapses between alive neurons are written; alive
-    neurons are renumbered ``0..n-1`` in slot order. Synapses ending on input neurons
-    have no effect in eq. 1 and are dropped.
-    """
-    w, syn, bias, alive, role, names, a_init = _genome_arrays(genome, names,
-                                                              initial_activation)
-    cap = bias.shape[0]
-    in_idx = np.asarray(input_index, np.int64).reshape(-1)
-    out_idx = np.asarray(output_index, np.int64).reshape(-1)
-    sensor_names, actuator_names, (in_scale, in_off, out_scale, out_off) = _io_maps(
-        io, sensor_names, actuator_names, in_idx, out_idx)
-    _check_io_slots(in_idx, out_idx, alive, role, names, cap)
-
+    Only alive neurons and the synapses of ``syn_mask`` between alive neurons, not onto
+    inputs, are written, in (to, from) order; alive neurons are renumbered ``0..n-1`` in
+    slot order; names, kinds, sensors, actuators, model and update rate from
+    ``c.info``. metadata: replaces ``c.info.metadata`` (None: no metadata)."""
+    w, syn, bias, alive, a0 = _arrays(c)
+    names, kinds = [str(x) for x in c.info.names], list(c.info.kinds)
+    in_idx = np.asarray(c.input_index, np.int64).reshape(-1)
+    out_idx = np.asarray(c.output_index, np.int64).reshape(-1)
+    io = [np.asarray(x, np.float64).reshape(-1) for x in
+          (c.input_scale, c.input_offset, c.output_scale, c.output_offset)]
+    _check_io(c, in_idx, out_idx, io, alive, kinds, names)
     slots = np.flatnonzero(alive)
-    new_id = -np.ones(cap, np.int64)
+    new_id = -np.ones(len(alive), np.int64)
     new_id[slots] = np.arange(len(slots))
-    neurons = []
-    for s in slots:
-        kind = _ROLE_KIND.get(int(role[s]))
-        if kind is None:
-            raise ValueError(f"genome_to_controller: slot {s} has unknown role "
-                             f"{int(role[s])} (allowed 0=input, 1=output, 2=hidden)")
-        neurons.append({"id": int(new_id[s]), "kind": kind,
-                        "bias": _finite_float(bias[s], f"bias of slot {s}"),
-                        "name": names[s]})
-    live = syn & alive[:, None] & alive[None, :] & (role != _ROLE_INPUT)[:, None]
+    neurons = [{"id": int(new_id[s]), "kind": kinds[s],
+                "bias": _finite_float(bias[s], f"bias of slot {s}"), "name": names[s]}
+               for s in slots]
+    is_in = np.array([k == "input" for k in kinds])
+    live = syn & alive[:, None] & alive[None, :] & ~is_in[:, None]
     synapses = [{"from": int(new_id[frm]), "to": int(new_id[to]),
                  "weight": _finite_float(w[to, frm], f"weight[{to}, {frm}]")}
                 for to, frm in zip(*np.nonzero(live))]  # row-major: sorted by (to, from)
-    inputs = [{"neuron": int(new_id[s]), "sensor": sensor_names[k],
-               "scale": _finite_float(in_scale[k], f"io.input_scale[{k}]"),
-               "offset": _finite_float(in_off[k], f"io.input_offset[{k}]")}
-              for k, s in enumerate(in_idx)]
-    outputs = [{"neuron": int(new_id[s]), "actuator": actuator_names[k],
-                "scale": _finite_float(out_scale[k], f"io.output_scale[{k}]"),
-                "offset": _finite_float(out_off[k], f"io.output_offset[{k}]")}
-               for k, s in enumerate(out_idx)]
-    d = {"format": FORMAT, "model": str(model), "update_hz": update_hz,
-         "neurons": neurons, "synapses": synapses, "inputs": inputs, "outputs": outputs,
-         "initial_activation": [_finite_float(a_init[s], f"initial_activation[{s}]")
+    ports = [[{"neuron": int(new_id[s]), label: str(lab[k]),
+               "scale": _finite_float(sc[k], f"{what}_scale[{k}]"),
+               "offset": _finite_float(off[k], f"{what}_offset[{k}]")}
+              for k, s in enumerate(idx)]
+             for what, label, lab, idx, sc, off in (
+                 ("input", "sensor", c.info.sensors, in_idx, io[0], io[1]),
+                 ("output", "actuator", c.info.actuators, out_idx, io[2], io[3]))]
+    d = {"format": FORMAT, "model": str(c.info.model), "update_hz": c.info.update_hz,
+         "neurons": neurons, "synapses": synapses, "inputs": ports[0], "outputs": ports[1],
+         "initial_activation": [_finite_float(a0[s], f"initial_activation[{s}]")
                                 for s in slots]}
-    if metadata is not None:
-        d["metadata"] = _jsonable(dict(metadata))
-    controller_from_dict(d, source="genome_to_controller")  # validate what we produce
+    meta = c.info.metadata if metadata is _KEEP else metadata
+    if meta is not None:
+        d["metadata"] = _jsonable(dict(meta))
+    controller_from_dict(d, source="to_dict")  # validate what we produce
     return d
 
 
-def _genome_arrays(genome, names, initial_activation):
-    """The genome's arrays as numpy (one network, shapes checked), names as str and the
-    initial activation."""
-    w = np.asarray(genome.weights, np.float64)
-    syn = np.asarray(genome.syn_mask, bool)
-    bias = np.asarray(genome.bias, np.float64)
-    alive = np.asarray(genome.alive, bool)
-    role = np.asarray(genome.role)
+def _arrays(c: Controller):
+    """One network's weights, synapse mask, biases, alive flags and initial activation
+    as numpy, shapes checked."""
+    w, syn = np.asarray(c.weights, np.float64), np.asarray(c.syn_mask, bool)
+    bias, alive = np.asarray(c.bias, np.float64), np.asarray(c.alive, bool)
     if bias.ndim != 1:
-        raise ValueError(f"genome_to_controller: expected ONE network (bias of shape (N,)),"
-                         f" got bias of shape {bias.shape}; index the population first")
+        raise ValueError(f"to_dict: expected ONE network (bias of shape (N,)), got bias "
+                         f"of shape {bias.shape}; index the population first")
     cap = bias.shape[0]
     if w.shape != (cap, cap) or syn.shape != (cap, cap):
-        raise ValueError(f"genome_to_controller: weights/syn_mask must be ({cap}, {cap}),"
-                         f" got {w.shape} / {syn.shape}")
-    names = [str(s) for s in names]
-    if len(names) != cap:
-        raise ValueError(f"genome_to_controller: {len(names)} names for capacity {cap}")
-    a_init = np.asarray(initial_activation, np.float64).reshape(-1)
-    if a_init.shape != (cap,):
-        raise ValueError(f"genome_to_controller: initial_activation must have shape "
-                         f"({cap},), got {a_init.shape}")
-    return w, syn, bias, alive, role, names, a_init
+        raise ValueError(f"to_dict: weights/syn_mask must be ({cap}, {cap}), got "
+                         f"{w.shape} / {syn.shape}")
+    if len(c.info.names) != cap or len(c.info.kinds) != cap:
+        raise ValueError(f"to_dict: {len(c.info.names)} names / {len(c.info.kinds)} "
+                         f"kinds for {cap} neurons")
+    a0 = np.asarray(c.initial_activation, np.float64).reshape(-1)
+    if a0.shape != (cap,):
+        raise ValueError(f"to_dict: initial_activation must have shape ({cap},), got "
+                         f"{a0.shape}")
+    return w, syn, bias, alive, a0
 
 
-def _io_maps(io, sensor_names, actuator_names, in_idx, out_idx):
-    """Sensor / actuator names (ERS-7 defaults where None) and the I/O scales and
-    offsets (``io``; None: ERS-7 defaults), one per input / output index."""
-    if sensor_names is None or actuator_names is None:
-        from neuroevo.envs import ers7  # lazy: only needed for the defaults
-        sensor_names = ers7.SENSOR_NAMES if sensor_names is None else sensor_names
-        actuator_names = ers7.JOINT_NAMES if actuator_names is None else actuator_names
-    sensor_names = [str(s) for s in sensor_names]
-    actuator_names = [str(s) for s in actuator_names]
-    if io is None:
-        from neuroevo.envs.ers7 import default_io
-        io = default_io()
-    in_scale, in_off, out_scale, out_off = (np.asarray(getattr(io, a), np.float64).reshape(-1)
-                                            for a in ("input_scale", "input_offset",
-                                                      "output_scale", "output_offset"))
-    for what, arr, ref in (("sensor_names", sensor_names, in_idx),
-                           ("io.input_scale", in_scale, in_idx),
-                           ("io.input_offset", in_off, in_idx),
-                           ("actuator_names", actuator_names, out_idx),
-                           ("io.output_scale", out_scale, out_idx),
-                           ("io.output_offset", out_off, out_idx)):
+def _check_io(c, in_idx, out_idx, io, alive, kinds, names):
+    """One sensor / actuator name, scale and offset per input / output index, and every
+    index an alive slot of the right kind."""
+    for what, arr, ref in (("info.sensors", c.info.sensors, in_idx),
+                           ("input_scale", io[0], in_idx), ("input_offset", io[1], in_idx),
+                           ("info.actuators", c.info.actuators, out_idx),
+                           ("output_scale", io[2], out_idx),
+                           ("output_offset", io[3], out_idx)):
         if len(arr) != len(ref):
-            raise ValueError(f"genome_to_controller: {what} has {len(arr)} entries, "
-                             f"expected {len(ref)} (one per "
-                             f"{'input' if ref is in_idx else 'output'}_index entry)")
-    return sensor_names, actuator_names, (in_scale, in_off, out_scale, out_off)
-
-
-def _check_io_slots(in_idx, out_idx, alive, role, names, cap):
-    """Every input / output index is an alive slot of the right role."""
-    for what, idx, want in (("input_index", in_idx, _ROLE_INPUT),
-                            ("output_index", out_idx, _ROLE_OUTPUT)):
+            raise ValueError(f"to_dict: {what} has {len(arr)} entries, expected "
+                             f"{len(ref)} (one per {'input' if ref is in_idx else 'output'}"
+                             f"_index entry)")
+    for what, idx, want in (("input_index", in_idx, "input"),
+                            ("output_index", out_idx, "output")):
         for k, s in enumerate(idx):
-            if not 0 <= s < cap:
-                raise ValueError(f"genome_to_controller: {what}[{k}] = {s} out of range "
-                                 f"0..{cap - 1}")
+            if not 0 <= s < len(alive):
+                raise ValueError(f"to_dict: {what}[{k}] = {s} out of range "
+                                 f"0..{len(alive) - 1}")
             if not alive[s]:
-                raise ValueError(f"genome_to_controller: {what}[{k}] = slot {s} "
-                                 f"({names[s]}) is not alive")
-            if int(role[s]) != want:
-                raise ValueError(f"genome_to_controller: {what}[{k}] = slot {s} "
-                                 f"({names[s]}) has role {_ROLE_KIND.get(int(role[s]))!r},"
-                                 f" expected {_ROLE_KIND[want]!r}")
+                raise ValueError(f"to_dict: {what}[{k}] = slot {s} ({names[s]}) is not "
+                                 f"alive")
+            if kinds[s] != want:
+                raise ValueError(f"to_dict: {what}[{k}] = slot {s} ({names[s]}) has kind "
+                                 f"{kinds[s]!r}, expected {want!r}")
 
 
 # --------------------------------------------------------------------------------------
@@ -285,14 +183,14 @@ def _check_io_slots(in_idx, out_idx, alive, role, names, cap):
 # --------------------------------------------------------------------------------------
 
 def save_controller(d: Mapping | Controller, path) -> Path:
-    """Validate and write a controller dict (or a :class:`Controller`) as JSON.
+    """Validate and write a controller dict (or a Controller, :func:`to_dict`) as JSON.
 
     Atomic: written to a temporary file in the target directory, then ``os.replace``.
     Returns the path.
     """
     path = Path(path)
     if isinstance(d, Controller):
-        d = d.raw
+        d = to_dict(d)
     controller_from_dict(d, source=str(path))
     try:
         text = json.dumps(d, indent=1, allow_nan=False) + "\n"
@@ -386,26 +284,26 @@ def controller_from_dict(d: Mapping, source: str = "<dict>") -> Controller:
     kinds, names, bias = _parse_neurons(d, source)
     n = len(kinds)
     is_input = np.array([k == "input" for k in kinds], bool)
-    W = _parse_synapses(d, source, is_input, names)
-    in_neuron, in_sensor, in_scale, in_off = _parse_io(d, source, kinds, names, "inputs",
-                                                       "sensor")
-    out_neuron, out_act, out_scale, out_off = _parse_io(d, source, kinds, names, "outputs",
-                                                        "actuator")
-
+    W, mask = _parse_synapses(d, source, is_input, names)
+    ins = _parse_io(d, source, kinds, names, "inputs", "sensor")
+    outs = _parse_io(d, source, kinds, names, "outputs", "actuator")
     a0_list = _list(d["initial_activation"], source, "initial_activation")
     if len(a0_list) != n:
         raise _err(source, "initial_activation", f"must have one value per neuron "
                                                  f"({n}), got {len(a0_list)}")
     a0 = np.array([_num(x, source, f"initial_activation[{i}]")
                    for i, x in enumerate(a0_list)])
-
+    meta = d.get("metadata")
+    info = controller.Info(names=tuple(names), kinds=tuple(kinds), sensors=tuple(ins[1]),
+                           actuators=tuple(outs[1]), model=model, update_hz=d["update_hz"],
+                           metadata=None if meta is None else dict(meta), source=source)
     return Controller(
-        W=W, bias=bias, is_input=is_input, kinds=tuple(kinds), names=tuple(names),
-        input_neuron=np.array(in_neuron, np.int64), input_sensor=tuple(in_sensor),
-        input_scale=np.array(in_scale), input_offset=np.array(in_off),
-        output_neuron=np.array(out_neuron, np.int64), output_actuator=tuple(out_act),
-        output_scale=np.array(out_scale), output_offset=np.array(out_off),
-        a0=a0, model=model, update_hz=update_hz, raw=dict(d), source=source)
+        weights=W, bias=bias, is_input=is_input, alive=np.ones(n, bool),
+        input_index=np.array(ins[0], np.int64), input_scale=np.array(ins[2]),
+        input_offset=np.array(ins[3]), output_index=np.array(outs[0], np.int64),
+        output_scale=np.array(outs[2]), output_offset=np.array(outs[3]),
+        initial_activation=a0, roles=controller.roles_from_names(names, kinds),
+        syn_mask=mask, info=info)
 
 
 def _parse_neurons(d, source):
@@ -430,9 +328,9 @@ def _parse_neurons(d, source):
     return kinds, names, bias
 
 
-def _parse_synapses(d, source, is_input, names) -> np.ndarray:
-    """The dense (n, n) weight matrix ``W[to, from]`` of ``d["synapses"]`` (no synapse
-    onto an input, no duplicates)."""
+def _parse_synapses(d, source, is_input, names):
+    """The dense (n, n) weight matrix ``W[to, from]`` and synapse mask of
+    ``d["synapses"]`` (no synapse onto an input, no duplicates)."""
     n = len(names)
     W = np.zeros((n, n))
     seen = set()
@@ -448,7 +346,11 @@ def _parse_synapses(d, source, is_input, names) -> np.ndarray:
             raise _err(source, where, f"duplicate synapse {frm} -> {to}")
         seen.add((frm, to))
         W[to, frm] = _num(sd["weight"], source, f"{where}.weight")
-    return W
+    mask = np.zeros((n, n), bool)
+    if seen:
+        frm, to = np.array(sorted(seen)).T
+        mask[to, frm] = True
+    return W, mask
 
 
 def _parse_io(d, source, kinds, names, key, label_key):
@@ -488,30 +390,3 @@ def as_controller(c) -> Controller:
         return load_controller(c)
     raise TypeError(f"expected a Controller, a controller dict or a path, got "
                     f"{type(c).__name__}")
-
-
-# --------------------------------------------------------------------------------------
-# Reference tick
-# --------------------------------------------------------------------------------------
-
-def controller_tick(ctrl: Controller, a, sensor_values):
-    """One control tick (steps 1-4 of the module doc), numpy float64.
-
-    a: (n,) activation before the tick (start with ``ctrl.a0``).
-    sensor_values: (n_in,) raw sensor readings in ``ctrl.input_sensor`` order (rad).
-    Returns ``(a_new (n,), ctrl_values (n_out,))``, the latter in ``ctrl.output_actuator``
-    order. Does not modify ``a``. This is :func:`neuroevo.controller.tick` in float64.
-    """
-    a = np.asarray(a, np.float64)
-    s = np.asarray(sensor_values, np.float64).reshape(-1)
-    if a.shape != (ctrl.n,):
-        raise ValueError(f"controller_tick: activation must have shape ({ctrl.n},), "
-                         f"got {a.shape}")
-    if s.shape != ctrl.input_neuron.shape:
-        raise ValueError(f"controller_tick: expected {len(ctrl.input_neuron)} sensor "
-                         f"values, got {s.shape[0]}")
-    return controller.tick(_policy(ctrl), a, s, xp=np)
-
-
-#: The tick arrays of a Controller (the same arrays, frozen), built once per controller.
-_policy = functools.lru_cache(maxsize=64)(controller.from_export)

@@ -4,7 +4,7 @@ Paper section 2 and ENS3.md section 6: one leg module genome per leg *kind* (bot
 legs run the fore module, both hind legs the hind module) and one coordination module
 (the SO(2) CPG ring of :mod:`neuroevo.cpg`); the three are co-evolved
 (:mod:`neuroevo.coevolution`) and assembled into one flat padded network of
-:class:`neuroevo.network.Genome` form that runs with eq. 1 (:func:`network.step`).
+:class:`neuroevo.network.Genome` form that runs with eq. 1 (:func:`controller.tick`).
 
 Leg module (capacity ``Nl = 7 + max_hidden``, :class:`LegLayout`)::
 
@@ -364,15 +364,13 @@ def seed_genomes(layout: LegLayout | int = LegLayout(), freq_hz: float = 2.2,
 def seed_controller(layout=None, freq_hz: float = 2.2, metadata: Mapping | None = None) -> dict:
     """The seed robot network (seed leg modules + the CPG at ``freq_hz``, the start of
     evolution) as a ``neuroevo-controller/1`` dict with the ERS-7 default I/O maps
-    (:func:`neuroevo.export.genome_to_controller`; also importable from there)."""
+    (:func:`neuroevo.export.to_dict` of ``network.to_controller`` on
+    ``rollout.make_spec``)."""
     import jax
 
-    from neuroevo import export
-    from neuroevo.envs import ers7
+    from neuroevo import export, network, rollout
 
     lay = RobotLayout() if layout is None else layout
     s = seed_genomes(lay.leg, freq_hz)
     net = jax.tree.map(np.asarray, assemble(s["fore"], s["hind"], s["coord"]))
-    return export.genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
-                                       ers7.default_io(), initial_activation(lay),
-                                       metadata=metadata)
+    return export.to_dict(network.to_controller(net, rollout.make_spec(lay)), metadata)

@@ -39,6 +39,7 @@ import numpy as np
 
 from neuroevo import controller
 
+jax.tree_util.register_static(controller.Info)   # a controller's names, kinds, model...
 # Roles
 INPUT, OUTPUT, HIDDEN = 0, 1, 2
 # Protection modes
@@ -110,34 +111,34 @@ def effective_weights(g: Genome) -> jax.Array:
     return jnp.where(live, g.weights, 0.0)
 
 
-def set_inputs(g: Genome, activation: jax.Array, input_index: jax.Array,
-               values: jax.Array) -> jax.Array:
-    """Write sensor values into the input buffers ``activation[input_index] = values``."""
-    return activation.at[..., input_index].set(values)
+def to_controller(g: Genome, wiring: controller.Controller) -> controller.Controller:
+    """The :class:`neuroevo.controller.Controller` of a genome (one, or a population
+    (P, ...)) and a ``wiring`` (a Controller whose maps, initial activation, roles and
+    info are kept, e.g. ``rollout.make_spec``'s): effective weights, jax float32 biases,
+    input flags from the roles, the live synapses not onto inputs as ``syn_mask``;
+    traceable."""
+    is_input = g.role == INPUT
+    live = g.syn_mask & g.alive[..., :, None] & g.alive[..., None, :] & ~is_input[..., :, None]
+    return wiring._replace(weights=effective_weights(g),
+                           bias=jnp.asarray(g.bias, jnp.float32), is_input=is_input,
+                           alive=jnp.asarray(g.alive, bool), syn_mask=live)
 
 
-def step(g: Genome, activation: jax.Array) -> jax.Array:
-    """One synchronous update of eq. 1 (:func:`neuroevo.controller.update`), for one
-    network (N,) or a population (g with a leading axis P, activation (P, N)).
-
-    activation: a(t), input buffers already holding the sensor values. Returns a(t+1):
-    non-input alive neurons get theta_i + sum_j w_ij o_j(t); input neurons keep their
-    buffer value; absent neurons are 0.
-    """
-    return controller.update(effective_weights(g), g.bias, g.role == INPUT, g.alive,
-                             activation, jnp)
-
-
-def policy(g: Genome, spec) -> controller.Policy:
-    """jax float32 :class:`neuroevo.controller.Policy` of a genome (one, or a population
-    (P, ...)) and a ``rollout.ControllerSpec``; traceable."""
-    return controller.Policy(effective_weights(g), jnp.asarray(g.bias, jnp.float32),
-                             g.role == INPUT, jnp.asarray(g.alive, bool),
-                             **spec._asdict())   # the spec's fields are Policy's last eight
-
-
-#: Eq. 1 for a population: g with leading axis (P,), activation (P, N) (= :func:`step`).
-step_batch = step
+def from_controller(c: controller.Controller) -> Genome:
+    """The genome (numpy, canonical dtypes) of ONE controller (pad it first to a larger
+    capacity: ``controller.pad``): neuron ``i`` is slot ``i``, every synapse of its
+    ``syn_mask`` is present (zero weights too), roles from ``info.kinds``, protection
+    modes (not part of a controller) CONSISTENT for neurons and DYNAMIC for synapses.
+    ``to_controller(from_controller(c), c)`` has ``c``'s tick in float32."""
+    alive = np.asarray(c.alive, bool)
+    n = alive.shape[0]
+    role = np.array([{"input": INPUT, "output": OUTPUT, "hidden": HIDDEN}[k]
+                     for k in c.info.kinds], np.int8)
+    return Genome(weights=np.asarray(c.weights).astype(np.float32),
+                  syn_mask=np.asarray(c.syn_mask, bool),
+                  syn_mode=np.full((n, n), DYNAMIC, np.int8),
+                  bias=np.asarray(c.bias).astype(np.float32), alive=alive, role=role,
+                  neuron_mode=np.where(alive, CONSISTENT, DYNAMIC).astype(np.int8))
 
 
 def count_hidden(g: Genome) -> jax.Array:

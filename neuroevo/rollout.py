@@ -40,7 +40,6 @@ import numpy as np
 from neuroevo import controller, network
 from neuroevo import selection as _selection
 from neuroevo import randomization as _rnd
-from neuroevo.network import Genome
 
 #: Fitness given to an individual whose simulation diverged: selection's "not viable"
 #: value (one definition, neuroevo.selection), so such runs never enter ranking or sigma.
@@ -49,55 +48,36 @@ WORST_FITNESS = _selection.WORST_FITNESS
 DIRECTION_DEADBAND = 1.0e-3
 
 
-class ControllerSpec(NamedTuple):
-    """How a flat robot network is wired to the robot (shared by the whole population).
-
-    input_index, output_index: (12,) int32 flat neuron indices in joint order.
-    input_scale, input_offset: (12,) sensor -> input activation, ``a = s*q + o``.
-    output_scale, output_offset: (12,) output -> set point (rad), ``u = o + s*tanh(a)``.
-    initial_activation: (N,) activations at t = 0 (the CPG kick).
-    roles: ``controller.Roles`` of the N neurons (legs, connectors, CPG), numpy; None if
-    unknown. Not read by the tick.
-    """
-
-    input_index: jax.Array
-    output_index: jax.Array
-    input_scale: jax.Array
-    input_offset: jax.Array
-    output_scale: jax.Array
-    output_offset: jax.Array
-    initial_activation: jax.Array
-    roles: controller.Roles | None = None
-
-
-def make_spec(layout, io, initial_activation=None) -> ControllerSpec:
-    """Build a :class:`ControllerSpec` from a ``modules.RobotLayout`` and an ``IOMap``."""
+def make_spec(layout, io=None, initial_activation=None) -> controller.Controller:
+    """The wiring of a population of robot networks of ``layout`` (a
+    ``modules.RobotLayout``): a :class:`neuroevo.controller.Controller` without network
+    arrays (``network.to_controller`` adds a genome's). input_index / output_index (12,)
+    int32 from the layout in joint order; the maps ``io`` (a mapping or an object with
+    ``input_scale``, ``input_offset``, ``output_scale``, ``output_offset``, each (12,);
+    default ``ers7.default_io()``) as float32; ``initial_activation`` (N,) (default
+    ``modules.initial_activation``, the CPG kick); the layout's roles; info: its neuron
+    names, kinds from the index maps, the ERS-7's sensor and actuator names."""
     from neuroevo import modules
+    from neuroevo.envs import ers7
 
+    io = ers7.default_io() if io is None else io
+    get = io.__getitem__ if hasattr(io, "keys") else functools.partial(getattr, io)
     a0 = modules.initial_activation(layout) if initial_activation is None else initial_activation
-    return ControllerSpec(
+    kinds = ["hidden"] * layout.capacity
+    for i in np.asarray(layout.input_index):
+        kinds[i] = "input"
+    for i in np.asarray(layout.output_index):
+        kinds[i] = "output"
+    info = controller.Info(names=tuple(layout.names), kinds=tuple(kinds),
+                           sensors=ers7.SENSOR_NAMES, actuators=ers7.JOINT_NAMES)
+    f32 = lambda k: jnp.asarray(get(k), jnp.float32)   # noqa: E731
+    return controller.Controller(
+        weights=None, bias=None, is_input=None, alive=None,
         input_index=jnp.asarray(layout.input_index, jnp.int32),
+        input_scale=f32("input_scale"), input_offset=f32("input_offset"),
         output_index=jnp.asarray(layout.output_index, jnp.int32),
-        input_scale=jnp.asarray(io.input_scale, jnp.float32),
-        input_offset=jnp.asarray(io.input_offset, jnp.float32),
-        output_scale=jnp.asarray(io.output_scale, jnp.float32),
-        output_offset=jnp.asarray(io.output_offset, jnp.float32),
-        initial_activation=jnp.asarray(a0, jnp.float32),
-        roles=layout.roles(),
-    )
-
-
-def controller_tick(genome: Genome, activation: jax.Array, q: jax.Array,
-                    spec: ControllerSpec) -> tuple[jax.Array, jax.Array]:
-    """One control tick of one network, or of a population (genome with a leading axis P):
-    (..., N) activations, (..., 12) joint angles (rad) -> new activations and the 12 servo
-    set points (rad). :func:`neuroevo.controller.tick` on :func:`network.policy`;
-    a rollout builds the :class:`controller.Policy` once and calls ``tick`` itself."""
-    return controller.tick(network.policy(genome, spec), activation, q, xp=jnp)
-
-
-#: :func:`controller_tick` of a population: genomes (P, ...), activation (P, N), q (P, 12).
-population_tick = controller_tick
+        output_scale=f32("output_scale"), output_offset=f32("output_offset"),
+        initial_activation=jnp.asarray(a0, jnp.float32), roles=layout.roles(), info=info)
 
 
 class FitnessAcc(NamedTuple):
@@ -315,7 +295,7 @@ def _constrain(tree, sharding):
     return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, sharding), tree)
 
 
-def _rollout_one(env, spec: ControllerSpec, n_ticks: int, signed: bool, mark_tick: int,
+def _rollout_one(env, spec: controller.Controller, n_ticks: int, signed: bool, mark_tick: int,
                  u_home, model_indices, genome, key, alpha, params) -> RolloutResult:
     """One world's episode (vmapped by :func:`make_rollout`): reset, ``lax.scan`` of
     network tick + physics over ``n_ticks``, eq. 2 and the poses.
@@ -331,7 +311,7 @@ def _rollout_one(env, spec: ControllerSpec, n_ticks: int, signed: bool, mark_tic
     state = env.reset(key, **mkw)
     acc = fitness_init(spec.output_offset, state.x)
     p0 = _pose_of(env, state)
-    policy = network.policy(genome, spec)    # masks applied once per rollout
+    policy = network.to_controller(genome, spec)    # masks applied once per rollout
     ticks = jnp.arange(n_ticks, dtype=jnp.int32)
     lat = _rnd.has_latency(params)
     n_buf = _rnd.MAX_LATENCY_TICKS + 1
@@ -369,9 +349,10 @@ def _rollout_one(env, spec: ControllerSpec, n_ticks: int, signed: bool, mark_tic
     return with_pose(finish_fitness(acc, state.fallen, state.valid, alpha), acc.x0, pacc)
 
 
-def make_rollout(env, spec: ControllerSpec, n_ticks: int, *, square: str = "signed",
+def make_rollout(env, spec: controller.Controller, n_ticks: int, *, square: str = "signed",
                  common_random_numbers: bool = True, sharding=None, mark_tick: int = 0):
-    """Build the jitted population rollout for an MJX environment.
+    """Build the jitted population rollout for an MJX environment; ``spec``: the wiring
+    (:func:`make_spec`, or a controller in joint order, whose maps are used).
 
     Returns ``fn(genomes, key, alpha, randomization=None, *, slot_mask=None) ->
     RolloutResult`` (the C backend's callable; ``slot_mask`` (P,) False rows are reported

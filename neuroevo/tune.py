@@ -6,9 +6,6 @@ straight; it noted that "this was done manually, but could have been done using
 evolution". This stage does it with an evolution strategy. This module is the driver
 (:func:`tune`) and the public facade of the pieces, one job per module:
 
-* :mod:`neuroevo.convert`: :func:`controller_to_genome` / :func:`genome_to_controller_dict`,
-  a flat ``neuroevo-controller/1`` controller <-> the padded Genome + ControllerSpec of
-  the population rollout (exact round trip).
 * :mod:`neuroevo.tuning.ring`: the CPG ring (:func:`ring_of` of weights + roles,
   :func:`ring_info`, ring weights for a batch of frequencies).
 * :mod:`neuroevo.tuning.space`: :class:`ParamSpace`, continuous parameters theta in
@@ -35,7 +32,6 @@ from neuroevo.backends import device_description
 from neuroevo.config import RunConfig
 from neuroevo.envs import ers7
 from neuroevo.files import repo_relative
-from neuroevo.convert import controller_to_genome, genome_to_controller_dict
 from neuroevo.tuning.es import centered_ranks, es_optimize
 from neuroevo.tuning.objective import (FALL_SCORE, WORST_SCORE, SpeedObjective,
                                        make_speed_objective, ranges_dict)
@@ -45,7 +41,7 @@ from neuroevo.tuning.space import (DEFAULT_GROUPS, DEFAULT_SCALES, FREQ_BOUNDS, 
 
 __all__ = [
     "GROUPS", "DEFAULT_GROUPS", "DEFAULT_SCALES", "FALL_SCORE", "WORST_SCORE",
-    "controller_to_genome", "genome_to_controller_dict", "ring_info", "ParamSpace",
+    "ring_info", "ParamSpace",
     "centered_ranks", "es_optimize", "make_speed_objective", "tune",
     # also re-exported (used by name elsewhere): the other pieces' public names
     "FREQ_BOUNDS", "ring_of", "SpeedObjective", "ranges_dict",

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from neuroevo import analysis as A
-from neuroevo import cpg, export, modules
+from neuroevo import controller, cpg, export, modules
 from neuroevo.analysis.gait import _close_gaps
 from neuroevo.analysis.transforms import cpg_ring, input_neurons
 from neuroevo.envs import ers7
@@ -29,9 +29,9 @@ def _ticks(d, n=30, seed=0):
     """n reference ticks with random sensor values; returns (n, n_out) set points."""
     c = export.as_controller(d)
     rng = np.random.default_rng(seed)
-    a, out = c.a0.copy(), []
+    a, out = c.initial_activation.copy(), []
     for _ in range(n):
-        a, u = export.controller_tick(c, a, rng.uniform(-0.5, 0.5, len(c.input_neuron)))
+        a, u = controller.tick(c, a, rng.uniform(-0.5, 0.5, len(c.input_index)))
         out.append(u)
     return c, np.array(out)
 
@@ -49,7 +49,7 @@ def test_with_lesion_holds_home(seed_ctrl, mode):
     d = A.with_lesion(seed_ctrl, "hind_M2", mode=mode)
     c, u = _ticks(d)
     _, u0 = _ticks(seed_ctrl)
-    k = [c.output_actuator.index(a) for a in ("LH_j2", "RH_j2")]
+    k = [c.actuators.index(a) for a in ("LH_j2", "RH_j2")]
     np.testing.assert_array_equal(u[:, k], np.broadcast_to(c.output_offset[k], u[:, k].shape))
     other = [i for i in range(12) if i not in k]
     np.testing.assert_allclose(u[:, other], u0[:, other])  # M2 feeds nothing in the seed
@@ -82,14 +82,14 @@ def test_with_cpg_frequency(seed_ctrl):
     idx, alpha, phi, f = cpg_ring(d)
     assert f == pytest.approx(1.8, abs=1e-3) and alpha == pytest.approx(1.05, abs=1e-6)
     c = export.as_controller(d)
-    np.testing.assert_allclose(c.W[np.ix_(idx, idx)], cpg.ring_weights(1.8, 125, 1.05),
+    np.testing.assert_allclose(c.weights[np.ix_(idx, idx)], cpg.ring_weights(1.8, 125, 1.05),
                                atol=1e-7)
     c0 = export.as_controller(seed_ctrl)
-    mask = np.ones_like(c.W, bool)
+    mask = np.ones_like(c.weights, bool)
     mask[np.ix_(idx, idx)] = False
-    np.testing.assert_array_equal(c.W[mask], c0.W[mask])
+    np.testing.assert_array_equal(c.weights[mask], c0.weights[mask])
     back = export.as_controller(A.with_cpg_frequency(d, 2.2))
-    np.testing.assert_allclose(back.W, c0.W, atol=1e-6)
+    np.testing.assert_allclose(back.weights, c0.weights, atol=1e-6)
 
 
 def test_with_posture(seed_ctrl):

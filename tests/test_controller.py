@@ -1,4 +1,5 @@
-"""neuroevo.controller: the one network tick (numpy and jax, one network and a batch)."""
+"""neuroevo.controller: the controller record and its one tick (numpy and jax, one network
+and a batch)."""
 from __future__ import annotations
 
 import math
@@ -16,7 +17,7 @@ from neuroevo.envs import ers7
 TUNED = Path(__file__).resolve().parents[1] / "experiments" / "results" / "ers7_tuned.json"
 
 
-def _three(dead_fourth: bool = False) -> C.Policy:
+def _three(dead_fourth: bool = False) -> C.Controller:
     """Neuron 0 input, 1 hidden, 2 output (+ optionally a dead neuron 3 wired to all)."""
     n = 4 if dead_fourth else 3
     w = np.zeros((n, n))
@@ -24,7 +25,7 @@ def _three(dead_fourth: bool = False) -> C.Policy:
     alive = np.ones(n, bool)
     if dead_fourth:
         w[:, 3], w[3, :], alive[3] = 9.0, 9.0, False
-    return C.Policy(weights=w, bias=np.array([5.0, 0.1, -0.2, 3.0][:n]),
+    return C.Controller(weights=w, bias=np.array([5.0, 0.1, -0.2, 3.0][:n]),
                     is_input=np.arange(n) == 0, alive=alive,
                     input_index=np.array([0]), input_scale=np.array([2.0]),
                     input_offset=np.array([0.1]), output_index=np.array([2]),
@@ -46,7 +47,7 @@ def test_three_neurons_by_hand():
 
 def test_dead_neuron_and_absent_synapse_are_ignored():
     """A dead neuron with huge weights in and out changes nothing and stays 0; a synapse
-    absent from the genome's mask has no effect whatever its weight (network.policy)."""
+    absent from the genome's mask has no effect whatever its weight (network.to_controller)."""
     a = np.array([0.1, 0.2, -0.3, 4.0])
     new3, u3 = C.tick(_three(), a[:3], np.array([0.4]), xp=np)
     new4, u4 = C.tick(_three(dead_fourth=True), a, np.array([0.4]), xp=np)
@@ -61,10 +62,10 @@ def test_dead_neuron_and_absent_synapse_are_ignored():
                                                     network.HIDDEN).astype(np.int8),
                        neuron_mode=np.zeros(4, np.int8))
     spec = _spec_of(p)
-    base = network.policy(network.as_jax(g), spec)
+    base = network.to_controller(network.as_jax(g), spec)
     mask = g.syn_mask.copy()
     mask[2, 0] = False                          # synapse 0 -> 2 absent, its weight kept
-    stray = network.policy(network.as_jax(g._replace(syn_mask=mask)), spec)
+    stray = network.to_controller(network.as_jax(g._replace(syn_mask=mask)), spec)
     assert float(stray.weights[2, 0]) == 0.0 and float(base.weights[2, 0]) == 1.0
     assert not np.asarray(base.weights[3]).any() and not np.asarray(base.weights[:, 3]).any()
     a32 = jnp.asarray(a, jnp.float32)
@@ -75,12 +76,9 @@ def test_dead_neuron_and_absent_synapse_are_ignored():
     assert float(n_base[3]) == 0.0 and float(n_cut[3]) == 0.0
 
 
-def _spec_of(p: C.Policy):
-    from neuroevo.rollout import ControllerSpec
-
-    return ControllerSpec(*(jnp.asarray(getattr(p, f), jnp.int32 if f.endswith("_index")
-                                        else jnp.float32)
-                            for f in ControllerSpec._fields if f != "roles"))
+def _spec_of(p: C.Controller):
+    """The wiring of ``p`` (float32, no network arrays)."""
+    return C.cast(p, np.float32)._replace(weights=None, bias=None, is_input=None, alive=None)
 
 
 def _random_policies(rng, pop=5, n=10, k=3):
@@ -90,7 +88,7 @@ def _random_policies(rng, pop=5, n=10, k=3):
     alive[:, :k] = True
     w = rng.normal(0, 1, (pop, n, n)) * (rng.random((pop, n, n)) < 0.5)
     w = w * alive[:, :, None] * alive[:, None, :] * ~is_input[:, :, None]
-    return C.as_numpy(C.Policy(
+    return C.cast(C.Controller(
         weights=w, bias=rng.normal(0, 0.5, (pop, n)), is_input=is_input, alive=alive,
         input_index=np.arange(k), input_scale=rng.uniform(0.5, 2, k),
         input_offset=rng.normal(0, 0.1, k), output_index=np.arange(n - k, n),
@@ -123,41 +121,61 @@ def test_numpy_and_jax_agree_single_and_batch(seed):
     np.testing.assert_array_equal(an[:, :3], p.input_scale * q + p.input_offset)
 
 
-def test_policy_of_genome_and_from_export_give_the_same_ticks():
-    """The committed tuned controller -> genome + spec (tune.controller_to_genome) -> back
-    to a controller (genome_to_controller_dict): the float64 ticks of both policies are
-    identical, and the jax float32 tick of the genome stays within float32 rounding."""
+def test_genome_of_a_file_gives_the_same_ticks():
+    """The committed tuned controller in joint order and float32 -> its genome
+    (network.from_controller) -> back (network.to_controller, export.to_dict): the file
+    exactly, the float64 ticks identical, the jax float32 tick within float32 rounding."""
+    import json
+
     c = export.load_controller(TUNED)
-    g, spec = tune.controller_to_genome(c)
-    c2 = export.controller_from_dict(tune.genome_to_controller_dict(g, spec, c))
-    p_exp = C.from_export(c2)
-    p_gen = network.policy(network.as_jax(g), spec)
-    p_gen64 = C.as_numpy(p_gen, np.float64)
+    spec = C.cast(C.reorder(c, ers7.SENSOR_NAMES, ers7.JOINT_NAMES), np.float32)
+    g = network.from_controller(spec)
+    assert export.to_dict(network.to_controller(g, spec)) == json.loads(TUNED.read_text())
+    p_gen = network.to_controller(network.as_jax(g), spec)
+    p_gen64 = C.cast(p_gen, np.float64)
     joints = list(ers7.JOINT_NAMES)
-    ik = [joints.index(s[:-4]) for s in c2.input_sensor]     # file order -> spec order
-    ok = [joints.index(a) for a in c2.output_actuator]
+    ik = [joints.index(s[:-4]) for s in c.sensors]     # file order -> joint order
+    ok = [joints.index(a) for a in c.actuators]
     rng = np.random.default_rng(0)
-    a_e = a_g = np.asarray(c2.a0, np.float64)
+    a_e = a_g = np.asarray(c.initial_activation, np.float64)
     a_j = jnp.asarray(spec.initial_activation)
     tick_j = jax.jit(lambda a, q: C.tick(p_gen, a, q, xp=jnp))
     for _ in range(100):
-        q = rng.uniform(-0.5, 0.5, 12)                         # spec (joint) order
-        a_e, u_e = C.tick(p_exp, a_e, q[ik], xp=np)
+        q = rng.uniform(-0.5, 0.5, 12)                         # joint order
+        a_e, u_e = C.tick(c, a_e, q[ik], xp=np)
         a_g, u_g = C.tick(p_gen64, a_g, q, xp=np)
         a_j, u_j = tick_j(a_j, jnp.asarray(q, jnp.float32))
         np.testing.assert_array_equal(a_g, a_e)
         np.testing.assert_array_equal(u_g[ok], u_e)
         np.testing.assert_allclose(np.asarray(u_j)[ok], u_e, rtol=0, atol=1e-4)
-    ref_a, ref_u = export.controller_tick(c2, a_e, q[ik])       # the public reference
-    np.testing.assert_array_equal(ref_a, C.tick(p_exp, a_e, q[ik], xp=np)[0])
-    np.testing.assert_array_equal(ref_u, C.tick(p_exp, a_e, q[ik], xp=np)[1])
 
 
-def test_as_numpy_dtypes():
-    p = C.as_numpy(_three(), np.float32)
+def test_reorder_and_pad():
+    """reorder: the maps permuted with their names, the tick in the new order the same;
+    a missing sensor is an error naming the file. pad: dead unnamed slots, same tick."""
+    c = export.load_controller(TUNED)
+    perm = np.random.default_rng(3).permutation(12)
+    r = C.reorder(c, [c.sensors[i] for i in perm], [c.actuators[i] for i in perm])
+    q = np.random.default_rng(4).uniform(-0.5, 0.5, 12)
+    a, u = C.tick(c, c.initial_activation, q)
+    a_r, u_r = C.tick(r, c.initial_activation, q[perm])
+    np.testing.assert_array_equal(a_r, a)
+    np.testing.assert_array_equal(u_r, u[perm])
+    with pytest.raises(ValueError, match=r"ers7_tuned.json: .*missing: \[.X_pos.\], extra: \[.LF_j1_pos.\]"):
+        C.reorder(c, ("X_pos",) + c.sensors[1:], c.actuators)
+    p = C.pad(c, c.n + 5)
+    a_p, u_p = C.tick(p, np.pad(c.initial_activation, (0, 5)), q)
+    np.testing.assert_array_equal(a_p[:c.n], a)
+    np.testing.assert_array_equal(u_p, u)
+    assert not a_p[c.n:].any() and p.names[c.n:] == ("",) * 5
+    assert export.to_dict(p) == export.to_dict(c)      # dead slots are not written
+
+
+def test_cast_dtypes():
+    p = C.cast(_three(), np.float32)
     assert p.weights.dtype == np.float32 and p.alive.dtype == bool
     assert p.is_input.dtype == bool and p.input_index.dtype == np.intp
-    assert C.as_numpy(p, np.float64).bias.dtype == np.float64
+    assert C.cast(p, np.float64).bias.dtype == np.float64
 
 
 # ----------------------------------------------------------------------------- roles
@@ -224,19 +242,19 @@ def test_roles_from_names_by_hand():
 
 def test_the_policy_carries_the_roles():
     """The controller pytree holds its neurons' roles on every route: a genome's
-    (network.policy with rollout.make_spec: the layout's roles, through jit as well), an
-    exported file's (from_export: its names' roles), a file converted to a genome
-    (convert.controller_to_genome: the names' roles, padded); the tick ignores them."""
-    from neuroevo import convert, modules, rollout
+    (network.to_controller with rollout.make_spec: the layout's roles, through jit as
+    well), an exported file's (its names' roles), a padded file (controller.pad: the
+    names' roles, padded); the tick ignores them."""
+    from neuroevo import modules, rollout
 
     lay = modules.RobotLayout(modules.LegLayout(3))
     s = modules.seed_genomes(lay.leg)
     net = modules.assemble(s["fore"], s["hind"], s["coord"])
     spec = rollout.make_spec(lay, ers7.default_io())
     _assert_roles_equal(spec.roles, lay.roles())
-    p = network.policy(net, spec)
+    p = network.to_controller(net, spec)
     _assert_roles_equal(p.roles, lay.roles())
-    pj = C.as_numpy(jax.jit(network.policy)(net, spec))     # (int32 legs under jit)
+    pj = C.cast(jax.jit(network.to_controller)(net, spec))     # (int32 legs under jit)
     for f, x, y in zip(C.Roles._fields, pj.roles, lay.roles()):
         assert isinstance(x, np.ndarray) and np.array_equal(x, y), f
     a = jnp.asarray(spec.initial_activation)
@@ -247,9 +265,9 @@ def test_the_policy_carries_the_roles():
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
     c = export.controller_from_dict(modules.seed_controller(lay))
-    _assert_roles_equal(C.from_export(c).roles, C.roles_from_names(c.names, c.kinds))
-    g, spec_c = convert.controller_to_genome(c)
-    n, cap = len(c.names), g.bias.shape[0]
+    _assert_roles_equal(c.roles, C.roles_from_names(c.names, c.kinds))
+    spec_c = C.pad(c, 50)
+    n, cap = len(c.names), 50
     named = C.roles_from_names(c.names, c.kinds)
     _assert_roles_equal(C.Roles(*(x[:n] for x in spec_c.roles)), named)
     assert (spec_c.roles.leg[n:] == -1).all() and not spec_c.roles.connector[n:].any() \

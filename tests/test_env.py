@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from neuroevo.envs import (CONTROL_HZ, HOME, JOINT_NAMES, LEGS, MODELS_DIR, OUTPUT_SCALE,
-                           ERS7Env, EnvState, IOMap, default_io, foot_contacts)
+                           ERS7Env, EnvState, default_io, foot_contacts)
 
 # MJX (float32) vs C MuJoCo (float64), same initial state and set points for 1 s:
 # measured max |qpos difference| ~7e-7 (trunk position 5e-8 m, joints 7e-7 rad).
@@ -56,13 +56,13 @@ def test_constants_and_io():
     assert HOME.shape == OUTPUT_SCALE.shape == (12,)
     assert (MODELS_DIR / "ers7.xml").is_file()
     io = default_io()
-    assert isinstance(io, IOMap)
-    for a in io:
+    assert list(io) == ["input_scale", "input_offset", "output_scale", "output_offset"]
+    for a in io.values():
         assert a.shape == (12,) and a.dtype == jnp.float32
-    np.testing.assert_allclose(io.output_offset, HOME)
-    np.testing.assert_allclose(io.output_scale, OUTPUT_SCALE)
+    np.testing.assert_allclose(io["output_offset"], HOME)
+    np.testing.assert_allclose(io["output_scale"], OUTPUT_SCALE)
     # input 0 means home: a_in = input_scale * HOME + input_offset = 0
-    np.testing.assert_allclose(io.input_scale * HOME + io.input_offset, 0.0, atol=1e-6)
+    np.testing.assert_allclose(io["input_scale"] * HOME + io["input_offset"], 0.0, atol=1e-6)
     np.testing.assert_allclose(io.input_scale * io.output_scale, 1.0, rtol=1e-6)
 
 

@@ -1,4 +1,5 @@
-"""Tests of neuroevo.export: genome -> JSON -> Controller round trip, validation, C++."""
+"""Tests of neuroevo.export: genome -> Controller -> JSON -> Controller round trip,
+validation, C++."""
 from __future__ import annotations
 
 import copy
@@ -12,13 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from neuroevo import controller as C
 from neuroevo import network as nw
 from neuroevo.cpp import controller_to_cpp, save_cpp
 from neuroevo.export import (FORMAT, ControllerFormatError, controller_from_dict,
-                             controller_tick, genome_to_controller, load_controller,
-                             save_controller)
+                             load_controller, save_controller, to_dict)
 
-IOMap = namedtuple("IOMap", "input_scale input_offset output_scale output_offset")
+
+IO = namedtuple("IO", "input_scale input_offset output_scale output_offset")
 LEGS = ("LF", "RF", "LH", "RH")
 JOINTS = [f"{leg}_j{k}" for leg in LEGS for k in (1, 2, 3)]
 SENSORS = [f"{j}_pos" for j in JOINTS]
@@ -41,13 +43,30 @@ def random_genome(seed: int, capacity: int = 40):
     w[~syn] = rng.normal(size=int((~syn).sum()))  # garbage where no synapse: ignored
     bias = (rng.normal(size=capacity) * 0.4).astype(np.float32)
     g = g._replace(weights=w, syn_mask=syn, bias=bias, alive=alive, role=role)
-    io = IOMap(input_scale=rng.uniform(0.5, 2, 12), input_offset=rng.normal(0, .3, 12),
+    io = IO(input_scale=rng.uniform(0.5, 2, 12), input_offset=rng.normal(0, .3, 12),
                output_scale=rng.uniform(0.2, 1, 12), output_offset=rng.normal(0, .5, 12))
     in_idx = np.arange(12)
     out_idx = np.arange(12, 24)[rng.permutation(12)]
     names = [f"n{i}" for i in range(capacity)]
     a0 = rng.normal(size=capacity) * 0.3
     return g, names, in_idx, out_idx, io, a0
+
+
+def genome_to_controller(g, names, in_idx, out_idx, io, a0, sensor_names=None,
+                         actuator_names=None, metadata=None, **info):
+    """``export.to_dict`` of ``network.to_controller(g, wiring)``, the wiring built from
+    the arguments (kinds from the genome's roles; ERS-7 names by default)."""
+    from neuroevo.envs import ers7
+    kinds = tuple(("input", "output", "hidden")[int(r)] for r in np.asarray(g.role).reshape(-1))
+    wiring = C.Controller(
+        None, None, None, None, input_index=np.asarray(in_idx),
+        input_scale=np.asarray(io.input_scale), input_offset=np.asarray(io.input_offset),
+        output_index=np.asarray(out_idx), output_scale=np.asarray(io.output_scale),
+        output_offset=np.asarray(io.output_offset), initial_activation=np.asarray(a0),
+        info=C.Info(names=tuple(names), kinds=kinds[:len(names)],
+                    sensors=tuple(sensor_names or ers7.SENSOR_NAMES),
+                    actuators=tuple(actuator_names or ers7.JOINT_NAMES), **info))
+    return to_dict(nw.to_controller(g, wiring), metadata=metadata)
 
 
 def make_dict(seed=0, **kw):
@@ -59,9 +78,9 @@ def make_dict(seed=0, **kw):
 def genome_tick(g, a, q, in_idx, out_idx, io):
     """The training-side tick: scale sensors into the inputs, eq. 1, map the outputs."""
     import jax.numpy as jnp
-    a = nw.set_inputs(g, jnp.asarray(a, jnp.float32), in_idx,
-                      jnp.asarray(io.input_scale * q + io.input_offset, jnp.float32))
-    a = nw.step(g, a)
+    a = jnp.asarray(a, jnp.float32).at[in_idx].set(
+        jnp.asarray(io.input_scale * q + io.input_offset, jnp.float32))
+    a = C.update(nw.effective_weights(g), g.bias, g.role == nw.INPUT, g.alive, a, jnp)
     u = io.output_offset + io.output_scale * np.tanh(np.asarray(a, np.float64)[out_idx])
     return np.asarray(a), u
 
@@ -80,25 +99,25 @@ def test_round_trip_matches_network_step(tmp_path, seed):
     # dead neurons / synapses / synapses into inputs are not written
     live = g.syn_mask & g.alive[:, None] & g.alive[None, :] & (g.role != nw.INPUT)[:, None]
     assert c.n_synapses == int(live.sum())
-    np.testing.assert_array_equal(c.W, np.asarray(g.weights, np.float64)[np.ix_(alive, alive)]
+    np.testing.assert_array_equal(c.weights, np.asarray(g.weights, np.float64)[np.ix_(alive, alive)]
                                   * live[np.ix_(alive, alive)])
     assert "n30" not in c.names
 
     gj = nw.as_jax(g)
     rng = np.random.default_rng(100 + seed)
     a_g = np.where(g.alive, a0, 0.0).astype(np.float32)
-    a_c = c.a0.copy()
+    a_c = c.initial_activation.copy()
     worst_free = worst_forced = 0.0
     for _ in range(100):
         q = rng.normal(0, 0.5, 12)
         a_g_prev = a_g
         a_g, u_g = genome_tick(gj, a_g, q, in_idx, out_idx, io)
         # teacher-forced: one tick from the same state (float32 vs float64 only)
-        a_f, u_f = controller_tick(c, np.asarray(a_g_prev, np.float64)[alive], q)
+        a_f, u_f = C.tick(c, np.asarray(a_g_prev, np.float64)[alive], q)
         worst_forced = max(worst_forced, np.abs(u_f - u_g).max(),
                            np.abs(a_f - a_g[alive]).max())
         # free run of both
-        a_c, u_c = controller_tick(c, a_c, q)
+        a_c, u_c = C.tick(c, a_c, q)
         worst_free = max(worst_free, np.abs(u_c - u_g).max())
     print(f"one tick (same state) {worst_forced:.3g}, free run of 100 ticks {worst_free:.3g}")
     assert worst_forced < 1e-5, worst_forced
@@ -131,7 +150,7 @@ def jax_to_np(g):
 
 def test_round_trip_assembled_robot_network(tmp_path):
     """A random assembled robot network (modules replicated, CPG included) -> JSON ->
-    load -> ticks equal to network.step with the ERS-7 input/output mapping."""
+    load -> ticks equal to eq. 1 of the genome with the ERS-7 input/output mapping."""
     from neuroevo import modules
     from neuroevo.envs import ers7
     rng = np.random.default_rng(7)
@@ -139,7 +158,8 @@ def test_round_trip_assembled_robot_network(tmp_path):
     fore = random_leg_module(rng, "fore", lay.leg)
     hind = random_leg_module(rng, "hind", lay.leg)
     g = jax_to_np(modules.assemble(fore, hind, modules.coordination_genome(freq_hz=1.8)))
-    io = jax_to_np(ers7.default_io())
+    io = namedtuple("IO", "input_scale input_offset output_scale output_offset")(
+        **jax_to_np(ers7.default_io()))
     a0 = modules.initial_activation(lay)
     d = genome_to_controller(g, lay.names, lay.input_index, lay.output_index, io, a0)
     c = load_controller(save_controller(d, tmp_path / "robot.json"))
@@ -150,14 +170,14 @@ def test_round_trip_assembled_robot_network(tmp_path):
     alive = np.flatnonzero(g.alive)
     gj = nw.as_jax(g)
     a_g = np.where(g.alive, a0, 0.0).astype(np.float32)
-    a_c = c.a0.copy()
+    a_c = c.initial_activation.copy()
     worst = 0.0
     for _ in range(150):
         q = np.asarray(ers7.HOME) + rng.normal(0, 0.3, 12)
         a_g, u_g = genome_tick(gj, a_g, q, lay.input_index, lay.output_index, io)
-        a_c, u_c = controller_tick(c, a_c, q)
+        a_c, u_c = C.tick(c, a_c, q)
         worst = max(worst, np.abs(u_c - u_g).max(), np.abs(a_c - a_g[alive]).max())
-    print(f"assembled robot network: max |diff| vs network.step over 150 ticks = {worst:.3g}")
+    print(f"assembled robot network: max |diff| vs the genome over 150 ticks = {worst:.3g}")
     assert worst < 1e-4, worst
 
 
@@ -291,11 +311,11 @@ def test_cpp_matches_numpy(tmp_path, seed):
     S = rng.normal(0, 0.5, (T, 12))
     stdin = f"{T}\n" + "\n".join(" ".join(repr(float(x)) for x in row) for row in S)
     ref = np.zeros((T, 12))
-    a = c.a0
+    a = c.initial_activation
     for t in range(T):
         if t == T // 2:
-            a = c.a0  # the C++ main calls reset() here
-        a, ref[t] = controller_tick(c, a, S[t])
+            a = c.initial_activation  # the C++ main calls reset() here
+        a, ref[t] = C.tick(c, a, S[t])
     for mode, tol in (("double", CPP_TOL_DOUBLE), ("float", CPP_TOL_FLOAT)):
         r = subprocess.run([str(exe), mode], input=stdin, capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
@@ -367,12 +387,12 @@ def _build_c_caller(tmp_path, cpp_path, extra_cpp_flags=()):
 def _reference(c, S):
     """numpy reference outputs of ``S`` (T, n_in), with the reset at T // 2 of C_MAIN."""
     T = len(S)
-    ref = np.zeros((T, len(c.output_neuron)))
-    a = c.a0
+    ref = np.zeros((T, len(c.output_index)))
+    a = c.initial_activation
     for t in range(T):
         if t == T // 2:
-            a = c.a0
-        a, ref[t] = controller_tick(c, a, S[t])
+            a = c.initial_activation
+        a, ref[t] = C.tick(c, a, S[t])
     return ref
 
 
@@ -386,17 +406,17 @@ def test_c_abi_matches_reference_tick(tmp_path, which):
         c = load_controller(_ROOT / "experiments" / "results" / "ers7_tuned.json")
         rng = np.random.default_rng(7)
         # joint angles around the home posture, like the robot's sensors
-        S = c.output_offset[None, :] + rng.normal(0, 0.3, (300, len(c.input_neuron)))
+        S = c.output_offset[None, :] + rng.normal(0, 0.3, (300, len(c.input_index)))
     else:
         seed = int(which[-1])
         c = controller_from_dict(make_dict(seed))
         rng = np.random.default_rng(seed)
-        S = rng.normal(0, 0.5, (300, len(c.input_neuron)))
+        S = rng.normal(0, 0.5, (300, len(c.input_index)))
     cpp = save_cpp(c, tmp_path / "controller.cpp")
     rc, exe, log = _build_c_caller(tmp_path, cpp)
     assert rc == 0, log
     T = len(S)
-    stdin = f"{T} {S.shape[1]} {len(c.output_neuron)}\n" + "\n".join(
+    stdin = f"{T} {S.shape[1]} {len(c.output_index)}\n" + "\n".join(
         " ".join(repr(float(x)) for x in row) for row in S)
     r = subprocess.run([str(exe)], input=stdin, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
@@ -461,3 +481,16 @@ def test_committed_cpp_files_are_regenerated():
             f"{rel} is stale: rerun cpp.save_cpp({j.name!r}, {Path(rel).name!r})"
         source = next(x for x in have.splitlines() if x.startswith("// Source: "))
         assert not re.search(r"(^|[^\w.])/(tmp|home|root|work|Users)/", source), source
+
+
+def test_committed_controllers_round_trip_exactly():
+    """Every committed controller file: load -> to_dict gives the file's dict exactly
+    (the record holds everything a file says)."""
+    root = Path(__file__).resolve().parents[1] / "experiments" / "results"
+    n = 0
+    for p in sorted(root.rglob("*.json")):
+        d = json.loads(p.read_text())
+        if isinstance(d, dict) and d.get("format") == FORMAT:
+            assert to_dict(load_controller(p)) == d, p
+            n += 1
+    assert n >= 10

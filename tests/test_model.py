@@ -378,7 +378,7 @@ def test_servo_speed_beyond_vmax_follows_dc_line():
 def test_tuned_gait_peak_joint_speed(scene):
     """Committed tuned gait, flat scene, 4 s: J1 is back-driven past VMAX by at most 20 %
     (measured 14-17 %), with the motor braking (net torque against the motion); J2, J3 stay within 2 % of VMAX."""
-    from neuroevo import evaluate, export
+    from neuroevo import controller, evaluate, export
     c = export.as_controller(ers7.MODELS_DIR.parent / "experiments/results/ers7_tuned.json")
     b = evaluate.bind_controller(c)
     m = b.model
@@ -388,7 +388,7 @@ def test_tuned_gait_peak_joint_speed(scene):
     brake = []   # net motor torque along the motion while overspeeding
     for k in range(500):
         s = ep.d.sensordata[b.sensor_adr]
-        ep.a, u = export.controller_tick(c, ep.a, s)
+        ep.a, u = controller.tick(c, ep.a, s)
         ep.d.ctrl[b.actuator_id] = u
         for _ in range(b.n_substeps):
             mujoco.mj_step(m, ep.d)

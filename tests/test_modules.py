@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import cpg, modules, network
+from neuroevo import controller, cpg, modules, network
 from neuroevo.modules import CPG_LEG_ORDER, LEGS
 from neuroevo.network import CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, STATIC
 
@@ -260,10 +260,10 @@ def test_assembled_seed_places_cpg_links():
 def run_network(g, n_ticks, a0):
     """Step the robot network with eq. 1, inputs fed with zeros; returns (T, N)."""
     idx = jnp.asarray(ROBOT.input_index)
+    w = network.effective_weights(g)
 
     def body(a, _):
-        a = network.set_inputs(g, a, idx, jnp.zeros(12, jnp.float32))
-        a = network.step(g, a)
+        a = controller.update(w, g.bias, g.role == INPUT, g.alive, a.at[idx].set(0.0), jnp)
         return a, a
 
     _, traj = jax.jit(lambda a: jax.lax.scan(body, a, None, length=n_ticks))(a0)

@@ -4,8 +4,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import network
+from neuroevo import controller, network
 from neuroevo.network import HIDDEN, INPUT, OUTPUT
+
+
+def step(g, a):
+    """Eq. 1 of a genome (one or a population): ``controller.update`` on the genome's
+    effective weights, as ``network.to_controller`` gives them to the tick."""
+    return controller.update(network.effective_weights(g), g.bias, g.role == INPUT, g.alive,
+                             a, jnp)
 
 
 def random_genome(rng, n=10):
@@ -45,7 +52,7 @@ def test_single_step_matches_numpy(seed):
     rng = np.random.default_rng(seed)
     g = random_genome(rng)
     a = np.where(g.alive, rng.normal(0, 1, g.bias.shape), 0).astype(np.float32)
-    got = np.asarray(jax.jit(network.step)(network.as_jax(g), jnp.asarray(a)))
+    got = np.asarray(jax.jit(step)(network.as_jax(g), jnp.asarray(a)))
     np.testing.assert_allclose(got, numpy_step(g, a), rtol=1e-5, atol=1e-5)
 
 
@@ -62,19 +69,19 @@ def test_dead_neurons_and_stray_synapses_are_ignored():
     g2 = g2._replace(syn_mask=g2.syn_mask & (g.role != INPUT)[:, None])
     a = rng.normal(0, 1, g.bias.shape).astype(np.float32)
     ref = numpy_step(g2, a)
-    got = np.asarray(network.step(network.as_jax(g2), jnp.asarray(a)))
+    got = np.asarray(step(network.as_jax(g2), jnp.asarray(a)))
     np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5)
     assert np.all(got[dead] == 0.0)
 
 
-def test_batched_vmap_and_step_batch_match_numpy():
+def test_batched_vmap_and_population_match_numpy():
     rng = np.random.default_rng(1)
     gs = [random_genome(rng) for _ in range(6)]
     pop = network.stack(gs)
     a = rng.normal(0, 1, (6, 10)).astype(np.float32)
     ref = np.stack([numpy_step(g, x) for g, x in zip(gs, a)])
-    got_vmap = np.asarray(jax.jit(jax.vmap(network.step))(pop, jnp.asarray(a)))
-    got_batch = np.asarray(jax.jit(network.step_batch)(pop, jnp.asarray(a)))
+    got_vmap = np.asarray(jax.jit(jax.vmap(step))(pop, jnp.asarray(a)))
+    got_batch = np.asarray(jax.jit(step)(pop, jnp.asarray(a)))
     np.testing.assert_allclose(got_vmap, ref, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(got_batch, ref, rtol=1e-5, atol=1e-5)
 
@@ -100,8 +107,7 @@ def test_scan_over_time_with_inputs_matches_numpy_loop():
     idx = jnp.asarray(inputs)
 
     def body(a, s):
-        a = network.set_inputs(gj, a, idx, s)
-        a = network.step(gj, a)
+        a = step(gj, a.at[idx].set(s))
         return a, a
 
     _, traj = jax.jit(lambda s: jax.lax.scan(body, jnp.zeros(12), s))(jnp.asarray(sensors))

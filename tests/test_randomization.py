@@ -19,7 +19,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_backends import ALPHA, P, T, _assert_close, _equal, _population  # noqa: E402
 
-from neuroevo import config, network, randomization as R, rollout  # noqa: E402
+from neuroevo import config, controller, network, randomization as R, rollout  # noqa: E402
 from neuroevo.backends import cmujoco  # noqa: E402
 from neuroevo.envs import ers7  # noqa: E402
 from neuroevo.network import INPUT, OUTPUT  # noqa: E402
@@ -269,7 +269,7 @@ def _reader_net():
 def test_latency_hand_checked(d_cmd, d_sen):
     """The set point computed at tick t reaches the plant at t + d_cmd; the network at
     tick t reads the sensors of tick max(t - d_sen, 0)."""
-    spec = rollout.ControllerSpec(
+    spec = controller.Controller(None, None, None, None,  # a wiring: no network arrays
         input_index=jnp.full((12,), 13, jnp.int32), output_index=jnp.arange(12, dtype=jnp.int32),
         input_scale=jnp.full((12,), 0.01), input_offset=jnp.zeros(12),
         output_scale=jnp.ones(12), output_offset=jnp.zeros(12),

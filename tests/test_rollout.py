@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import network, rollout
+from neuroevo import controller, network, rollout
 from neuroevo.network import HIDDEN, INPUT, OUTPUT
 
 
@@ -61,7 +61,7 @@ def square_wave_net(period_ticks=None, bias=0.2):
 
 def spec_for(n=14, a0=None):
     a0 = np.zeros(n, np.float32) if a0 is None else a0
-    return rollout.ControllerSpec(
+    return controller.Controller(None, None, None, None,  # a wiring: no network arrays
         # all 12 sensors land (scaled by 0) in input neuron 13, which feeds nothing
         input_index=jnp.full((12,), 13, jnp.int32),
         output_index=jnp.arange(12, dtype=jnp.int32),

@@ -8,7 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from neuroevo import cpg, cpp, export, modules, rollout, tune
+from neuroevo import controller as C
+from neuroevo import cpg, cpp, export, modules, network, rollout, tune
 from neuroevo.envs import ers7
 
 
@@ -18,41 +19,47 @@ def seed_ctrl():
 
 
 def test_round_trip_exact(seed_ctrl):
-    g, spec = tune.controller_to_genome(seed_ctrl)
+    sp = tune.ParamSpace(seed_ctrl)
+    g = sp.genome
     assert g.weights.dtype == np.float32 and g.bias.shape == (len(seed_ctrl["neurons"]),)
     assert int(g.syn_mask.sum()) == len(seed_ctrl["synapses"])  # zero weights kept
-    assert tune.genome_to_controller_dict(g, spec, seed_ctrl) == seed_ctrl
+    assert sp.controller(np.zeros(sp.dim)) == seed_ctrl
+    assert export.to_dict(network.to_controller(g, sp.spec)) == seed_ctrl
 
 
 def test_round_trip_reordered_io_and_padding(seed_ctrl):
     d = copy.deepcopy(seed_ctrl)
     d["inputs"] = d["inputs"][::-1]
     d["outputs"] = d["outputs"][5:] + d["outputs"][:5]
-    g, spec = tune.controller_to_genome(d, capacity=40)
-    assert g.bias.shape == (40,) and not g.alive[32:].any()
-    # the spec is in JOINT_NAMES order whatever the file order
+    sp = tune.ParamSpace(d)
+    # the spec is in JOINT_NAMES order whatever the file order, and so is what it writes
     c = export.as_controller(d)
-    names = [c.names[i] for i in np.asarray(spec.output_index)]
+    names = [c.names[i] for i in np.asarray(sp.spec.output_index)]
     assert names[:3] == ["LF_M1", "LF_M2", "LF_M3"] and names[-1] == "RH_M3"
-    assert tune.genome_to_controller_dict(g, spec, d) == d
+    assert sp.controller(np.zeros(sp.dim)) == seed_ctrl
+    padded = C.pad(sp.spec, 40)
+    g = network.from_controller(padded)
+    assert g.bias.shape == (40,) and not g.alive[32:].any()
+    assert export.to_dict(network.to_controller(g, padded)) == seed_ctrl
 
 
 def test_rollout_tick_matches_reference_tick(seed_ctrl):
-    """The genome + spec through rollout.controller_tick == export.controller_tick."""
+    """The tuning space's genome + spec through the jax tick == the file's float64 tick."""
     import jax.numpy as jnp
 
     c = export.as_controller(seed_ctrl)
-    g, spec = tune.controller_to_genome(c)
+    sp = tune.ParamSpace(c)
     rng = np.random.default_rng(0)
-    a_ref, a_jax = c.a0.copy(), jnp.asarray(spec.initial_activation)
-    sens_idx = [c.input_sensor.index(f"{j}_pos") for j in ers7.JOINT_NAMES]
-    act_idx = [c.output_actuator.index(j) for j in ers7.JOINT_NAMES]
+    a_ref, a_jax = c.initial_activation.copy(), jnp.asarray(sp.spec.initial_activation)
+    sens_idx = [c.sensors.index(f"{j}_pos") for j in ers7.JOINT_NAMES]
+    act_idx = [c.actuators.index(j) for j in ers7.JOINT_NAMES]
+    ctl = network.to_controller(network.as_jax(sp.genome), sp.spec)
     for _ in range(20):
         q = ers7.HOME + rng.uniform(-0.3, 0.3, 12)
         s = np.empty(12)
         s[sens_idx] = q
-        a_ref, u_ref = export.controller_tick(c, a_ref, s)
-        a_jax, u = rollout.controller_tick(g, a_jax, jnp.asarray(q, jnp.float32), spec)
+        a_ref, u_ref = C.tick(c, a_ref, s)
+        a_jax, u = C.tick(ctl, a_jax, jnp.asarray(q, jnp.float32), xp=jnp)
         np.testing.assert_allclose(np.asarray(u), u_ref[act_idx], atol=2e-5)
 
 
@@ -218,8 +225,7 @@ def test_param_space_from_assembled_genome(tie):
         g.weights[8, 1], g.weights[4, 8], g.syn_mask[8, 1], g.syn_mask[4, 8] = w, -w, 1, 1
     net = jax.tree.map(np.asarray, modules.assemble(s["fore"], s["hind"], s["coord"]))
     spec = rollout.make_spec(lay, ers7.default_io())
-    d = export.genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
-                                    ers7.default_io(), modules.initial_activation(lay))
+    d = export.to_dict(network.to_controller(net, spec))
     kw = dict(groups=tune.GROUPS, tie=tie)
     sp = tune.ParamSpace.from_genome(net, spec, lay.roles(), 125.0, names=lay.names, **kw)
     ref = tune.ParamSpace(d, **kw)

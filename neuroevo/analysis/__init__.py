@@ -1,6 +1,6 @@
 """The paper's analysis of the evolved controller (section 3), on exported controllers.
 
-Every function takes a controller (:class:`neuroevo.export.Controller`, a controller
+Every function takes a controller (:class:`neuroevo.controller.Controller`, a controller
 dict or a JSON path); every speed is the project's speed protocol
 (:func:`neuroevo.evaluate.speed_protocol`: C MuJoCo, flat scene, flying start of 3 s,
 time for one metre, ``trials`` runs with U(-0.05, 0.05) rad joint noise), summarised by

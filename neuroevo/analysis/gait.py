@@ -28,7 +28,7 @@ def _close_gaps(on: np.ndarray, max_gap: int) -> np.ndarray:
     return on
 
 
-def _stride_bounds(res, ctrl: export.Controller, contacts: np.ndarray, skip: int):
+def _stride_bounds(res, ctrl, contacts: np.ndarray, skip: int):
     """Stride boundaries (tick indices, after ``skip``): upward zero crossings of the
     first CPG neuron's activation; without a CPG the touchdowns of the first leg."""
     ring = np.flatnonzero(ctrl.roles.cpg)

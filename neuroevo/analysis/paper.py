@@ -9,7 +9,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from neuroevo import evaluate, export
+from neuroevo import controller, evaluate, export
 from neuroevo.analysis.gait import duty_factor, heading_drift
 from neuroevo.analysis.speed import speed_summary
 from neuroevo.analysis.sweeps import frequency_sweep, input_lesions, lesion_study, posture_sweep
@@ -39,9 +39,9 @@ def _fig_signals(c, out_dir: Path, seconds=6.0, seed=0):
         figs["connectors"] = str(plots.connector_signals(
             r.t[1 + k0:1 + k0 + len(sig)], sig, conn, out_dir / "connectors.png",
             title="connector neuron outputs (paper Fig. 2, bottom)"))
-        if "RF_j1" in c.output_actuator and "RF_j1_pos" in c.input_sensor:
-            ko = c.output_actuator.index("RF_j1")
-            ki = c.input_sensor.index("RF_j1_pos")
+        if "RF_j1" in c.actuators and "RF_j1_pos" in c.sensors:
+            ko = c.actuators.index("RF_j1")
+            ki = c.sensors.index("RF_j1_pos")
             n = min(len(sig), int(round(1.5 / r.control_dt)))
             figs["m1_vs_s1"] = str(plots.setpoint_vs_sensor(
                 r.t[1 + k0:1 + k0 + n], r.ctrl[k0:k0 + n, ko], r.sensors[k0:k0 + n, ki],
@@ -119,7 +119,7 @@ def analyze(ctrl, out_dir, trials: int = 10, sweep_trials: int = 10,
 def _controller_summary(c, ring) -> dict:
     """The ``controller`` part of :func:`analyze` (source, sizes, metadata, CPG frequency)
     and the connector -> CPG ``feedback_weights``."""
-    ends = [(c.names[s["from"]], c.names[s["to"]], s["weight"]) for s in c.raw["synapses"]]
+    ends = [(c.names[f], c.names[t], w) for f, t, w in controller.synapses(c)]
     return {"controller": {"source": repo_relative(c.source), "n_neurons": c.n,
                            "n_synapses": c.n_synapses, "metadata": c.metadata,
                            "cpg_freq_hz": None if ring is None else ring[3]},

@@ -12,7 +12,6 @@ No simulation here (numpy only, and :mod:`neuroevo.tune` for the ring).
 """
 from __future__ import annotations
 
-import copy
 import re
 from typing import Mapping
 
@@ -34,7 +33,7 @@ DEFAULT_LESIONS = ("hind_M2", "fore_M2", "all_M2", "fore_M1", "hind_M1", "fore_M
 
 
 def _raw(ctrl) -> dict:
-    return copy.deepcopy(export.as_controller(ctrl).raw)
+    return export.to_dict(export.as_controller(ctrl))
 
 
 def _finish(d: dict, note: Mapping) -> dict:
@@ -56,7 +55,7 @@ def resolve_outputs(ctrl, outputs) -> list[str]:
     Accepts neuron names (``"LH_M2"``), actuator names (``"LH_j2"``), groups of
     :data:`OUTPUT_GROUPS` (``"hind_M2"``; ``"hind_J2"`` is the same) or a single string.
     """
-    d = export.as_controller(ctrl).raw
+    d = export.to_dict(export.as_controller(ctrl))
     if isinstance(outputs, str):
         outputs = [outputs]
     by_act = {o["actuator"]: d["neurons"][o["neuron"]]["name"] for o in d["outputs"]}
@@ -124,7 +123,7 @@ def with_lesion(ctrl, outputs, mode: str = "neuron") -> dict:
 
 def input_neurons(ctrl) -> dict:
     """{sensor name: (neuron id, neuron name, [target names])} for every listed input."""
-    d = export.as_controller(ctrl).raw
+    d = export.to_dict(export.as_controller(ctrl))
     names = [n["name"] for n in d["neurons"]]
     out = {}
     for i in d["inputs"]:

@@ -19,7 +19,7 @@ How one call runs
   processes the three come out alike (``benchmarks/bench_backends.py`` times all three).
   Results are bit-identical for any thread count (warm start is in the state rows).
 * Between control steps the population's network tick is the MJX rollout's own
-  :func:`neuroevo.controller.tick` on a ``Policy`` built once per call, either jitted
+  :func:`neuroevo.controller.tick` on a ``Controller`` built once per call, either jitted
   (``controller="jax"``) or, by default, in numpy float32 (``controller="numpy"``). Measured
   inside the loop (2-core Xeon): the jitted tick costs 118 us per control tick at P = 16
   and 234 us at P = 64, almost all JAX dispatch, against 32 and 73 us in numpy, i.e. up
@@ -156,12 +156,6 @@ class _Worlds:
             _rnd.write_fields(self.expanded, model, params, idx, batched=True)
 
 
-@np.errstate(over="ignore", invalid="ignore")   # overflow -> NaN -> invalid world
-def _numpy_tick(policy: _ctl.Policy, act: np.ndarray, q: np.ndarray):
-    """:func:`neuroevo.controller.tick` in numpy (a policy cast by ``as_numpy``)."""
-    return _ctl.tick(policy, act, q, xp=np)
-
-
 def _initial_joints_fn(env):
     """Jitted ``keys (P, 2) -> (P, 12)`` float32 joint angles at reset: ERS7Env.reset's
     rule, same keys."""
@@ -179,7 +173,7 @@ def _initial_joints_fn(env):
     return jax.jit(jax.vmap(one))
 
 
-def _fitness_fn(spec: rollout.ControllerSpec, signed: bool):
+def _fitness_fn(spec: _ctl.Controller, signed: bool):
     """Jitted ``fitness(x0, us, xs, active, fallen, valid, alpha) -> RolloutResult``: eq. 2
     with the MJX rollout's functions, scanned over the recorded ticks.
 
@@ -209,7 +203,7 @@ class CMujocoRollout:
 
     env_or_scene: an ``envs.ers7.ERS7Env`` (its ``mj_model``, ``substeps``,
       ``init_noise`` are used) or a scene name / path (``ERS7Env(scene=...)``).
-    spec: :class:`rollout.ControllerSpec`. n_ticks: control ticks of ``env.dt``.
+    spec: the wiring (:func:`rollout.make_spec`). n_ticks: control ticks of ``env.dt``.
     square: ``"signed"`` or ``"plain"`` (eq. 2). common_random_numbers: one reset key for
     the population (else ``jax.random.split(key, P)``), as the MJX rollout.
     nthread: C threads (including the caller's), default ``os.cpu_count()``.
@@ -221,7 +215,7 @@ class CMujocoRollout:
       dispatch dominates), which is 4-20 % of the physics; see the module docstring.
     """
 
-    def __init__(self, env_or_scene, spec: rollout.ControllerSpec, n_ticks: int, *,
+    def __init__(self, env_or_scene, spec: _ctl.Controller, n_ticks: int, *,
                  square: str = "signed", common_random_numbers: bool = True,
                  nthread: Optional[int] = None, mask_done: bool = True,
                  controller: str = "numpy", mark_tick: int = 0):
@@ -270,7 +264,7 @@ class CMujocoRollout:
         self.last_params = None     # numpy Params of the last call's draws (or None)
 
         # the controller pytree, masks applied once per call; the jitted JAX tick
-        self._policy = jax.jit(lambda genomes: network.policy(genomes, spec))
+        self._policy = jax.jit(lambda genomes: network.to_controller(genomes, spec))
         self._tick = jax.jit(lambda policy, act, q: _ctl.tick(policy, act, q, xp=jnp))
         self._fitness = _fitness_fn(spec, self.signed)
 
@@ -337,13 +331,13 @@ class CMujocoRollout:
 
     def _network(self, genomes: Genome, p: int):
         """This call's network tick ``tick(act, q) -> (act, set points)`` on the population's
-        ``Policy`` (``controller``: the jitted JAX tick or numpy float32) and the (P, N)
+        ``Controller`` (``controller``: the jitted JAX tick or numpy float32) and the (P, N)
         initial activations."""
         policy = self._policy(jax.tree.map(jnp.asarray, genomes))
         if self.controller == "jax":
             tick, xp = functools.partial(self._tick, policy), jnp
         else:
-            tick, xp = functools.partial(_numpy_tick, _ctl.as_numpy(policy, np.float32)), np
+            tick, xp = functools.partial(_ctl.tick, _ctl.cast(policy, np.float32)), np
         a0 = self.spec.initial_activation
         return tick, xp.broadcast_to(xp.asarray(a0, xp.float32), (p, a0.shape[-1]))
 

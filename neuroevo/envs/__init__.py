@@ -9,7 +9,6 @@ from neuroevo.envs.ers7 import (
     SENSOR_NAMES,
     EnvState,
     ERS7Env,
-    IOMap,
     default_io,
     fall_check,
     foot_contacts,
@@ -17,6 +16,6 @@ from neuroevo.envs.ers7 import (
 
 __all__ = [
     "CONTROL_HZ", "HOME", "JOINT_NAMES", "LEGS", "MODELS_DIR", "OUTPUT_SCALE",
-    "SENSOR_NAMES", "EnvState", "ERS7Env", "IOMap", "default_io", "fall_check",
+    "SENSOR_NAMES", "EnvState", "ERS7Env", "default_io", "fall_check",
     "foot_contacts",
 ]

@@ -25,7 +25,7 @@ from mujoco import mjx
 
 __all__ = [
     "LEGS", "JOINT_NAMES", "SENSOR_NAMES", "FOOT_GEOMS", "OBSTACLE_PREFIX", "HOME",
-    "OUTPUT_SCALE", "CONTROL_HZ", "MODELS_DIR", "MIN_HEIGHT", "MAX_TILT_DEG", "IOMap", "default_io",
+    "OUTPUT_SCALE", "CONTROL_HZ", "MODELS_DIR", "MIN_HEIGHT", "MAX_TILT_DEG", "default_io",
     "EnvState", "ERS7Env", "foot_contacts", "fall_check", "resolve_model_path",
     "MAX_QVEL", "World", "bind", "Observation", "observe", "valid_state", "perturbed_joints",
     "joint_noise", "heading", "up_z",
@@ -71,33 +71,17 @@ MAX_TILT_DEG = 60.0
 """deg. Trunk up-vector tilted from world z by more than this counts as fallen."""
 
 
-class IOMap(NamedTuple):
-    """Sensor -> input neuron and output neuron -> servo set point maps, each (12,) f32.
-
-    ``a_in = input_scale * q + input_offset``;
-    ``ctrl = output_offset + output_scale * tanh(a_out)``.
-    """
-
-    input_scale: jax.Array
-    input_offset: jax.Array
-    output_scale: jax.Array
-    output_offset: jax.Array
-
-
-def default_io() -> IOMap:
-    """The default :class:`IOMap`: input 0 and output bias 0 both mean "home".
-
-    output_offset = HOME, output_scale = OUTPUT_SCALE (rad), input_scale = 1/OUTPUT_SCALE
-    (1/rad), input_offset = -HOME/OUTPUT_SCALE.
-    """
+def default_io() -> dict:
+    """The ERS-7's sensor and servo maps (each (12,) float32, ``JOINT_NAMES`` order):
+    ``a_in = input_scale * q + input_offset``, ``ctrl = output_offset + output_scale *
+    tanh(a_out)``, with input 0 and output 0 both meaning "home": output_offset = HOME,
+    output_scale = OUTPUT_SCALE (rad), input_scale = 1/OUTPUT_SCALE (1/rad),
+    input_offset = -HOME/OUTPUT_SCALE. The keyword arguments of a
+    ``controller.Controller``'s maps (``rollout.make_spec``)."""
     home = jnp.asarray(HOME, jnp.float32)
     scale = jnp.asarray(OUTPUT_SCALE, jnp.float32)
-    return IOMap(
-        input_scale=1.0 / scale,
-        input_offset=-home / scale,
-        output_scale=scale,
-        output_offset=home,
-    )
+    return {"input_scale": 1.0 / scale, "input_offset": -home / scale,
+            "output_scale": scale, "output_offset": home}
 
 
 class EnvState(NamedTuple):

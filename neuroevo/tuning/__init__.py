@@ -8,5 +8,6 @@
 * :mod:`neuroevo.tuning.objective`: the physics objective
   (:class:`~neuroevo.tuning.objective.SpeedObjective`).
 
-The genome <-> controller JSON conversion they use is :mod:`neuroevo.convert`.
+A controller file's genome and wiring are ``network.from_controller`` and
+``controller.reorder``; back to a file, ``export.to_dict(network.to_controller(...))``.
 """

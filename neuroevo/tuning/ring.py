@@ -41,7 +41,7 @@ def ring_of(weights, cpg_mask, update_hz: float) -> dict | None:
 def ring_info(ctrl) -> dict | None:
     """:func:`ring_of` a controller (Controller / dict / path; ring ``CPG5``..``CPG8``)."""
     c = export.as_controller(ctrl)
-    return ring_of(c.W, c.roles.cpg, c.update_hz)
+    return ring_of(c.weights, c.roles.cpg, c.update_hz)
 
 
 @functools.lru_cache(maxsize=16)

@@ -2,9 +2,9 @@
 the ES changes (named groups, :data:`GROUPS`) and how a batch of normalised theta
 vectors becomes a batch of genomes (:class:`ParamSpace`): ``value = base + scale[group]
 * theta``, theta = 0 is the original network. The space works on the network's pytree
-(``Genome``, ``ControllerSpec`` and :class:`neuroevo.controller.Roles`); a controller
-file is converted once (:class:`ParamSpace`), an assembled network is used directly
-(:meth:`ParamSpace.from_genome`).
+(``Genome``, its wiring ``controller.Controller`` and :class:`neuroevo.controller.Roles`);
+a controller file is converted once (:class:`ParamSpace`), an assembled network is used
+directly (:meth:`ParamSpace.from_genome`).
 """
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from neuroevo import cpg, export
+from neuroevo import controller as _ctl
+from neuroevo import cpg, export, network
 from neuroevo.controller import LEGS
-from neuroevo.convert import controller_to_genome, genome_to_controller_dict
 from neuroevo.network import INPUT, OUTPUT, Genome
 from neuroevo.tuning.ring import _ring_batch, ring_of
 
@@ -135,10 +135,11 @@ class ParamSpace:
     same position in the leg module), ``tie="none"`` (default) gives every leg its own.
     Synapses among the CPG ring are never tuned directly (only through ``freq``).
 
-    ``ParamSpace(ctrl, ...)``: a controller (Controller / dict / path), converted once
-    (:func:`controller_to_genome`; the roles are its spec's, from the neuron names); its
-    synapses must be listed in (to, from) order (the exporter's) and its numbers float32
-    (the genome's).
+    ``ParamSpace(ctrl, ...)``: a controller (Controller / dict / path) of the ERS-7's 12
+    joint sensors and actuators, converted once: its wiring ``spec`` is the controller
+    in joint order (``controller.reorder``) in float32, its genome
+    ``network.from_controller`` of that (roles from the neuron names); :meth:`controller`
+    writes its inputs and outputs in joint order and its numbers as float32.
     :meth:`from_genome`: a network given as its pytree. Parameter names use the neuron
     names (``bias:LF_M1``, ``w:LF_C->LF_M1``; tied: ``bias:F_M1``).
     """
@@ -146,8 +147,11 @@ class ParamSpace:
     def __init__(self, ctrl, groups: Sequence[str] = DEFAULT_GROUPS,
                  scales: Mapping[str, float] | None = None, tie: str = "none",
                  freq_bounds=FREQ_BOUNDS):
+        from neuroevo.envs.ers7 import JOINT_NAMES, SENSOR_NAMES
+
         c = export.as_controller(ctrl)
-        genome, spec = controller_to_genome(c)
+        spec = _ctl.cast(_ctl.reorder(c, SENSOR_NAMES, JOINT_NAMES), np.float32)
+        genome = network.from_controller(spec)
         try:
             self._build(genome, spec, spec.roles, c.update_hz,
                         groups, scales, tie, freq_bounds, c.names)
@@ -161,7 +165,7 @@ class ParamSpace:
                     scales: Mapping[str, float] | None = None, tie: str = "none",
                     freq_bounds=FREQ_BOUNDS, names: Sequence[str] | None = None):
         """The space of one network ``genome`` (numpy or jax) with its ``spec``
-        (``rollout.ControllerSpec``), ``roles`` (``RobotLayout.roles()``; None: the
+        (the wiring, ``rollout.make_spec``), ``roles`` (``RobotLayout.roles()``; None: the
         spec's, which ``rollout.make_spec`` takes from the layout) and control rate;
         ``names``: neuron names for the parameter names (default ``n0``, ``n1``, ...).
         Such a space has no controller file (:meth:`controller` needs ``ParamSpace(ctrl)``).
@@ -242,7 +246,8 @@ class ParamSpace:
 
     def controller(self, theta, metadata: Mapping | None = None) -> dict:
         """The controller dict at ``theta`` (exact :func:`cpg.ring_weights` ring; the
-        names, I/O and model of the space's controller file)."""
+        names, I/O maps, model and, with ``metadata`` None, the metadata of the space's
+        controller file)."""
         if self.ctrl is None:
             raise ValueError("a ParamSpace.from_genome has no controller file; build it "
                              "with ParamSpace(ctrl) to write controllers")
@@ -252,7 +257,8 @@ class ParamSpace:
             ri, f = np.ix_(self.ring["index"], self.ring["index"]), self.frequency(theta)
             g.weights[ri] = (self.genome.weights[ri] if f == self.ring["freq_hz"] else
                              cpg.ring_weights(f, self.update_hz, self.ring["alpha"]))
-        return genome_to_controller_dict(g, self.spec, self.ctrl, metadata)
+        meta = {} if metadata is None else {"metadata": metadata}
+        return export.to_dict(network.to_controller(g, self.spec), **meta)
 
     def describe(self, theta) -> dict:
         """{parameter name: raw value} at ``theta`` (one entry per theta component)."""
