@@ -49,11 +49,14 @@ def coevo_state(p: int, max_hidden: int, seed: int = 0):
     leg = modules.LegLayout(max_hidden=max_hidden)
     seeds = modules.seed_genomes(leg)
     keys = jax.random.split(jax.random.PRNGKey(seed), len(coevolution.POPULATIONS))
+    params = coevolution.Params(
+        {n: coevolution.variation_params(n, max_hidden) for n in coevolution.POPULATIONS},
+        {n: coevolution.selection_params(n, mean_size=max(1.0, p / 2))
+         for n in coevolution.POPULATIONS})
     pops = {n: coevolution.init_population(
-                k, network.as_jax(seeds[n]), p, p, coevolution.variation_params(n, max_hidden),
-                coevolution.selection_params(n, mean_size=max(1.0, p / 2)))
+                k, network.as_jax(seeds[n]), p, p, params.variation[n])
             for k, n in zip(keys, coevolution.POPULATIONS)}
-    return coevolution.init_state(pops), modules.RobotLayout(leg)
+    return coevolution.init_state(pops), modules.RobotLayout(leg), params
 
 
 def bench_one(p, max_hidden, ticks, scheme, repeats):
@@ -64,7 +67,7 @@ def bench_one(p, max_hidden, ticks, scheme, repeats):
     from neuroevo import coevolution, controller, network, rollout
     from neuroevo.envs import ers7
 
-    state, layout = coevo_state(p, max_hidden)
+    state, layout, params = coevo_state(p, max_hidden)
     spec = rollout.make_spec(layout, ers7.default_io())
     key = jax.random.PRNGKey(1)
 
@@ -90,8 +93,8 @@ def bench_one(p, max_hidden, ticks, scheme, repeats):
     _, t_asm, batch = timed(asm_c, state, pr, repeats=repeats)
     E = int(batch.bias.shape[0])
     fit = jax.random.normal(jax.random.PRNGKey(2), (E,), jnp.float32) * 50.0 + 100.0
-    tell_c, c_tell = compiled(coevolution.tell, key, state, fit, pr)
-    _, t_tell, new_state = timed(tell_c, key, state, fit, pr, repeats=repeats)
+    tell_c, c_tell = compiled(coevolution.tell, key, state, fit, pr, params)
+    _, t_tell, new_state = timed(tell_c, key, state, fit, pr, params, repeats=repeats)
     alive = [int(np.asarray(new_state.populations[n].alive).sum())
              for n in coevolution.POPULATIONS]
     t_evo = t_pair + t_asm + t_tell

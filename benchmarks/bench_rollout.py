@@ -66,10 +66,13 @@ def main(argv=None):
         for p in args.pops:
             # a real, varied population: co-evolution state of p slots, "index" pairing
             keys = jax.random.split(jax.random.PRNGKey(0), 3)
+            params = coevolution.Params(
+                {n: coevolution.variation_params(n, args.max_hidden)
+                 for n in coevolution.POPULATIONS},
+                {n: coevolution.selection_params(n, mean_size=max(1.0, p / 2))
+                 for n in coevolution.POPULATIONS})
             pops = {n: coevolution.init_population(
-                        k, network.as_jax(seeds[n]), p, p,
-                        coevolution.variation_params(n, args.max_hidden),
-                        coevolution.selection_params(n, mean_size=max(1.0, p / 2)))
+                        k, network.as_jax(seeds[n]), p, p, params.variation[n])
                     for k, n in zip(keys, coevolution.POPULATIONS)}
             state = coevolution.init_state(pops)
             pair = jax.jit(lambda k, s: coevolution.pairing(k, s, "index"))
@@ -103,7 +106,8 @@ def main(argv=None):
                 c1, t_roll, res = timed(fn, batch, key, jnp.float32(0.5), ranges,
                                         repeats=args.repeats)
                 if t_tell is None:
-                    t_tell = timed(tell, key, state, res.fitness, pr, repeats=args.repeats)[1]
+                    t_tell = timed(tell, key, state, res.fitness, pr, params,
+                                   repeats=args.repeats)[1]
                 overhead = t_pair + t_tell
                 row = dict(timestep=dt, substeps=substeps, pop=p, ticks=args.ticks,
                            randomization=mode,

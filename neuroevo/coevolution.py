@@ -4,12 +4,12 @@ Three populations, one per module kind, evolve at the same time: ``"fore"`` and
 ``"hind"`` (leg modules, :func:`modules.seed_leg_genome`) and ``"coord"`` (the CPG
 coordination module, :func:`modules.coordination_genome`). Each is a padded array of
 ``P`` slots with an alive mask (ENS3.md section 4), with its own variation and selection
-settings (:class:`PopulationState`). One generation::
+settings (:class:`Params`, kept apart from the :class:`PopulationState`). One generation::
 
     pairing = pairing(k1, state, scheme)            # who is evaluated with whom, (E,)
     batch   = assemble_batch(state, pairing)        # (E, ...) robot networks
     F       = rollout(batch, ...)                   # eq. 2 composite fitness, (E,)
-    state   = tell(k2, state, F, pairing)           # fitness per individual, ENS3
+    state   = tell(k2, state, F, pairing, params)   # fitness per individual, ENS3
                                                     # selection + variation per population
 
 Pairing schemes (:func:`pairing`)
@@ -119,25 +119,32 @@ class PopulationState(NamedTuple):
     fitness: (P,) float32, the composite fitness last assigned to the slot's individual
       (survivors keep theirs); NaN where not evaluated yet (new offspring, dead slots,
       initial population).
-    var_params: variation.VariationParams of this population.
-    sel_params: selection.SelectionParams of this population.
     best_genome: Genome (single), the best of the last evaluated generation by selection
       fitness (the seed before the first generation); equals ``genomes[best_index]``.
     best_fitness: () float32, its composite fitness (NaN before the first generation).
     best_index: () int32, the (alive, unmutated) slot holding ``best_genome``.
     evaluations: (P,) int32, how many evaluations ``fitness`` averages (0 for new
-      offspring and dead slots; see :func:`tell`, ``sel_params.memory``).
+      offspring and dead slots; see :func:`tell`, ``SelectionParams.memory``).
+    Its variation and selection parameters are not part of the state: :class:`Params`.
     """
 
     genomes: Genome
     alive: jax.Array
     fitness: jax.Array
-    var_params: variation.VariationParams
-    sel_params: selection.SelectionParams
     best_genome: Genome
     best_fitness: jax.Array
     best_index: jax.Array
     evaluations: jax.Array
+
+
+class Params(NamedTuple):
+    """The variation and selection parameters of every population (dicts keyed by
+    :data:`POPULATIONS`), apart from the state (evosax's split): arguments of
+    :func:`init_population` and :func:`tell`, traced, so other values never recompile
+    (``settings.apply_settings`` changes them between generations)."""
+
+    variation: dict      # name -> variation.VariationParams
+    selection: dict      # name -> selection.SelectionParams
 
 
 class CoevoState(NamedTuple):
@@ -176,8 +183,7 @@ _mutate_copies = jax.jit(jax.vmap(variation.mutate, in_axes=(0, None, None)))
 
 
 def init_population(key: jax.Array, seed_genome: Genome, slots: int, initial_size: int,
-                    var_params: variation.VariationParams,
-                    sel_params: selection.SelectionParams) -> PopulationState:
+                    var_params: variation.VariationParams) -> PopulationState:
     """A population of ``slots`` slots: ``initial_size`` alive copies of the seed, the
     first kept exact, the others mutated once (``variation.mutate``); the remaining
     slots are dead (exact seed copies, so every slot holds a valid genome).
@@ -197,8 +203,6 @@ def init_population(key: jax.Array, seed_genome: Genome, slots: int, initial_siz
         genomes=network.where_slots((k >= 1) & (k < initial_size), mutated, seed),
         alive=k < initial_size,
         fitness=jnp.full((slots,), jnp.nan, jnp.float32),
-        var_params=var_params,
-        sel_params=sel_params,
         best_genome=seed,
         best_fitness=jnp.asarray(jnp.nan, jnp.float32),
         best_index=jnp.asarray(0, jnp.int32),
@@ -325,7 +329,8 @@ def assign_fitness(state: CoevoState, composite_fitness: jax.Array, p: Pairing) 
     return out
 
 
-def running_fitness(pop: PopulationState, new: jax.Array) -> tuple[jax.Array, jax.Array]:
+def running_fitness(pop: PopulationState, new: jax.Array, memory
+                    ) -> tuple[jax.Array, jax.Array]:
     """Combine this generation's fitness ``new`` (P,) with a survivor's earlier ones.
 
     A survivor (alive, with ``evaluations > 0``) that is re-evaluated gets the running
@@ -333,30 +338,31 @@ def running_fitness(pop: PopulationState, new: jax.Array) -> tuple[jax.Array, ja
     up to ``memory`` draws, then a moving average that still follows a changed context
     (the partners of "best" pairing change). New offspring, and any slot whose new draw
     is not viable (diverged: ``WORST_FITNESS``), take ``new`` as it is. With
-    ``sel_params.memory == 1`` (ISEE) the result is ``new``, bit for bit.
+    ``memory == 1`` (``SelectionParams.memory``, ISEE) the result is ``new``, bit for bit.
     Returns (fitness (P,) float32, evaluations (P,) int32).
     """
     new = jnp.asarray(new, jnp.float32)
     viable = new > 0.5 * selection.WORST_FITNESS
     n = pop.evaluations
     have = pop.alive & viable & (n > 0) & jnp.isfinite(pop.fitness)
-    mem = pop.sel_params.memory
+    mem = memory
     w = 1.0 / jnp.minimum(n.astype(jnp.float32) + 1.0, jnp.maximum(mem, 1.0))
     avg = jnp.where(have & (mem > 1.0), pop.fitness + (new - pop.fitness) * w, new)
     count = jnp.where(have, n + 1, jnp.where(viable & pop.alive, 1, 0)).astype(jnp.int32)
     return avg.astype(jnp.float32), count
 
 
-def _tell_population(pop: PopulationState, key: jax.Array, new_fit: jax.Array
-                     ) -> PopulationState:
+def _tell_population(pop: PopulationState, key: jax.Array, new_fit: jax.Array,
+                     var_params: variation.VariationParams,
+                     sel_params: selection.SelectionParams) -> PopulationState:
     """Running fitness, selection fitness, best, ENS3 selection and variation of one
     population."""
-    fit, count = running_fitness(pop, new_fit)
-    s = selection.selection_fitness(fit, pop.genomes, pop.sel_params)
+    fit, count = running_fitness(pop, new_fit, sel_params.memory)
+    s = selection.selection_fitness(fit, pop.genomes, sel_params)
     k_sel, k_var = jax.random.split(key)
-    sel = selection.select(k_sel, s, pop.alive, pop.sel_params)
+    sel = selection.select(k_sel, s, pop.alive, sel_params)
     genomes = selection.apply_selection(k_var, pop.genomes, sel, variation.mutate,
-                                        pop.var_params)
+                                        var_params)
     # The best of the generation always survives unmutated (ENS3.md section 4): locate
     # the surviving copy with the highest parent s (robust to the slot layout).
     survivor = sel.alive & ~sel.is_offspring
@@ -377,17 +383,19 @@ def _tell_population(pop: PopulationState, key: jax.Array, new_fit: jax.Array
 
 
 def tell(key: jax.Array, state: CoevoState, composite_fitness: jax.Array,
-         p: Pairing) -> CoevoState:
+         p: Pairing, params: Params) -> CoevoState:
     """One generation after the evaluations: fitness assignment (combined with a
     survivor's earlier evaluations by :func:`running_fitness`), then ENS3 selection and
     variation in every population with its own params (module docstring).
 
     key: PRNG key (split per population in :data:`POPULATIONS` order); state:
-    CoevoState; composite_fitness: (E,) eq. 2 fitness of the teams of ``p``. Pure and
+    CoevoState; composite_fitness: (E,) eq. 2 fitness of the teams of ``p``; params:
+    :class:`Params` (traced). Pure and
     jittable as a whole (``jax.jit(tell)``); same inputs give bit-identical results.
     """
     fits = assign_fitness(state, composite_fitness, p)
-    pops = {n: _tell_population(state.populations[n], k, fits[n])
+    pops = {n: _tell_population(state.populations[n], k, fits[n], params.variation[n],
+                                params.selection[n])
             for n, k in zip(POPULATIONS, jax.random.split(key, len(POPULATIONS)))}
     return CoevoState(populations=pops,
                       generation=(jnp.asarray(state.generation) + 1).astype(jnp.int32))

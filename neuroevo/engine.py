@@ -86,8 +86,9 @@ class Experiment:
             n, cost_neuron=cfg.cost_neuron, cost_synapse=cfg.cost_synapse, gamma=cfg.gamma,
             mean_size=cfg.mean_size, memory=cfg.memory) for n in POPULATIONS}
         evo = evolution.init_islands(jax.random.fold_in(key, 10_000_019), seeds, cfg.islands,
-                                     cfg.slots, cfg.initial_size, var, sel)
-        return self.place(evolution.init_run_state(evo, seeds, cfg.alpha))
+                                     cfg.slots, cfg.initial_size, var)
+        params = evolution.island_params(coevolution.Params(var, sel), cfg.islands)
+        return self.place(evolution.init_run_state(evo, params, seeds, cfg.alpha))
 
     def place(self, state: RunState) -> RunState:
         """``state`` on the device(s) as the generation program returns it: on MJX
@@ -213,8 +214,8 @@ def _read_settings(state: RunState, settings_path: Path, applied: dict, gen: int
     try:
         parsed = settings_lib.parse_settings(settings_path, POPULATIONS)
         if parsed != applied:
-            evo, alpha = settings_lib.apply_settings(state.evo, state.alpha, parsed)
-            state = state._replace(evo=evo, alpha=alpha)
+            params, alpha = settings_lib.apply_settings(state.params, state.alpha, parsed)
+            state = state._replace(params=params, alpha=alpha)
             log(f"generation {gen}: applied settings {dict((('.'.join(filter(None, k))), v) for k, v in parsed.items())}")
             applied = parsed
     except settings_lib.SettingsError as e:
@@ -276,7 +277,7 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
     state, start = _start(exp, mgr, state, run_dir, resume, log)
     log_path = run_dir / "log.jsonl"
     _truncate_log(log_path, start)
-    settings_path = settings_lib.write_template(run_dir, state.alpha, state.evo)
+    settings_path = settings_lib.write_template(run_dir, state.alpha, state.params)
     applied = {}
 
     from tqdm.auto import tqdm

@@ -13,7 +13,7 @@ a leading island axis and ``vmap``-ped. One generation (:func:`prepare`, the rol
                                                  #   Kc fresh keys to confirm the best
     result  = rollout(rows, row_keys, alpha)     # eq. 2 per row, one call
     F_team  = mean of its K rows (WORST_FITNESS if any start diverged)
-    evo     = vmap(coevolution.tell)             # ENS3 selection + variation; survivors
+    evo     = vmap(coevolution.tell)(..., params)  # ENS3 selection + variation; survivors
                                                  #   keep a running mean (sel memory)
     best    = the candidate if its confirmed F beats the record
     every M generations: ring migration          # island i's best team -> island i+1
@@ -44,7 +44,7 @@ from neuroevo import coevolution, modules, network, rollout
 from neuroevo.coevolution import POPULATIONS
 from neuroevo.network import Genome
 
-__all__ = ["Plan", "Candidate", "BestRecord", "RunState", "Rows", "init_islands",
+__all__ = ["Plan", "Candidate", "BestRecord", "RunState", "Rows", "init_islands", "island_params",
            "init_run_state", "team_fitness", "confirm", "prepare", "finish", "migrate", "make_generation",
            "make_host_generation", "confirm_last", "n_rows", "metrics_to_host"]
 
@@ -96,6 +96,7 @@ class RunState(NamedTuple):
     """Everything a checkpoint holds (all arrays)."""
 
     evo: coevolution.CoevoState     # every leaf with a leading island axis (I, ...)
+    params: coevolution.Params      # variation / selection parameters, (I, ...) as evo
     best: BestRecord
     candidate: Candidate
     alpha: jax.Array                # () eq. 2 alpha in force
@@ -114,11 +115,10 @@ class Rows(NamedTuple):
 # --------------------------------------------------------------------------- init
 
 def init_islands(key: jax.Array, seeds: Mapping[str, Genome], islands: int, slots: int,
-                 initial_size: int, var_params: Mapping, sel_params: Mapping
-                 ) -> coevolution.CoevoState:
+                 initial_size: int, var_params: Mapping) -> coevolution.CoevoState:
     """``islands`` independent co-evolution states stacked on a leading axis.
 
-    seeds, var_params, sel_params: dicts keyed by population name. Island i's
+    seeds, var_params: dicts keyed by population name. Island i's
     populations are initialised from ``fold_in(key, i)`` (island 0 of a one-island run
     is the single-population run of ``coevolution.init_state``).
     """
@@ -127,22 +127,29 @@ def init_islands(key: jax.Array, seeds: Mapping[str, Genome], islands: int, slot
         ki = key if islands == 1 else jax.random.fold_in(key, i)
         ks = jax.random.split(ki, len(POPULATIONS))
         pops = {n: coevolution.init_population(ks[j], network.as_jax(seeds[n]), slots,
-                                               initial_size, var_params[n], sel_params[n])
+                                               initial_size, var_params[n])
                 for j, n in enumerate(POPULATIONS)}
         states.append(coevolution.init_state(pops))
     return network.stack(states)
 
 
-def init_run_state(evo: coevolution.CoevoState, seeds: Mapping[str, Genome],
-                   alpha: float) -> RunState:
-    """The run state before generation 0: record and candidate hold the seed team."""
+def island_params(params: coevolution.Params, islands: int) -> coevolution.Params:
+    """``params`` (one set for every island) with a leading island axis (I, ...)."""
+    return network.stack([jax.tree.map(jnp.asarray, params)] * int(islands))
+
+
+def init_run_state(evo: coevolution.CoevoState, params: coevolution.Params,
+                   seeds: Mapping[str, Genome], alpha: float) -> RunState:
+    """The run state before generation 0: record and candidate hold the seed team;
+    ``params`` with the island axis (:func:`island_params`)."""
     g = {n: network.as_jax(seeds[n]) for n in POPULATIONS}
     worst = jnp.asarray(rollout.WORST_FITNESS, jnp.float32)
     none = jnp.asarray(-1, jnp.int32)
     best = BestRecord(**g, fitness=worst, spread=jnp.zeros((), jnp.float32),
                       distance=jnp.zeros((), jnp.float32), estimate=worst, generation=none)
     cand = Candidate(**g, fitness=worst, generation=none)
-    return RunState(evo=evo, best=best, candidate=cand, alpha=jnp.asarray(alpha, jnp.float32))
+    return RunState(evo=evo, params=params, best=best, candidate=cand,
+                    alpha=jnp.asarray(alpha, jnp.float32))
 
 
 # --------------------------------------------------------------------------- keys
@@ -269,7 +276,7 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
     scored = team_valid & good
 
     new_evo = jax.vmap(coevolution.tell)(jax.random.split(k_tell, I), state.evo, F.reshape(I, E),
-                                         pair)
+                                         pair, state.params)
 
     # candidate: the generation's best team by its K-start mean
     Fs = jnp.where(scored, F, -jnp.inf)
@@ -325,7 +332,7 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
                 jnp.where(alive, network.count_hidden(p.genomes), 0)) / na
             metrics[f"{n}_synapses_mean"] = jnp.sum(
                 jnp.where(alive, network.count_synapses(p.genomes), 0)) / na
-    return RunState(evo=new_evo, best=best, candidate=cand, alpha=state.alpha), metrics
+    return state._replace(evo=new_evo, best=best, candidate=cand), metrics
 
 
 # --------------------------------------------------------------------------- programs

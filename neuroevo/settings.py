@@ -9,7 +9,8 @@
 
 Keys are ``alpha`` or a field of ``selection.SelectionParams`` /
 ``variation.VariationParams``, optionally prefixed by a population name (``fore``,
-``hind``, ``coord``) and a dot. The values become traced arrays of the evolution state,
+``hind``, ``coord``) and a dot. The values become traced arrays of the run's parameters
+(``RunState.params``, apart from the evolution state),
 so a change never recompiles. A bad file or value is reported (file, key, allowed range)
 and the previous values are kept.
 """
@@ -77,28 +78,28 @@ def parse_settings(path, populations) -> dict:
     return out
 
 
-def apply_settings(state, alpha, parsed: dict):
-    """Return (state, alpha) with the parsed settings applied to each population's params.
+def apply_settings(params, alpha, parsed: dict):
+    """Return (params, alpha) with the parsed settings applied.
 
-    ``state.populations`` maps names to ``PopulationState`` with ``var_params`` and
-    ``sel_params``; values keep their dtype and shape (a stacked island state has a
-    leading island axis: every island gets the value), so nothing recompiles.
+    ``params``: a ``coevolution.Params`` (dicts of ``VariationParams`` /
+    ``SelectionParams`` keyed by population); values keep their dtype and shape (the
+    run's params have a leading island axis: every island gets the value), so nothing
+    recompiles.
     """
-    pops = dict(state.populations)
+    var, sel = dict(params.variation), dict(params.selection)
     for (pop, field), value in parsed.items():
         if field == "alpha":
             alpha = jnp.asarray(value, jnp.float32)
             continue
-        for name in [pop] if pop else list(pops):
-            p = pops[name]
-            group = "sel_params" if field in p.sel_params._fields else "var_params"
-            old = getattr(getattr(p, group), field)
-            pops[name] = p._replace(**{group: getattr(p, group)._replace(
-                **{field: jnp.full(jnp.shape(old), value, jnp.asarray(old).dtype)})})
-    return state._replace(populations=pops), alpha
+        for name in [pop] if pop else list(var):
+            group = sel if field in sel[name]._fields else var
+            old = getattr(group[name], field)
+            group[name] = group[name]._replace(
+                **{field: jnp.full(jnp.shape(old), value, jnp.asarray(old).dtype)})
+    return params._replace(variation=var, selection=sel), alpha
 
 
-def write_template(run_dir, alpha, state) -> Path:
+def write_template(run_dir, alpha, params) -> Path:
     """Write a commented ``settings.yaml`` with the current values (if none exists)."""
     path = Path(run_dir) / SETTINGS_FILE
     if path.exists():
@@ -106,9 +107,9 @@ def write_template(run_dir, alpha, state) -> Path:
     lines = ["# Run-time settings, read between generations (see neuroevo/settings.py).",
              "# Uncomment and edit; a bad value is reported and the old value kept.",
              f"# alpha: {float(alpha)}"]
-    for name, p in dict(state.populations).items():
-        for params in (p.sel_params, p.var_params):     # (of island 0 in a stacked state)
+    for name in params.variation:
+        for group in (params.selection[name], params.variation[name]):   # (of island 0)
             lines += [f"# {name}.{f}: {float(np.ravel(np.asarray(v))[0])}"
-                      for f, v in zip(params._fields, params)]
+                      for f, v in zip(group._fields, group)]
     path.write_text("\n".join(lines) + "\n")
     return path

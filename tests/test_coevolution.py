@@ -16,19 +16,29 @@ CPG = jnp.asarray(ROBOT.cpg_index)
 FEEDBACK_SRC = jnp.asarray(ROBOT.coord_index[:4])   # C1..C4 -> CPG5..8
 
 
-def make_state(key, coord_frozen=False):
-    seeds = {"fore": modules.seed_leg_genome("fore", LAYOUT),
-             "hind": modules.seed_leg_genome("hind", LAYOUT),
-             "coord": modules.coordination_genome()}
+def make_params(coord_frozen=False):
+    """The populations' Params: the gentle preset, the coordination module frozen (no
+    variation at all) with ``coord_frozen``."""
     vp = variation.gentle_variation_params(max_hidden=3)
     frozen = variation.gentle_variation_params(
         **{f: 0.0 for f in variation.VariationParams._fields if f.startswith("p_")})
     sp = selection.default_selection_params(cost_neuron=0.0, cost_synapse=0.0, mean_size=MEAN)
+    return co.Params({n: frozen if (coord_frozen and n == "coord") else vp
+                      for n in co.POPULATIONS}, {n: sp for n in co.POPULATIONS})
+
+
+PARAMS = make_params()
+
+
+def make_state(key, coord_frozen=False):
+    seeds = {"fore": modules.seed_leg_genome("fore", LAYOUT),
+             "hind": modules.seed_leg_genome("hind", LAYOUT),
+             "coord": modules.coordination_genome()}
+    var = make_params(coord_frozen).variation
     pops = {}
     for i, name in enumerate(co.POPULATIONS):
-        v = frozen if (coord_frozen and name == "coord") else vp
         pops[name] = co.init_population(jax.random.fold_in(key, i), seeds[name], SLOTS,
-                                        INITIAL, v, sp)
+                                        INITIAL, var[name])
     return co.init_state(pops)
 
 
@@ -63,12 +73,12 @@ def state0():
     return make_state(jax.random.PRNGKey(0))
 
 
-def run_loop(state, key, n):
+def run_loop(state, key, n, params=PARAMS):
     out = []
     for g in range(n):
         kp, kt = jax.random.split(jax.random.fold_in(key, g))
         p, F = evaluate(state, kp)
-        state = TELL(kt, state, F, p)
+        state = TELL(kt, state, F, p, params)
         out.append(state)
     return state, out
 
@@ -109,7 +119,7 @@ def test_init_validation():
     seed = modules.seed_leg_genome("fore", LAYOUT)
     vp, sp = variation.gentle_variation_params(), selection.default_selection_params()
     with pytest.raises(ValueError, match="initial_size"):
-        co.init_population(jax.random.PRNGKey(0), seed, 4, 5, vp, sp)
+        co.init_population(jax.random.PRNGKey(0), seed, 4, 5, vp)
     with pytest.raises(ValueError, match="populations"):
         co.init_state({"fore": None})
 
@@ -264,7 +274,7 @@ def test_tell_deterministic_and_scan_equals_loop(state0):
     def body(state, g):
         kp, kt = jax.random.split(jax.random.fold_in(key, g))
         p, F = evaluate(state, kp)
-        return co.tell(kt, state, F, p), None
+        return co.tell(kt, state, F, p, PARAMS), None
 
     s, _ = jax.jit(lambda s: jax.lax.scan(body, s, jnp.arange(n)))(state0)
     leaves_equal(s, a)                  # lax.scan == Python loop
@@ -273,15 +283,14 @@ def test_tell_deterministic_and_scan_equals_loop(state0):
 def test_no_retrace_when_params_change(state0):
     run_loop(state0, jax.random.PRNGKey(2), 1)
     before = TRACES["tell"]
-    pops = {}
-    for name, pop in state0.populations.items():
-        pops[name] = pop._replace(
-            var_params=jax.tree.map(lambda x: x * 0 if x.dtype == jnp.int32 else x * 0.5,
-                                    pop.var_params),
-            sel_params=pop.sel_params._replace(gamma=jnp.asarray(1.5, jnp.float32),
-                                               cost_synapse=jnp.asarray(0.1, jnp.float32)))
-    st = state0._replace(populations=pops)
-    st2, _ = run_loop(st, jax.random.PRNGKey(2), 2)
+    other = co.Params(
+        {n: jax.tree.map(lambda x: x * 0 if x.dtype == jnp.int32 else x * 0.5, v)
+         for n, v in PARAMS.variation.items()},
+        {n: v._replace(gamma=jnp.asarray(1.5, jnp.float32),
+                       cost_synapse=jnp.asarray(0.1, jnp.float32))
+         for n, v in PARAMS.selection.items()})
+    st = state0
+    st2, _ = run_loop(st, jax.random.PRNGKey(2), 2, other)
     assert TRACES["tell"] == before
     a, _ = run_loop(state0, jax.random.PRNGKey(2), 2)
     assert TRACES["tell"] == before
@@ -294,7 +303,7 @@ def test_no_retrace_when_params_change(state0):
 def test_each_population_its_own_params():
     st = make_state(jax.random.PRNGKey(3), coord_frozen=True)
     seed = st.populations["coord"].best_genome
-    st, _ = run_loop(st, jax.random.PRNGKey(4), 5)
+    st, _ = run_loop(st, jax.random.PRNGKey(4), 5, make_params(coord_frozen=True))
     coord = st.populations["coord"]
     for i in np.flatnonzero(np.asarray(coord.alive)):     # no variation in coord at all
         leaves_equal(jax.tree.map(lambda x: x[i], coord.genomes), seed)

@@ -27,8 +27,9 @@ def _state(islands=2, slots=6, memory=4.0, **sel):
         var[n] = var[n]._replace(max_hidden=jnp.asarray(3, jnp.int32))
     sp = {n: selection.default_selection_params(memory=memory, mean_size=3.0, **sel)
           for n in coevolution.POPULATIONS}
-    evo = evolution.init_islands(jax.random.PRNGKey(3), seeds, islands, slots, 4, var, sp)
-    return evolution.init_run_state(evo, seeds, 0.05)
+    evo = evolution.init_islands(jax.random.PRNGKey(3), seeds, islands, slots, 4, var)
+    params = evolution.island_params(coevolution.Params(var, sp), islands)
+    return evolution.init_run_state(evo, params, seeds, 0.05)
 
 
 _prepare = jax.jit(evolution.prepare, static_argnums=2)
@@ -60,7 +61,7 @@ def test_running_fitness_hand_computed():
     n = jnp.array([2, 5, 0, 1, 0, 0], jnp.int32)
     pop = pop._replace(alive=alive, fitness=prev, evaluations=n)
     new = jnp.array([4.0, 4.0, 7.0, selection.WORST_FITNESS, 1.0, 1.0], jnp.float32)
-    f, c = coevolution.running_fitness(pop, new)
+    f, c = coevolution.running_fitness(pop, new, st.params.selection["fore"].memory[0])
     # n=2: mean of three draws, 10 + (4 - 10)/3; n=5 with memory 4: weight 1/4
     np.testing.assert_allclose(np.asarray(f[:2]), [8.0, 8.5], rtol=1e-6)
     assert float(f[2]) == 7.0 and int(c[2]) == 1            # new offspring: its own draw
@@ -75,7 +76,7 @@ def test_memory_one_is_the_last_draw_bit_for_bit():
     pop = pop._replace(fitness=jnp.full_like(pop.fitness, 3.3),
                        evaluations=jnp.full_like(pop.evaluations, 7))
     new = jnp.linspace(-2.0, 5.0, pop.alive.shape[0]).astype(jnp.float32)
-    f, _ = coevolution.running_fitness(pop, new)
+    f, _ = coevolution.running_fitness(pop, new, st.params.selection["hind"].memory[0])
     np.testing.assert_array_equal(np.asarray(f), np.asarray(new))
 
 
@@ -210,6 +211,29 @@ def test_device_program_equals_host_path_and_scan_equals_loop():
     np.testing.assert_array_equal(np.asarray(mc["best_fitness"]),
                                   np.asarray([float(m["best_fitness"]) for m in ms]))
     assert bool(mc["migrated"][1]) and not bool(mc["migrated"][0])
+
+
+def test_settings_change_params_without_recompiling(tmp_path):
+    """settings.yaml's values reach the generation program as traced arguments: other
+    variation / selection values and alpha give another result and no new compilation."""
+    from neuroevo import settings
+    st = _state(islands=2)
+    plan = evolution.Plan(islands=2, starts=2, confirm_starts=2, seed=4)
+    dev = evolution.make_generation(plan, fake_rollout(noise=3.0))
+    a, _ = dev(st, jnp.asarray(0, jnp.int32))
+    n = dev._cache_size()
+    p = tmp_path / "settings.yaml"
+    p.write_text("alpha: 2.5\nfore.sigma_w: 0.7\np_w: 0.9\ncost_synapse: 0.25\n")
+    params, alpha = settings.apply_settings(st.params, st.alpha,
+                                            settings.parse_settings(p, coevolution.POPULATIONS))
+    assert float(params.variation["fore"].sigma_w[1]) == np.float32(0.7)
+    assert float(params.selection["coord"].cost_synapse[0]) == 0.25
+    assert float(params.variation["hind"].sigma_w[0]) == float(st.params.variation["hind"].sigma_w[0])
+    b, _ = dev(st._replace(params=params, alpha=alpha), jnp.asarray(0, jnp.int32))
+    assert dev._cache_size() == n
+    assert not np.array_equal(np.asarray(a.evo.populations["fore"].genomes.weights),
+                              np.asarray(b.evo.populations["fore"].genomes.weights))
+    assert float(b.alpha) == 2.5 and b.params is not None
 
 
 def test_population_mean_climbs_on_a_learnable_fake_task():
