@@ -271,12 +271,14 @@ def test_tell_deterministic_and_scan_equals_loop(state0):
     assert not np.array_equal(np.asarray(a.populations["fore"].genomes.weights),
                               np.asarray(c.populations["fore"].genomes.weights))
 
-    def body(state, g):
+    def body(carry, g):
+        state, params = carry
         kp, kt = jax.random.split(jax.random.fold_in(key, g))
         p, F = evaluate(state, kp)
-        return co.tell(kt, state, F, p, PARAMS), None
+        return (co.tell(kt, state, F, p, params), params), None
 
-    s, _ = jax.jit(lambda s: jax.lax.scan(body, s, jnp.arange(n)))(state0)
+    # params traced, as in the loop (constants would let XLA fold them differently)
+    (s, _), _ = jax.jit(lambda c: jax.lax.scan(body, c, jnp.arange(n)))((state0, PARAMS))
     leaves_equal(s, a)                  # lax.scan == Python loop
 
 
