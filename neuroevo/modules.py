@@ -41,13 +41,14 @@ equal angles on both sides are mirror-image motions (ERS7.md), so no sign flip i
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Mapping
 
 import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import cpg
-from neuroevo.controller import LEGS, Roles  # LEGS: the robot leg order
+from neuroevo.controller import LEGS, Controller, Info, Roles  # LEGS: the robot leg order
 from neuroevo.network import (CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, STATIC, Genome,
                               as_jax, empty_genome)
 
@@ -364,13 +365,43 @@ def seed_genomes(layout: LegLayout | int = LegLayout(), freq_hz: float = 2.2,
 def seed_controller(layout=None, freq_hz: float = 2.2, metadata: Mapping | None = None) -> dict:
     """The seed robot network (seed leg modules + the CPG at ``freq_hz``, the start of
     evolution) as a ``neuroevo-controller/1`` dict with the ERS-7 default I/O maps
-    (:func:`neuroevo.export.to_dict` of ``network.to_controller`` on
-    ``rollout.make_spec``)."""
+    (:func:`neuroevo.export.to_dict` of ``network.to_controller`` on :func:`wiring`)."""
     import jax
 
-    from neuroevo import export, network, rollout
+    from neuroevo import export, network
 
     lay = RobotLayout() if layout is None else layout
     s = seed_genomes(lay.leg, freq_hz)
     net = jax.tree.map(np.asarray, assemble(s["fore"], s["hind"], s["coord"]))
-    return export.to_dict(network.to_controller(net, rollout.make_spec(lay)), metadata)
+    return export.to_dict(network.to_controller(net, wiring(lay)), metadata)
+
+
+def wiring(layout, io=None, a0=None) -> Controller:
+    """The wiring of a population of robot networks of ``layout`` (a
+    :class:`RobotLayout`): a :class:`neuroevo.controller.Controller` without network
+    arrays (``network.to_controller`` adds a genome's). input_index / output_index (12,)
+    int32 from the layout in joint order; the maps ``io`` (a mapping or an object with
+    ``input_scale``, ``input_offset``, ``output_scale``, ``output_offset``, each (12,);
+    default ``ers7.default_io()``) as float32; ``a0`` the (N,) initial activation
+    (default :func:`initial_activation`, the CPG kick); the layout's roles; info: its neuron
+    names, kinds from the index maps, the ERS-7's sensor and actuator names."""
+    from neuroevo.envs import ers7
+
+    io = ers7.default_io() if io is None else io
+    get = io.__getitem__ if hasattr(io, "keys") else functools.partial(getattr, io)
+    a0 = initial_activation(layout) if a0 is None else a0
+    kinds = ["hidden"] * layout.capacity
+    for i in np.asarray(layout.input_index):
+        kinds[i] = "input"
+    for i in np.asarray(layout.output_index):
+        kinds[i] = "output"
+    info = Info(names=tuple(layout.names), kinds=tuple(kinds), sensors=ers7.SENSOR_NAMES,
+                actuators=ers7.JOINT_NAMES)
+    f32 = lambda k: jnp.asarray(get(k), jnp.float32)   # noqa: E731
+    return Controller(
+        weights=None, bias=None, is_input=None, alive=None,
+        input_index=jnp.asarray(layout.input_index, jnp.int32),
+        input_scale=f32("input_scale"), input_offset=f32("input_offset"),
+        output_index=jnp.asarray(layout.output_index, jnp.int32),
+        output_scale=f32("output_scale"), output_offset=f32("output_offset"),
+        initial_activation=jnp.asarray(a0, jnp.float32), roles=layout.roles(), info=info)

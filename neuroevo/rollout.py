@@ -49,35 +49,12 @@ DIRECTION_DEADBAND = 1.0e-3
 
 
 def make_spec(layout, io=None, initial_activation=None) -> controller.Controller:
-    """The wiring of a population of robot networks of ``layout`` (a
-    ``modules.RobotLayout``): a :class:`neuroevo.controller.Controller` without network
-    arrays (``network.to_controller`` adds a genome's). input_index / output_index (12,)
-    int32 from the layout in joint order; the maps ``io`` (a mapping or an object with
-    ``input_scale``, ``input_offset``, ``output_scale``, ``output_offset``, each (12,);
-    default ``ers7.default_io()``) as float32; ``initial_activation`` (N,) (default
-    ``modules.initial_activation``, the CPG kick); the layout's roles; info: its neuron
-    names, kinds from the index maps, the ERS-7's sensor and actuator names."""
+    """The wiring of a population of robot networks of ``layout``, the ``spec`` of
+    :func:`make_rollout`: :func:`neuroevo.modules.wiring` (a Controller without network
+    arrays; io default ``ers7.default_io()``)."""
     from neuroevo import modules
-    from neuroevo.envs import ers7
 
-    io = ers7.default_io() if io is None else io
-    get = io.__getitem__ if hasattr(io, "keys") else functools.partial(getattr, io)
-    a0 = modules.initial_activation(layout) if initial_activation is None else initial_activation
-    kinds = ["hidden"] * layout.capacity
-    for i in np.asarray(layout.input_index):
-        kinds[i] = "input"
-    for i in np.asarray(layout.output_index):
-        kinds[i] = "output"
-    info = controller.Info(names=tuple(layout.names), kinds=tuple(kinds),
-                           sensors=ers7.SENSOR_NAMES, actuators=ers7.JOINT_NAMES)
-    f32 = lambda k: jnp.asarray(get(k), jnp.float32)   # noqa: E731
-    return controller.Controller(
-        weights=None, bias=None, is_input=None, alive=None,
-        input_index=jnp.asarray(layout.input_index, jnp.int32),
-        input_scale=f32("input_scale"), input_offset=f32("input_offset"),
-        output_index=jnp.asarray(layout.output_index, jnp.int32),
-        output_scale=f32("output_scale"), output_offset=f32("output_offset"),
-        initial_activation=jnp.asarray(a0, jnp.float32), roles=layout.roles(), info=info)
+    return modules.wiring(layout, io, initial_activation)
 
 
 class FitnessAcc(NamedTuple):
