@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import checkpoint, coevolution, config as config_lib, evolution, modules, randomization
-from neuroevo import physics, rollout, settings as settings_lib
+from neuroevo import network, physics, rollout, settings as settings_lib
 from neuroevo.envs import ers7
 from neuroevo.files import atomic_write_text
 
@@ -47,8 +47,7 @@ class Experiment:
 
         self.leg_layout = modules.LegLayout(max_hidden=cfg.max_hidden)
         self.layout = modules.RobotLayout(self.leg_layout)
-        self.io = ers7.default_io()
-        self.spec = rollout.make_spec(self.layout, self.io)
+        self.spec = rollout.make_spec(self.layout, ers7.default_io())
         self.backend = backends.resolve_backend(cfg.backend)
         # MJX physics (jax / MuJoCo Warp); the C backend simulates with C MuJoCo
         self.physics = physics.resolve(cfg.physics) if self.backend == "mjx" else "jax"
@@ -91,8 +90,9 @@ class Experiment:
             n, cost_neuron=cfg.cost_neuron, cost_synapse=cfg.cost_synapse, gamma=cfg.gamma,
             mean_size=cfg.mean_size, memory=cfg.memory) for n in POPULATIONS}
         evo = evolution.init_islands(jax.random.fold_in(key, 10_000_019), seeds, cfg.islands,
-                                     cfg.slots, cfg.initial_size, var, sel)
-        return self.place(evolution.init_run_state(evo, seeds, cfg.alpha))
+                                     cfg.slots, cfg.initial_size, var)
+        params = evolution.island_params(coevolution.Params(var, sel), cfg.islands)
+        return self.place(evolution.init_run_state(evo, params, seeds, cfg.alpha))
 
     def place(self, state: RunState) -> RunState:
         """``state`` on the device(s) as the generation program returns it: on MJX
@@ -137,15 +137,15 @@ class Experiment:
 
         cfg = self.cfg
         best = state.best
-        d = export.genome_to_controller(
-            jax.tree.map(np.asarray, modules.assemble(best.fore, best.hind, best.coord)),
-            self.layout.names, self.layout.input_index, self.layout.output_index, self.io,
-            np.asarray(self.spec.initial_activation), model=f"models/{cfg.eval_scene}",
-            metadata={"generation": int(best.generation), "fitness": float(best.fitness),
-                      "seed": cfg.seed, "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
-                      "backend": self.backend, "command": config_lib.run_command(cfg),
-                      "device": device_description(self.backend),
-                      **({"physics": self.physics} if self.backend == "mjx" else {})})
+        net = jax.tree.map(np.asarray, modules.assemble(best.fore, best.hind, best.coord))
+        ctrl = network.to_controller(net, self.spec)
+        d = export.to_dict(ctrl._replace(info=ctrl.info.replace(
+            model=f"models/{cfg.eval_scene}")), metadata={
+                "generation": int(best.generation), "fitness": float(best.fitness),
+                "seed": cfg.seed, "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
+                "backend": self.backend, "command": config_lib.run_command(cfg),
+                "device": device_description(self.backend),
+                **({"physics": self.physics} if self.backend == "mjx" else {})})
         path = export.save_controller(d, Path(run_dir) / f"{name}.json")
         cpp.save_cpp(export.load_controller(path), Path(run_dir) / f"{name}.cpp")
         return path
@@ -219,8 +219,8 @@ def _read_settings(state: RunState, settings_path: Path, applied: dict, gen: int
     try:
         parsed = settings_lib.parse_settings(settings_path, POPULATIONS)
         if parsed != applied:
-            evo, alpha = settings_lib.apply_settings(state.evo, state.alpha, parsed)
-            state = state._replace(evo=evo, alpha=alpha)
+            params, alpha = settings_lib.apply_settings(state.params, state.alpha, parsed)
+            state = state._replace(params=params, alpha=alpha)
             log(f"generation {gen}: applied settings {dict((('.'.join(filter(None, k))), v) for k, v in parsed.items())}")
             applied = parsed
     except settings_lib.SettingsError as e:
@@ -282,7 +282,7 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
     state, start = _start(exp, mgr, state, run_dir, resume, log)
     log_path = run_dir / "log.jsonl"
     _truncate_log(log_path, start)
-    settings_path = settings_lib.write_template(run_dir, state.alpha, state.evo)
+    settings_path = settings_lib.write_template(run_dir, state.alpha, state.params)
     applied = {}
 
     from tqdm.auto import tqdm
