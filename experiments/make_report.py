@@ -57,9 +57,12 @@ def run_analysis(ctrl_path: Path, fig_dir: Path, json_path: Path, args, log) -> 
         if old.get("controller_sha256") == digest and old.get("budget") == budget(args):
             log(f"[report] reusing {json_path}")
             return old
-    res = analysis.analyze(ctrl_path, fig_dir, trials=args.trials,
-                           sweep_trials=args.sweep_trials,
-                           posture_trials=args.posture_trials, seed=args.seed, log=log)
+    from neuroevo import plots
+
+    with plots.labelled(f"controller {rel(ctrl_path)}, seed {args.seed}"):
+        res = analysis.analyze(ctrl_path, fig_dir, trials=args.trials,
+                               sweep_trials=args.sweep_trials,
+                               posture_trials=args.posture_trials, seed=args.seed, log=log)
     res["controller_sha256"] = digest
     res["controller_path"] = rel(ctrl_path)
     res["budget"] = budget(args)
@@ -286,26 +289,44 @@ def build_markdown(ev, tu, hist, info, args, md_path: Path) -> str:
     return "\n".join(L) + "\n"
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The maintainer's tool: its defaults are the checkout's committed report and results
+    (it regenerates them)."""
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--evolved", type=Path,
-                   default=Path("experiments/results/ers7_cpu.json"))
-    p.add_argument("--tuned", type=Path, default=Path("experiments/results/ers7_tuned.json"))
-    p.add_argument("--out", type=Path, default=Path("docs/reproduction.md"))
-    p.add_argument("--figures", type=Path, default=Path("docs/figures"))
-    p.add_argument("--results", type=Path, default=Path("experiments/results"))
-    p.add_argument("--trials", type=int, default=10)
-    p.add_argument("--sweep-trials", type=int, default=10)
-    p.add_argument("--posture-trials", type=int, default=5)
-    p.add_argument("--seed", type=int, default=0)
+                   default=Path("experiments/results/ers7_cpu.json"),
+                   help="evolved controller of the report (default: %(default)s)")
+    p.add_argument("--tuned", type=Path, default=Path("experiments/results/ers7_tuned.json"),
+                   help="tuned controller of the report (default: %(default)s)")
+    p.add_argument("--out", type=Path, default=Path("docs/reproduction.md"),
+                   help="report to write (default: %(default)s)")
+    p.add_argument("--figures", type=Path, default=Path("docs/figures"),
+                   help="folder of the report's figures (default: %(default)s)")
+    p.add_argument("--results", type=Path, default=Path("experiments/results"),
+                   help="folder of the analysis JSON files, the committed results "
+                        "(default: %(default)s)")
+    p.add_argument("--trials", type=int, default=10,
+                   help="speed-protocol trials of the baseline and lesions (default 10)")
+    p.add_argument("--sweep-trials", type=int, default=10,
+                   help="trials per CPG frequency point (default 10)")
+    p.add_argument("--posture-trials", type=int, default=5,
+                   help="trials per posture point (default 5)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the speed protocol's joint noise (default 0)")
     p.add_argument("--reuse", action="store_true",
                    help="reuse analysis JSON of unchanged controllers")
     p.add_argument("--readme", type=Path, default=REPO / "README.md",
-                   help="README whose results section is regenerated")
+                   help="README whose results section is regenerated (default: the "
+                        "checkout's)")
     p.add_argument("--readme-only", action="store_true",
                    help="only regenerate README.md's results section (no analysis)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def main(argv=None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     log = (lambda *a, **k: None) if args.quiet else print
     if args.readme_only:

@@ -1,63 +1,11 @@
 #!/usr/bin/env python3
-"""Measure a controller's walking speed with the project's speed protocol (C MuJoCo).
-
-    python experiments/measure_speed.py runs/a/best.json
-    python experiments/measure_speed.py ctrl.json --trials 10 --seed 0 --json out.json
-
-Protocol (neuroevo.evaluate.speed_protocol): 10 trials from the ``home`` keyframe with
-U(-0.05, 0.05) rad joint perturbations, 3 s run-up (flying start), then the time to
-cover 1 m along the heading at the end of the run-up; falls and 20 s timeouts fail.
-Prints a table and writes the full result as JSON (default: ``<controller>.speed.json``
-next to the controller; ``--no-json`` to skip).
-"""
-import argparse
-import json
+"""The speed protocol of a controller (``neuroevo.cli.speed``; installed: ``neuroevo-speed``). See --help."""
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from neuroevo.evaluate import format_speed_table, speed_protocol  # noqa: E402
-from neuroevo.export import ControllerFormatError  # noqa: E402
-from neuroevo.files import atomic_write_text  # noqa: E402
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("controller", type=Path, help="neuroevo-controller/1 JSON file")
-    p.add_argument("--trials", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--runup", type=float, default=3.0, help="run-up, s (default 3)")
-    p.add_argument("--distance", type=float, default=1.0, help="measured distance, m")
-    p.add_argument("--noise", type=float, default=0.05,
-                   help="initial joint-angle perturbation U(-noise, noise), rad")
-    p.add_argument("--timeout", type=float, default=20.0,
-                   help="time allowed for the distance after the run-up, s")
-    p.add_argument("--model", type=Path, default=None,
-                   help="MJCF to use instead of the controller's 'model'")
-    p.add_argument("--workers", type=int, default=2, help="threads (results identical)")
-    p.add_argument("--json", type=Path, default=None,
-                   help="output JSON (default: <controller>.speed.json)")
-    p.add_argument("--no-json", action="store_true", help="do not write JSON")
-    args = p.parse_args(argv)
-
-    try:
-        res = speed_protocol(args.controller, trials=args.trials, seed=args.seed,
-                             runup_s=args.runup, distance_m=args.distance,
-                             noise_rad=args.noise, timeout_s=args.timeout,
-                             model_path=args.model, workers=args.workers)
-    except (ControllerFormatError, FileNotFoundError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(f"{args.controller}: speed protocol on {res['protocol']['model']}")
-    print(format_speed_table(res))
-    if not args.no_json:
-        out = args.json or args.controller.with_suffix(".speed.json")
-        atomic_write_text(out, json.dumps(res, indent=1) + "\n")
-        print(f"wrote {out}")
-    return 0
-
+from neuroevo.cli.speed import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

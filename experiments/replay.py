@@ -1,17 +1,14 @@
 #!/usr/bin/env python3
-"""See a controller walk: the interactive MuJoCo viewer, or an MP4 video.
+"""See a controller walk: the interactive MuJoCo viewer, or an MP4 video
+(``neuroevo.render``; installed: ``neuroevo-replay``). See --help.
 
     python experiments/replay.py experiments/results/ers7_tuned.json              # viewer
     python experiments/replay.py experiments/results/ers7_tuned.json --video walk.mp4
     python experiments/replay.py runs/aibo_walk/best.json --video best.mp4 --seconds 6 \\
         --scene ers7_obstacles.xml
 
-Without --video: ``mujoco.viewer.launch_passive``, real time, the controller ticking at
-125 Hz (needs a display). With --video: offscreen ``mujoco.Renderer`` -> H.264 MP4, a
-camera tracking the trunk, time and forward speed drawn on every frame, a progress bar.
 On a machine without a display the OpenGL backend is chosen automatically (EGL, else
-OSMesa; ``MUJOCO_GL`` overrides); if neither works the error says what to install
-(``apt-get install libosmesa6`` or ``libegl1``). The logic is ``neuroevo.render``.
+OSMesa; ``MUJOCO_GL`` overrides); if none works the error says what to install.
 """
 import sys
 from pathlib import Path

@@ -23,6 +23,11 @@ SQUARES = ("signed", "plain")
 TIMESTEPS = (0.001, 0.002, 0.004, 0.008)
 
 
+def _opt(default, help: str, choices=None):
+    """A config field: its default, and the help text (and allowed values) of its flag."""
+    return dataclasses.field(default=default, metadata={"help": help, "choices": choices})
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Everything that defines a run of ``experiments/aibo_walk.py``.
@@ -30,75 +35,92 @@ class RunConfig:
     Units: seconds, Hz, radians. Defaults fit a 2-core CPU (finished in under 15 min).
     """
 
-    run_dir: str = "runs/aibo_walk"
-    seed: int = 0
-    generations: int = 200
+    run_dir: str = _opt("runs/aibo_walk", "run folder: config, log, checkpoints, controllers, "
+                        "plots (created; --resume continues the one there)")
+    seed: int = _opt(0, "seed of the whole run (same seed, same result on a CPU)")
+    generations: int = _opt(200, "evolution generations (>= 1)")
     # --- task -------------------------------------------------------------------
-    scene: str = "ers7_obstacles.xml"        # evolution scene (low obstacles, as the paper)
-    eval_scene: str = "ers7_scene.xml"       # flat scene of the speed protocol / export
-    episode_s: float = 6.0                   # simulated seconds per evaluation
-    init_noise: float = 0.02                 # rad, uniform joint perturbation at reset
-    timestep: float | None = None            # evolution's physics step, s (None: the model's
-                                             # 2 ms); the speed protocol keeps the model's
-    alpha: float = 0.05                      # eq. 2 weight of the direction changes
-    square: str = "signed"                   # "signed" x|x| or "plain" x^2 (eq. 2 verbatim)
-    backend: str = "auto"                    # auto: MJX on an accelerator, C MuJoCo on a CPU
+    scene: str = _opt("ers7_obstacles.xml", "evolution scene: a name in the package's models/ "
+                      "(ers7_obstacles.xml: low obstacles, as the paper) or an MJCF path")
+    eval_scene: str = _opt("ers7_scene.xml", "flat scene of the speed protocol and the "
+                           "exported controller (a name in models/ or a path)")
+    episode_s: float = _opt(6.0, "simulated seconds per evaluation (> 0)")
+    init_noise: float = _opt(0.02, "uniform joint perturbation at reset, rad (0 .. 0.5)")
+    timestep: float | None = _opt(None, "evolution's physics step, s (unset: the model's "
+                                  "2 ms); the speed protocol keeps the model's",
+                                  choices=TIMESTEPS)
+    alpha: float = _opt(0.05, "weight of the direction changes in the fitness (eq. 2, >= 0)")
+    square: str = _opt("signed", "square of the fitness terms: signed x|x| or plain x^2 "
+                       "(eq. 2 verbatim)", choices=SQUARES)
+    backend: str = _opt("auto", "physics of evolution: auto = MJX on an accelerator, "
+                        "C MuJoCo on a CPU", choices=BACKENDS)
     # --- robustness: latency and domain randomisation (neuroevo/randomization.py) ---
-    latency: str = "none"                    # "none" (0, 0) or "openr": command 4, sensor 1 ticks
-    latency_cmd_ticks: int = 0               # + extra command delay, 8 ms ticks
-    latency_sensor_ticks: int = 0            # + extra sensor delay, 8 ms ticks
-    dr: bool = False                         # domain randomisation per evaluation (off: as always)
-    dr_torque: float = 0.2                   # torque limit x U(1 -+ 0.2): battery, wear
-    dr_speed: float = 0.1                    # no-load speed x U(1 -+ 0.1)
-    dr_kp: float = 0.35                      # position gain x U(1 -+ 0.35): uncalibrated
-    dr_armature: float = 0.4                 # rotor inertia x U(1 -+ 0.4): a guess
-    dr_friction: float = 0.5                 # foot-ground friction x U(0.5, 1.5)
-    dr_payload: float = 0.12                 # trunk + U(0, 0.12) x robot mass
-    dr_slope_deg: float = 2.0                # floor pitch and roll U(-2, 2) deg
-    dr_latency_cmd_max: int = 5              # command delay U{fixed .. 5} ticks
-    dr_latency_sensor_max: int = 2           # sensor delay U{fixed .. 2} ticks
-    obstacle_height_min: float = 0.0         # obstacle height x U(min, 1) per evaluation
-                                             # (1: always the scene's 16 mm, as the paper;
-                                             # 0: RESULTS.md "Obstacle heights from 0")
+    latency: str = _opt("none", "servo latency preset: none (0, 0) or openr (command 4, "
+                        "sensor 1 ticks)", choices=("none", "openr"))
+    latency_cmd_ticks: int = _opt(0, "extra command delay, 8 ms ticks (0 .. 8 with the preset)")
+    latency_sensor_ticks: int = _opt(0, "extra sensor delay, 8 ms ticks (0 .. 8 with the "
+                                     "preset)")
+    dr: bool = _opt(False, "domain randomisation of the robot per evaluation (the dr_* "
+                    "ranges)")
+    dr_torque: float = _opt(0.2, "torque limit x U(1 -+ value): battery, wear (0 .. 1)")
+    dr_speed: float = _opt(0.1, "no-load speed x U(1 -+ value) (0 .. 1)")
+    dr_kp: float = _opt(0.35, "position gain x U(1 -+ value): uncalibrated servos (0 .. 1)")
+    dr_armature: float = _opt(0.4, "rotor inertia x U(1 -+ value) (0 .. 1)")
+    dr_friction: float = _opt(0.5, "foot-ground friction x U(1 -+ value) (0 .. 1)")
+    dr_payload: float = _opt(0.12, "trunk mass + U(0, value) x robot mass (0 .. 1)")
+    dr_slope_deg: float = _opt(2.0, "floor pitch and roll U(-value, value), deg (0 .. 15)")
+    dr_latency_cmd_max: int = _opt(5, "command delay U{fixed .. value} ticks (0 .. 8)")
+    dr_latency_sensor_max: int = _opt(2, "sensor delay U{fixed .. value} ticks (0 .. 8)")
+    obstacle_height_min: float = _opt(0.0, "obstacle height x U(value, 1) per evaluation "
+                                      "(1: always the scene's 16 mm, as the paper; 0 .. 1)")
     # --- networks ---------------------------------------------------------------
-    max_hidden: int = 3                      # evolvable hidden neurons per leg module
-    cpg_freq_hz: float = 3.0                 # initial CPG frequency (the paper: 2.2 Hz; in
-                                             # this model speed rises with it, RESULTS.md)
-    cpg_alpha: float = 1.05                  # SO(2) gain
+    max_hidden: int = _opt(3, "evolvable hidden neurons per leg module (0 .. 64)")
+    cpg_freq_hz: float = _opt(3.0, "initial CPG frequency, Hz (the paper: 2.2; in this model "
+                              "speed rises with it; 0.2 .. 10)")
+    cpg_alpha: float = _opt(1.05, "SO(2) oscillator gain, (1, 1.3]")
     # --- evolution (ENS3) -------------------------------------------------------
-    pairing: str = "best"                    # co-evolution pairing, see coevolution.py
-    islands: int = 1                         # I independent island sets (evolution.py)
-    migrate_every: int = 10                  # M: ring migration of each island's best team
-    starts: int = 2                          # K perturbed starts averaged per evaluation
-    confirm_starts: int = 4                  # Kc fresh starts confirming a new best record
-    memory: float = 4.0                      # evaluations a survivor's fitness averages
-    scan_generations: int = 1                # MJX: generations per device call (lax.scan)
-    slots: int = 24                          # slot capacity of each population
-    mean_size: float = 8.0                   # N-bar of ENS3 selection
-    initial_size: int = 8
-    gamma: float = 2.0                       # birth gamma (ISEE 0.55: too weak, RESULTS.md)
-    cost_neuron: float = 2.5                 # c_N per hidden neuron (selection fitness)
-    cost_synapse: float = 0.5                # c_S per synapse
-    variation: str = "gentle"                # "gentle" (ISEE shipped configs) or "isee"
-    coord_weight_limit: float = 0.08         # |w| bound of the connector -> CPG feedback
+    pairing: str = _opt("best", "co-evolution pairing of the leg and coordination modules",
+                        choices=PAIRINGS)
+    islands: int = _opt(1, "independent island sets (1 .. 4096)")
+    migrate_every: int = _opt(10, "ring migration of each island's best team every this many "
+                              "generations (0: never)")
+    starts: int = _opt(2, "perturbed starts averaged per evaluation (1 .. 64)")
+    confirm_starts: int = _opt(4, "fresh starts that confirm a new best record (1 .. 256)")
+    memory: float = _opt(4.0, "evaluations a survivor's fitness averages (1 .. 1e6)")
+    scan_generations: int = _opt(1, "MJX: generations per device call, lax.scan (1 .. 1000)")
+    slots: int = _opt(24, "slot capacity of each population (>= 2)")
+    mean_size: float = _opt(8.0, "N-bar of ENS3 selection, the mean population size "
+                            "(0 < value <= slots)")
+    initial_size: int = _opt(8, "individuals at the start (1 .. slots)")
+    gamma: float = _opt(2.0, "birth gamma of ENS3 selection (>= 0; ISEE's 0.55 is weak here)")
+    cost_neuron: float = _opt(2.5, "selection-fitness cost per hidden neuron (>= 0)")
+    cost_synapse: float = _opt(0.5, "selection-fitness cost per synapse (>= 0)")
+    variation: str = _opt("gentle", "variation preset: gentle (ISEE's shipped configs) or isee",
+                          choices=("gentle", "isee"))
+    coord_weight_limit: float = _opt(0.08, "|w| bound of the connector -> CPG feedback (> 0)")
     # leg-module overrides of the variation preset (None: the preset's value)
-    leg_p_w: float | None = 0.3              # per-synapse weight mutation probability
-    leg_sigma_w: float | None = 0.2          # weight mutation width
-    leg_p_b: float | None = None             # per-neuron bias mutation probability
-    leg_sigma_b: float | None = 0.1          # bias mutation width (output bias = posture)
+    leg_p_w: float | None = _opt(0.3, "leg modules: per-synapse weight mutation probability "
+                                 "(0 .. 1; unset: the variation preset's)")
+    leg_sigma_w: float | None = _opt(0.2, "leg modules: weight mutation width (> 0; unset: "
+                                     "the preset's)")
+    leg_p_b: float | None = _opt(None, "leg modules: per-neuron bias mutation probability "
+                                 "(0 .. 1; unset: the preset's)")
+    leg_sigma_b: float | None = _opt(0.1, "leg modules: bias mutation width, the output bias "
+                                     "being the posture (> 0; unset: the preset's)")
     # --- tuning stage (paper section 3, by machine: OpenAI-ES + optax.adam) -------
-    tune_iterations: int = 150               # 0 = no tuning stage
-    tune_pop: int = 32                       # ES samples per iteration (even)
-    tune_sigma: float = 0.2
-    tune_lr: float = 0.1
-    tune_episode_s: float = 5.0
+    tune_iterations: int = _opt(150, "ES iterations of the tuning stage (0: no tuning)")
+    tune_pop: int = _opt(32, "ES samples per iteration (an even number >= 2)")
+    tune_sigma: float = _opt(0.2, "ES noise, normalised parameter units (> 0)")
+    tune_lr: float = _opt(0.1, "Adam learning rate of the ES (> 0)")
+    tune_episode_s: float = _opt(5.0, "tuning episode, simulated s (> 2: 1.5 s run-up + "
+                                 "timing)")
     # --- bookkeeping ------------------------------------------------------------
-    time_budget_min: float = 0.0             # stop evolving after this many minutes (0: off;
-                                             # the generation count then depends on speed)
-    checkpoint_every: int = 10
-    keep_checkpoints: int = 3
-    speed_trials: int = 10
-    progress: bool = True
+    time_budget_min: float = _opt(0.0, "stop evolving after this many minutes (0: off; the "
+                                  "generation count then depends on the machine's speed)")
+    checkpoint_every: int = _opt(10, "generations between checkpoints (>= 1)")
+    keep_checkpoints: int = _opt(3, "checkpoints kept (>= 2: a corrupt latest falls back)")
+    speed_trials: int = _opt(10, "trials of the speed protocol of the best controllers (>= 1)")
+    progress: bool = _opt(True, "progress bar and per-generation log lines")
 
     def validate(self) -> "RunConfig":
         def need(cond, name, allowed):
@@ -284,25 +306,54 @@ def _flatten(data: dict, path) -> dict:
     return flat
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add one ``--flag`` per config field, in one ``--help`` section per config group
-    (default: None = take the preset's value)."""
+#: What each section configures and the module that reads it (the ``--help`` sections).
+SECTION_HELP: dict[str, str] = {
+    "run": "the run as a whole (neuroevo.engine, neuroevo.report)",
+    "task": "the evaluation episode and its fitness (neuroevo.envs.ers7, neuroevo.rollout)",
+    "robustness": "latency and domain randomisation per evaluation (neuroevo.randomization)",
+    "network": "the leg modules and the CPG (neuroevo.modules, neuroevo.cpg)",
+    "evolution": "ENS3 co-evolution (neuroevo.evolution, neuroevo.selection, "
+                 "neuroevo.variation, neuroevo.coevolution)",
+    "tuning": "the tuning stage after evolution, OpenAI-ES + Adam (neuroevo.tune)",
+    "protocol": "the speed protocol of the best controllers (neuroevo.evaluate)",
+    "checkpoints": "Orbax checkpoints of the run folder (neuroevo.checkpoint)",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser, preset: str = "cpu") -> None:
+    """Add ``--preset`` and one ``--flag`` per config field, in one ``--help`` section per
+    config group, each with its help text, its allowed values and the default of
+    ``preset`` (the flag's own default is None: take the preset's value)."""
     parser.add_argument("--preset", default="cpu", choices=sorted(PRESETS),
-                        help="named preset the flags override (default: cpu)")
+                        help="named preset that the flags below override; --help shows "
+                             "the chosen preset's defaults (default: cpu)")
+    shown = RunConfig(**PRESETS.get(preset, {}))
     by_name = {f.name: f for f in fields(RunConfig)}
     for group, names in GROUPS.items():
-        section = parser.add_argument_group(group)
+        section = parser.add_argument_group(group, SECTION_HELP.get(group))
         for name in names:
             f = by_name[name]
             flag = "--" + name.replace("_", "-")
+            value = getattr(shown, name)
+            help = f"{f.metadata['help']} (default: {'unset' if value is None else value})"
             if f.type in ("bool", bool):
                 section.add_argument(flag, dest=name, action=argparse.BooleanOptionalAction,
-                                     default=None)
+                                     default=None, help=help)
             else:
                 typ = {"int": int, "float": float, "str": str,
                        "float | None": float}.get(str(f.type), str)
+                choices = f.metadata["choices"]
+                metavar = None if choices else {int: "N", float: "X"}.get(typ, "STR")
                 section.add_argument(flag, dest=name, type=typ, default=None,
-                                     help=f"(default {f.default!r})")
+                                     choices=choices, metavar=metavar, help=help)
+
+
+def preset_of(argv) -> str:
+    """The ``--preset`` value of a command line (``cpu`` if absent), read before the full
+    parse so that ``--help`` can show that preset's defaults."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset", default="cpu")
+    return pre.parse_known_args(argv)[0].preset
 
 
 def from_args(args: argparse.Namespace) -> RunConfig:

@@ -241,7 +241,14 @@ def _show(rows, bar, log):
 
 def _best_fields(best: evolution.BestRecord) -> dict:
     return {"best_fitness": float(best.fitness), "best_generation": int(best.generation),
-            "best_mjx_or_c_distance_m": float(best.distance)}
+            "best_distance_m": float(best.distance)}
+
+
+#: Why the summary's best_fitness may differ from the log's last best_so_far.
+BEST_FITNESS_NOTE = ("best_fitness is the record's mean fitness over confirm_starts fresh "
+                     "starts; a generation's candidate is confirmed in the next generation, "
+                     "so the last one's is confirmed after the loop and replaces the "
+                     "log's last best_so_far when it beats it (best_replaced_at_finish)")
 
 
 def _summary(exp: Experiment, state: RunState, run_dir: Path, gen: int, stopped: bool,
@@ -255,9 +262,13 @@ def _summary(exp: Experiment, state: RunState, run_dir: Path, gen: int, stopped:
     if stopped:
         return summary | {"stopped_at": gen}
     if finish:
+        logged = float(state.best.fitness)   # the log's last best_so_far
         state = evolution.confirm_last(state, exp.plan, gen, exp.rollout, exp.backend != "mjx",
                                        randomization=exp.randomization)
-        summary |= {**_best_fields(state.best), "best_fitness_spread": float(state.best.spread)}
+        summary |= {**_best_fields(state.best), "best_fitness_spread": float(state.best.spread),
+                    "last_logged_best_so_far": logged,
+                    "best_replaced_at_finish": bool(float(state.best.fitness) != logged),
+                    "best_fitness_note": BEST_FITNESS_NOTE}
         exp.export_best(state, run_dir)
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
     return summary

@@ -45,7 +45,7 @@ import numpy as np
 
 from neuroevo.envs import ers7
 from neuroevo.export import Controller, as_controller, controller_tick
-from neuroevo.files import REPO_ROOT, repo_relative
+from neuroevo.files import REPO_ROOT, model_file, repo_relative
 
 # ======================================================================================
 # 1. Simulation binding
@@ -76,12 +76,15 @@ class SimBinding:
 
 def resolve_model_path(ctrl: Controller, model_path=None) -> Path:
     """``model_path`` (absolute or relative to the cwd) if given, else ``ctrl.model``
-    resolved against the repository root."""
-    p = Path(model_path) if model_path is not None else REPO_ROOT / ctrl.model
-    if not p.is_file():
+    (relative to the repository root, or a name of the package's models such as
+    ``models/ers7_scene.xml``: :func:`neuroevo.files.model_file`)."""
+    try:
+        if model_path is not None:
+            return model_file(model_path)
+        return model_file(ctrl.model, base=REPO_ROOT)
+    except FileNotFoundError as e:
         src = "model_path" if model_path is not None else f"{ctrl.source}: model"
-        raise FileNotFoundError(f"{src}: MJCF file {str(p)!r} not found")
-    return p
+        raise FileNotFoundError(f"{src}: {e}") from None
 
 
 def _name_id(m, objtype, name, what, source):

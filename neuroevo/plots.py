@@ -1,8 +1,9 @@
 """Figures of a run (matplotlib, headless): fitness, connector signals (paper Fig. 2
 bottom), M1 set point against S1 (Fig. 3), gait diagram, sweeps, speed curves (posture
-sweep) and the robustness figure of :mod:`neuroevo.analysis`."""
+sweep), the robustness figure of :mod:`neuroevo.analysis` and the tuning history."""
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -13,11 +14,30 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+_labels: list[str] = []
+
+
+@contextlib.contextmanager
+def labelled(text: str):
+    """Every figure saved inside says what it shows: ``text`` (e.g. ``"run runs/a, seed 0"``,
+    ``"controller best.json"``; nested labels are joined) is added to its title and
+    written as the PNG's ``Title`` metadata."""
+    _labels.append(str(text))
+    try:
+        yield
+    finally:
+        _labels.pop()
+
+
 def _save(fig, path):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    label = ", ".join(_labels)
+    if label:
+        old = fig._suptitle.get_text() if fig._suptitle is not None else ""
+        fig.suptitle(f"{old}\n{label}" if old else label, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata={"Title": label} if label else None)
     plt.close(fig)
     return path
 
@@ -28,7 +48,7 @@ def _col(rows, key):
     return np.where(out > -1e29, out, np.nan)
 
 
-def fitness_curve(rows, path, final=None):
+def fitness_curve(rows, path, final=None, title=None):
     """Eq. 2 fitness against generation: the generation's best team and the population
     mean (each the mean over the K starts, with the spread across starts shaded), and
     the run's kept best, by its confirmed value on fresh starts; ``final`` = (generation,
@@ -55,6 +75,8 @@ def fitness_curve(rows, path, final=None):
     ax[1].plot(g, _col(rows, "best_speed_cm_s"), color="C2")
     ax[1].set(xlabel="generation", ylabel="best team's mean speed (cm/s)",
               title="evolution scene, whole episode")
+    if title:
+        fig.suptitle(title, fontsize=10)
     return _save(fig, path)
 
 
@@ -157,3 +179,31 @@ def robustness_figure(res, path):
     fig.suptitle(f"robustness: {res['controller']['source']}", fontsize=10)
     return _save(fig, path)
 
+
+def tuning_history(hist, path, title=None):
+    """The ES history (``hist["rows"]``): scores and speed, and the fraction fallen, per
+    iteration; ``title`` names the run / controller (default: the history's source)."""
+    rows = hist["rows"]
+    it = [r["iteration"] for r in rows]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].plot(it, [r["center_score"] for r in rows], label="centre (score)")
+    ax[0].plot(it, [r["max_score"] for r in rows], alpha=0.6, label="best sample")
+    sp = [r.get("center_speed_cm_s") for r in rows]
+    ax[0].plot(it, [np.nan if v is None else v for v in sp], "--", label="centre speed")
+    hi = max([r["max_score"] for r in rows] + [1.0])
+    ax[0].set_ylim(-5.0, 1.1 * hi)
+    ax[0].set_xlabel("ES iteration")
+    ax[0].set_ylabel("cm/s (flying start, episode)")
+    ax[0].legend(fontsize=8)
+    fall = [r.get("mean_fallen") for r in rows]
+    ax[1].plot(it, [np.nan if v is None else v for v in fall], color="C3")
+    ax[1].set_xlabel("ES iteration")
+    ax[1].set_ylabel("fraction of samples fallen")
+    cpg = (f", CPG {hist['freq_hz_before']:.2f} -> {hist['freq_hz_after']:.2f} Hz"
+           if hist.get("freq_hz_after") else "")
+    cfg = hist.get("config", {})
+    who = title or hist.get("source", "controller")
+    fig.suptitle(f"tuning of {who}: seed {cfg.get('seed', '?')}, "
+                 f"{cfg.get('iterations', len(rows))} x {cfg.get('pop_size', '?')} samples{cpg}",
+                 fontsize=10)
+    return _save(fig, path)

@@ -34,7 +34,7 @@ import sys
 import time
 from pathlib import Path
 
-from .files import REPO_ROOT   # numpy only: mujoco is not imported before MUJOCO_GL is set
+from .files import REPO_ROOT, model_file   # numpy only: mujoco is not imported before MUJOCO_GL is set
 
 #: Headless backends tried, in order, when neither MUJOCO_GL nor a display is set.
 GL_CANDIDATES = ("egl", "osmesa")
@@ -63,7 +63,9 @@ def probe_gl_backend(backend: str, timeout: float = 60.0) -> tuple[bool, str]:
     if backend in _probe_cache:
         return _probe_cache[backend]
     try:
-        env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+        env = {**os.environ, "MUJOCO_GL": backend}
+        if backend in GL_CANDIDATES:   # PyOpenGL knows egl and osmesa (glfw: its default)
+            env["PYOPENGL_PLATFORM"] = backend
         p = subprocess.run([sys.executable, "-c", _PROBE], env=env,
                            capture_output=True, text=True, timeout=timeout)
         ok = p.returncode == 0 and "gl-ok" in p.stdout
@@ -85,13 +87,20 @@ def choose_gl_backend() -> str:
 
     Returns the backend name (``"glfw"`` stands for MuJoCo's default with a display).
     Raises :class:`RenderUnavailable` if ``MUJOCO_GL`` is unset, there is no display and
-    neither EGL nor OSMesa works.
+    neither EGL nor OSMesa works, or if ``MUJOCO_GL`` names egl, osmesa or glfw and that
+    backend cannot create a context (probed as the automatic choice is).
     """
     global _chosen
     if _chosen is not None:
         return _chosen
     env = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if env:
+    if env in GL_CANDIDATES + ("glfw",):   # set by hand: the same check as the automatic choice
+        ok, detail = probe_gl_backend(env)
+        if not ok:
+            raise RenderUnavailable(f"MUJOCO_GL={env} cannot create an OpenGL context "
+                                    f"({detail}): {INSTALL_HINT}")
+        _chosen = env
+    elif env:
         _chosen = env
     elif _has_display():
         _chosen = "glfw"
@@ -140,11 +149,11 @@ def resolve_scene(scene) -> Path | None:
     """``None`` (the controller's own model), an existing path, or a name in ``models/``."""
     if scene is None:
         return None
-    for p in (Path(scene), REPO_ROOT / "models" / str(scene)):
-        if p.is_file():
-            return p
-    raise FileNotFoundError(f"scene {str(scene)!r}: neither a file nor a name in models/ "
-                            f"(e.g. ers7_scene.xml, ers7_obstacles.xml)")
+    try:
+        return model_file(scene)
+    except FileNotFoundError as e:
+        raise FileNotFoundError(f"scene {str(scene)!r}: neither a file nor a name in models/ "
+                                f"(e.g. ers7_scene.xml, ers7_obstacles.xml): {e}") from None
 
 
 def _episode(controller, scene, seed: int, noise: float):
@@ -400,7 +409,7 @@ def replay_viewer(controller, scene=None, seconds: float | None = None, seed: in
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="replay.py",
+        prog=None,
         description="Replay a neuroevo-controller/1 controller in C MuJoCo: the interactive "
                     "viewer (real time, 125 Hz control), or with --video an offscreen MP4 "
                     "(tracking camera, time and forward-speed overlay). Headless: the GL "

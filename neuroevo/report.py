@@ -24,6 +24,11 @@ def _shown(p, run_dir) -> str:
 def controller_figures(ctrl_path, out_dir, seconds=4.0, prefix="") -> dict:
     """Connector signals (Fig. 2 bottom), RF M1 vs S1 (Fig. 3), gait diagram; C MuJoCo."""
     ctrl = export.load_controller(ctrl_path)
+    with plots.labelled(f"controller {Path(ctrl_path).name}"):
+        return _controller_figures(ctrl, ctrl_path, out_dir, seconds, prefix)
+
+
+def _controller_figures(ctrl, ctrl_path, out_dir, seconds, prefix) -> dict:
     rec = evaluate.run_controller(ctrl, seconds=seconds, record=True)
     t = rec.t[:-1]
     legs = ("RH", "RF", "LH", "LF")
@@ -127,33 +132,42 @@ def finish_run(cfg, run_dir, log=print) -> dict:
     ``tune_iterations > 0`` also ``tuned.json`` (the paper's hand-tuned stage, by machine).
     """
     run_dir = Path(run_dir)
+    with plots.labelled(f"run {repo_relative(run_dir)}, seed {cfg.seed}"):
+        return _finish_run(cfg, run_dir, log)
+
+
+def _finish_run(cfg, run_dir: Path, log) -> dict:
     path = run_dir / "best.json"
     rows = [json.loads(x) for x in (run_dir / "log.jsonl").read_text().splitlines() if x.strip()]
     meta = json.loads(path.read_text()).get("metadata", {})
     exported = (meta["generation"], meta["fitness"]) if "fitness" in meta else None
     files = {"controller": str(path), "cpp": str(path.with_suffix(".cpp")),
              "fitness_plot": str(plots.fitness_curve(rows, run_dir / "plots" / "fitness.png",
-                                                     exported))}
+                                                     exported, title="evolution of best.json"))}
     files |= controller_figures(path, run_dir / "plots")
     videos = ["best"]
     sp = _speed(path, cfg, run_dir, "speed", log)
     out = _speed_fields(sp, "evolved_")
-    final, final_sp = path, sp
+    final = path
     if cfg.tune_iterations > 0:
         log(f"tuning stage: {cfg.tune_iterations} ES iterations x {cfg.tune_pop} samples")
         tpath = tune_best(cfg, path, run_dir, log=log)
         tsp = _speed(tpath, cfg, run_dir, "tuned_speed", log)
-        files |= {"tuned_controller": str(tpath), "tuned_cpp": str(tpath.with_suffix(".cpp"))}
+        files |= {"tuned_controller": str(tpath), "tuned_cpp": str(tpath.with_suffix(".cpp")),
+                  "tuning_plot": str(plots.tuning_history(
+                      json.loads((run_dir / "tune_history.json").read_text()),
+                      run_dir / "plots" / "tuning.png", title=path.name))}
         files |= controller_figures(tpath, run_dir / "plots", prefix="tuned_")
         videos.append("tuned")
         out |= _speed_fields(tsp, "tuned_")
-        final, final_sp = tpath, tsp
+        final = tpath
     # best.mp4 / tuned.mp4: at most VIDEO_SECONDS, no longer than an evolution episode
     files |= render_videos(run_dir, videos, min(VIDEO_SECONDS, max(1.0, cfg.episode_s)), log)
     files = {k: _shown(v, run_dir) for k, v in files.items()}
     # (run_dir also overrides engine.run's summary entry: no absolute paths in results)
+    # the final controller's speeds are the tuned_* (or, untuned, evolved_*) entries
     return out | {"run_dir": repo_relative(run_dir), "final_controller": _shown(final, run_dir),
-                  **_speed_fields(final_sp), "files": files}
+                  "files": files}
 
 
 def main_job(cfg, resume: bool = False, log=print) -> dict:

@@ -146,9 +146,40 @@ def test_gl_backend_choice_order(monkeypatch):
     assert render.choose_gl_backend() == "osmesa"
     assert os.environ["MUJOCO_GL"] == "osmesa" and os.environ["PYOPENGL_PLATFORM"] == "osmesa"
     monkeypatch.setattr(render, "_chosen", None)
-    monkeypatch.setenv("MUJOCO_GL", "egl")      # the user's choice wins, no probe
-    monkeypatch.setattr(render, "probe_gl_backend", lambda b: pytest.fail("probed"))
-    assert render.choose_gl_backend() == "egl"
+    monkeypatch.setenv("MUJOCO_GL", "egl")      # the user's choice wins (probed, not replaced)
+    probed = []
+    monkeypatch.setattr(render, "probe_gl_backend", lambda b: (probed.append(b) or True, "ok"))
+    assert render.choose_gl_backend() == "egl" and probed == ["egl"]
+
+
+@pytest.mark.parametrize("backend", ["osmesa", "glfw", "egl"])
+def test_failing_mujoco_gl_set_by_hand_says_what_to_install(monkeypatch, backend):
+    """MUJOCO_GL set by hand to a backend that cannot create a context: the same clear
+    error as the automatic choice (what to install), not mujoco's traceback."""
+    monkeypatch.setattr(render, "_chosen", None)
+    monkeypatch.setenv("MUJOCO_GL", backend)
+    monkeypatch.setattr(render, "probe_gl_backend", lambda b: (False, f"{b}: no library"))
+    with pytest.raises(render.RenderUnavailable) as e:
+        render.choose_gl_backend()
+    msg = str(e.value)
+    assert f"MUJOCO_GL={backend}" in msg and f"{backend}: no library" in msg
+    assert "apt-get install libosmesa6" in msg and "libegl1" in msg
+
+
+def test_failing_mujoco_gl_command_line_has_no_traceback(tmp_path):
+    """The command line with MUJOCO_GL=glfw and no display (GLFW cannot start): one error
+    line naming what to install, exit status EXIT_NO_GL, no Python traceback."""
+    env = _env()
+    for k in ("DISPLAY", "WAYLAND_DISPLAY", "PYOPENGL_PLATFORM"):
+        env.pop(k, None)
+    env["MUJOCO_GL"] = "glfw"
+    p = subprocess.run([sys.executable, str(ROOT / "experiments" / "replay.py"), str(TUNED),
+                        "--video", str(tmp_path / "v.mp4"), "--seconds", "0.1"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == render.EXIT_NO_GL, (p.returncode, p.stderr[-2000:])
+    assert "Traceback" not in p.stderr and "MUJOCO_GL=glfw" in p.stderr
+    assert "apt-get install libosmesa6" in p.stderr
+    assert not (tmp_path / "v.mp4").exists()
 
 
 def test_viewer_without_display_says_so(monkeypatch):

@@ -23,6 +23,8 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from neuroevo import files
+
 __all__ = [
     "LEGS", "JOINT_NAMES", "SENSOR_NAMES", "FOOT_GEOMS", "OBSTACLE_PREFIX", "HOME",
     "OUTPUT_SCALE", "CONTROL_HZ", "MODELS_DIR", "MIN_HEIGHT", "MAX_TILT_DEG", "IOMap", "default_io",
@@ -60,8 +62,8 @@ the software limits; J2 below -10 deg (adduction) is clamped by the actuator's c
 CONTROL_HZ = 125
 """Actuator frame rate of the ERS-7 (8 ms)."""
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
-"""The repository's ``models/`` directory (ers7.xml and scenes)."""
+MODELS_DIR = files.MODELS_DIR
+"""The package's ``models/`` directory (ers7.xml and scenes), installed with it."""
 
 MIN_HEIGHT = 0.07
 """m. Trunk origin below this height counts as fallen (standing: 0.142 m; lying on the
@@ -270,17 +272,15 @@ def observe(world: World, qpos, sensordata) -> Observation:
 
 
 def resolve_model_path(scene: Union[str, Path]) -> Path:
-    """A scene name in ``models/`` (e.g. ``"ers7_scene.xml"``) or a path -> existing Path.
+    """A scene name in ``models/`` (e.g. ``"ers7_scene.xml"``) or a path -> existing Path
+    (:func:`neuroevo.files.model_file`: a path relative to the current directory wins).
 
-    Raises FileNotFoundError naming the file when it does not exist.
+    Raises FileNotFoundError naming the file and the places tried when it does not exist.
     """
-    p = Path(scene)
-    candidates = [p] if p.is_absolute() else [p, MODELS_DIR / p]
-    for c in candidates:
-        if c.is_file():
-            return c.resolve()
-    tried = ", ".join(str(c) for c in candidates)
-    raise FileNotFoundError(f"ERS-7 model file not found: {scene!s} (tried {tried})")
+    try:
+        return files.model_file(scene)
+    except FileNotFoundError as e:
+        raise FileNotFoundError(f"ERS-7 model file not found: {e}") from None
 
 
 def _load_model(path: Path) -> mujoco.MjModel:

@@ -1,0 +1,32 @@
+"""The command lines, one module per command; each is a console command of the installed
+package and a script of the checkout (``experiments/*.py`` call the same ``main``):
+
+* :mod:`~neuroevo.cli.walk` -- ``neuroevo-walk`` / ``experiments/aibo_walk.py``: the main
+  job (evolution, tuning, speed protocol, report).
+* :mod:`~neuroevo.cli.replay` -- ``neuroevo-replay`` / ``experiments/replay.py``: the viewer
+  or an MP4 of a controller.
+* :mod:`~neuroevo.cli.analyze` -- ``neuroevo-analyze`` / ``experiments/analyze.py``: the
+  paper's analysis or the robustness report of a controller.
+* :mod:`~neuroevo.cli.tune` -- ``neuroevo-tune`` / ``experiments/tune.py``: tune a
+  controller's continuous parameters.
+* :mod:`~neuroevo.cli.speed` -- ``neuroevo-speed`` / ``experiments/measure_speed.py``: the
+  speed protocol of a controller.
+
+This is the top layer: it imports the others, nothing imports it.
+"""
+import os
+import sys
+from pathlib import Path
+
+from neuroevo.files import repo_relative
+
+
+def command_line(script: str, argv) -> str:
+    """The command line to record in a result: ``python experiments/<script>.py ARGS`` when
+    run as the checkout's script, else ``<console command> ARGS``; paths inside the
+    repository are written relative to it, others by their file name (no machine paths)."""
+    prog = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else ""
+    head = (["python", f"experiments/{script}.py"] if prog.endswith(".py") or not prog
+            or prog in ("-c", "pytest", "__main__.py") else [prog])
+    args = [repo_relative(a) if os.path.isabs(a) else a for a in map(str, argv)]
+    return " ".join(head + args)

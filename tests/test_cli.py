@@ -1,0 +1,118 @@
+"""Every command line can be learnt from its ``--help``: each flag has a description and
+lists its choices, the main job's help shows the chosen preset's defaults, one name per
+concept across the scripts, and no default writes into ``experiments/results/``."""
+import argparse
+import importlib.util
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from neuroevo import config
+from neuroevo.cli import analyze, replay, speed, tune, walk
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _make_report_parser():
+    spec = importlib.util.spec_from_file_location("make_report",
+                                                  ROOT / "experiments" / "make_report.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.build_parser()
+
+
+PARSERS = {
+    "aibo_walk": lambda: walk.build_parser(),
+    "aibo_walk --preset gpu": lambda: walk.build_parser("gpu"),
+    "replay": replay.build_parser, "analyze": analyze.build_parser,
+    "tune": tune.build_parser, "measure_speed": speed.build_parser,
+    "make_report": _make_report_parser,
+}
+
+
+def _flags(parser):
+    return [a for a in parser._actions if a.option_strings and a.help != argparse.SUPPRESS
+            and not isinstance(a, argparse._HelpAction)]
+
+
+@pytest.mark.parametrize("name", list(PARSERS))
+def test_every_flag_has_a_description_and_its_choices(name):
+    parser = PARSERS[name]()
+    text = parser.format_help()
+    bad = [a.option_strings[0] for a in _flags(parser) if not (a.help or "").strip()]
+    assert not bad, f"{name}: flags without a description: {bad}"
+    for a in _flags(parser):
+        if a.choices is not None:
+            shown = "{" + ",".join(map(str, a.choices)) + "}"
+            assert shown in text, f"{name} {a.option_strings[0]}: choices not shown"
+    # and in the printed help: every option line is followed by a description
+    lines = text.splitlines()
+    for i, ln in enumerate(lines):
+        m = re.match(r"^  (-[-\w]+)(?: [A-Z_{][^ ]*)?(?:, (--[-\w]+))?$", ln)
+        if m and m.group(1) != "-h":
+            nxt = lines[i + 1] if i + 1 < len(lines) else ""
+            assert nxt.startswith(" " * 10) and nxt.strip(), f"{name}: {ln.strip()} bare"
+
+
+@pytest.mark.parametrize("script", ["aibo_walk", "replay"])
+def test_help_runs_without_warnings(script):
+    """The scripts whose --help imports no jax (the others' parsers are checked above)."""
+    p = subprocess.run([sys.executable, str(ROOT / "experiments" / f"{script}.py"), "--help"],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "warning" not in (p.stdout + p.stderr).lower()
+    assert "usage:" in p.stdout
+
+
+def _defaults(parser) -> dict:
+    text = parser.format_help()
+    return {flag: val for flag, val in re.findall(r"(--[-\w]+)[^\n]*(?:\n {10,}[^\n]*)*?"
+                                                  r"\(default: ([^)]*)\)", text)}
+
+
+def test_help_shows_the_chosen_presets_defaults():
+    for preset in config.PRESETS:
+        cfg = config.from_preset(preset)
+        shown = _defaults(walk.build_parser(preset))
+        for f in config.fields(config.RunConfig):
+            flag = "--" + f.name.replace("_", "-")
+            v = getattr(cfg, f.name)
+            want = "unset" if v is None else str(v)
+            key = flag if flag in shown else f"--no-{flag[2:]}" if f"--no-{flag[2:]}" in shown \
+                else None
+            assert key is not None, f"{flag}: no default shown"
+            assert shown[key] == want, f"--preset {preset} {flag}: {shown[key]} != {want}"
+    # the command line reads --preset before building the help
+    p = subprocess.run([sys.executable, str(ROOT / "experiments" / "aibo_walk.py"),
+                        "--preset", "gpu", "--help"], capture_output=True, text=True,
+                       timeout=300, cwd=ROOT)
+    assert re.search(r"--tune-pop N\s+ES samples[^(]*\(an even number >= 2\)\s+"
+                     r"\(default: 512\)", p.stdout), p.stdout[-3000:]
+
+
+def test_one_name_per_concept_across_scripts():
+    """The tuning flags are the main job's names in tune.py; the scene flag is --scene."""
+    walk_flags = {s for a in _flags(walk.build_parser()) for s in a.option_strings}
+    tune_flags = {s for a in _flags(tune.build_parser()) for s in a.option_strings}
+    for flag in ("--tune-iterations", "--tune-pop", "--tune-sigma", "--tune-lr",
+                 "--tune-episode-s"):
+        assert flag in walk_flags and flag in tune_flags
+    for old in ("--pop", "--episode", "--iterations", "--sigma", "--lr", "--model"):
+        assert old not in tune_flags
+    for parser in (replay.build_parser(), speed.build_parser(), walk.build_parser()):
+        assert "--scene" in {s for a in _flags(parser) for s in a.option_strings}
+    # the old names still parse (committed commands use them), hidden from --help
+    a = tune.build_parser().parse_args(["c.json", "--pop", "8", "--episode", "3",
+                                        "--iterations", "2"])
+    assert (a.tune_pop, a.tune_episode_s, a.tune_iterations) == (8, 3.0, 2)
+    assert speed.build_parser().parse_args(["c.json", "--model", "x.xml"]).scene == "x.xml"
+
+
+@pytest.mark.parametrize("name", ["aibo_walk", "replay", "analyze", "tune", "measure_speed"])
+def test_no_default_writes_into_the_results_folder(name):
+    parser = PARSERS[name]()
+    for a in parser._actions:
+        assert "experiments/results" not in str(a.default), (name, a.option_strings)
