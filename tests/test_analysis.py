@@ -161,7 +161,7 @@ def test_robustness_grid_and_variant_model():
     assert all(grid[n]["plausible"] for n in A.PLAUSIBLE)
     assert grid["command latency 32 ms"]["command_delay_ticks"] == 4
     assert sum(v["plausible"] for v in grid.values()) == len(A.PLAUSIBLE)
-    m0 = mujoco.MjModel.from_xml_path(str(REPO_ROOT / "models" / "ers7_scene.xml"))
+    m0 = mujoco.MjModel.from_xml_path(str(REPO_ROOT / "neuroevo" / "models" / "ers7_scene.xml"))
     m = A.variant_model(grid["motor torque -20 %"]["params"])
     np.testing.assert_allclose(m.actuator_forcerange, 0.8 * m0.actuator_forcerange)
     ref = R.apply_mjmodel(m0, R.Params(kp=0.5))

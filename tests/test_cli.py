@@ -68,9 +68,13 @@ def test_help_runs_without_warnings(script):
 
 
 def _defaults(parser) -> dict:
-    text = parser.format_help()
-    return {flag: val for flag, val in re.findall(r"(--[-\w]+)[^\n]*(?:\n {10,}[^\n]*)*?"
-                                                  r"\(default: ([^)]*)\)", text)}
+    """{flag: the default its help text shows} (the text after "(default: ")."""
+    out = {}
+    for a in _flags(parser):
+        help = a.help or ""
+        if "(default: " in help:
+            out[a.option_strings[0]] = help.rsplit("(default: ", 1)[1].rstrip(")")
+    return out
 
 
 def test_help_shows_the_chosen_presets_defaults():
@@ -81,16 +85,14 @@ def test_help_shows_the_chosen_presets_defaults():
             flag = "--" + f.name.replace("_", "-")
             v = getattr(cfg, f.name)
             want = "unset" if v is None else str(v)
-            key = flag if flag in shown else f"--no-{flag[2:]}" if f"--no-{flag[2:]}" in shown \
-                else None
-            assert key is not None, f"{flag}: no default shown"
-            assert shown[key] == want, f"--preset {preset} {flag}: {shown[key]} != {want}"
+            assert flag in shown, f"{flag}: no default shown"
+            assert shown[flag] == want, f"--preset {preset} {flag}: {shown[flag]} != {want}"
     # the command line reads --preset before building the help
     p = subprocess.run([sys.executable, str(ROOT / "experiments" / "aibo_walk.py"),
                         "--preset", "gpu", "--help"], capture_output=True, text=True,
                        timeout=300, cwd=ROOT)
-    assert re.search(r"--tune-pop N\s+ES samples[^(]*\(an even number >= 2\)\s+"
-                     r"\(default: 512\)", p.stdout), p.stdout[-3000:]
+    block = p.stdout[p.stdout.index("  --tune-pop N"):].split("\n  --")[0]
+    assert "(default: 512)" in block and "(default: 32)" not in block, block
 
 
 def test_one_name_per_concept_across_scripts():

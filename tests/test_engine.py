@@ -40,8 +40,16 @@ def test_run_folder_contents(full_run):
     for name in ("config.yaml", "settings.yaml", "log.jsonl", "best.json", "best.cpp",
                  "summary.json", "speed.json", "tuned.json", "tuned.cpp", "tuned_speed.json",
                  "tune_history.json", "plots/fitness.png", "plots/connectors.png",
-                 "plots/rf_m1_s1.png", "plots/gait.png"):
+                 "plots/rf_m1_s1.png", "plots/gait.png", "plots/tuning.png"):
         assert (d / name).exists(), name
+    # every figure says which run, seed and controller it shows (title and PNG metadata)
+    from PIL import Image
+    for name, what in (("fitness", ""), ("tuning", ""), ("gait", "controller best.json"),
+                       ("tuned_gait", "controller tuned.json")):
+        title = Image.open(d / "plots" / f"{name}.png").text.get("Title", "")
+        assert f"seed {cfg.seed}" in title and Path(cfg.run_dir).name in title, (name, title)
+        assert what in title, (name, title)
+    assert summary["files"]["tuning_plot"].endswith("plots/tuning.png")
     assert config.load_config(d / "config.yaml") == cfg
     rows = read_log(d)
     assert [r["generation"] for r in rows] == [0, 1, 2, 3]
@@ -54,7 +62,14 @@ def test_run_folder_contents(full_run):
     assert ctrl.metadata["fitness"] == pytest.approx(summary["best_fitness"], rel=1e-6)
     steps = sorted(int(p.name) for p in (d / "checkpoints").iterdir() if p.name.isdigit())
     assert steps == [2, 3, 4]          # keep_checkpoints = 3
-    assert summary["speed_successes"] >= 0 and "speed_mean_cm_s" in summary
+    assert summary["tuned_speed_successes"] >= 0 and "tuned_speed_mean_cm_s" in summary
+    # one key per number: no untagged copy of the final controller's speeds, no engine name
+    assert not {"speed_mean_cm_s", "speed_top_cm_s", "best_mjx_or_c_distance_m"} & set(summary)
+    assert summary["final_controller"].endswith("tuned.json")
+    assert "confirm" in summary["best_fitness_note"]
+    assert summary["last_logged_best_so_far"] == pytest.approx(rows[-1]["best_so_far"])
+    assert summary["best_replaced_at_finish"] == (summary["best_fitness"]
+                                                  != summary["last_logged_best_so_far"])
 
 
 def test_resume_after_stop_matches_uninterrupted(full_run, tmp_path):

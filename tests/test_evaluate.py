@@ -10,7 +10,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from pathlib import Path
+
 from neuroevo.envs import ers7
+from neuroevo.files import MODELS_DIR
 from neuroevo.evaluate import (REPO_ROOT, bind_controller, format_speed_table,
                                run_controller, speed_protocol)
 from neuroevo.export import FORMAT, ControllerFormatError, controller_from_dict
@@ -74,7 +77,7 @@ def test_hold_home_stands_still():
     assert r.contact[-10:].all()          # standing on four feet
     assert r.height[-1] > 0.12
     # the perturbation: first sensor reading = perturbed home angles, within +-noise
-    m = mujoco.MjModel.from_xml_path(str(REPO_ROOT / SCENE))
+    m = mujoco.MjModel.from_xml_path(str(MODELS_DIR / Path(SCENE).name))
     key_q = m.key_qpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home"), 7:19]
     dev = r.sensors[0] - key_q
     assert np.all(np.abs(dev) <= 0.05 + 1e-9) and np.abs(dev).max() > 0.01
@@ -268,7 +271,7 @@ def test_modified_model():
     ctrl = cpg_controller(drive=1.0, lift=1.0)
     kw = dict(trials=1, seed=3, runup_s=1.0, distance_m=0.04, timeout_s=4.0, workers=1)
     nominal = speed_protocol(ctrl, **kw)
-    m = mujoco.MjModel.from_xml_path(str(REPO_ROOT / SCENE))
+    m = mujoco.MjModel.from_xml_path(str(MODELS_DIR / Path(SCENE).name))
     assert speed_protocol(ctrl, mj_model=m, **kw)["trials"] == nominal["trials"]
     m.actuator_forcerange[:] *= 0.3
     weak = speed_protocol(ctrl, mj_model=m, **kw)

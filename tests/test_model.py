@@ -379,7 +379,7 @@ def test_tuned_gait_peak_joint_speed(scene):
     """Committed tuned gait, flat scene, 4 s: J1 is back-driven past VMAX by at most 20 %
     (measured 14-17 %), with the motor braking (net torque against the motion); J2, J3 stay within 2 % of VMAX."""
     from neuroevo import evaluate, export
-    c = export.as_controller(ers7.MODELS_DIR.parent / "experiments/results/ers7_tuned.json")
+    c = export.as_controller(ers7.MODELS_DIR.parents[1] / "experiments/results/ers7_tuned.json")
     b = evaluate.bind_controller(c)
     m = b.model
     ep = evaluate._Episode(b, c, 0.05, np.random.default_rng(0))
