@@ -47,6 +47,7 @@ EXIT_NO_GL = 3
 _PROBE = ("import mujoco\n"
           "c = mujoco.GLContext(16, 16)\n"
           "c.make_current()\n"
+          "mujoco.MjrContext(mujoco.MjModel.from_xml_string('<mujoco/>'), 100)\n"
           "c.free()\n"
           "print('gl-ok')\n")
 _probe_cache: dict[str, tuple[bool, str]] = {}
@@ -271,7 +272,12 @@ def render_video(controller, path, seconds: float = 10.0, scene=None, fps: int =
     from tqdm.auto import tqdm
     bar = tqdm(total=n_frames, unit="frame", desc=f"rendering {path.name}",
                dynamic_ncols=True, disable=not progress)
-    renderer = mujoco.Renderer(m, height=height, width=width)
+    try:
+        renderer = mujoco.Renderer(m, height=height, width=width)
+    except mujoco.FatalError as e:   # no usable context after all (e.g. GLFW, no display)
+        bar.close()
+        raise RenderUnavailable(f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}: the renderer "
+                                f"cannot start ({e}): {INSTALL_HINT}") from None
     writer = imageio.get_writer(str(path), format="FFMPEG", mode="I", fps=fps,
                                 codec="libx264", pixelformat="yuv420p", quality=7,
                                 macro_block_size=1, ffmpeg_log_level="error")

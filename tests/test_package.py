@@ -56,6 +56,11 @@ def test_models_are_package_data_found_by_name(tmp_path, monkeypatch):
         files.model_file("nope.xml")
 
 
+def _clean_env() -> dict:
+    """This process's environment without the checkout on the path."""
+    return {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+
+
 def _fresh_venv(tmp_path, wheel: Path) -> Path:
     """A virtual environment of the base interpreter with ``wheel`` installed in it (by this
     environment's pip, ``--python``, no index); then it is given this environment's
@@ -66,7 +71,8 @@ def _fresh_venv(tmp_path, wheel: Path) -> Path:
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     py = venv / "bin" / "python"
     subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps",
-                    "--no-index", "-q", str(wheel)], check=True, timeout=600)
+                    "--no-index", "--ignore-installed", "-q", str(wheel)], check=True,
+                   timeout=600, env=_clean_env())
     purelib = Path(subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig."
                                    "get_paths()['purelib'])"], check=True, text=True,
                                   capture_output=True).stdout.strip())
@@ -94,7 +100,7 @@ def test_wheel_in_a_fresh_venv_runs_the_tiny_preset(tmp_path):
     venv = _fresh_venv(tmp_path, whl)
     work = tmp_path / "work"
     work.mkdir()
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env = _clean_env()
     env["PATH"] = f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"
     where = subprocess.run([str(venv / "bin" / "python"), "-c", "import neuroevo, neuroevo."
                             "files as f; print(neuroevo.__file__); print(f.MODELS_DIR)"],
