@@ -4,6 +4,11 @@ Shapes (population slots, network capacity, episode length) are Python ints that
 the compiled code; every numeric setting that may change during a run (alpha, costs,
 mutation rates, gamma) is copied into traced arrays of the evolution state and can be
 changed through the run folder's ``settings.yaml`` (see :mod:`neuroevo.settings`).
+
+Each field carries its help text and allowed values (``_opt``) beside its definition; the
+command line is built from them with argparse (standard library, no extra dependency):
+one flat ``--field-name`` per field, the names every committed command line uses, grouped
+by section in ``--help``, which shows the chosen ``--preset``'s defaults.
 """
 from __future__ import annotations
 
