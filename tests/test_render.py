@@ -210,6 +210,6 @@ def test_forward_speed_and_overlay():
 
 def test_scene_names():
     assert render.resolve_scene(None) is None
-    assert render.resolve_scene("ers7_obstacles.xml") == ROOT / "models" / "ers7_obstacles.xml"
+    assert render.resolve_scene("ers7_obstacles.xml") == ROOT / "neuroevo" / "models" / "ers7_obstacles.xml"
     with pytest.raises(FileNotFoundError, match="models/"):
         render.resolve_scene("nope.xml")
