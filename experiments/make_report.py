@@ -8,8 +8,9 @@ beside ours, with the commands, seeds and devices used; and README.md's results 
     python experiments/make_report.py --readme-only    # README.md's results table only
 
 README.md's results section (between ``<!-- results:begin -->`` and ``<!-- results:end -->``)
-is ``neuroevo.report.readme_results()``: every result controller in experiments/results/
-with its speed-protocol result, command, seed and machine.
+is ``neuroevo.report.readme_results()``: one row per result controller in
+experiments/results/ with its speed-protocol result, worst case, seed, machine, code
+version and command.
 
 Runs neuroevo.analysis.analyze on both controllers (figures -> docs/figures/evolved/ and
 docs/figures/tuned/, results -> experiments/results/analysis_{evolved,tuned}.json).

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -225,49 +226,106 @@ def _cell(s) -> str:
     return str(s).replace("|", "\\|").replace("\n", " ")
 
 
+SHORT_COMMAND = 70   # characters of a command the results table shows
+
+
+def _short_command(cmd: str) -> str:
+    """``cmd`` cut after whole words at :data:`SHORT_COMMAND` characters, ``…`` marking
+    the cut (the whole command stays in the controller file's metadata)."""
+    if len(cmd) <= SHORT_COMMAND:
+        return cmd
+    out = ""
+    for word in cmd.split():
+        if out and len(out) + 1 + len(word) > SHORT_COMMAND:
+            break
+        out = f"{out} {word}" if out else word
+    return out + " …"
+
+
+def _machine(device, backend) -> str:
+    """The machine of a result, short: its device string without the backend and jax
+    parts and without parenthesised remarks, then the simulation backend in brackets."""
+    text = re.sub(r"\s*\([^)]*\)", "", str(device or ""))
+    parts = [s.strip() for s in text.split(";")]
+    parts = [s for s in parts if s and not s.startswith(("backend ", "jax "))]
+    name = ", ".join(parts) or "not recorded"
+    return f"{name} ({backend})" if backend else name
+
+
+def _network_key(p: Path) -> str:
+    """A controller file's content without its metadata: files with equal keys are the
+    same result."""
+    d = json.loads(p.read_text())
+    d.pop("metadata", None)
+    return json.dumps(d, sort_keys=True)
+
+
+def _worst_case(rel: str, root: Path) -> str:
+    """The robustness report's worst case of the controller file ``rel``
+    (``experiments/analyze.py CONTROLLER --robustness`` writes it to
+    experiments/results/robustness/): the lowest mean speed over the plausible model
+    changes, with the falls; ``not measured`` without a report for this file."""
+    for p in sorted((root / "experiments" / "results" / "robustness").glob("*.json")):
+        try:
+            d = json.loads(p.read_text())
+        except (OSError, ValueError):
+            continue
+        pl = d.get("plausible") if isinstance(d, dict) else None
+        if (d.get("controller") or {}).get("source") == rel and isinstance(pl, dict) \
+                and "min_speed_cm_s" in pl:
+            falls = pl.get("falls") or 0
+            return f"{pl['min_speed_cm_s']:.2f}" + (f" ({falls} falls)" if falls else "")
+    return "not measured"
+
+
 def readme_results(root=None) -> str:
     """The results section of README.md (between :data:`README_BEGIN` and
     :data:`README_END`, markers included), generated from the controller files in
     ``experiments/results/`` and their speed-protocol results; only files that exist are
-    listed, so new results appear when ``experiments/make_report.py`` is rerun."""
+    listed, so new results appear when ``experiments/make_report.py`` is rerun. One row
+    per result: files holding the same network (metadata aside) share a row, which shows
+    the first file's metadata and the first speed and robustness measurement among them."""
     root = Path(root) if root is not None else REPO_ROOT
-    rows = []
+    res_dir = (root / "experiments" / "results").as_posix() + "/"
+    groups: dict[str, list[Path]] = {}
     for p in _result_files(root):
-        meta = json.loads(p.read_text()).get("metadata") or {}
+        groups.setdefault(_network_key(p), []).append(p)
+    rows = []
+    for files in groups.values():
+        rels = [p.relative_to(root).as_posix() for p in files]
+        link = " = ".join(f"[`{p.as_posix().removeprefix(res_dir)}`]({r})"
+                          for p, r in zip(files, rels))
+        meta = json.loads(files[0].read_text()).get("metadata") or {}
         tuned = meta.get("tuned") or {}
-        sp, sp_file = _speed_of(p, root) or (None, None)
+        sp = next((s[0] for s in (_speed_of(p, root) for p in files) if s), None)
+        worst = next((w for w in (_worst_case(r, root) for r in rels) if w != "not measured"),
+                     "not measured")
         cmd = tuned.get("command") or meta.get("command")
         stages = len(meta.get("tuning_stages", [])) + (1 if tuned else 0)
-        made = f"`{_cell(cmd)}`" if cmd else "(command not recorded)"
+        made = f"`{_cell(_short_command(cmd))}`" if cmd else "not recorded"
         if stages > 1:
-            made += (f" (tuning stage {stages} of {stages}; the earlier stages' commands are "
-                     f"in its metadata, `tuning_stages`)")
-        if meta.get("code_version"):
-            made += f" at code version `{_cell(meta['code_version'])}` (metadata: `regenerate`)"
-        seed = tuned.get("seed", meta.get("seed"))
-        machine = tuned.get("device") or meta.get("device") or \
-            (f"backend {meta['backend']}" if meta.get("backend") else "not recorded")
-        rel = p.relative_to(root).as_posix()
+            made += f" (tuning stage {stages} of {stages})"
         if sp is None:
-            speed = (f"not measured (`python experiments/measure_speed.py {rel}` writes "
-                     f"`{Path(rel).with_suffix('.speed.json').as_posix()}`) | | | |")
-            where = "—"
+            speed = "not measured"
         else:
-            drift = sp.get("lateral_drift_cm_per_m")
-            speed = (f"{sp['mean_speed_cm_s']:.2f} / {sp['top_speed_cm_s']:.2f} | "
-                     f"{sp['n_success']}/{sp['n_trials']} | {sp['falls']} | "
-                     f"{'n/a' if drift is None else f'{drift:.1f}'} |")
-            where = f"`{sp_file}`"
-        rows.append(f"| [`{rel}`]({rel}) | {speed} {'n/a' if seed is None else seed} | "
-                    f"{_cell(machine)} | {made} | {where} |")
+            speed = f"{sp['mean_speed_cm_s']:.2f} / {sp['top_speed_cm_s']:.2f}"
+            if sp["n_success"] != sp["n_trials"]:
+                speed += f" ({sp['n_success']}/{sp['n_trials']} trials, {sp['falls']} falls)"
+        seed = tuned.get("seed", meta.get("seed"))
+        version = next((v for v in ((json.loads(p.read_text()).get("metadata") or {})
+                                    .get("code_version") for p in files) if v), None)
+        machine = _machine(tuned.get("device") or meta.get("device"),
+                           tuned.get("backend") or meta.get("backend"))
+        rows.append([link, speed, worst, "n/a" if seed is None else str(seed),
+                     _cell(machine), f"`{_cell(version)}`" if version else "not recorded", made])
     L = [README_BEGIN,
          "<!-- generated by experiments/make_report.py from the files in experiments/results/;"
          " do not edit by hand (tests/test_readme.py checks it) -->",
          "",
-         "| result | speed mean / top (cm/s) | trials ok | falls | lateral drift (cm/m) | "
-         "seed | machine | made by | speed measured in |",
-         "|---|---|---|---|---|---|---|---|---|"]
-    L += rows or ["| (no results yet) | | | | | | | | |"]
+         "| result (in `experiments/results/`) | speed mean / top (cm/s) | worst case (cm/s) | "
+         "seed | machine | code version | command |",
+         "|---|---|---|---|---|---|---|"]
+    L += ["| " + " | ".join(r) + " |" for r in rows] or ["| (no results yet) | | | | | | |"]
     L += ["", README_END]
     return "\n".join(L)
 
