@@ -34,7 +34,13 @@ def help_text(script: str) -> str:
                        capture_output=True, text=True, timeout=300)
     if p.returncode != 0:
         raise RuntimeError(f"{script} --help failed (exit {p.returncode}):\n{p.stderr[-3000:]}")
-    return p.stdout.replace(str(ROOT), ".").rstrip() + "\n"
+    return normalise(p.stdout)
+
+
+def normalise(text: str) -> str:
+    """A script's help as docs/cli.md holds it: the repository's path as ``.``, one final
+    newline."""
+    return text.replace(str(ROOT), ".").rstrip() + "\n"
 
 
 def python_version() -> str:
