@@ -26,8 +26,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seconds", type=float, default=2.5,
                    help="seconds the GIF shows (default: %(default)s)")
     p.add_argument("--fps", type=int, default=15, help="frames per second (default: %(default)s)")
-    p.add_argument("--width", type=int, default=400, help="frame width, even (default: %(default)s)")
-    p.add_argument("--height", type=int, default=300, help="frame height, even (default: %(default)s)")
+    p.add_argument("--width", type=int, default=400,
+                   help="frame width, even (default: %(default)s)")
+    p.add_argument("--height", type=int, default=300,
+                   help="frame height, even (default: %(default)s)")
     return p
 
 

@@ -1,8 +1,8 @@
 """Two JAX processes (``jax.distributed``, one CPU device each) run one sharded MJX
 population rollout and give the single-process result.
 
-This is the multi-host path of README §3 on one machine: the coordinator on localhost,
-CPU collectives over gloo (connected right after start-up), ``rollout.shard_population``
+This is the multi-host path of docs/guide.md ("Several hosts") on one machine: the
+coordinator on localhost, CPU collectives over gloo (connected right after start-up), ``rollout.shard_population``
 building each process's shards with ``jax.make_array_from_callback`` and
 ``rollout.gather_population`` reading the result back with
 ``multihost_utils.process_allgather``. Each process is a subprocess
@@ -30,7 +30,7 @@ SCRIPT = textwrap.dedent("""
         jax.distributed.initialize(coordinator_address=f"127.0.0.1:{port}",
                                    num_processes=n_proc, process_id=pid)
         # gloo connects at the first collective and gives up if a peer is 30 s late:
-        # connect now, while both processes are at the same point (README §3)
+        # connect now, while both processes are at the same point (docs/guide.md, "Several hosts")
         from jax.experimental import multihost_utils
         multihost_utils.sync_global_devices("start")
     import numpy as np

@@ -72,7 +72,8 @@ def test_example_runs(page, code, line, cache_env):
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=_env(cache_env),
                        capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, (f"{page}: example at line {line} failed:\n{code}\n"
-                               f"--- stdout ---\n{p.stdout[-3000:]}\n--- stderr ---\n{p.stderr[-5000:]}")
+                               f"--- stdout ---\n{p.stdout[-3000:]}\n"
+                               f"--- stderr ---\n{p.stderr[-5000:]}")
 
 
 @lru_cache(maxsize=None)
@@ -125,7 +126,8 @@ def test_main_job_section_flags_exist():
         mentioned |= set(FLAG.findall(code))
     assert "--resume" in mentioned and "--episode-s" in mentioned
     missing = sorted(mentioned - script_flags("experiments/aibo_walk.py"))
-    assert not missing, f"docs/guide.md's main-job section names flags aibo_walk.py lacks: {missing}"
+    assert not missing, ("docs/guide.md's main-job section names flags aibo_walk.py lacks: "
+                         f"{missing}")
 
 
 def test_top_commands_verbatim():
