@@ -50,22 +50,20 @@ REACH_RADIUS = 0.15
 SENSOR_NAMES = tuple(ers7.SENSOR_NAMES) + tropism.INPUT_NAMES
 
 
-class _IO(NamedTuple):
-    input_scale: np.ndarray
-    input_offset: np.ndarray
-    output_scale: np.ndarray
-    output_offset: np.ndarray
-
-
-def io_map(io=None):
-    """The sensor / servo maps of a tropism network: ``io`` (default
-    ``ers7.default_io()``) with the four tropism inputs (scale
-    :data:`TROPISM_INPUT_SCALE`, offset 0) after the 12 joint angles."""
+def io_map(io=None) -> dict:
+    """The sensor / servo maps of a tropism network (the keyword arguments of a
+    ``controller.Controller``'s maps, ``rollout.make_spec``): ``io`` (default
+    ``ers7.default_io()``) with the four tropism inputs (scale :data:`TROPISM_INPUT_SCALE`,
+    offset 0) after the 12 joint angles."""
     io = ers7.default_io() if io is None else io
+    get = io.__getitem__ if hasattr(io, "keys") else lambda k: getattr(io, k)
     k = tropism.N_INPUTS
-    return _IO(np.concatenate([io.input_scale, np.full(k, TROPISM_INPUT_SCALE, np.float32)]),
-               np.concatenate([io.input_offset, np.zeros(k, np.float32)]),
-               np.asarray(io.output_scale), np.asarray(io.output_offset))
+    return {"input_scale": np.concatenate([np.asarray(get("input_scale"), np.float32),
+                                           np.full(k, TROPISM_INPUT_SCALE, np.float32)]),
+            "input_offset": np.concatenate([np.asarray(get("input_offset"), np.float32),
+                                            np.zeros(k, np.float32)]),
+            "output_scale": np.asarray(get("output_scale"), np.float32),
+            "output_offset": np.asarray(get("output_offset"), np.float32)}
 
 
 class Trace(NamedTuple):
@@ -223,34 +221,34 @@ def is_ball_controller(ctrl) -> bool:
     """Whether a controller (Controller, dict or path) reads the tropism sensor."""
     from neuroevo import export
 
-    return set(tropism.INPUT_NAMES) <= set(export.as_controller(ctrl).input_sensor)
+    return set(tropism.INPUT_NAMES) <= set(export.as_controller(ctrl).sensors)
+
+
+def _in_task_order(ctrl):
+    """A follow-ball controller (Controller, dict or path) with its inputs in
+    :data:`SENSOR_NAMES` order (the 12 joints, then the tropism values) and its outputs
+    in joint order; ValueError naming the file when it lacks a tropism input."""
+    from neuroevo import controller, export
+
+    c = export.as_controller(ctrl)
+    missing = [n for n in tropism.INPUT_NAMES if n not in c.sensors]
+    if missing:
+        raise ValueError(f"{c.source}: not a follow-ball controller, no inputs {missing}")
+    return controller.reorder(c, SENSOR_NAMES, ers7.JOINT_NAMES)
 
 
 def controller_to_genome(ctrl, capacity: int | None = None):
-    """A follow-ball controller -> ``(Genome, ControllerSpec)`` for the C backend with a
-    :class:`BallTask`: ``convert.controller_to_genome`` of its 12 joint inputs, the spec's
-    inputs extended by the four tropism inputs (:data:`SENSOR_NAMES` order). Raises
-    ValueError naming the file when it lacks one of them."""
-    import copy
+    """A follow-ball controller -> ``(Genome, wiring)`` for the C backend with a
+    :class:`BallTask`: its inputs in :data:`SENSOR_NAMES` order, outputs in joint order,
+    float32 (``controller.reorder``, ``controller.cast``), padded to ``capacity`` neuron
+    slots if given (``controller.pad``), the genome ``network.from_controller`` of that.
+    Raises ValueError naming the file when it lacks a tropism input."""
+    from neuroevo import controller, network
 
-    import jax.numpy as jnp
-
-    from neuroevo import convert, export
-
-    c = export.as_controller(ctrl)
-    by = {i["sensor"]: i for i in c.raw["inputs"]}
-    missing = [n for n in tropism.INPUT_NAMES if n not in by]
-    if missing:
-        raise ValueError(f"{c.source}: not a follow-ball controller, no inputs {missing}")
-    d = copy.deepcopy(c.raw)
-    d["inputs"] = [i for i in d["inputs"] if i["sensor"] not in tropism.INPUT_NAMES]
-    g, spec = convert.controller_to_genome(export.controller_from_dict(d), capacity)
-    t = [by[n] for n in tropism.INPUT_NAMES]
-    cat = lambda a, key: jnp.concatenate(   # noqa: E731
-        [a, jnp.asarray([i[key] for i in t], a.dtype)])
-    return g, spec._replace(input_index=cat(spec.input_index, "neuron"),
-                            input_scale=cat(spec.input_scale, "scale"),
-                            input_offset=cat(spec.input_offset, "offset"))
+    c = controller.cast(_in_task_order(ctrl), np.float32)
+    if capacity is not None:
+        c = controller.pad(c, capacity)
+    return network.from_controller(c), c
 
 
 class BallEpisode:
@@ -262,16 +260,17 @@ class BallEpisode:
     ``tick()``; ``b`` the binding; ``reached`` the balls reached so far."""
 
     def __init__(self, ctrl, scene=None, seed: int = 0, noise: float = 0.0, **task_kw):
-        import copy
-
         import mujoco
 
-        from neuroevo import evaluate, export
+        from neuroevo import evaluate
 
-        self.ctrl = export.as_controller(ctrl)
-        d = copy.deepcopy(self.ctrl.raw)
-        d["inputs"] = [i for i in d["inputs"] if i["sensor"] not in tropism.INPUT_NAMES]
-        joints = export.controller_from_dict(d, str(self.ctrl.source))
+        self.ctrl = _in_task_order(ctrl)
+        n = len(ers7.SENSOR_NAMES)
+        c = self.ctrl
+        joints = c._replace(input_index=np.asarray(c.input_index)[:n],
+                            input_scale=np.asarray(c.input_scale)[:n],
+                            input_offset=np.asarray(c.input_offset)[:n],
+                            info=c.info.replace(sensors=tuple(c.sensors[:n])))
         self.b = evaluate.bind_controller(joints, scene)
         self._ep = evaluate._Episode(self.b, joints, float(noise), np.random.default_rng(seed))
         self.d = self._ep.d
@@ -282,9 +281,7 @@ class BallEpisode:
         r = self.b.world.root_qpos_adr
         self._root = slice(r, r + 7)
         self.task.reset(np.asarray(jax.random.PRNGKey(seed))[None], self.d.qpos[None, self._root])
-        order = {s: k for k, s in enumerate(self.ctrl.input_sensor)}
-        self._order = np.array([order[s] for s in SENSOR_NAMES])   # file order of inputs
-        self.a = self.ctrl.a0.copy()
+        self.a = np.array(self.ctrl.initial_activation, np.float64)
         self.k, self.diverged, self.reached = 0, False, 0
         self._show()
 
@@ -298,12 +295,10 @@ class BallEpisode:
     def tick(self):
         import mujoco
 
-        from neuroevo.export import controller_tick
+        from neuroevo import controller
 
         q = self.d.sensordata[self.b.sensor_adr][None]
-        x = np.empty(len(SENSOR_NAMES))
-        x[self._order] = self.task.inputs(self.k, q)[0]
-        self.a, u = controller_tick(self.ctrl, self.a, x)
+        self.a, u = controller.tick(self.ctrl, self.a, self.task.inputs(self.k, q)[0])
         self.d.ctrl[self.b.actuator_id] = u
         mujoco.mj_step(self.b.model, self.d, self.b.n_substeps)
         self.task.update(self.k, self.d.qpos[None, self._root], np.array([True]))

@@ -23,7 +23,7 @@ MuJoCo batch each (``backends.cmujoco.CMujocoRollout`` with a recording
   the start, for ``moving_s`` (30 s), ``trials`` starts: the mean nose-ball distance
   over the run (and at its end).
 
-:func:`top_view` draws the trajectories. ``experiments/ball_protocol.py`` is the CLI.
+:func:`top_view` draws the trajectories. :mod:`neuroevo.cli.ball_protocol` is the CLI.
 """
 from __future__ import annotations
 

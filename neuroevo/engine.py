@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import checkpoint, coevolution, config as config_lib, evolution, modules, randomization
-from neuroevo import ball, rollout, settings as settings_lib
+from neuroevo import ball, network, physics, rollout, settings as settings_lib
 from neuroevo.envs import ers7
 from neuroevo.files import atomic_write_text
 
@@ -48,14 +48,17 @@ class Experiment:
         self.leg_layout = modules.LegLayout(max_hidden=cfg.max_hidden)
         ball_task = cfg.task == "follow-ball"   # the tropism inputs (neuroevo/ball.py)
         self.layout = modules.RobotLayout(self.leg_layout, ball.tropism.N_INPUTS if ball_task else 0)
-        self.io = ball.io_map() if ball_task else ers7.default_io()
-        self.spec = rollout.make_spec(self.layout, self.io)
-        self.env = ers7.ERS7Env(scene=cfg.scene, init_noise=cfg.init_noise,
-                                timestep=cfg.timestep)
+        self.spec = rollout.make_spec(self.layout, ball.io_map() if ball_task else ers7.default_io())
         self.backend = backends.resolve_backend(cfg.backend)
         if ball_task and self.backend != "cmujoco":
             raise ValueError(f"config field 'task' = 'follow-ball' runs on the cmujoco "
                              f"backend only (got backend {self.backend!r})")
+        # MJX physics (jax / MuJoCo Warp); the C backend simulates with C MuJoCo
+        self.physics = physics.resolve(cfg.physics) if self.backend == "mjx" else "jax"
+        self.env = ers7.ERS7Env(scene=cfg.scene, init_noise=cfg.init_noise,
+                                timestep=cfg.timestep, physics=self.physics)
+        if self.backend == "mjx":
+            physics.announce(self.physics)
         # MJX: the population axis is split over all local devices (one device: the same
         # code path with a trivial mesh); across hosts call jax.distributed.initialize()
         # first and the mesh spans every process's devices.
@@ -94,8 +97,9 @@ class Experiment:
             n, cost_neuron=cfg.cost_neuron, cost_synapse=cfg.cost_synapse, gamma=cfg.gamma,
             mean_size=cfg.mean_size, memory=cfg.memory) for n in POPULATIONS}
         evo = evolution.init_islands(jax.random.fold_in(key, 10_000_019), seeds, cfg.islands,
-                                     cfg.slots, cfg.initial_size, var, sel)
-        return self.place(evolution.init_run_state(evo, seeds, cfg.alpha))
+                                     cfg.slots, cfg.initial_size, var)
+        params = evolution.island_params(coevolution.Params(var, sel), cfg.islands)
+        return self.place(evolution.init_run_state(evo, params, seeds, cfg.alpha))
 
     def place(self, state: RunState) -> RunState:
         """``state`` on the device(s) as the generation program returns it: on MJX
@@ -140,15 +144,15 @@ class Experiment:
 
         cfg = self.cfg
         best = state.best
-        d = export.genome_to_controller(
-            jax.tree.map(np.asarray, modules.assemble(best.fore, best.hind, best.coord)),
-            self.layout.names, self.layout.input_index, self.layout.output_index, self.io,
-            np.asarray(self.spec.initial_activation), model=f"models/{cfg.eval_scene}",
-            sensor_names=ball.SENSOR_NAMES if self.layout.tropism else None,
-            metadata={"generation": int(best.generation), "fitness": float(best.fitness),
-                      "seed": cfg.seed, "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
-                      "backend": self.backend, "command": config_lib.run_command(cfg),
-                      "device": device_description(self.backend)})
+        net = jax.tree.map(np.asarray, modules.assemble(best.fore, best.hind, best.coord))
+        ctrl = network.to_controller(net, self.spec)
+        d = export.to_dict(ctrl._replace(info=ctrl.info.replace(
+            model=f"models/{cfg.eval_scene}")), metadata={
+                "generation": int(best.generation), "fitness": float(best.fitness),
+                "seed": cfg.seed, "cpg_freq_hz": cfg.cpg_freq_hz, "scene": cfg.scene,
+                "backend": self.backend, "command": config_lib.run_command(cfg),
+                "device": device_description(self.backend),
+                **({"physics": self.physics} if self.backend == "mjx" else {})})
         path = export.save_controller(d, Path(run_dir) / f"{name}.json")
         cpp.save_cpp(export.load_controller(path), Path(run_dir) / f"{name}.cpp")
         return path
@@ -222,8 +226,8 @@ def _read_settings(state: RunState, settings_path: Path, applied: dict, gen: int
     try:
         parsed = settings_lib.parse_settings(settings_path, POPULATIONS)
         if parsed != applied:
-            evo, alpha = settings_lib.apply_settings(state.evo, state.alpha, parsed)
-            state = state._replace(evo=evo, alpha=alpha)
+            params, alpha = settings_lib.apply_settings(state.params, state.alpha, parsed)
+            state = state._replace(params=params, alpha=alpha)
             log(f"generation {gen}: applied settings {dict((('.'.join(filter(None, k))), v) for k, v in parsed.items())}")
             applied = parsed
     except settings_lib.SettingsError as e:
@@ -249,7 +253,14 @@ def _show(rows, bar, log):
 
 def _best_fields(best: evolution.BestRecord) -> dict:
     return {"best_fitness": float(best.fitness), "best_generation": int(best.generation),
-            "best_mjx_or_c_distance_m": float(best.distance)}
+            "best_distance_m": float(best.distance)}
+
+
+#: Why the summary's best_fitness may differ from the log's last best_so_far.
+BEST_FITNESS_NOTE = ("best_fitness is the record's mean fitness over confirm_starts fresh "
+                     "starts; a generation's candidate is confirmed in the next generation, "
+                     "so the last one's is confirmed after the loop and replaces the "
+                     "log's last best_so_far when it beats it (best_replaced_at_finish)")
 
 
 def _summary(exp: Experiment, state: RunState, run_dir: Path, gen: int, stopped: bool,
@@ -263,9 +274,13 @@ def _summary(exp: Experiment, state: RunState, run_dir: Path, gen: int, stopped:
     if stopped:
         return summary | {"stopped_at": gen}
     if finish:
+        logged = float(state.best.fitness)   # the log's last best_so_far
         state = evolution.confirm_last(state, exp.plan, gen, exp.rollout, exp.backend != "mjx",
                                        randomization=exp.randomization)
-        summary |= {**_best_fields(state.best), "best_fitness_spread": float(state.best.spread)}
+        summary |= {**_best_fields(state.best), "best_fitness_spread": float(state.best.spread),
+                    "last_logged_best_so_far": logged,
+                    "best_replaced_at_finish": bool(float(state.best.fitness) != logged),
+                    "best_fitness_note": BEST_FITNESS_NOTE}
         exp.export_best(state, run_dir)
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
     return summary
@@ -285,7 +300,7 @@ def run(cfg: config_lib.RunConfig, resume: bool = False, finish: bool = True,
     state, start = _start(exp, mgr, state, run_dir, resume, log)
     log_path = run_dir / "log.jsonl"
     _truncate_log(log_path, start)
-    settings_path = settings_lib.write_template(run_dir, state.alpha, state.evo)
+    settings_path = settings_lib.write_template(run_dir, state.alpha, state.params)
     applied = {}
 
     from tqdm.auto import tqdm

@@ -4,7 +4,7 @@ Paper section 2 and ENS3.md section 6: one leg module genome per leg *kind* (bot
 legs run the fore module, both hind legs the hind module) and one coordination module
 (the SO(2) CPG ring of :mod:`neuroevo.cpg`); the three are co-evolved
 (:mod:`neuroevo.coevolution`) and assembled into one flat padded network of
-:class:`neuroevo.network.Genome` form that runs with eq. 1 (:func:`network.step`).
+:class:`neuroevo.network.Genome` form that runs with eq. 1 (:func:`controller.tick`).
 
 Leg module (capacity ``Nl = 7 + max_hidden``, :class:`LegLayout`)::
 
@@ -50,6 +50,7 @@ equal angles on both sides are mirror-image motions (ERS7.md), so no sign flip i
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Mapping
 
 import jax
@@ -57,7 +58,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import cpg
-from neuroevo.controller import LEGS, Roles  # LEGS: the robot leg order
+from neuroevo.controller import LEGS, Controller, Info, Roles  # LEGS: the robot leg order
 from neuroevo.network import (CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, STATIC, Genome,
                               as_jax, empty_genome)
 
@@ -396,15 +397,50 @@ def seed_genomes(layout: LegLayout | int = LegLayout(), freq_hz: float = 2.2,
 def seed_controller(layout=None, freq_hz: float = 2.2, metadata: Mapping | None = None) -> dict:
     """The seed robot network (seed leg modules + the CPG at ``freq_hz``, the start of
     evolution) as a ``neuroevo-controller/1`` dict with the ERS-7 default I/O maps
-    (:func:`neuroevo.export.genome_to_controller`; also importable from there)."""
+    (:func:`neuroevo.export.to_dict` of ``network.to_controller`` on :func:`wiring`)."""
     import jax
 
-    from neuroevo import export
-    from neuroevo.envs import ers7
+    from neuroevo import export, network
 
     lay = RobotLayout() if layout is None else layout
     s = seed_genomes(lay.leg, freq_hz)
     net = jax.tree.map(np.asarray, assemble(s["fore"], s["hind"], s["coord"]))
-    return export.genome_to_controller(net, lay.names, lay.input_index, lay.output_index,
-                                       ers7.default_io(), initial_activation(lay),
-                                       metadata=metadata)
+    return export.to_dict(network.to_controller(net, wiring(lay)), metadata)
+
+
+def wiring(layout, io=None, a0=None) -> Controller:
+    """The wiring of a population of robot networks of ``layout`` (a
+    :class:`RobotLayout`): a :class:`neuroevo.controller.Controller` without network
+    arrays (``network.to_controller`` adds a genome's). input_index / output_index (12,)
+    int32 from the layout in joint order; the maps ``io`` (a mapping or an object with
+    ``input_scale``, ``input_offset``, ``output_scale``, ``output_offset``, each (12,);
+    default ``ers7.default_io()``) as float32; ``a0`` the (N,) initial activation
+    (default :func:`initial_activation`, the CPG kick); the layout's roles; info: its neuron
+    names, kinds from the index maps, the ERS-7's sensor and actuator names (a layout with
+    K tropism inputs: the 12 joint sensors, then ``tropism.INPUT_NAMES[:K]``; io then
+    (12 + K,) inputs)."""
+    from neuroevo import tropism
+    from neuroevo.envs import ers7
+
+    io = ers7.default_io() if io is None else io
+    get = io.__getitem__ if hasattr(io, "keys") else functools.partial(getattr, io)
+    a0 = initial_activation(layout) if a0 is None else a0
+    kinds = ["hidden"] * layout.capacity
+    for i in np.asarray(layout.input_index):
+        kinds[i] = "input"
+    for i in np.asarray(layout.output_index):
+        kinds[i] = "output"
+    k = getattr(layout, "tropism", 0)
+    if k > tropism.N_INPUTS:
+        raise ValueError(f"layout.tropism = {k}: allowed 0 .. {tropism.N_INPUTS}")
+    info = Info(names=tuple(layout.names), kinds=tuple(kinds),
+                sensors=tuple(ers7.SENSOR_NAMES) + tuple(tropism.INPUT_NAMES[:k]),
+                actuators=ers7.JOINT_NAMES)
+    f32 = lambda k: jnp.asarray(get(k), jnp.float32)   # noqa: E731
+    return Controller(
+        weights=None, bias=None, is_input=None, alive=None,
+        input_index=jnp.asarray(layout.input_index, jnp.int32),
+        input_scale=f32("input_scale"), input_offset=f32("input_offset"),
+        output_index=jnp.asarray(layout.output_index, jnp.int32),
+        output_scale=f32("output_scale"), output_offset=f32("output_offset"),
+        initial_activation=jnp.asarray(a0, jnp.float32), roles=layout.roles(), info=info)

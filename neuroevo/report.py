@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,11 @@ def _shown(p, run_dir) -> str:
 def controller_figures(ctrl_path, out_dir, seconds=4.0, prefix="") -> dict:
     """Connector signals (Fig. 2 bottom), RF M1 vs S1 (Fig. 3), gait diagram; C MuJoCo."""
     ctrl = export.load_controller(ctrl_path)
+    with plots.labelled(f"controller {Path(ctrl_path).name}"):
+        return _controller_figures(ctrl, ctrl_path, out_dir, seconds, prefix)
+
+
+def _controller_figures(ctrl, ctrl_path, out_dir, seconds, prefix) -> dict:
     rec = evaluate.run_controller(ctrl, seconds=seconds, record=True)
     t = rec.t[:-1]
     legs = ("RH", "RF", "LH", "LF")
@@ -81,7 +87,8 @@ def tune_best(cfg, evolved_path, run_dir, log=print) -> Path:
                                episode_s=cfg.tune_episode_s, callback=cb,
                                # the run's latency / domain randomisation (--dr, --latency)
                                # applies to the tuning stage too; None = the nominal robot
-                               randomization=randomization.from_config(cfg))
+                               randomization=randomization.from_config(cfg),
+                               physics=cfg.physics)
     bar.close()
     tuned["metadata"]["tuned"]["command"] = run_command(cfg)  # the stage's own command
     path = export.save_controller(tuned, Path(run_dir) / "tuned.json")
@@ -127,33 +134,42 @@ def finish_run(cfg, run_dir, log=print) -> dict:
     ``tune_iterations > 0`` also ``tuned.json`` (the paper's hand-tuned stage, by machine).
     """
     run_dir = Path(run_dir)
+    with plots.labelled(f"run {repo_relative(run_dir)}, seed {cfg.seed}"):
+        return _finish_run(cfg, run_dir, log)
+
+
+def _finish_run(cfg, run_dir: Path, log) -> dict:
     path = run_dir / "best.json"
     rows = [json.loads(x) for x in (run_dir / "log.jsonl").read_text().splitlines() if x.strip()]
     meta = json.loads(path.read_text()).get("metadata", {})
     exported = (meta["generation"], meta["fitness"]) if "fitness" in meta else None
     files = {"controller": str(path), "cpp": str(path.with_suffix(".cpp")),
              "fitness_plot": str(plots.fitness_curve(rows, run_dir / "plots" / "fitness.png",
-                                                     exported))}
+                                                     exported, title="evolution of best.json"))}
     files |= controller_figures(path, run_dir / "plots")
     videos = ["best"]
     sp = _speed(path, cfg, run_dir, "speed", log)
     out = _speed_fields(sp, "evolved_")
-    final, final_sp = path, sp
+    final = path
     if cfg.tune_iterations > 0:
         log(f"tuning stage: {cfg.tune_iterations} ES iterations x {cfg.tune_pop} samples")
         tpath = tune_best(cfg, path, run_dir, log=log)
         tsp = _speed(tpath, cfg, run_dir, "tuned_speed", log)
-        files |= {"tuned_controller": str(tpath), "tuned_cpp": str(tpath.with_suffix(".cpp"))}
+        files |= {"tuned_controller": str(tpath), "tuned_cpp": str(tpath.with_suffix(".cpp")),
+                  "tuning_plot": str(plots.tuning_history(
+                      json.loads((run_dir / "tune_history.json").read_text()),
+                      run_dir / "plots" / "tuning.png", title=path.name))}
         files |= controller_figures(tpath, run_dir / "plots", prefix="tuned_")
         videos.append("tuned")
         out |= _speed_fields(tsp, "tuned_")
-        final, final_sp = tpath, tsp
+        final = tpath
     # best.mp4 / tuned.mp4: at most VIDEO_SECONDS, no longer than an evolution episode
     files |= render_videos(run_dir, videos, min(VIDEO_SECONDS, max(1.0, cfg.episode_s)), log)
     files = {k: _shown(v, run_dir) for k, v in files.items()}
     # (run_dir also overrides engine.run's summary entry: no absolute paths in results)
+    # the final controller's speeds are the tuned_* (or, untuned, evolved_*) entries
     return out | {"run_dir": repo_relative(run_dir), "final_controller": _shown(final, run_dir),
-                  **_speed_fields(final_sp), "files": files}
+                  "files": files}
 
 
 def main_job(cfg, resume: bool = False, log=print) -> dict:
@@ -228,54 +244,110 @@ def _cell(s) -> str:
     return str(s).replace("|", "\\|").replace("\n", " ")
 
 
+SHORT_COMMAND = 70   # characters of a command the results table shows
+
+
+def _short_command(cmd: str) -> str:
+    """``cmd`` cut after whole words at :data:`SHORT_COMMAND` characters, ``…`` marking
+    the cut (the whole command stays in the controller file's metadata)."""
+    if len(cmd) <= SHORT_COMMAND:
+        return cmd
+    out = ""
+    for word in cmd.split():
+        if out and len(out) + 1 + len(word) > SHORT_COMMAND:
+            break
+        out = f"{out} {word}" if out else word
+    return out + " …"
+
+
+def _machine(device, backend) -> str:
+    """The machine of a result, short: its device string without the backend and jax
+    parts and without parenthesised remarks, then the simulation backend in brackets."""
+    text = re.sub(r"\s*\([^)]*\)", "", str(device or ""))
+    parts = [s.strip() for s in text.split(";")]
+    parts = [s for s in parts if s and not s.startswith(("backend ", "jax "))]
+    name = ", ".join(parts) or "not recorded"
+    return f"{name} ({backend})" if backend else name
+
+
+def _network_key(p: Path) -> str:
+    """A controller file's content without its metadata: files with equal keys are the
+    same result."""
+    d = json.loads(p.read_text())
+    d.pop("metadata", None)
+    return json.dumps(d, sort_keys=True)
+
+
+def _worst_case(rel: str, root: Path) -> str:
+    """The robustness report's worst case of the controller file ``rel``
+    (``experiments/analyze.py CONTROLLER --robustness`` writes it to
+    experiments/results/robustness/): the lowest mean speed over the plausible model
+    changes, with the falls; ``not measured`` without a report for this file."""
+    for p in sorted((root / "experiments" / "results" / "robustness").glob("*.json")):
+        try:
+            d = json.loads(p.read_text())
+        except (OSError, ValueError):
+            continue
+        pl = d.get("plausible") if isinstance(d, dict) else None
+        if (d.get("controller") or {}).get("source") == rel and isinstance(pl, dict) \
+                and "min_speed_cm_s" in pl:
+            falls = pl.get("falls") or 0
+            return f"{pl['min_speed_cm_s']:.2f}" + (f" ({falls} falls)" if falls else "")
+    return "not measured"
+
+
 def readme_results(root=None) -> str:
     """The results section of README.md (between :data:`README_BEGIN` and
     :data:`README_END`, markers included), generated from the controller files in
     ``experiments/results/`` and their speed-protocol results; only files that exist are
-    listed, so new results appear when ``experiments/make_report.py`` is rerun."""
+    listed, so new results appear when ``experiments/make_report.py`` is rerun. One row
+    per result: files holding the same network (metadata aside) share a row, which shows
+    the first file's metadata and the first speed and robustness measurement among them."""
     root = Path(root) if root is not None else REPO_ROOT
-    rows = []
+    res_dir = (root / "experiments" / "results").as_posix() + "/"
+    groups: dict[str, list[Path]] = {}
     for p in _result_files(root):
-        meta = json.loads(p.read_text()).get("metadata") or {}
+        groups.setdefault(_network_key(p), []).append(p)
+    rows = []
+    for files in groups.values():
+        rels = [p.relative_to(root).as_posix() for p in files]
+        link = " = ".join(f"[`{p.as_posix().removeprefix(res_dir)}`]({r})"
+                          for p, r in zip(files, rels))
+        meta = json.loads(files[0].read_text()).get("metadata") or {}
         tuned = meta.get("tuned") or {}
-        sp, sp_file = _speed_of(p, root) or (None, None)
+        sp = next((s[0] for s in (_speed_of(p, root) for p in files) if s), None)
+        worst = next((w for w in (_worst_case(r, root) for r in rels) if w != "not measured"),
+                     "not measured")
         cmd = tuned.get("command") or meta.get("command")
         stages = len(meta.get("tuning_stages", [])) + (1 if tuned else 0)
-        made = f"`{_cell(cmd)}`" if cmd else "(command not recorded)"
+        made = f"`{_cell(_short_command(cmd))}`" if cmd else "not recorded"
         if stages > 1:
-            made += (f" (tuning stage {stages} of {stages}; the earlier stages' commands are "
-                     f"in its metadata, `tuning_stages`)")
-        if meta.get("code_version"):
-            made += f" at code version `{_cell(meta['code_version'])}` (metadata: `regenerate`)"
-        seed = tuned.get("seed", meta.get("seed"))
-        machine = tuned.get("device") or meta.get("device") or \
-            (f"backend {meta['backend']}" if meta.get("backend") else "not recorded")
-        rel = p.relative_to(root).as_posix()
-        ball_file = p.with_name(p.stem + ".protocol.json")
+            made += f" (tuning stage {stages} of {stages})"
+        ball_file = files[0].with_name(files[0].stem + ".protocol.json")
         if sp is None and ball_file.is_file():   # a follow-ball controller: its protocol
             speed = (f"follow-ball, see [`{ball_file.name}`]"
-                     f"({ball_file.relative_to(root).as_posix()}) | | | |")
-            where = "—"
+                     f"({ball_file.relative_to(root).as_posix()})")
         elif sp is None:
-            speed = (f"not measured (`python experiments/measure_speed.py {rel}` writes "
-                     f"`{Path(rel).with_suffix('.speed.json').as_posix()}`) | | | |")
-            where = "—"
+            speed = "not measured"
         else:
-            drift = sp.get("lateral_drift_cm_per_m")
-            speed = (f"{sp['mean_speed_cm_s']:.2f} / {sp['top_speed_cm_s']:.2f} | "
-                     f"{sp['n_success']}/{sp['n_trials']} | {sp['falls']} | "
-                     f"{'n/a' if drift is None else f'{drift:.1f}'} |")
-            where = f"`{sp_file}`"
-        rows.append(f"| [`{rel}`]({rel}) | {speed} {'n/a' if seed is None else seed} | "
-                    f"{_cell(machine)} | {made} | {where} |")
+            speed = f"{sp['mean_speed_cm_s']:.2f} / {sp['top_speed_cm_s']:.2f}"
+            if sp["n_success"] != sp["n_trials"]:
+                speed += f" ({sp['n_success']}/{sp['n_trials']} trials, {sp['falls']} falls)"
+        seed = tuned.get("seed", meta.get("seed"))
+        version = next((v for v in ((json.loads(p.read_text()).get("metadata") or {})
+                                    .get("code_version") for p in files) if v), None)
+        machine = _machine(tuned.get("device") or meta.get("device"),
+                           tuned.get("backend") or meta.get("backend"))
+        rows.append([link, speed, worst, "n/a" if seed is None else str(seed),
+                     _cell(machine), f"`{_cell(version)}`" if version else "not recorded", made])
     L = [README_BEGIN,
          "<!-- generated by experiments/make_report.py from the files in experiments/results/;"
          " do not edit by hand (tests/test_readme.py checks it) -->",
          "",
-         "| result | speed mean / top (cm/s) | trials ok | falls | lateral drift (cm/m) | "
-         "seed | machine | made by | speed measured in |",
-         "|---|---|---|---|---|---|---|---|---|"]
-    L += rows or ["| (no results yet) | | | | | | | | |"]
+         "| result (in `experiments/results/`) | speed mean / top (cm/s) | worst case (cm/s) | "
+         "seed | machine | code version | command |",
+         "|---|---|---|---|---|---|---|"]
+    L += ["| " + " | ".join(r) + " |" for r in rows] or ["| (no results yet) | | | | | | |"]
     L += ["", README_END]
     return "\n".join(L)
 

@@ -6,9 +6,6 @@ straight; it noted that "this was done manually, but could have been done using
 evolution". This stage does it with an evolution strategy. This module is the driver
 (:func:`tune`) and the public facade of the pieces, one job per module:
 
-* :mod:`neuroevo.convert`: :func:`controller_to_genome` / :func:`genome_to_controller_dict`,
-  a flat ``neuroevo-controller/1`` controller <-> the padded Genome + ControllerSpec of
-  the population rollout (exact round trip).
 * :mod:`neuroevo.tuning.ring`: the CPG ring (:func:`ring_of` of weights + roles,
   :func:`ring_info`, ring weights for a batch of frequencies).
 * :mod:`neuroevo.tuning.space`: :class:`ParamSpace`, continuous parameters theta in
@@ -35,7 +32,6 @@ from neuroevo.backends import device_description
 from neuroevo.config import RunConfig
 from neuroevo.envs import ers7
 from neuroevo.files import repo_relative
-from neuroevo.convert import controller_to_genome, genome_to_controller_dict
 from neuroevo.tuning.es import centered_ranks, es_optimize
 from neuroevo.tuning.objective import (FALL_SCORE, WORST_SCORE, SpeedObjective,
                                        make_speed_objective, ranges_dict)
@@ -45,7 +41,7 @@ from neuroevo.tuning.space import (DEFAULT_GROUPS, DEFAULT_SCALES, FREQ_BOUNDS, 
 
 __all__ = [
     "GROUPS", "DEFAULT_GROUPS", "DEFAULT_SCALES", "FALL_SCORE", "WORST_SCORE",
-    "controller_to_genome", "genome_to_controller_dict", "ring_info", "ParamSpace",
+    "ring_info", "ParamSpace",
     "centered_ranks", "es_optimize", "make_speed_objective", "tune",
     # also re-exported (used by name elsewhere): the other pieces' public names
     "FREQ_BOUNDS", "ring_of", "SpeedObjective", "ranges_dict",
@@ -63,7 +59,7 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
          lr_final: float | None = 0.02, sigma_final: float | None = None,
          objective: Callable | None = None, nthread: int | None = None,
          callback: Callable | None = None, verbose: bool = False, randomization=None,
-         dr_nominal: bool = False, scene=None):
+         dr_nominal: bool = False, scene=None, physics: str = "auto"):
     """Tune a controller's continuous parameters with OpenAI-ES + Adam.
 
     ctrl: Controller / dict / JSON path (a controller of the ERS-7).
@@ -71,7 +67,8 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
       controller's own ``model``, the scene its speed protocol measures on (the flat
       scene for every controller the main job exports).
     iterations, pop_size (even), sigma (normalised units), lr (Adam), seed: the ES
-      (:func:`es_optimize`). backend: ``"auto"``, ``"mjx"`` or ``"cmujoco"``.
+      (:func:`es_optimize`). backend: ``"auto"``, ``"mjx"`` or ``"cmujoco"``; physics:
+      MJX's implementation (``"jax"``, ``"warp"``, ``"auto"``; MJX backend only).
     episode_s, runup_s: episode length and flying-start run-up (s); init_noise: rad,
       joint-angle reset noise (the speed protocol's 0.05); episodes: episodes per
       candidate per iteration (different keys, averaged); drift_weight: score penalty
@@ -107,7 +104,8 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
                                          runup_s=runup_s, drift_weight=drift_weight,
                                          init_noise=init_noise, episodes=episodes,
                                          nthread=nthread, randomization=randomization,
-                                         dr_nominal=dr_nominal, scene=scene)
+                                         dr_nominal=dr_nominal, scene=scene,
+                                         physics=physics)
         used_backend = objective.backend
 
     def cb(row):

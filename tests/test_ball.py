@@ -47,7 +47,7 @@ def test_tropism_inputs_feed_the_connectors():
     assert net.syn_mask[:, t].sum() == 16          # nothing else reads them
     # a ball on the left changes the tick only through the connectors
     spec = rollout.make_spec(LAY, ball.io_map())
-    p = network.policy(net, spec)
+    p = network.to_controller(net, spec)
     a0 = jnp.asarray(spec.initial_activation)
     q = jnp.concatenate([jnp.asarray(ers7.HOME), jnp.zeros(4)])
     q_ball = q.at[12:].set(jnp.array([0.5, -0.2, 0.1, 1.0]))
@@ -62,33 +62,31 @@ def test_tropism_inputs_feed_the_connectors():
 
 
 def _controller(net):
-    return export.genome_to_controller(net, LAY.names, LAY.input_index, LAY.output_index,
-                                       ball.io_map(), modules.initial_activation(LAY),
-                                       sensor_names=ball.SENSOR_NAMES)
+    return export.to_dict(network.to_controller(net, rollout.make_spec(LAY, ball.io_map())))
 
 
 def test_export_order_and_reference_tick(tmp_path):
     net = ball_network(1)
     path = export.save_controller(_controller(net), tmp_path / "b.json")
     c = export.load_controller(path)
-    assert c.input_sensor == ball.SENSOR_NAMES and ball.is_ball_controller(c)
+    assert c.sensors == ball.SENSOR_NAMES and ball.is_ball_controller(c)
     spec = rollout.make_spec(LAY, ball.io_map())
-    p = controller.as_numpy(network.policy(net, spec), np.float64)
+    p = controller.cast(network.to_controller(net, spec), np.float64)
     rng = np.random.default_rng(0)
-    a_ref, a = c.a0, np.asarray(spec.initial_activation, np.float64)
+    a_ref, a = c.initial_activation, np.asarray(spec.initial_activation, np.float64)
     for _ in range(50):
         s = np.concatenate([ers7.HOME + rng.normal(0, 0.2, 12), rng.uniform(-1, 1, 4)])
-        a_ref, u_ref = export.controller_tick(c, a_ref, s)
+        a_ref, u_ref = controller.tick(c, a_ref, s)
         a, u = controller.tick(p, a, s, np)
         np.testing.assert_allclose(u_ref, u, atol=1e-12)
     # back to a genome + spec for the C backend (file numbering): the same ticks
     g, spec2 = ball.controller_to_genome(c)
-    p2 = controller.as_numpy(network.policy(jax.tree.map(jnp.asarray, g), spec2), np.float64)
+    p2 = controller.cast(network.to_controller(jax.tree.map(jnp.asarray, g), spec2), np.float64)
     np.testing.assert_array_equal(np.asarray(spec2.input_scale)[12:], ball.TROPISM_INPUT_SCALE)
-    a_ref, a = c.a0, np.asarray(spec2.initial_activation, np.float64)
+    a_ref, a = c.initial_activation, np.asarray(spec2.initial_activation, np.float64)
     for _ in range(50):
         s = np.concatenate([ers7.HOME + rng.normal(0, 0.2, 12), rng.uniform(-1, 1, 4)])
-        a_ref, u_ref = export.controller_tick(c, a_ref, s)
+        a_ref, u_ref = controller.tick(c, a_ref, s)
         a, u = controller.tick(p2, a, s, np)
         np.testing.assert_allclose(u_ref, u, atol=1e-6)   # float32 weights in the genome
     with pytest.raises(ValueError, match="not a follow-ball controller"):
@@ -133,15 +131,15 @@ def test_c_abi_takes_tropism_after_joints(tmp_path):
                        input=f"{len(S)}\n" + "\n".join(" ".join(map(repr, map(float, row)))
                                                        for row in S))
     out = np.array([[float(x) for x in ln.split()] for ln in r.stdout.strip().splitlines()])
-    a, ref = c.a0, []
+    a, ref = c.initial_activation, []
     for s in S:
-        a, u = export.controller_tick(c, a, s)
+        a, u = controller.tick(c, a, s)
         ref.append(u)
     assert np.abs(out - np.array(ref)).max() < 1e-12
     # the tropism inputs matter: zeroing them changes the set points
-    a, ref0 = c.a0, []
+    a, ref0 = c.initial_activation, []
     for s in S:
-        a, u = export.controller_tick(c, a, np.concatenate([s[:12], np.zeros(4)]))
+        a, u = controller.tick(c, a, np.concatenate([s[:12], np.zeros(4)]))
         ref0.append(u)
     assert np.abs(np.array(ref0) - np.array(ref)).max() > 1e-3
 

@@ -13,6 +13,7 @@ the MJCF, so C MuJoCo and MJX simulate the same robot.
 """
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 from typing import NamedTuple, Optional, Union
@@ -23,9 +24,11 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from neuroevo import files
+
 __all__ = [
     "LEGS", "JOINT_NAMES", "SENSOR_NAMES", "FOOT_GEOMS", "OBSTACLE_PREFIX", "HOME",
-    "OUTPUT_SCALE", "CONTROL_HZ", "MODELS_DIR", "MIN_HEIGHT", "MAX_TILT_DEG", "IOMap", "default_io",
+    "OUTPUT_SCALE", "CONTROL_HZ", "MODELS_DIR", "MIN_HEIGHT", "MAX_TILT_DEG", "default_io",
     "EnvState", "ERS7Env", "foot_contacts", "fall_check", "resolve_model_path",
     "MAX_QVEL", "World", "bind", "Observation", "observe", "valid_state", "perturbed_joints",
     "joint_noise", "heading", "up_z",
@@ -60,8 +63,8 @@ the software limits; J2 below -10 deg (adduction) is clamped by the actuator's c
 CONTROL_HZ = 125
 """Actuator frame rate of the ERS-7 (8 ms)."""
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
-"""The repository's ``models/`` directory (ers7.xml and scenes)."""
+MODELS_DIR = files.MODELS_DIR
+"""The package's ``models/`` directory (ers7.xml and scenes), installed with it."""
 
 MIN_HEIGHT = 0.07
 """m. Trunk origin below this height counts as fallen (standing: 0.142 m; lying on the
@@ -71,33 +74,17 @@ MAX_TILT_DEG = 60.0
 """deg. Trunk up-vector tilted from world z by more than this counts as fallen."""
 
 
-class IOMap(NamedTuple):
-    """Sensor -> input neuron and output neuron -> servo set point maps, each (12,) f32.
-
-    ``a_in = input_scale * q + input_offset``;
-    ``ctrl = output_offset + output_scale * tanh(a_out)``.
-    """
-
-    input_scale: jax.Array
-    input_offset: jax.Array
-    output_scale: jax.Array
-    output_offset: jax.Array
-
-
-def default_io() -> IOMap:
-    """The default :class:`IOMap`: input 0 and output bias 0 both mean "home".
-
-    output_offset = HOME, output_scale = OUTPUT_SCALE (rad), input_scale = 1/OUTPUT_SCALE
-    (1/rad), input_offset = -HOME/OUTPUT_SCALE.
-    """
+def default_io() -> dict:
+    """The ERS-7's sensor and servo maps (each (12,) float32, ``JOINT_NAMES`` order):
+    ``a_in = input_scale * q + input_offset``, ``ctrl = output_offset + output_scale *
+    tanh(a_out)``, with input 0 and output 0 both meaning "home": output_offset = HOME,
+    output_scale = OUTPUT_SCALE (rad), input_scale = 1/OUTPUT_SCALE (1/rad),
+    input_offset = -HOME/OUTPUT_SCALE. The keyword arguments of a
+    ``controller.Controller``'s maps (``rollout.make_spec``)."""
     home = jnp.asarray(HOME, jnp.float32)
     scale = jnp.asarray(OUTPUT_SCALE, jnp.float32)
-    return IOMap(
-        input_scale=1.0 / scale,
-        input_offset=-home / scale,
-        output_scale=scale,
-        output_offset=home,
-    )
+    return {"input_scale": 1.0 / scale, "input_offset": -home / scale,
+            "output_scale": scale, "output_offset": home}
 
 
 class EnvState(NamedTuple):
@@ -270,17 +257,15 @@ def observe(world: World, qpos, sensordata) -> Observation:
 
 
 def resolve_model_path(scene: Union[str, Path]) -> Path:
-    """A scene name in ``models/`` (e.g. ``"ers7_scene.xml"``) or a path -> existing Path.
+    """A scene name in ``models/`` (e.g. ``"ers7_scene.xml"``) or a path -> existing Path
+    (:func:`neuroevo.files.model_file`: a path relative to the current directory wins).
 
-    Raises FileNotFoundError naming the file when it does not exist.
+    Raises FileNotFoundError naming the file and the places tried when it does not exist.
     """
-    p = Path(scene)
-    candidates = [p] if p.is_absolute() else [p, MODELS_DIR / p]
-    for c in candidates:
-        if c.is_file():
-            return c.resolve()
-    tried = ", ".join(str(c) for c in candidates)
-    raise FileNotFoundError(f"ERS-7 model file not found: {scene!s} (tried {tried})")
+    try:
+        return files.model_file(scene)
+    except FileNotFoundError as e:
+        raise FileNotFoundError(f"ERS-7 model file not found: {e}") from None
 
 
 def _load_model(path: Path) -> mujoco.MjModel:
@@ -311,6 +296,14 @@ class ERS7Env:
       iterations, ls_iterations, timestep: optional solver / integrator overrides applied
         to the MjModel before ``mjx.put_model`` (so C MuJoCo users of ``env.mj_model``
         see the same values).
+      physics: MJX implementation, ``"jax"`` (default), ``"warp"`` (MuJoCo Warp) or
+        ``"auto"`` (:func:`neuroevo.physics.resolve`); ``env.physics`` is the resolved one.
+      contacts_per_world, constraints_per_world: Warp's contact and constraint buffers
+        per world (default: MJX's fixed layout of the scene, :func:`physics.buffer_sizes`);
+        a batch of B worlds gets ``naconmax = B * contacts_per_world`` (see
+        :meth:`for_batch`). A step whose contacts or constraint rows overflow them marks
+        the world(s) invalid (``valid`` False: fitness ``WORST_FITNESS``, counted in the
+        log's ``diverged``), so no contact is dropped silently.
 
     Attributes (host constants): ``mj_model``, ``mjx_model``, ``scene_path``, ``dt``
     (control period, s), ``substeps``, ``qpos_adr`` (12,), ``dof_adr`` (12,),
@@ -328,7 +321,12 @@ class ERS7Env:
         iterations: Optional[int] = None,
         ls_iterations: Optional[int] = None,
         timestep: Optional[float] = None,
+        physics: str = "jax",
+        contacts_per_world: Optional[int] = None,
+        constraints_per_world: Optional[int] = None,
     ):
+        from neuroevo import physics as physics_lib
+
         path = resolve_model_path(scene)
         m = _load_model(path)
         for name, v, cast in (("timestep", timestep, float), ("iterations", iterations, int),
@@ -354,7 +352,17 @@ class ERS7Env:
         # this process's own device (jax.devices()[0], MJX's default, belongs to process 0
         # under jax.distributed)
         device = jax.local_devices()[0]
-        self.mjx_model = mjx.put_model(m, device=device)
+        self.physics = physics_lib.resolve(physics, device)
+        if self.physics == "warp":
+            self.mjx_model = physics_lib.put_model_warp(m, device=device)
+            nc, nj = physics_lib.buffer_sizes(m)
+            self.contacts_per_world = int(contacts_per_world or nc)
+            self.constraints_per_world = int(constraints_per_world or nj)
+        else:
+            self.mjx_model = mjx.put_model(m, device=device)
+            self.contacts_per_world = self.constraints_per_world = None
+        self.batch = 1
+        self._templates = {}
         self.control_hz = float(control_hz)
         self.dt = ctrl_dt
         self.substeps = substeps
@@ -367,8 +375,52 @@ class ERS7Env:
                      "trunk_body_id", "foot_geom_ids", "floor_geom_id", "home_qpos",
                      "home_ctrl"):
             setattr(self, name, getattr(w, name))
-        # Template physics state (host, once): zeros with MJX's fixed contact layout.
-        self._data0 = mjx.make_data(self.mjx_model, device=device)
+        # Template physics state (host, once): zeros with MJX's fixed contact layout
+        # (Warp: buffers for a batch of ``self.batch`` worlds, :meth:`for_batch`).
+        self._device = device
+        self._data0 = self._template(1)
+
+    def _template(self, batch: int):
+        # Built eagerly even when first asked for inside a traced function (``for_batch``
+        # under ``jit``): the cached arrays must be concrete, or a second program reusing
+        # them would see the first program's tracers.
+        if batch not in self._templates:
+            with jax.ensure_compile_time_eval():
+                self._templates[batch] = self._make_template(batch)
+        return self._templates[batch]
+
+    def _make_template(self, batch: int):
+        if self.physics == "warp":
+            return mjx.make_data(
+                self.mj_model, device=self._device, impl="warp",
+                naconmax=int(batch) * self.contacts_per_world,
+                njmax=self.constraints_per_world)
+        return mjx.make_data(self.mjx_model, device=self._device)
+
+    def for_batch(self, batch: int) -> "ERS7Env":
+        """The env for ``vmap`` over ``batch`` worlds: with Warp a shallow copy whose
+        template holds the contact buffer of the whole batch (``naconmax`` is the total
+        over the vmapped worlds); with jax the env itself."""
+        batch = int(batch)
+        if self.physics != "warp" or batch == self.batch:
+            return self
+        env = copy.copy(self)
+        env.batch = batch
+        env._data0 = self._template(batch)
+        return env
+
+    def overflowed(self, data) -> jax.Array:
+        """() bool: Warp's contact or constraint buffer overflowed in the last physics step
+        (it counts every contact / row it found, also those it had no room for). False for
+        jax (its layout is fixed)."""
+        if self.physics != "warp":
+            return jnp.zeros((), bool)
+        from neuroevo import physics as physics_lib
+
+        impl = data._impl
+        return (jnp.any((impl.overflow & physics_lib.buffer_overflow_bits()) != 0)
+                | jnp.any(impl.nacon > impl.naconmax)
+                | jnp.any(impl.nefc > self.constraints_per_world))
 
     # ------------------------------------------------------------------ pure functions
     def _state(self, data: mjx.Data, t, valid, fallen=False) -> EnvState:
@@ -426,6 +478,21 @@ class ERS7Env:
         data = state.data.replace(ctrl=action.astype(state.data.ctrl.dtype))
 
         m = self.mjx_model if model is None else model
+        if self.physics == "warp":
+            def sub(carry, _):
+                d, over = carry
+                d = mjx.step(m, d)
+                return (d, over | self.overflowed(d)), None
+            (data, over), _ = jax.lax.scan(sub, (data, jnp.zeros((), bool)), None,
+                                           length=self.substeps)
+            # Warp clamps a NaN set point into ctrlrange (jax's physics goes NaN): a
+            # non-finite action makes the world invalid here as it does with jax
+            valid = (state.valid & ~over & jnp.all(jnp.isfinite(action))
+                     & valid_state(data.qpos, data.qvel, data.sensordata))
+            # Keep the last finite physics state once invalid (Warp's contact buffer is
+            # shared by the batch: Data.where leaves it alone).
+            data = state.data.where(valid, data)
+            return self._state(data, state.t + 1, valid, state.fallen)
         data, _ = jax.lax.scan(lambda d, _: (mjx.step(m, d), None), data, None,
                                length=self.substeps)
         valid = state.valid & valid_state(data.qpos, data.qvel, data.sensordata)
