@@ -21,6 +21,11 @@ BACKENDS = ("auto", "mjx", "cmujoco")
 SQUARES = ("signed", "plain")
 #: physics steps that divide the 8 ms control tick (8, 4, 2 and 1 substeps)
 TIMESTEPS = (0.001, 0.002, 0.004, 0.008)
+#: how a team's fitness over its K starts is formed (evolution.team_fitness)
+OBJECTIVES = ("mean", "mean-std", "quantile")
+#: the fields ``--nominal`` sets: the nominal robot, no delays, the plain mean over starts
+NOMINAL = dict(dr=False, latency="none", latency_cmd_ticks=0, latency_sensor_ticks=0,
+               objective="mean", tune_episodes=1)
 
 
 @dataclass(frozen=True)
@@ -47,7 +52,7 @@ class RunConfig:
     latency: str = "none"                    # "none" (0, 0) or "openr": command 4, sensor 1 ticks
     latency_cmd_ticks: int = 0               # + extra command delay, 8 ms ticks
     latency_sensor_ticks: int = 0            # + extra sensor delay, 8 ms ticks
-    dr: bool = False                         # domain randomisation per evaluation (off: as always)
+    dr: bool = True                          # domain randomisation per evaluation (--nominal: off)
     dr_torque: float = 0.2                   # torque limit x U(1 -+ 0.2): battery, wear
     dr_speed: float = 0.1                    # no-load speed x U(1 -+ 0.1)
     dr_kp: float = 0.35                      # position gain x U(1 -+ 0.35): uncalibrated
@@ -55,8 +60,10 @@ class RunConfig:
     dr_friction: float = 0.5                 # foot-ground friction x U(0.5, 1.5)
     dr_payload: float = 0.12                 # trunk + U(0, 0.12) x robot mass
     dr_slope_deg: float = 2.0                # floor pitch and roll U(-2, 2) deg
-    dr_latency_cmd_max: int = 5              # command delay U{fixed .. 5} ticks
-    dr_latency_sensor_max: int = 2           # sensor delay U{fixed .. 2} ticks
+    dr_com_mm: float = 10.0                  # trunk centre of mass shift U(-10, 10) mm in x, y
+    dr_sensor_noise_deg: float = 1.0         # joint-angle sensor noise, std U(0, 1) deg per robot
+    dr_latency_cmd_max: int = 5              # command delay U{fixed .. 5} ticks (0-40 ms)
+    dr_latency_sensor_max: int = 5           # sensor delay U{fixed .. 5} ticks (0-40 ms)
     obstacle_height_min: float = 0.0         # obstacle height x U(min, 1) per evaluation
                                              # (1: always the scene's 16 mm, as the paper;
                                              # 0: RESULTS.md "Obstacle heights from 0")
@@ -71,6 +78,10 @@ class RunConfig:
     migrate_every: int = 10                  # M: ring migration of each island's best team
     starts: int = 2                          # K perturbed starts averaged per evaluation
     confirm_starts: int = 4                  # Kc fresh starts confirming a new best record
+    objective: str = "mean"                  # team fitness over the K starts: "mean",
+                                             # "mean-std" (mean - k std), "quantile" (q)
+    objective_k: float = 1.0                 # k of "mean-std"
+    objective_q: float = 0.25                # q of "quantile" (numpy's linear quantile)
     memory: float = 4.0                      # evaluations a survivor's fitness averages
     scan_generations: int = 1                # MJX: generations per device call (lax.scan)
     slots: int = 24                          # slot capacity of each population
@@ -92,12 +103,17 @@ class RunConfig:
     tune_sigma: float = 0.2
     tune_lr: float = 0.1
     tune_episode_s: float = 5.0
+    tune_episodes: int = 2                   # robots per candidate and ES iteration (averaged)
+    tune_dr_nominal: bool = True             # with dr: the first of them the nominal robot
     # --- bookkeeping ------------------------------------------------------------
     time_budget_min: float = 0.0             # stop evolving after this many minutes (0: off;
                                              # the generation count then depends on speed)
     checkpoint_every: int = 10
     keep_checkpoints: int = 3
     speed_trials: int = 10
+    robustness_trials: int = 10              # trials per row of the end-of-run robustness
+                                             # report (0: no report)
+    robustness_random: int = 8               # random models in that report
     progress: bool = True
 
     def validate(self) -> "RunConfig":
@@ -127,6 +143,8 @@ class RunConfig:
             need(0 <= getattr(self, name) < 1, name, "0 <= value < 1 (a +- fraction)")
         need(0 <= self.dr_payload <= 1, "dr_payload", "0 .. 1 (fraction of the robot mass)")
         need(0 <= self.dr_slope_deg <= 15, "dr_slope_deg", "0 .. 15 degrees")
+        need(0 <= self.dr_com_mm <= 50, "dr_com_mm", "0 .. 50 mm")
+        need(0 <= self.dr_sensor_noise_deg <= 10, "dr_sensor_noise_deg", "0 .. 10 degrees")
         need(0 <= self.obstacle_height_min <= 1, "obstacle_height_min",
              "0 .. 1 (a factor on the scene's obstacle height)")
         need(0 <= self.max_hidden <= 64, "max_hidden", "0 .. 64")
@@ -138,6 +156,9 @@ class RunConfig:
         need(self.migrate_every >= 0, "migrate_every", ">= 0 generations (0: never)")
         need(1 <= self.starts <= 64, "starts", "1 .. 64")
         need(1 <= self.confirm_starts <= 256, "confirm_starts", "1 .. 256")
+        need(self.objective in OBJECTIVES, "objective", OBJECTIVES)
+        need(0 <= self.objective_k <= 10, "objective_k", "0 .. 10 (multiples of the std)")
+        need(0 <= self.objective_q <= 1, "objective_q", "0 .. 1 (a quantile)")
         need(1.0 <= self.memory <= 1e6, "memory", "1 .. 1e6 evaluations")
         need(1 <= self.scan_generations <= 1000, "scan_generations", "1 .. 1000")
         need(1 <= self.initial_size <= self.slots, "initial_size", f"1 .. slots ({self.slots})")
@@ -156,10 +177,13 @@ class RunConfig:
         need(self.time_budget_min >= 0, "time_budget_min", ">= 0 minutes (0: no budget)")
         need(self.keep_checkpoints >= 2, "keep_checkpoints", ">= 2 (a corrupt latest falls back)")
         need(self.speed_trials >= 1, "speed_trials", ">= 1")
+        need(self.robustness_trials >= 0, "robustness_trials", ">= 0 (0: no report)")
+        need(self.robustness_random >= 0, "robustness_random", ">= 0")
         need(self.tune_iterations >= 0, "tune_iterations", ">= 0 (0: no tuning stage)")
         need(self.tune_pop >= 2 and self.tune_pop % 2 == 0, "tune_pop", "an even number >= 2")
         need(self.tune_sigma > 0, "tune_sigma", "> 0")
         need(self.tune_lr > 0, "tune_lr", "> 0")
+        need(1 <= self.tune_episodes <= 64, "tune_episodes", "1 .. 64")
         need(self.tune_episode_s > 2.0, "tune_episode_s", "> 2 s (1.5 s run-up + timing)")
         return self
 
@@ -176,11 +200,13 @@ PRESETS: dict[str, dict] = {
     # default: a 2-core laptop CPU, C MuJoCo backend, < 15 minutes
     "cpu": {},
     # a smoke run for CI and tests: seconds, not minutes
-    # (two islands, two starts and a memory, so that the engine tests cover them)
+    # (two islands, two starts and a memory, so that the engine tests cover them; robust
+    # like the default, so that they cover its program too; no robustness report: its
+    # 24 rows of a non-walking controller, each trial timing out after 20 s, take minutes)
     "tiny": dict(generations=3, episode_s=1.0, slots=6, mean_size=3.0, initial_size=3,
                  max_hidden=2, checkpoint_every=1, speed_trials=2, tune_iterations=1,
                  tune_pop=4, tune_episode_s=2.5, islands=2, starts=2, memory=4.0,
-                 migrate_every=2, confirm_starts=2),
+                 migrate_every=2, confirm_starts=2, robustness_trials=0),
     # one GPU (MJX): 24 islands x 3 populations x 112 slots, "best" pairing (E = 336 team
     # rows per island) x 2 common starts + 8 confirmation starts = 16,136 robots per
     # generation, the batch at which an H100 saturates (benchmarks/RESULTS.md: 2.27-2.36 M
@@ -201,12 +227,13 @@ PRESETS: dict[str, dict] = {
                 max_hidden=3, checkpoint_every=10, tune_iterations=300, tune_pop=512,
                 timestep=0.004),
     # the paper's budget: 4320 generations of an ENS3 population of about 70, 10 s each
-    # (the paper's settings throughout: one start, the last draw decides, ISEE gamma,
+    # (the paper's settings throughout: the nominal robot, one start, the last draw decides, ISEE gamma,
     # the gentle preset's own mutation widths, the 2.2 Hz CPG, fixed 16 mm obstacles)
     "paper": dict(generations=4320, episode_s=10.0, slots=128, mean_size=50.0,
                   initial_size=50, max_hidden=6, checkpoint_every=100, variation="gentle",
                   islands=1, starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2,
-                  leg_p_w=None, leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0),
+                  leg_p_w=None, leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0,
+                  **NOMINAL),   # the paper evolved the nominal robot
 }
 
 
@@ -223,15 +250,18 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "task": ("scene", "episode_s", "init_noise", "timestep", "alpha", "square"),
     "robustness": ("latency", "latency_cmd_ticks", "latency_sensor_ticks", "dr", "dr_torque",
                    "dr_speed", "dr_kp", "dr_armature", "dr_friction", "dr_payload",
-                   "dr_slope_deg", "dr_latency_cmd_max", "dr_latency_sensor_max",
+                   "dr_slope_deg", "dr_com_mm", "dr_sensor_noise_deg", "dr_latency_cmd_max",
+                   "dr_latency_sensor_max",
                    "obstacle_height_min"),
     "network": ("max_hidden", "cpg_freq_hz", "cpg_alpha"),
-    "evolution": ("pairing", "islands", "migrate_every", "starts", "confirm_starts", "memory",
+    "evolution": ("pairing", "islands", "migrate_every", "starts", "confirm_starts", "objective",
+                  "objective_k", "objective_q", "memory",
                   "scan_generations", "slots", "mean_size", "initial_size", "gamma",
                   "cost_neuron", "cost_synapse", "variation", "coord_weight_limit",
                   "leg_p_w", "leg_sigma_w", "leg_p_b", "leg_sigma_b"),
-    "tuning": ("tune_iterations", "tune_pop", "tune_sigma", "tune_lr", "tune_episode_s"),
-    "protocol": ("eval_scene", "speed_trials"),
+    "tuning": ("tune_iterations", "tune_pop", "tune_sigma", "tune_lr", "tune_episode_s",
+               "tune_episodes", "tune_dr_nominal"),
+    "protocol": ("eval_scene", "speed_trials", "robustness_trials", "robustness_random"),
     "checkpoints": ("checkpoint_every", "keep_checkpoints"),
 }
 
@@ -248,7 +278,8 @@ def save_config(cfg: RunConfig, path) -> None:
 #: Fields whose default changed when they were added, with the value every run before them
 #: had: a config.yaml without the field (an older run folder, e.g. resumed) keeps it, so
 #: that ``--resume`` continues the same program.
-ADDED_LATER = {"obstacle_height_min": 1.0}
+ADDED_LATER = {"obstacle_height_min": 1.0,
+               "dr_com_mm": 0.0, "dr_sensor_noise_deg": 0.0}
 
 
 def load_config(path) -> RunConfig:
@@ -289,6 +320,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     (default: None = take the preset's value)."""
     parser.add_argument("--preset", default="cpu", choices=sorted(PRESETS),
                         help="named preset the flags override (default: cpu)")
+    parser.add_argument("--nominal", action="store_true",
+                        help="evolve and tune the nominal robot: no domain randomisation, "
+                             "no delays, the mean over starts (sets " +
+                             ", ".join(f"{k}={v}" for k, v in NOMINAL.items()) +
+                             "; other flags still override)")
     by_name = {f.name: f for f in fields(RunConfig)}
     for group, names in GROUPS.items():
         section = parser.add_argument_group(group)
@@ -308,6 +344,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def from_args(args: argparse.Namespace) -> RunConfig:
     overrides = {f.name: getattr(args, f.name) for f in fields(RunConfig)
                  if getattr(args, f.name, None) is not None}
+    if getattr(args, "nominal", False):
+        overrides = {**NOMINAL, **overrides}
     return from_preset(args.preset, **overrides)
 
 

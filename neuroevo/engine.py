@@ -65,7 +65,9 @@ class Experiment:
         self.plan = evolution.Plan(islands=cfg.islands, starts=cfg.starts,
                                    confirm_starts=cfg.confirm_starts,
                                    migrate_every=cfg.migrate_every, scheme=cfg.pairing,
-                                   pad_multiple=n_dev, seed=cfg.seed)
+                                   pad_multiple=n_dev, seed=cfg.seed,
+                                   objective=cfg.objective, objective_k=cfg.objective_k,
+                                   objective_q=cfg.objective_q)
         # MJX: one device program per generation (several with scan_generations > 1)
         mjx = self.backend == "mjx"
         self.step = (evolution.make_generation if mjx else evolution.make_host_generation)(

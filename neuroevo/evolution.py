@@ -12,7 +12,8 @@ a leading island axis and ``vmap``-ped. One generation (:func:`prepare`, the rol
               + the last candidate x Kc starts   #   keys are the same for every team;
                                                  #   Kc fresh keys to confirm the best
     result  = rollout(rows, row_keys, alpha)     # eq. 2 per row, one call
-    F_team  = mean of its K rows (WORST_FITNESS if any start diverged)
+    F_team  = objective over its K rows          # mean, mean - k std or a low quantile
+                                                 #   (WORST_FITNESS if any start diverged)
     evo     = vmap(coevolution.tell)             # ENS3 selection + variation; survivors
                                                  #   keep a running mean (sel memory)
     best    = the candidate if its confirmed F beats the record
@@ -58,6 +59,8 @@ class Plan(NamedTuple):
     for the candidate. migrate_every: M generations between ring migrations (0 = never).
     scheme: co-evolution pairing (``coevolution.pairing``). pad_multiple: the row count
     is padded to a multiple of this (the MJX mesh size). seed: the run's seed.
+    objective, objective_k, objective_q: how a team's fitness over its starts is formed
+    (:func:`team_fitness`), for selection, the candidate and its confirmation alike.
     """
 
     islands: int = 1
@@ -67,6 +70,9 @@ class Plan(NamedTuple):
     scheme: str = coevolution.DEFAULT_SCHEME
     pad_multiple: int = 1
     seed: int = 0
+    objective: str = "mean"
+    objective_k: float = 1.0
+    objective_q: float = 0.25
 
 
 class Candidate(NamedTuple):
@@ -191,15 +197,32 @@ def prepare(state: RunState, gen, plan: Plan) -> Rows:
 
 # --------------------------------------------------------------------------- finish
 
-def team_fitness(f, ok):
-    """A team's fitness from its K starts: f, ok (..., K) -> (mean, std, all ok), each
-    (...,). The mean is ``WORST_FITNESS`` (std 0) where any start is not ok (diverged or
-    not viable): a controller that blows up from some starts is not averaged away."""
+OBJECTIVES = ("mean", "mean-std", "quantile")
+
+
+def team_fitness(f, ok, objective: str = "mean", k: float = 1.0, q: float = 0.25):
+    """A team's fitness from its K starts: f, ok (..., K) -> (value, std, all ok), each
+    (...,). ``objective`` (static): ``"mean"`` the mean over the starts, ``"mean-std"``
+    the mean minus ``k`` times the (population) standard deviation, ``"quantile"`` the
+    ``q`` quantile (numpy's default, linear interpolation; q = 0: the worst start). The
+    value is ``WORST_FITNESS`` (std 0) where any start is not ok (diverged or not
+    viable): a controller that blows up from some starts is not averaged away."""
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     good = jnp.all(ok, axis=-1)
     fz = jnp.where(ok, f, 0.0)
     m = jnp.mean(fz, axis=-1)
     sd = jnp.sqrt(jnp.maximum(jnp.mean(fz * fz, axis=-1) - m * m, 0.0))
+    if objective == "mean-std":
+        m = m - jnp.asarray(k, fz.dtype) * sd
+    elif objective == "quantile":
+        m = jnp.quantile(fz, jnp.asarray(q, fz.dtype), axis=-1)
     return jnp.where(good, m, rollout.WORST_FITNESS), jnp.where(good, sd, 0.0), good
+
+
+def _team_fitness(plan: Plan, f, ok):
+    """:func:`team_fitness` with the plan's objective."""
+    return team_fitness(f, ok, plan.objective, plan.objective_k, plan.objective_q)
 
 
 def _pick(pops, island, pairing, e):
@@ -233,12 +256,13 @@ def migrate(evo: coevolution.CoevoState) -> coevolution.CoevoState:
     return evo._replace(populations=pops)
 
 
-def confirm(best: BestRecord, cand: Candidate, f, ok, distance):
+def confirm(best: BestRecord, cand: Candidate, f, ok, distance, plan: Plan = Plan()):
     """The record after confirming ``cand`` on fresh starts: f, ok, distance (Kc,) of
     its rows. The candidate replaces the record only if it exists (generation >= 0),
     no start failed and its mean beats the record. Returns (record, confirmed mean,
-    its std, confirmed?) -- one rule for the in-program and the final confirmation."""
-    cf, csd, cgood = team_fitness(f, ok)
+    its std, confirmed?) -- one rule for the in-program and the final confirmation; the
+    mean is the plan's objective (:func:`team_fitness`) over the fresh starts."""
+    cf, csd, cgood = _team_fitness(plan, f, ok)
     confirmed = (cand.generation >= 0) & cgood
     better = confirmed & (cf > best.fitness)
     new = BestRecord(
@@ -261,7 +285,7 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
     T = I * E
     f = jnp.asarray(res.fitness, jnp.float32)
     ok_row = jnp.asarray(res.valid, bool) & (f > _VIABLE) & rows.mask
-    F, sd, good = team_fitness(f[:T * K].reshape(T, K), ok_row[:T * K].reshape(T, K))
+    F, sd, good = _team_fitness(plan, f[:T * K].reshape(T, K), ok_row[:T * K].reshape(T, K))
     dist_row = jnp.asarray(res.distance, jnp.float32)
     dist = jnp.mean(dist_row[:T * K].reshape(T, K), axis=-1)
     chg = jnp.mean(jnp.asarray(res.direction_changes, jnp.float32)[:T * K].reshape(T, K), -1)
@@ -284,7 +308,7 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
 
     # confirmation of the previous candidate on Kc fresh starts
     c = slice(T * K, T * K + Kc)
-    best, cf, csd, confirmed = confirm(state.best, old, f[c], ok_row[c], dist_row[c])
+    best, cf, csd, confirmed = confirm(state.best, old, f[c], ok_row[c], dist_row[c], plan)
 
     migrated = jnp.asarray(False)
     if I > 1 and plan.migrate_every > 0:
@@ -392,7 +416,7 @@ def confirm_last(state: RunState, plan: Plan, gen: int, rollout_fn: Callable,
     f = jnp.asarray(res.fitness, jnp.float32)[:Kc]
     ok = jnp.asarray(res.valid, bool)[:Kc] & (f > _VIABLE)
     best, _, _, _ = confirm(state.best, c, f, ok,
-                            jnp.asarray(res.distance, jnp.float32)[:Kc])
+                            jnp.asarray(res.distance, jnp.float32)[:Kc], plan)
     return state._replace(best=best)
 
 

@@ -39,6 +39,14 @@ them never recompiles; a field left ``None`` is not randomised and costs nothing
   ``obstacle_height_min`` (< 1: on; the cpu and gpu presets draw x U(0, 1), the paper
   preset keeps 16 mm), with ``dr`` on or off: it is a task setting rather than a property
   of the robot, so it is not part of ``dr``.
+* ``com``: shift (dx, dy) of the trunk's centre of mass (``body_ipos``; m, x and y
+  drawn independently from (lo, hi)): where battery, head and attachments put the mass
+  (the trunk is 0.61 kg of the 1.62 kg; its COM is a guess, ../shared/ERS7.md). Its
+  inertia about the COM is kept.
+* ``sensor_noise``: std (rad) of the joint-angle sensor noise, one per robot; every tick
+  each of the 12 readings the network gets is the joint angle plus ``std * N(0, 1)``
+  (:func:`sensor_noise`: a stream of the row key, the same in both backends), added
+  before the sensor delay. Not a model property: the physics is unchanged.
 * ``latency_cmd``, ``latency_sensor``: integer delays in 8 ms control ticks, inclusive
   ranges, each at most :data:`MAX_LATENCY_TICKS`. Command delay k: the set point the
   network computes at tick t reaches the servo at tick t + k (before that the servo
@@ -82,6 +90,7 @@ Default ranges (:data:`DEFAULT_RANGES`, the config's ``dr_*`` defaults), and why
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from typing import NamedTuple, Optional
 
@@ -93,12 +102,15 @@ __all__ = [
     "MAX_LATENCY_TICKS", "LATENCY_PRESETS", "DEFAULT_RANGES", "Ranges", "Params", "Indices",
     "indices", "as_arrays", "fixed", "sample", "sample_batch", "apply_mjx", "apply_mjmodel",
     "write_fields", "model_fields", "from_config", "latency_ticks", "physical",
-    "has_latency", "DelayLine",
+    "has_latency", "has_sensor_noise", "sensor_noise", "sensor_noise_batch", "DelayLine",
+    "MAX_COM_SHIFT",
 ]
 
 #: Longest command or sensor delay, ticks (static: the rollouts' ring buffers hold
 #: MAX_LATENCY_TICKS + 1 entries).
 MAX_LATENCY_TICKS = 8
+#: Largest trunk centre-of-mass shift a ``com`` range may ask for, m.
+MAX_COM_SHIFT = 0.05
 
 #: Named (command, sensor) delays in ticks; see the module docstring.
 LATENCY_PRESETS = {"none": (0, 0), "openr": (4, 1)}
@@ -109,9 +121,14 @@ _STREAM = 0x0D12
 #: the obstacle height's own stream (drawn apart from the split of the other fields, so
 #: that adding it left every earlier draw as it was)
 _STREAM_OBSTACLE = 0x0B57
+#: the per-tick sensor noise stream (fold_in of the row key; apart from the draws)
+_SENSOR_NOISE_TICKS = 0x5E16
 
 _FLOAT_FIELDS = ("torque", "speed", "kp", "armature", "friction", "payload", "slope",
-                 "obstacle")
+                 "obstacle", "com")
+#: the fields drawn from their own streams (added after the split fields, so that
+#: adding them left every earlier draw as it was)
+_OWN_STREAMS = {"obstacle": 0x0B57, "com": 0x0C0A, "sensor_noise": 0x5E15}
 _INT_FIELDS = ("latency_cmd", "latency_sensor")
 
 
@@ -120,7 +137,8 @@ class Ranges(NamedTuple):
 
     Factors (x nominal): torque, speed, kp, armature, friction, obstacle (height, 0 .. 1).
     payload: fraction of the robot mass added to the trunk. slope: rad, for pitch and roll
-    each. latency_cmd, latency_sensor: int ticks, inclusive. Use :func:`as_arrays` (or
+    each. com: m, the trunk's centre-of-mass shift in x and y each. sensor_noise: rad, the
+    std of the joint-angle sensor noise. latency_cmd, latency_sensor: int ticks, inclusive. Use :func:`as_arrays` (or
     :func:`from_config`) to get traced arrays; which fields are None is part of the compiled program, the
     values are not.
     """
@@ -135,14 +153,17 @@ class Ranges(NamedTuple):
     latency_cmd: Optional[jax.Array] = None
     latency_sensor: Optional[jax.Array] = None
     obstacle: Optional[jax.Array] = None
+    com: Optional[jax.Array] = None
+    sensor_noise: Optional[jax.Array] = None
 
 
 class Params(NamedTuple):
     """One robot's draw (or, with a leading axis, a population's). None = nominal.
 
     torque, speed, kp, armature, friction, obstacle: () factors; payload: () fraction of
-    the robot mass; slope: (2,) pitch, roll in rad; latency_cmd, latency_sensor: () int32
-    ticks.
+    the robot mass; slope: (2,) pitch, roll in rad; com: (2,) trunk centre-of-mass shift
+    (x, y) in m; sensor_noise: () std of the joint-angle noise, rad; latency_cmd,
+    latency_sensor: () int32 ticks.
     Build single changes by hand, e.g. ``Params(torque=0.8)`` (motor 20 % weaker),
     ``Params(latency_cmd=4)``, for :func:`apply_mjmodel` / the speed protocol.
     """
@@ -157,17 +178,20 @@ class Params(NamedTuple):
     latency_cmd: Optional[jax.Array] = None
     latency_sensor: Optional[jax.Array] = None
     obstacle: Optional[jax.Array] = None
+    com: Optional[jax.Array] = None
+    sensor_noise: Optional[jax.Array] = None
 
 
 #: the fields drawn from the split of ``fold_in(key, _STREAM)`` (in this order): all but
 #: "obstacle", which has its own stream (_STREAM_OBSTACLE)
-_SPLIT_FIELDS = tuple(f for f in Ranges._fields if f != "obstacle")
+_SPLIT_FIELDS = tuple(f for f in Ranges._fields if f not in _OWN_STREAMS)
 
 DEFAULT_RANGES = dict(
     torque=(0.8, 1.2), speed=(0.9, 1.1), kp=(0.65, 1.35), armature=(0.6, 1.4),
     friction=(0.5, 1.5), payload=(0.0, 0.12),
     slope=(-math.radians(2.0), math.radians(2.0)),
-    latency_cmd=(0, 5), latency_sensor=(0, 2))
+    latency_cmd=(0, 5), latency_sensor=(0, 5), com=(-0.010, 0.010),
+    sensor_noise=(0.0, math.radians(1.0)))
 """The default ranges (module docstring: why), plain numbers; ``as_arrays(Ranges(**d))``."""
 
 
@@ -200,6 +224,12 @@ def as_arrays(ranges: Ranges) -> Ranges:
         if name == "obstacle" and (a[0] < 0 or a[1] > 1):
             raise ValueError(f"randomization range 'obstacle': height factors in 0 .. 1, "
                              f"got {v!r}")
+        if name == "com" and (a[0] < -MAX_COM_SHIFT or a[1] > MAX_COM_SHIFT):
+            raise ValueError(f"randomization range 'com': shifts in -{MAX_COM_SHIFT} .. "
+                             f"{MAX_COM_SHIFT} m, got {v!r}")
+        if name == "sensor_noise" and (a[0] < 0 or a[1] > 0.2):
+            raise ValueError(f"randomization range 'sensor_noise': std 0 .. 0.2 rad, "
+                             f"got {v!r}")
         if name == "payload" and a[0] <= -1:
             raise ValueError(f"randomization range 'payload' must be > -1, got {v!r}")
         out[name] = jnp.asarray(a, dtype)
@@ -218,6 +248,27 @@ def physical(x) -> bool:
     return x is not None and any(getattr(x, n) is not None for n in _FLOAT_FIELDS)
 
 
+def has_sensor_noise(x) -> bool:
+    """Whether Ranges / Params ``x`` sets joint-angle sensor noise (static)."""
+    return x is not None and getattr(x, "sensor_noise", None) is not None
+
+
+def sensor_noise(key: jax.Array, sigma, t) -> jax.Array:
+    """Pure JAX: the (12,) float32 joint-angle sensor noise of tick ``t`` of the row with
+    reset key ``key``: ``sigma * N(0, 1)``, drawn from ``fold_in(fold_in(key, stream),
+    t)`` (the one rule of both backends; the C backend vmaps it over rows and ticks)."""
+    k = jax.random.fold_in(jax.random.fold_in(key, _SENSOR_NOISE_TICKS), t)
+    return jnp.asarray(sigma, jnp.float32) * jax.random.normal(k, (12,), jnp.float32)
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def sensor_noise_batch(keys: jax.Array, sigma: jax.Array, n_ticks: int) -> jax.Array:
+    """:func:`sensor_noise` of (P, 2) row keys and (P,) std for ticks 0 .. n_ticks - 1:
+    (n_ticks, P, 12) float32 (jitted)."""
+    ts = jnp.arange(n_ticks, dtype=jnp.int32)
+    return jax.vmap(lambda t: jax.vmap(sensor_noise, in_axes=(0, 0, None))(keys, sigma, t))(ts)
+
+
 def has_latency(x) -> bool:
     """Whether Ranges / Params ``x`` sets a command or sensor delay (static)."""
     return x is not None and any(getattr(x, n) is not None for n in _INT_FIELDS)
@@ -233,7 +284,7 @@ def sample(key: jax.Array, ranges: Ranges) -> Params:
     """
     ks = dict(zip(_SPLIT_FIELDS,
                   jax.random.split(jax.random.fold_in(key, _STREAM), len(_SPLIT_FIELDS))))
-    ks["obstacle"] = jax.random.fold_in(key, _STREAM_OBSTACLE)
+    ks.update({n: jax.random.fold_in(key, c) for n, c in _OWN_STREAMS.items()})
     out = {}
     for name in Ranges._fields:
         r, k = getattr(ranges, name), ks[name]
@@ -245,7 +296,7 @@ def sample(key: jax.Array, ranges: Ranges) -> Params:
             out[name] = jnp.clip(v, 0, MAX_LATENCY_TICKS)
         else:
             r = jnp.asarray(r, jnp.float32)
-            shape = (2,) if name == "slope" else ()
+            shape = (2,) if name in ("slope", "com") else ()
             out[name] = jax.random.uniform(k, shape, jnp.float32, r[0], r[1])
     return Params(**out)
 
@@ -300,7 +351,7 @@ def indices(model) -> Indices:
 #: The touched model entries: (model field, ``Indices`` field or None, column or None,
 #: _derive key, the Params fields that change it). Shapes of the entries: forcerange
 #: (12, 2); damping, gain0, bias1, armature (12,); friction0 (G,); trunk_mass ();
-#: trunk_inertia (3,); gravity (3,); obstacle_r (radius), obstacle_z (centre height) (O,).
+#: trunk_inertia (3,); gravity (3,); trunk_ipos (3,); obstacle_r (radius), obstacle_z (centre height) (O,).
 _WRITES = (
     ("actuator_forcerange", "act", None, "forcerange", ("torque",)),
     ("dof_damping", "dof", None, "damping", ("torque", "speed")),
@@ -313,6 +364,7 @@ _WRITES = (
     ("opt.gravity", None, None, "gravity", ("slope",)),
     ("geom_size", "obstacles", 0, "obstacle_r", ("obstacle",)),
     ("geom_pos", "obstacles", 2, "obstacle_z", ("obstacle",)),
+    ("body_ipos", "trunk", None, "trunk_ipos", ("com",)),
 )
 
 
@@ -356,6 +408,10 @@ def _derive(xp, nom: dict, p: Params) -> dict:
         m_new = nom["trunk_mass"] + xp.asarray(p.payload) * nom["total_mass"]
         out["trunk_mass"] = m_new
         out["trunk_inertia"] = nom["trunk_inertia"] * c(m_new / nom["trunk_mass"])
+    if p.com is not None:      # trunk centre of mass shifted by (dx, dy), height kept
+        d = xp.asarray(p.com)
+        out["trunk_ipos"] = nom["trunk_ipos"] + xp.concatenate(
+            [d, xp.zeros(d.shape[:-1] + (1,), d.dtype)], axis=-1)
     if p.slope is not None:
         s = xp.asarray(p.slope)
         pitch, roll = s[..., 0], s[..., 1]
@@ -483,7 +539,8 @@ def from_config(cfg) -> Optional[Ranges]:
     ``obstacle`` = (min, 1), with ``dr`` on or off. With ``cfg.dr`` off only a nonzero
     fixed latency (lo = hi) or the obstacle range gives Ranges; with ``cfg.dr`` on every
     ``dr_*`` field > 0 gives a range (0 = that quantity not randomised): factors
-    ``1 +- dr_x``, payload ``(0, dr_payload)``, slope ``+- dr_slope_deg``, delays from the
+    ``1 +- dr_x``, payload ``(0, dr_payload)``, slope ``+- dr_slope_deg``, centre-of-mass
+    shift ``+- dr_com_mm``, sensor noise std ``(0, dr_sensor_noise_deg)``, delays from the
     fixed ones up to ``max(fixed, dr_latency_cmd_max / dr_latency_sensor_max)``.
     """
     c0, s0 = LATENCY_PRESETS[cfg.latency]
@@ -505,6 +562,10 @@ def from_config(cfg) -> Optional[Ranges]:
     if cfg.dr_slope_deg > 0:
         a = math.radians(float(cfg.dr_slope_deg))
         r["slope"] = (-a, a)
+    if getattr(cfg, "dr_com_mm", 0) > 0:
+        r["com"] = (-1e-3 * float(cfg.dr_com_mm), 1e-3 * float(cfg.dr_com_mm))
+    if getattr(cfg, "dr_sensor_noise_deg", 0) > 0:
+        r["sensor_noise"] = (0.0, math.radians(float(cfg.dr_sensor_noise_deg)))
     r["latency_cmd"] = (c, max(c, int(cfg.dr_latency_cmd_max)))
     r["latency_sensor"] = (s, max(s, int(cfg.dr_latency_sensor_max)))
     if r["latency_cmd"] == (0, 0) and r["latency_sensor"] == (0, 0):

@@ -61,6 +61,40 @@ def _speed(path, cfg, run_dir, name, log):
     return sp
 
 
+def robustness_reports(cfg, paths: dict, run_dir, log=print) -> dict:
+    """The robustness report (:func:`neuroevo.analysis.robustness`: every single change,
+    the delays, ``cfg.robustness_random`` random models; ``cfg.robustness_trials``
+    trials a row, no frequency sweep) of each controller of ``paths``
+    (``{"evolved": best.json, "final": tuned.json}``), printed and saved as
+    ``robustness.json`` beside the run; returns the summary's entries: per controller
+    (prefix ``evolved_`` or none for the final one) the worst row, its speed, the
+    smallest share of the nominal speed kept and whether every row holds its floor."""
+    from neuroevo import analysis
+
+    if cfg.robustness_trials <= 0:
+        return {}
+    reports, out = {}, {}
+    for name, path in paths.items():
+        log(f"robustness report of {_shown(path, run_dir)} ({cfg.robustness_trials} trials a "
+            f"row, {cfg.robustness_random} random models)...")
+        res = analysis.robustness(path, trials=cfg.robustness_trials,
+                                  n_random=cfg.robustness_random, seed=cfg.seed, freqs=[],
+                                  log=None)
+        res["controller"]["source"] = _shown(path, run_dir)
+        log(analysis.format_robustness(res))
+        reports[name] = res
+        sm = res["summary"]
+        pre = "evolved_" if name == "evolved" else ""
+        out |= {pre + "worst_case_cm_s": sm["worst_speed_cm_s"],
+                pre + "worst_case_row": sm["worst_row"], pre + "min_kept": sm["min_kept"],
+                pre + "min_kept_row": sm["min_kept_row"],
+                pre + "robustness_all_ok": sm["all_ok"]}
+    if "final" not in paths and "evolved" in paths:       # no tuning stage: final = evolved
+        out |= {k[len("evolved_"):]: v for k, v in out.items() if k.startswith("evolved_")}
+    atomic_write_text(Path(run_dir) / "robustness.json", json.dumps(reports, indent=1))
+    return out
+
+
 def tune_best(cfg, evolved_path, run_dir, log=print) -> Path:
     """The tuning stage: OpenAI-ES + optax.adam over the evolved controller's continuous
     parameters (CPG frequency, posture, drive weights, feedback), on the flat scene."""
@@ -79,6 +113,8 @@ def tune_best(cfg, evolved_path, run_dir, log=print) -> Path:
                                sigma=cfg.tune_sigma, lr=cfg.tune_lr, seed=cfg.seed,
                                backend=backends.resolve_backend(cfg.backend),
                                episode_s=cfg.tune_episode_s, callback=cb,
+                               episodes=cfg.tune_episodes,
+                               dr_nominal=cfg.tune_dr_nominal and cfg.dr,
                                # the run's latency / domain randomisation (--dr, --latency)
                                # applies to the tuning stage too; None = the nominal robot
                                randomization=randomization.from_config(cfg))
@@ -148,6 +184,10 @@ def finish_run(cfg, run_dir, log=print) -> dict:
         videos.append("tuned")
         out |= _speed_fields(tsp, "tuned_")
         final, final_sp = tpath, tsp
+    rob = {"evolved": path} | ({"final": final} if final != path else {})
+    out |= robustness_reports(cfg, rob, run_dir, log)
+    if cfg.robustness_trials > 0:
+        files["robustness"] = str(run_dir / "robustness.json")
     # best.mp4 / tuned.mp4: at most VIDEO_SECONDS, no longer than an evolution episode
     files |= render_videos(run_dir, videos, min(VIDEO_SECONDS, max(1.0, cfg.episode_s)), log)
     files = {k: _shown(v, run_dir) for k, v in files.items()}
@@ -195,6 +235,36 @@ def _speed_of(ctrl_path: Path, root: Path):
             if isinstance(d, dict) and "mean_speed_cm_s" in d:
                 return d, p.relative_to(root).as_posix()
     return None
+
+
+def _worst_of(ctrl_path: Path, root: Path) -> str:
+    """The "worst case" cell of a controller file: the lowest row of its robustness
+    report (:func:`neuroevo.analysis.robustness`), from ``X.robustness.json``, a run
+    folder's ``robustness.json`` (``evolved`` for best.json, ``final`` for tuned.json) or
+    ``experiments/results/robustness/<X>.json`` (experiments/analyze.py) of that file;
+    "—" if there is none."""
+    from neuroevo.analysis.robustness import worst_case
+
+    rel = ctrl_path.relative_to(root).as_posix()
+    cands = [(ctrl_path.with_suffix(".robustness.json"), None)]
+    if ctrl_path.name in ("best.json", "tuned.json"):
+        cands.append((ctrl_path.with_name("robustness.json"),
+                      "evolved" if ctrl_path.name == "best.json" else "final"))
+    cands.append((root / "experiments" / "results" / "robustness" / ctrl_path.name, None))
+    for p, key in cands:
+        if not p.is_file():
+            continue
+        d = json.loads(p.read_text())
+        d = d.get(key) if key else d
+        if not isinstance(d, dict) or "nominal" not in d:
+            continue
+        src = (d.get("controller") or {}).get("source")
+        if p.parent.name == "robustness" and src != rel:
+            continue
+        sm = d.get("summary") or worst_case(d["nominal"], d["grid"], d.get("random") or [])
+        return (f"{sm['worst_speed_cm_s']:.2f} ({_cell(sm['worst_row'])}; "
+                f"{d.get('trials', '?')} trials a row)")
+    return "—"
 
 
 def _result_files(root: Path) -> list[Path]:
@@ -250,13 +320,13 @@ def readme_results(root=None) -> str:
         rel = p.relative_to(root).as_posix()
         if sp is None:
             speed = (f"not measured (`python experiments/measure_speed.py {rel}` writes "
-                     f"`{Path(rel).with_suffix('.speed.json').as_posix()}`) | | | |")
+                     f"`{Path(rel).with_suffix('.speed.json').as_posix()}`) | | | | |")
             where = "—"
         else:
             drift = sp.get("lateral_drift_cm_per_m")
             speed = (f"{sp['mean_speed_cm_s']:.2f} / {sp['top_speed_cm_s']:.2f} | "
                      f"{sp['n_success']}/{sp['n_trials']} | {sp['falls']} | "
-                     f"{'n/a' if drift is None else f'{drift:.1f}'} |")
+                     f"{'n/a' if drift is None else f'{drift:.1f}'} | {_worst_of(p, root)} |")
             where = f"`{sp_file}`"
         rows.append(f"| [`{rel}`]({rel}) | {speed} {'n/a' if seed is None else seed} | "
                     f"{_cell(machine)} | {made} | {where} |")
@@ -265,9 +335,9 @@ def readme_results(root=None) -> str:
          " do not edit by hand (tests/test_readme.py checks it) -->",
          "",
          "| result | speed mean / top (cm/s) | trials ok | falls | lateral drift (cm/m) | "
-         "seed | machine | made by | speed measured in |",
-         "|---|---|---|---|---|---|---|---|---|"]
-    L += rows or ["| (no results yet) | | | | | | | | |"]
+         "worst case (cm/s, robustness report) | seed | machine | made by | speed measured in |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
+    L += rows or ["| (no results yet) | | | | | | | | | |"]
     L += ["", README_END]
     return "\n".join(L)
 

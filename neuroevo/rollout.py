@@ -26,7 +26,8 @@ eq. 1, set points ``output_offset + output_scale * tanh(a_out)``), then 1/125 s 
 With latency (:mod:`neuroevo.randomization`: OPEN-R's delays, or drawn per evaluation)
 the physics gets the set point of tick t - d_cmd (home before) and step (1) reads the
 joint angles of tick t - d_sensor (the reset reading before); eq. 2 still counts the
-set points the network computes.
+set points the network computes. With sensor noise (``randomization.sensor_noise``) the
+joint angles read at tick t carry that tick's noise (before the sensor delay).
 """
 from __future__ import annotations
 
@@ -334,6 +335,7 @@ def _rollout_one(env, spec: ControllerSpec, n_ticks: int, signed: bool, mark_tic
     policy = network.policy(genome, spec)    # masks applied once per rollout
     ticks = jnp.arange(n_ticks, dtype=jnp.int32)
     lat = _rnd.has_latency(params)
+    noisy = _rnd.has_sensor_noise(params)     # static: joint-angle sensor noise drawn
     n_buf = _rnd.MAX_LATENCY_TICKS + 1
     bufs = ()
     if lat:
@@ -345,10 +347,14 @@ def _rollout_one(env, spec: ControllerSpec, n_ticks: int, signed: bool, mark_tic
     def body(carry, t):
         state, act, acc, q_obs, *bufs, pacc = carry
         done = state.fallen | ~state.valid
-        q_in = q_obs
+        if noisy:      # the reading is noisy, then delayed (randomization.sensor_noise)
+            q_obs_read = q_obs + _rnd.sensor_noise(key, params.sensor_noise, t)
+        else:
+            q_obs_read = q_obs
+        q_in = q_obs_read
         if lat:
             cmd_buf, obs_buf = bufs
-            obs_buf = obs_buf.at[t % n_buf].set(q_obs)
+            obs_buf = obs_buf.at[t % n_buf].set(q_obs_read)
             q_in = obs_buf[(t - d_sen) % n_buf]
         act, ctrl = controller.tick(policy, act, q_in, xp=jnp)
         u = ctrl

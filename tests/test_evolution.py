@@ -119,6 +119,49 @@ def test_team_fitness_is_the_mean_over_starts_and_worst_if_any_diverged():
     np.testing.assert_array_equal(np.asarray(good), [True, False, True])
 
 
+@pytest.mark.parametrize("objective,k,q", [("mean", 1.0, 0.25), ("mean-std", 1.0, 0.25),
+                                           ("mean-std", 2.5, 0.25), ("quantile", 1.0, 0.25),
+                                           ("quantile", 1.0, 0.0), ("quantile", 1.0, 0.5)])
+def test_team_fitness_objectives_match_numpy(objective, k, q):
+    """Hand cases of 4 starts: the objective over the starts as numpy computes it (mean,
+    mean - k * population std, numpy's linear quantile); worst where a start failed."""
+    f = np.array([[10.0, 20.0, 30.0, 40.0], [5.0, 5.0, 5.0, 5.0], [-3.0, 7.0, 1.0, 100.0],
+                  [1.0, 2.0, 3.0, 4.0]], np.float32)
+    ok = np.ones_like(f, bool)
+    ok[3, 2] = False
+    v, sd, good = evolution.team_fitness(jnp.asarray(f), jnp.asarray(ok), objective, k, q)
+    want = {"mean": f.mean(1), "mean-std": f.mean(1) - k * f.std(1),
+            "quantile": np.quantile(f, q, axis=1)}[objective]
+    want[3] = rollout.WORST_FITNESS
+    np.testing.assert_allclose(np.asarray(v), want, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(sd)[:3], f.std(1)[:3], rtol=1e-6)
+    assert np.asarray(good).tolist() == [True, True, True, False]
+    # the plan's objective reaches finish's team fitness: a lone start is its own value
+    if objective == "quantile" and q == 0.0:
+        np.testing.assert_array_equal(np.asarray(v)[:3], f.min(1)[:3])
+    with pytest.raises(ValueError, match="objective"):
+        evolution.team_fitness(jnp.asarray(f), jnp.asarray(ok), "median")
+
+
+def test_finish_uses_the_plan_objective():
+    """The same rollout results give the generation's best team by the plan's objective:
+    finish's candidate fitness is team_fitness of that team's starts."""
+    st = _state(islands=1)
+    best = {}
+    for objective in ("mean", "quantile"):
+        plan = evolution.Plan(islands=1, starts=3, confirm_starts=2, objective=objective,
+                              objective_q=0.0)
+        fn = evolution.make_host_generation(plan, fake_rollout(noise=1.0))
+        _, m = fn(st, 0)
+        best[objective] = m["best_fitness"]
+    # every team meets the same 3 starts (common random numbers): the same team is best
+    # by both, and its values differ by mean(noise) - min(noise) of those starts
+    k_eval = evolution._keys(plan, 0)[1]
+    u = np.array([float(jax.random.uniform(k)) for k in jax.random.split(k_eval, 3)])
+    u = np.round(64.0 * u) / 64.0
+    np.testing.assert_allclose(best["mean"] - best["quantile"], u.mean() - u.min(), atol=1e-3)
+
+
 def test_best_record_changes_only_on_a_confirmed_improvement():
     st = _state(islands=1)
     plan = evolution.Plan(islands=1, starts=2, confirm_starts=3)

@@ -29,7 +29,7 @@ FIXED = dict(torque=0.85, speed=0.95, kp=0.8, armature=1.2, friction=0.7, payloa
              slope=math.radians(1.5), latency_cmd=2, latency_sensor=1)
 #: The identity: zero delays and nominal factors (must change nothing, bit for bit).
 IDENTITY = dict(torque=1.0, speed=1.0, kp=1.0, armature=1.0, friction=1.0, payload=0.0,
-                latency_cmd=0, latency_sensor=0)
+                latency_cmd=0, latency_sensor=0, com=0.0, sensor_noise=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -75,8 +75,9 @@ def test_sample_same_key_same_draw_and_ranges():
         assert set(np.unique(getattr(a, name))) == set(range(lo, hi + 1)), name
     # common random numbers: the broadcast key gives every row the same robot
     crn = R.sample_batch(jnp.broadcast_to(keys[0], (5, 2)), ranges)
-    for x in crn[:-1]:                              # all but obstacle (None here)
-        assert (np.asarray(x) == np.asarray(x)[0]).all()
+    for x in crn:
+        if x is not None:                           # obstacle: not drawn here
+            assert (np.asarray(x) == np.asarray(x)[0]).all()
     # switching a field off does not change the draws of the others
     part = R.sample_batch(keys, ranges._replace(kp=None, latency_cmd=None))
     assert part.kp is None and part.latency_cmd is None
@@ -94,12 +95,20 @@ def test_ranges_validation():
 
 
 def test_from_config_defaults_contain_the_single_changes():
-    # the default robot is the nominal one: only the obstacles' height is drawn
+    # the default robot is randomised: servos, floor, load, sensors, delays 0 .. 40 ms
     r = R.from_config(config.RunConfig().validate())
+    assert all(getattr(r, n) is not None for n in R.Ranges._fields)
+    assert list(map(int, r.latency_cmd)) == [0, 5] and list(map(int, r.latency_sensor)) == [0, 5]
+    # --nominal (and the paper preset): only the obstacles' height is drawn
+    nominal = config.RunConfig(**config.NOMINAL).validate()
+    r = R.from_config(nominal)
     assert r.obstacle is not None and r.latency_cmd is None
-    assert all(getattr(r, n) is None for n in R._SPLIT_FIELDS)   # all but obstacle
-    assert R.from_config(config.RunConfig(obstacle_height_min=1.0).validate()) is None
-    r = R.from_config(config.from_preset("cpu", latency="openr", obstacle_height_min=1.0))
+    assert all(getattr(r, n) is None for n in R.Ranges._fields if n != "obstacle")
+    assert R.from_config(config.from_preset("paper")) is None
+    assert R.from_config(config.RunConfig(**config.NOMINAL, obstacle_height_min=1.0)
+                         .validate()) is None
+    r = R.from_config(config.from_preset("cpu", latency="openr", obstacle_height_min=1.0,
+                                         dr=False))
     assert not R.physical(r)
     assert list(map(int, r.latency_cmd)) == [4, 4] and list(map(int, r.latency_sensor)) == [1, 1]
     r = R.from_config(config.from_preset("cpu", dr=True))
@@ -418,14 +427,15 @@ def test_obstacle_height_contact_hand_checked_in_both_backends(obstacle_env):
 
 
 def test_obstacle_height_config_and_ranges():
-    r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.25))
+    r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.25, dr=False))
     assert r.latency_cmd is None and r.torque is None and R.physical(r)
     np.testing.assert_allclose(np.asarray(r.obstacle), [0.25, 1.0])
     r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.5, dr=True,
                                          latency="openr"))
     np.testing.assert_allclose(np.asarray(r.obstacle), [0.5, 1.0])
     assert r.torque is not None and list(map(int, r.latency_cmd)) == [4, 5]
-    r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.5, latency="openr"))
+    r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.5, latency="openr",
+                                         dr=False))
     assert list(map(int, r.latency_cmd)) == [4, 4] and r.obstacle is not None
     with pytest.raises(ValueError, match="obstacle_height_min"):
         config.from_preset("cpu", obstacle_height_min=1.5)

@@ -41,7 +41,7 @@ from __future__ import annotations
 from neuroevo.analysis.gait import duty_factor, heading_drift
 from neuroevo.analysis.paper import PAPER, analyze
 from neuroevo.analysis.robustness import (PLAUSIBLE, format_robustness, robustness,
-                                          robustness_grid, variant_model)
+                                          robustness_grid, variant_model, worst_case)
 from neuroevo.analysis.speed import speed_summary
 from neuroevo.analysis.sweeps import frequency_sweep, input_lesions, lesion_study, posture_sweep
 from neuroevo.analysis.transforms import (DEFAULT_LESIONS, OUTPUT_GROUPS, resolve_outputs,
@@ -53,5 +53,6 @@ __all__ = [
     "lesion_study", "with_input_lesion", "input_lesions", "with_cpg_frequency",
     "frequency_sweep", "with_posture", "posture_sweep", "heading_drift", "analyze",
     "PLAUSIBLE", "robustness_grid", "variant_model", "robustness", "format_robustness",
+    "worst_case",
     "PAPER", "DEFAULT_LESIONS",
 ]

@@ -20,9 +20,16 @@ from neuroevo.envs import ers7
 from neuroevo.files import jsonable, repo_relative
 
 
-#: The plausible single changes a tuned gait must survive (>= 40 cm/s, no falls).
+#: Single changes that experiments/tune.py measures after a randomised tuning (a quick
+#: check); the report's verdict counts every row (:data:`ROW_FLOOR`, :data:`RANDOM_FLOOR`).
 PLAUSIBLE = ("motor torque -20 %", "kp x0.5", "foot friction x0.5", "payload +10 %",
              "command latency 32 ms")
+#: Speed every row of the report (nominal and each single change) must reach, cm/s,
+#: without falls.
+ROW_FLOOR = 40.0
+#: Speed the worst of the random models (all changes drawn at once) must reach, cm/s,
+#: without falls.
+RANDOM_FLOOR = 30.0
 
 
 def _variant(name, params=None, command_delay_ticks=0, sensor_delay_ticks=0) -> dict:
@@ -54,7 +61,9 @@ def robustness_grid() -> list[dict]:
          ("floor slope -2 deg (downhill)", {"slope": [-two, 0.0]})]
     out = [_variant(n, p) for n, p in g]
     out.append(_variant("command latency 32 ms", None, 4, 0))
+    out.append(_variant("sensor latency 32 ms", None, 0, 4))
     out.append(_variant(f"OPEN-R latency (cmd {cmd}, sensor {sens} ticks)", None, cmd, sens))
+    out.append(_variant("latency 40 ms (cmd 5, sensor 5 ticks)", None, 5, 5))
     return out
 
 
@@ -96,7 +105,7 @@ def _random_variants(n, seed, ranges) -> list[dict]:
     return out
 
 
-def robustness(ctrl, trials: int = 4, n_random: int = 8, seed: int = 0, ranges=None,
+def robustness(ctrl, trials: int = 10, n_random: int = 8, seed: int = 0, ranges=None,
                grid: Sequence[Mapping] | None = None, freqs: Iterable[float] | None = None,
                freq_trials: int = 4, freq_random: int = 4, scene="ers7_scene.xml",
                plot_path=None, protocol: Mapping | None = None, log=print) -> dict:
@@ -112,8 +121,12 @@ def robustness(ctrl, trials: int = 4, n_random: int = 8, seed: int = 0, ranges=N
       frequency (:func:`with_cpg_frequency`), on the nominal model (``freq_trials``
       trials per point) and on ``freq_random`` random models (one trial each per point;
       failed trials count as 0 in ``mean_speed_all_cm_s``).
-    * ``plausible``: the :data:`PLAUSIBLE` changes, their worst speed and whether all
-      reach 40 cm/s without falls; plot_path: a figure of all of it.
+    * ``summary``: the verdict over EVERY row (:func:`worst_case`): the nominal row (the
+      no-delay row), each single change (>= :data:`ROW_FLOOR` cm/s, no falls) and the
+      minimum over the random models (>= :data:`RANDOM_FLOOR`, no falls); the worst row,
+      the smallest share of the nominal speed kept, and whether all hold.
+    * ``plausible``: the :data:`PLAUSIBLE` changes alone (experiments/tune.py's check);
+      plot_path: a figure of all of it.
     Returns a JSON-ready dict; ``wall_s`` its cost. (Split: :func:`_frequency_robustness`,
     :func:`_plausible_summary`.)
     """
@@ -150,6 +163,7 @@ def robustness(ctrl, trials: int = 4, n_random: int = 8, seed: int = 0, ranges=N
                               "falls": int(sum(r["falls"] for r in rand)),
                               "ranges": jsonable(dict(ranges or R.DEFAULT_RANGES))},
            "plausible": _plausible_summary(rows),
+           "summary": worst_case(rows[0], rows[1:], rand),
            "frequency": freq, "trials": int(trials), "seed": int(seed),
            "protocol": protocol}
     if plot_path is not None:
@@ -157,6 +171,37 @@ def robustness(ctrl, trials: int = 4, n_random: int = 8, seed: int = 0, ranges=N
         res["plot"] = str(plots.robustness_figure(res, plot_path))
     res["wall_s"] = time.perf_counter() - t0
     return jsonable(res)
+
+
+def worst_case(nominal: Mapping, grid: Sequence[Mapping], random: Sequence[Mapping],
+               row_floor: float = ROW_FLOOR, random_floor: float = RANDOM_FLOOR) -> dict:
+    """The verdict over every row: speeds are ``mean_speed_all_cm_s`` (failed trials 0).
+
+    Rows: the nominal one, each of ``grid`` and, if ``random`` is not empty, one row
+    ``"min of N random models"`` (the worst random model, floor ``random_floor``; its
+    falls are those of all random models). Returns ``worst_row`` / ``worst_speed_cm_s``
+    (the lowest speed of any row), ``min_kept`` / ``min_kept_row`` (the smallest
+    speed / nominal speed of a change), ``falls`` (all rows), ``below_floor`` (names of
+    the rows under their floor or with falls) and ``all_ok`` (none)."""
+    v0 = float(nominal["mean_speed_all_cm_s"])
+    rows = [(nominal["name"], v0, int(nominal["falls"]), row_floor)]
+    rows += [(r["name"], float(r["mean_speed_all_cm_s"]), int(r["falls"]), row_floor)
+             for r in grid]
+    if random:
+        i = int(np.argmin([r["mean_speed_all_cm_s"] for r in random]))
+        rows.append((f"min of {len(random)} random models ({random[i]['name']})",
+                     float(random[i]["mean_speed_all_cm_s"]),
+                     int(sum(r["falls"] for r in random)), random_floor))
+    w = min(rows, key=lambda r: r[1])
+    changes = rows[1:]
+    kept = [(n, v / v0 if v0 > 0 else 0.0) for n, v, _, _ in changes]
+    k = min(kept, key=lambda r: r[1]) if kept else (None, None)
+    below = [n for n, v, f, floor in rows if v < floor or f > 0]
+    return {"worst_row": w[0], "worst_speed_cm_s": w[1], "min_kept": k[1],
+            "min_kept_row": k[0], "falls": int(sum(r[2] for r in rows)),
+            "n_rows": len(rows), "row_floor_cm_s": row_floor,
+            "random_floor_cm_s": random_floor, "below_floor": below,
+            "all_ok": not below}
 
 
 def _plausible_summary(rows) -> dict:
@@ -212,13 +257,25 @@ def format_robustness(res: Mapping) -> str:
     L = ["| change | speed (cm/s) | ok | falls | vs nominal |", "|---|---|---|---|---|"]
     v0 = res["nominal"]["mean_speed_all_cm_s"]
     for r in [res["nominal"]] + list(res["grid"]):
-        mark = " *" if r.get("plausible") else ""
-        L.append(f"| {r['name']}{mark} | {r['mean_speed_all_cm_s']:.2f} | {r['n_success']}/"
+        name = "nominal (no delay)" if r is res["nominal"] else r["name"]
+        L.append(f"| {name} | {r['mean_speed_all_cm_s']:.2f} | {r['n_success']}/"
                  f"{r['n_trials']} | {r['falls']} | "
                  f"{_pct(r['mean_speed_all_cm_s'], v0) or 0.0:+.1f} % |")
     rs = res["random_summary"]
     if rs["n"]:
-        L.append(f"| {rs['n']} random models (mean / min) | {rs['mean_speed_cm_s']:.2f} / "
-                 f"{rs['min_speed_cm_s']:.2f} | | {rs['falls']} | |")
+        ok = sum(r["n_success"] for r in res["random"])
+        n = sum(r["n_trials"] for r in res["random"])
+        L.append(f"| min of {rs['n']} random models (mean {rs['mean_speed_cm_s']:.2f}) | "
+                 f"{rs['min_speed_cm_s']:.2f} | {ok}/{n} | {rs['falls']} | "
+                 f"{_pct(rs['min_speed_cm_s'], v0) or 0.0:+.1f} % |")
+    sm = res.get("summary")
+    if sm:
+        L.append("")
+        kept = "n/a" if sm["min_kept"] is None else f"{100 * sm['min_kept']:.0f} %"
+        L.append(f"Worst row: {sm['worst_row']}, {sm['worst_speed_cm_s']:.2f} cm/s; "
+                 f"smallest share of nominal kept: {kept}"
+                 f" ({sm['min_kept_row']}); falls {sm['falls']}; every row >= "
+                 f"{sm['row_floor_cm_s']:g} cm/s (random minimum >= "
+                 f"{sm['random_floor_cm_s']:g}) without falls: {sm['all_ok']}")
     return "\n".join(L)
 

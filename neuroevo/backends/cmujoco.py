@@ -422,6 +422,10 @@ class CMujocoRollout:
 
         tick, act = self._network(genomes, p)
         sense, command = self._delays(params, q0)
+        if _rnd.has_sensor_noise(params):   # randomization.sensor_noise, as the MJX rollout
+            noise = np.asarray(_rnd.sensor_noise_batch(
+                self._row_keys(key, p), jnp.asarray(params.sensor_noise), T))
+            sense = functools.partial(lambda f, t, q: f(t, q + noise[t]), sense)
         q_cur = q0
         t_reset = time.perf_counter()
         ticks_run = 0
