@@ -26,7 +26,7 @@ from common import device_info, peak_memory_bytes, save, table, timed
 
 
 #: --randomization modes: the RunConfig fields whose randomization.from_config draws them
-RANDOMIZATION = {"none": None, "obstacle": dict(obstacle_height_min=0.0),
+RANDOMIZATION = {"none": None, "obstacle": dict(obstacle_height_min=0.0, dr=False),
                  "dr": dict(obstacle_height_min=0.0, dr=True)}
 
 

@@ -141,8 +141,11 @@ _VARIANTS: dict[str, dict] = {
 #: the cpu preset is now "k2m4g2s_f3" with obstacle heights x U(0, 1) ("obs0_s0"; x U(0.25,
 #: 1), "obs25_s0", before), so OLD pins the obstacles at 16 mm for the variants from before
 #: that.
+#: The robustness settings every variant ran with (the nominal robot unless a variant sets
+#: dr; --dr's draws as they were then), pinned since the presets randomise by default.
+PRE_ROBUST = dict(dr=False, dr_latency_sensor_max=2, dr_com_mm=0.0, dr_sensor_noise_deg=0.0)
 OLD = dict(starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2, leg_p_w=None,
-           leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0)
+           leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0, **PRE_ROBUST)
 VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}
 
 #: The gpu preset forecast on C MuJoCo (2026-12-18, eighth session): a variant with
@@ -155,7 +158,7 @@ VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}
 #: so are the 112 slots of its islands (the preset's; "gpu2s96" tries 96) and the model's
 #: 2 ms physics step (the preset's 4 ms since "gpu2dt4", below)
 GPU_FORECAST = dict(preset="gpu", islands=2, generations=30, obstacle_height_min=0.0,
-                    dr=True, slots=112, timestep=None)
+                    **{**PRE_ROBUST, "dr": True}, slots=112, timestep=None)
 VARIANTS |= {
     **{f"gpu2_dr_s{s}": {**GPU_FORECAST, "seed": s} for s in range(0, 8)},
     **{f"gpu2_nodr_s{s}": {**GPU_FORECAST, "dr": False, "seed": s} for s in range(0, 8)},

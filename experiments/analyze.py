@@ -59,8 +59,8 @@ def build_parser():
                    help="sections to leave out")
     g = p.add_argument_group("robustness report")
     g.add_argument("--robustness", action="store_true", help="run the robustness report")
-    g.add_argument("--robustness-trials", type=int, default=4,
-                   help="speed-protocol trials per model change / random model (default 4)")
+    g.add_argument("--robustness-trials", type=int, default=10,
+                   help="speed-protocol trials per model change / random model (default 10)")
     g.add_argument("--random-models", type=int, default=8,
                    help="random models of the randomisation distribution (default 8)")
     g.add_argument("--freq-trials", type=int, default=4,

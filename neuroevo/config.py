@@ -213,8 +213,9 @@ PRESETS: dict[str, dict] = {
     # physics steps/s from 16 k robots on). The program is static, so every slot is
     # simulated; ENS3's populations (N-bar 56) hold ~80 of the 112 slots in 4-s runs, so
     # 0.66-0.76 of the rows are live teams (16 x 170 slots: 53-57 %). 4 s episodes;
-    # obstacle heights x U(0, 1) and no domain randomisation, as the cpu preset
-    # (RESULTS.md, "The gpu preset forecast on C MuJoCo": two of these islands for 30
+    # obstacle heights x U(0, 1) and domain randomisation with delays, as the cpu preset
+    # (docs/robustness.md, section 0; the measurements below were of the nominal robot:
+    # RESULTS.md, "The gpu preset forecast on C MuJoCo": two of these islands for 30
     # generations walk 5.1 cm/s faster without --dr over 6 seeds; "Shapes of the gpu
     # preset's batch": 2 x 112 beats 4 x 56, 1 x 224, 2 x 96 (fuller: 0.72-0.94 live, but
     # 3.4 cm/s slower over 4 seeds) and 3-s episodes). A 4 ms physics step (2 substeps a

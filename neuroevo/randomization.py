@@ -84,8 +84,12 @@ Default ranges (:data:`DEFAULT_RANGES`, the config's ``dr_*`` defaults), and why
 * payload 0 .. 12 % of the robot mass: battery variants, head/back attachments,
   the WB mass guesses. Contains "10 % payload".
 * slope +-2 deg (3.5 %): lab floors are not level.
-* latency: command 0 .. 5 ticks, sensor 0 .. 2 ticks (around the OPEN-R 4 / 1; the lower
-  end keeps the ideal case). Contains "32 ms latency" (command 4).
+* latency: command 0 .. 5 ticks and sensor 0 .. 5 ticks, i.e. 0 .. 40 ms (OPEN-R sends
+  8 ms frames in blocks of 4: a frame waits 8 .. 40 ms for its block depending on its
+  phase; a constant delay per evaluation drawn over that range stands for the phases;
+  the lower end keeps the ideal case). Contains "32 ms latency" (command or sensor 4).
+* com: trunk centre of mass +- 10 mm in x and y (the trunk's COM is a Webots guess).
+* sensor_noise: std U(0, 1 deg) per robot (no figure for the ERS-7: a guess).
 """
 from __future__ import annotations
 

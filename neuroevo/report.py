@@ -73,6 +73,7 @@ def robustness_reports(cfg, paths: dict, run_dir, log=print) -> dict:
 
     if cfg.robustness_trials <= 0:
         return {}
+    log = log or (lambda *a, **k: None)
     reports, out = {}, {}
     for name, path in paths.items():
         log(f"robustness report of {_shown(path, run_dir)} ({cfg.robustness_trials} trials a "

@@ -177,17 +177,29 @@ def test_robustness_tiny(tmp_path):
     speed protocol on the changed model (checked against a direct call)."""
     from neuroevo import evaluate
     grid = [v for v in A.robustness_grid()
-            if v["name"] in ("motor torque -20 %", "command latency 32 ms")]
+            if v["name"] in ("motor torque -20 %", "command latency 32 ms",
+                             "sensor latency 32 ms")]
     res = A.robustness(TUNED, trials=1, n_random=1, grid=grid, freqs=[2.2, 3.3],
                        freq_trials=1, freq_random=1, plot_path=tmp_path / "r.png",
                        protocol=QUICK, log=None)
     assert [r["name"] for r in res["grid"]] == ["motor torque -20 %",
-                                                "command latency 32 ms"]
+                                                "command latency 32 ms", "sensor latency 32 ms"]
     direct = evaluate.speed_protocol(TUNED, trials=1, mj_model=A.variant_model(
         grid[0]["params"]), **QUICK)
     assert res["grid"][0]["speeds"] == direct["speeds"]
     lat = evaluate.speed_protocol(TUNED, trials=1, command_delay_ticks=4, **QUICK)
     assert res["grid"][1]["speeds"] == lat["speeds"]
+    sen = evaluate.speed_protocol(TUNED, trials=1, sensor_delay_ticks=4, **QUICK)
+    assert res["grid"][2]["speeds"] == sen["speeds"]
+    # the random model's row is the protocol on the model and delays it names
+    rv = res["random"][0]
+    direct = evaluate.speed_protocol(
+        TUNED, trials=1, mj_model=A.variant_model(rv["params"]),
+        command_delay_ticks=rv["command_delay_ticks"],
+        sensor_delay_ticks=rv["sensor_delay_ticks"], **QUICK)
+    assert rv["speeds"] == direct["speeds"]
+    # the verdict is over every row named, the random minimum included
+    assert res["summary"] == A.worst_case(res["nominal"], res["grid"], res["random"])
     assert res["nominal"]["mean_speed_cm_s"] > 30 and len(res["random"]) == 1
     fr = res["frequency"]
     assert fr["freq_hz"] == [2.2, 3.3] and len(fr["randomized"]["stride_cm"]) == 2
@@ -195,8 +207,28 @@ def test_robustness_tiny(tmp_path):
                                np.array(fr["nominal"]["mean_speed_cm_s"]) / [2.2, 3.3])
     assert res["plausible"]["names"] == ["motor torque -20 %", "command latency 32 ms"]
     assert (tmp_path / "r.png").is_file()
-    assert "| motor torque -20 % * |" in A.format_robustness(res)
+    table = A.format_robustness(res)
+    assert "| motor torque -20 % |" in table and " * |" not in table
+    assert "| nominal (no delay) |" in table and "| min of 1 random models" in table
     json.dumps(res, allow_nan=False)
+
+
+def test_worst_case_counts_every_row():
+    """Hand case: every change at its floor of 40 cm/s without falls, the random minimum
+    at 30; the worst row, the smallest share kept and the rows that miss."""
+    row = lambda n, v, f=0: {"name": n, "mean_speed_all_cm_s": v, "falls": f}  # noqa: E731
+    nominal = row("nominal", 50.0)
+    grid = [row("a", 41.0), row("b", 39.0), row("c", 45.0, 1)]
+    rand = [row("random 0", 35.0), row("random 1", 31.0, 0)]
+    sm = A.worst_case(nominal, grid, rand)
+    assert sm["worst_row"] == "min of 2 random models (random 1)"
+    assert sm["worst_speed_cm_s"] == 31.0 and sm["n_rows"] == 5 and sm["falls"] == 1
+    assert sm["min_kept"] == pytest.approx(31.0 / 50.0) and sm["min_kept_row"] == sm["worst_row"]
+    assert sm["below_floor"] == ["b", "c"] and not sm["all_ok"]     # 31 >= the random floor
+    sm = A.worst_case(nominal, [row("a", 41.0)], [row("random 0", 29.9)])
+    assert sm["below_floor"] == ["min of 1 random models (random 0)"]
+    assert A.worst_case(nominal, [row("a", 40.0)], [])["all_ok"]
+    assert A.worst_case(row("nominal", 39.0), [], [])["below_floor"] == ["nominal"]
 
 
 def test_analyze_cli_robustness(tmp_path):

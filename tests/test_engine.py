@@ -254,3 +254,39 @@ def test_fitness_plot_marks_the_exported_record(tmp_path, monkeypatch):
     assert stars(figs[1]) == []
     for fig in figs:
         plots.plt.close(fig)
+
+
+def test_main_job_robustness_reports_plumbing(tmp_path, monkeypatch):
+    """report.robustness_reports: one report per controller (trials and random models
+    from the config, no frequency sweep), saved as robustness.json, worst cases in the
+    summary entries (the final controller unprefixed; without tuning the evolved one is
+    also the final one); robustness_trials = 0: no report."""
+    import json
+    from neuroevo import analysis, report
+    calls = []
+
+    def fake(path, trials, n_random, seed, freqs, log):
+        calls.append((str(path), trials, n_random, freqs))
+        nom = {"name": "nominal", "mean_speed_all_cm_s": 50.0, "falls": 0, "n_success": 1,
+               "n_trials": 1}
+        grid = [dict(nom, name="kp x0.5", mean_speed_all_cm_s=42.0 if "tuned" in str(path)
+                     else 20.0)]
+        return {"controller": {"source": str(path)}, "nominal": nom, "grid": grid,
+                "random": [], "random_summary": {"n": 0, "mean_speed_cm_s": None,
+                                                 "min_speed_cm_s": None, "falls": 0},
+                "summary": analysis.worst_case(nom, grid, []), "trials": trials}
+
+    monkeypatch.setattr(analysis, "robustness", fake)
+    cfg = config.from_preset("tiny", robustness_trials=3, robustness_random=2)
+    out = report.robustness_reports(cfg, {"evolved": tmp_path / "best.json",
+                                          "final": tmp_path / "tuned.json"}, tmp_path, log=None)
+    assert [c[1:] for c in calls] == [(3, 2, [])] * 2
+    assert out["evolved_worst_case_cm_s"] == 20.0 and out["worst_case_cm_s"] == 42.0
+    assert out["worst_case_row"] == "kp x0.5" and out["evolved_min_kept"] == 0.4
+    assert out["robustness_all_ok"] and not out["evolved_robustness_all_ok"]
+    saved = json.loads((tmp_path / "robustness.json").read_text())
+    assert set(saved) == {"evolved", "final"} and saved["final"]["trials"] == 3
+    out = report.robustness_reports(cfg, {"evolved": tmp_path / "best.json"}, tmp_path,
+                                    log=None)
+    assert out["worst_case_cm_s"] == out["evolved_worst_case_cm_s"] == 20.0
+    assert report.robustness_reports(config.from_preset("tiny"), {}, tmp_path) == {}

@@ -449,3 +449,33 @@ def test_obstacle_height_config_and_ranges():
     for name in R.Ranges._fields[:-1]:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert a.obstacle is None and b.obstacle.shape == (4,)
+
+
+def test_com_shift_and_sensor_noise_hand_checked(setup):
+    """com moves the trunk's centre of mass by (dx, dy) and nothing else; the sensor noise
+    of a row is std * N(0, 1) from its key, per tick, the same in the batch function the
+    C backend uses; a zero std adds exactly nothing."""
+    env = setup[0]
+    m0 = env.mj_model
+    idx = R.indices(m0)
+    m = R.apply_mjmodel(m0, R.Params(com=np.array([0.004, -0.002])))
+    want = m0.body_ipos.copy()
+    want[idx.trunk] += [0.004, -0.002, 0.0]
+    np.testing.assert_allclose(m.body_ipos, want, atol=1e-12)
+    for f in ("body_mass", "body_inertia", "geom_friction", "actuator_forcerange"):
+        np.testing.assert_array_equal(getattr(m, f), getattr(m0, f))
+    with pytest.raises(ValueError, match="'com'"):
+        R.as_arrays(R.Ranges(com=(-0.1, 0.0)))
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    sig = jnp.asarray([0.0, 0.01, 0.02, 0.01], jnp.float32)
+    batch = np.asarray(R.sensor_noise_batch(keys, sig, 5))
+    assert batch.shape == (5, 4, 12)
+    for t in (0, 4):
+        for i in range(4):
+            np.testing.assert_array_equal(batch[t, i], np.asarray(R.sensor_noise(keys[i], sig[i], t)))
+    assert not batch[:, 0].any()
+    z = np.asarray(jax.random.normal(jax.random.fold_in(jax.random.fold_in(
+        keys[1], R._SENSOR_NOISE_TICKS), 4), (12,), jnp.float32))
+    np.testing.assert_allclose(batch[4, 1], 0.01 * z, rtol=1e-6)
+    assert not np.array_equal(batch[3, 1], batch[4, 1])          # a new draw every tick
+    assert 0.005 < batch[:, 3].std() < 0.02 and 0.01 < batch[:, 2].std() < 0.04

@@ -92,14 +92,18 @@ def _variant_speed(c, v: Mapping, trials, seed, protocol, scene) -> dict:
 
 def _random_variants(n, seed, ranges) -> list[dict]:
     """``n`` draws of the domain-randomisation distribution (``randomization.sample``,
-    keys ``fold_in(PRNGKey(seed), i)``), as variants (latency included where drawn)."""
+    keys ``fold_in(PRNGKey(seed), i)``), as variants (latency included where drawn; the
+    joint-angle sensor noise left out: the speed protocol has none)."""
     import jax
     from neuroevo import randomization as R
     r = R.as_arrays(R.Ranges(**dict(R.DEFAULT_RANGES if ranges is None else ranges)))
     out = []
     for i in range(int(n)):
         p = R.sample(jax.random.fold_in(jax.random.PRNGKey(int(seed)), i), r)
-        d = {k: np.asarray(x).tolist() for k, x in p._asdict().items() if x is not None}
+        # (the speed protocol reads noise-free sensors: a sensor_noise draw is dropped, so
+        # every row's variant is exactly what it simulated)
+        d = {k: np.asarray(x).tolist() for k, x in p._asdict().items()
+             if x is not None and k != "sensor_noise"}
         out.append(_variant(f"random {i}", d, d.pop("latency_cmd", 0),
                             d.pop("latency_sensor", 0)))
     return out
