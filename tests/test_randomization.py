@@ -446,8 +446,9 @@ def test_obstacle_height_config_and_ranges():
     base = R.as_arrays(R.Ranges(**R.DEFAULT_RANGES))
     a = R.sample_batch(keys, base)
     b = R.sample_batch(keys, base._replace(obstacle=jnp.asarray([0.0, 1.0])))
-    for name in R.Ranges._fields[:-1]:
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for name in R.Ranges._fields:
+        if name != "obstacle":
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert a.obstacle is None and b.obstacle.shape == (4,)
 
 
