@@ -28,6 +28,11 @@ PHYSICS = ("auto", "jax", "warp")
 SQUARES = ("signed", "plain")
 #: physics steps that divide the 8 ms control tick (8, 4, 2 and 1 substeps)
 TIMESTEPS = (0.001, 0.002, 0.004, 0.008)
+#: how a team's fitness over its K starts is formed (evolution.team_fitness)
+OBJECTIVES = ("mean", "mean-std", "quantile")
+#: the fields ``--nominal`` sets: the nominal robot, no delays, the plain mean over starts
+NOMINAL = dict(dr=False, latency="none", latency_cmd_ticks=0, latency_sensor_ticks=0,
+               objective="mean", tune_episodes=1)
 
 
 def _opt(default, help: str, choices=None):
@@ -69,8 +74,8 @@ class RunConfig:
     latency_cmd_ticks: int = _opt(0, "extra command delay, 8 ms ticks (0 .. 8 with the preset)")
     latency_sensor_ticks: int = _opt(0, "extra sensor delay, 8 ms ticks (0 .. 8 with the "
                                      "preset)")
-    dr: bool = _opt(False, "domain randomisation of the robot per evaluation (the dr_* "
-                    "ranges)")
+    dr: bool = _opt(True, "domain randomisation of the robot per evaluation (the dr_* "
+                    "ranges; --nominal: off)")
     dr_torque: float = _opt(0.2, "torque limit x U(1 -+ value): battery, wear (0 .. 1)")
     dr_speed: float = _opt(0.1, "no-load speed x U(1 -+ value) (0 .. 1)")
     dr_kp: float = _opt(0.35, "position gain x U(1 -+ value): uncalibrated servos (0 .. 1)")
@@ -78,8 +83,14 @@ class RunConfig:
     dr_friction: float = _opt(0.5, "foot-ground friction x U(1 -+ value) (0 .. 1)")
     dr_payload: float = _opt(0.12, "trunk mass + U(0, value) x robot mass (0 .. 1)")
     dr_slope_deg: float = _opt(2.0, "floor pitch and roll U(-value, value), deg (0 .. 15)")
-    dr_latency_cmd_max: int = _opt(5, "command delay U{fixed .. value} ticks (0 .. 8)")
-    dr_latency_sensor_max: int = _opt(2, "sensor delay U{fixed .. value} ticks (0 .. 8)")
+    dr_com_mm: float = _opt(10.0, "trunk centre-of-mass shift U(-value, value) mm in x and y "
+                            "(0 .. 50)")
+    dr_sensor_noise_deg: float = _opt(1.0, "joint-angle sensor noise, std U(0, value) deg per "
+                                      "robot (0 .. 10)")
+    dr_latency_cmd_max: int = _opt(5, "command delay U{fixed .. value} ticks, 0-40 ms with 5 "
+                                   "(0 .. 8)")
+    dr_latency_sensor_max: int = _opt(5, "sensor delay U{fixed .. value} ticks, 0-40 ms with 5 "
+                                      "(0 .. 8)")
     obstacle_height_min: float = _opt(0.0, "obstacle height x U(value, 1) per evaluation "
                                       "(1: always the scene's 16 mm, as the paper; 0 .. 1)")
     # --- networks ---------------------------------------------------------------
@@ -95,6 +106,11 @@ class RunConfig:
                               "generations (0: never)")
     starts: int = _opt(2, "perturbed starts averaged per evaluation (1 .. 64)")
     confirm_starts: int = _opt(4, "fresh starts that confirm a new best record (1 .. 256)")
+    objective: str = _opt("mean", "team fitness over its K starts: mean, mean-std (mean - k "
+                          "std) or quantile (a low quantile q)", choices=OBJECTIVES)
+    objective_k: float = _opt(1.0, "k of the mean-std objective (>= 0)")
+    objective_q: float = _opt(0.25, "q of the quantile objective, numpy's linear quantile "
+                              "(0 .. 1)")
     memory: float = _opt(4.0, "evaluations a survivor's fitness averages (1 .. 1e6)")
     scan_generations: int = _opt(1, "MJX: generations per device call, lax.scan (1 .. 1000)")
     slots: int = _opt(24, "slot capacity of each population (>= 2)")
@@ -123,12 +139,17 @@ class RunConfig:
     tune_lr: float = _opt(0.1, "Adam learning rate of the ES (> 0)")
     tune_episode_s: float = _opt(5.0, "tuning episode, simulated s (> 2: 1.5 s run-up + "
                                  "timing)")
+    tune_episodes: int = _opt(2, "robots per candidate and ES iteration, averaged (>= 1)")
+    tune_dr_nominal: bool = _opt(True, "with dr: the first of those robots is the nominal one")
     # --- bookkeeping ------------------------------------------------------------
     time_budget_min: float = _opt(0.0, "stop evolving after this many minutes (0: off; the "
                                   "generation count then depends on the machine's speed)")
     checkpoint_every: int = _opt(10, "generations between checkpoints (>= 1)")
     keep_checkpoints: int = _opt(3, "checkpoints kept (>= 2: a corrupt latest falls back)")
     speed_trials: int = _opt(10, "trials of the speed protocol of the best controllers (>= 1)")
+    robustness_trials: int = _opt(10, "trials per row of the end-of-run robustness report "
+                                  "(0: no report)")
+    robustness_random: int = _opt(8, "random models in that report (>= 0)")
     progress: bool = _opt(True, "progress bar and per-generation log lines")
 
     def validate(self) -> "RunConfig":
@@ -159,6 +180,8 @@ class RunConfig:
             need(0 <= getattr(self, name) < 1, name, "0 <= value < 1 (a +- fraction)")
         need(0 <= self.dr_payload <= 1, "dr_payload", "0 .. 1 (fraction of the robot mass)")
         need(0 <= self.dr_slope_deg <= 15, "dr_slope_deg", "0 .. 15 degrees")
+        need(0 <= self.dr_com_mm <= 50, "dr_com_mm", "0 .. 50 mm")
+        need(0 <= self.dr_sensor_noise_deg <= 10, "dr_sensor_noise_deg", "0 .. 10 degrees")
         need(0 <= self.obstacle_height_min <= 1, "obstacle_height_min",
              "0 .. 1 (a factor on the scene's obstacle height)")
         need(0 <= self.max_hidden <= 64, "max_hidden", "0 .. 64")
@@ -170,6 +193,9 @@ class RunConfig:
         need(self.migrate_every >= 0, "migrate_every", ">= 0 generations (0: never)")
         need(1 <= self.starts <= 64, "starts", "1 .. 64")
         need(1 <= self.confirm_starts <= 256, "confirm_starts", "1 .. 256")
+        need(self.objective in OBJECTIVES, "objective", OBJECTIVES)
+        need(0 <= self.objective_k <= 10, "objective_k", "0 .. 10 (multiples of the std)")
+        need(0 <= self.objective_q <= 1, "objective_q", "0 .. 1 (a quantile)")
         need(1.0 <= self.memory <= 1e6, "memory", "1 .. 1e6 evaluations")
         need(1 <= self.scan_generations <= 1000, "scan_generations", "1 .. 1000")
         need(1 <= self.initial_size <= self.slots, "initial_size", f"1 .. slots ({self.slots})")
@@ -188,10 +214,13 @@ class RunConfig:
         need(self.time_budget_min >= 0, "time_budget_min", ">= 0 minutes (0: no budget)")
         need(self.keep_checkpoints >= 2, "keep_checkpoints", ">= 2 (a corrupt latest falls back)")
         need(self.speed_trials >= 1, "speed_trials", ">= 1")
+        need(self.robustness_trials >= 0, "robustness_trials", ">= 0 (0: no report)")
+        need(self.robustness_random >= 0, "robustness_random", ">= 0")
         need(self.tune_iterations >= 0, "tune_iterations", ">= 0 (0: no tuning stage)")
         need(self.tune_pop >= 2 and self.tune_pop % 2 == 0, "tune_pop", "an even number >= 2")
         need(self.tune_sigma > 0, "tune_sigma", "> 0")
         need(self.tune_lr > 0, "tune_lr", "> 0")
+        need(1 <= self.tune_episodes <= 64, "tune_episodes", "1 .. 64")
         need(self.tune_episode_s > 2.0, "tune_episode_s", "> 2 s (1.5 s run-up + timing)")
         return self
 
@@ -208,19 +237,22 @@ PRESETS: dict[str, dict] = {
     # default: a 2-core laptop CPU, C MuJoCo backend, < 15 minutes
     "cpu": {},
     # a smoke run for CI and tests: seconds, not minutes
-    # (two islands, two starts and a memory, so that the engine tests cover them)
+    # (two islands, two starts and a memory, so that the engine tests cover them; robust
+    # like the default, so that they cover its program too; no robustness report: its
+    # 24 rows of a non-walking controller, each trial timing out after 20 s, take minutes)
     "tiny": dict(generations=3, episode_s=1.0, slots=6, mean_size=3.0, initial_size=3,
                  max_hidden=2, checkpoint_every=1, speed_trials=2, tune_iterations=1,
                  tune_pop=4, tune_episode_s=2.5, islands=2, starts=2, memory=4.0,
-                 migrate_every=2, confirm_starts=2),
+                 migrate_every=2, confirm_starts=2, robustness_trials=0),
     # one GPU (MJX): 24 islands x 3 populations x 112 slots, "best" pairing (E = 336 team
     # rows per island) x 2 common starts + 8 confirmation starts = 16,136 robots per
     # generation, the batch at which an H100 saturates (benchmarks/RESULTS.md: 2.27-2.36 M
     # physics steps/s from 16 k robots on). The program is static, so every slot is
     # simulated; ENS3's populations (N-bar 56) hold ~80 of the 112 slots in 4-s runs, so
     # 0.66-0.76 of the rows are live teams (16 x 170 slots: 53-57 %). 4 s episodes;
-    # obstacle heights x U(0, 1) and no domain randomisation, as the cpu preset
-    # (RESULTS.md, "The gpu preset forecast on C MuJoCo": two of these islands for 30
+    # obstacle heights x U(0, 1) and domain randomisation with delays, as the cpu preset
+    # (docs/robustness.md, section 0; the measurements below were of the nominal robot:
+    # RESULTS.md, "The gpu preset forecast on C MuJoCo": two of these islands for 30
     # generations walk 5.1 cm/s faster without --dr over 6 seeds; "Shapes of the gpu
     # preset's batch": 2 x 112 beats 4 x 56, 1 x 224, 2 x 96 (fuller: 0.72-0.94 live, but
     # 3.4 cm/s slower over 4 seeds) and 3-s episodes). A 4 ms physics step (2 substeps a
@@ -233,12 +265,13 @@ PRESETS: dict[str, dict] = {
                 max_hidden=3, checkpoint_every=10, tune_iterations=300, tune_pop=512,
                 timestep=0.004),
     # the paper's budget: 4320 generations of an ENS3 population of about 70, 10 s each
-    # (the paper's settings throughout: one start, the last draw decides, ISEE gamma,
+    # (the paper's settings throughout: the nominal robot, one start, the last draw decides, ISEE gamma,
     # the gentle preset's own mutation widths, the 2.2 Hz CPG, fixed 16 mm obstacles)
     "paper": dict(generations=4320, episode_s=10.0, slots=128, mean_size=50.0,
                   initial_size=50, max_hidden=6, checkpoint_every=100, variation="gentle",
                   islands=1, starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2,
-                  leg_p_w=None, leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0),
+                  leg_p_w=None, leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0,
+                  **NOMINAL),   # the paper evolved the nominal robot
 }
 
 
@@ -256,15 +289,18 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "task": ("scene", "episode_s", "init_noise", "timestep", "alpha", "square"),
     "robustness": ("latency", "latency_cmd_ticks", "latency_sensor_ticks", "dr", "dr_torque",
                    "dr_speed", "dr_kp", "dr_armature", "dr_friction", "dr_payload",
-                   "dr_slope_deg", "dr_latency_cmd_max", "dr_latency_sensor_max",
+                   "dr_slope_deg", "dr_com_mm", "dr_sensor_noise_deg", "dr_latency_cmd_max",
+                   "dr_latency_sensor_max",
                    "obstacle_height_min"),
     "network": ("max_hidden", "cpg_freq_hz", "cpg_alpha"),
-    "evolution": ("pairing", "islands", "migrate_every", "starts", "confirm_starts", "memory",
+    "evolution": ("pairing", "islands", "migrate_every", "starts", "confirm_starts", "objective",
+                  "objective_k", "objective_q", "memory",
                   "scan_generations", "slots", "mean_size", "initial_size", "gamma",
                   "cost_neuron", "cost_synapse", "variation", "coord_weight_limit",
                   "leg_p_w", "leg_sigma_w", "leg_p_b", "leg_sigma_b"),
-    "tuning": ("tune_iterations", "tune_pop", "tune_sigma", "tune_lr", "tune_episode_s"),
-    "protocol": ("eval_scene", "speed_trials"),
+    "tuning": ("tune_iterations", "tune_pop", "tune_sigma", "tune_lr", "tune_episode_s",
+               "tune_episodes", "tune_dr_nominal"),
+    "protocol": ("eval_scene", "speed_trials", "robustness_trials", "robustness_random"),
     "checkpoints": ("checkpoint_every", "keep_checkpoints"),
 }
 
@@ -281,7 +317,8 @@ def save_config(cfg: RunConfig, path) -> None:
 #: Fields whose default changed when they were added, with the value every run before them
 #: had: a config.yaml without the field (an older run folder, e.g. resumed) keeps it, so
 #: that ``--resume`` continues the same program.
-ADDED_LATER = {"obstacle_height_min": 1.0, "physics": "jax"}
+ADDED_LATER = {"obstacle_height_min": 1.0, "physics": "jax",
+               "dr_com_mm": 0.0, "dr_sensor_noise_deg": 0.0}
 
 
 def load_config(path) -> RunConfig:
@@ -339,6 +376,11 @@ def add_arguments(parser: argparse.ArgumentParser, preset: str = "cpu") -> None:
                         help="named preset that the flags below override; --help shows "
                              "the chosen preset's defaults (default: cpu)")
     shown = RunConfig(**PRESETS.get(preset, {}))
+    parser.add_argument("--nominal", action="store_true",
+                        help="evolve and tune the nominal robot: no domain randomisation, "
+                             "no delays, the mean over starts (sets " +
+                             ", ".join(f"{k}={v}" for k, v in NOMINAL.items()) +
+                             "; other flags still override)")
     by_name = {f.name: f for f in fields(RunConfig)}
     for group, names in GROUPS.items():
         section = parser.add_argument_group(group, SECTION_HELP.get(group))
@@ -370,6 +412,8 @@ def preset_of(argv) -> str:
 def from_args(args: argparse.Namespace) -> RunConfig:
     overrides = {f.name: getattr(args, f.name) for f in fields(RunConfig)
                  if getattr(args, f.name, None) is not None}
+    if getattr(args, "nominal", False):
+        overrides = {**NOMINAL, **overrides}
     return from_preset(args.preset, **overrides)
 
 
