@@ -29,7 +29,7 @@ FIXED = dict(torque=0.85, speed=0.95, kp=0.8, armature=1.2, friction=0.7, payloa
              slope=math.radians(1.5), latency_cmd=2, latency_sensor=1)
 #: The identity: zero delays and nominal factors (must change nothing, bit for bit).
 IDENTITY = dict(torque=1.0, speed=1.0, kp=1.0, armature=1.0, friction=1.0, payload=0.0,
-                latency_cmd=0, latency_sensor=0)
+                latency_cmd=0, latency_sensor=0, com=0.0, sensor_noise=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -75,8 +75,9 @@ def test_sample_same_key_same_draw_and_ranges():
         assert set(np.unique(getattr(a, name))) == set(range(lo, hi + 1)), name
     # common random numbers: the broadcast key gives every row the same robot
     crn = R.sample_batch(jnp.broadcast_to(keys[0], (5, 2)), ranges)
-    for x in crn[:-1]:                              # all but obstacle (None here)
-        assert (np.asarray(x) == np.asarray(x)[0]).all()
+    for x in crn:
+        if x is not None:                           # obstacle: not drawn here
+            assert (np.asarray(x) == np.asarray(x)[0]).all()
     # switching a field off does not change the draws of the others
     part = R.sample_batch(keys, ranges._replace(kp=None, latency_cmd=None))
     assert part.kp is None and part.latency_cmd is None
@@ -94,12 +95,20 @@ def test_ranges_validation():
 
 
 def test_from_config_defaults_contain_the_single_changes():
-    # the default robot is the nominal one: only the obstacles' height is drawn
+    # the default robot is randomised: servos, floor, load, sensors, delays 0 .. 40 ms
     r = R.from_config(config.RunConfig().validate())
+    assert all(getattr(r, n) is not None for n in R.Ranges._fields)
+    assert list(map(int, r.latency_cmd)) == [0, 5] and list(map(int, r.latency_sensor)) == [0, 5]
+    # --nominal (and the paper preset): only the obstacles' height is drawn
+    nominal = config.RunConfig(**config.NOMINAL).validate()
+    r = R.from_config(nominal)
     assert r.obstacle is not None and r.latency_cmd is None
-    assert all(getattr(r, n) is None for n in R._SPLIT_FIELDS)   # all but obstacle
-    assert R.from_config(config.RunConfig(obstacle_height_min=1.0).validate()) is None
-    r = R.from_config(config.from_preset("cpu", latency="openr", obstacle_height_min=1.0))
+    assert all(getattr(r, n) is None for n in R.Ranges._fields if n != "obstacle")
+    assert R.from_config(config.from_preset("paper")) is None
+    assert R.from_config(config.RunConfig(**config.NOMINAL, obstacle_height_min=1.0)
+                         .validate()) is None
+    r = R.from_config(config.from_preset("cpu", latency="openr", obstacle_height_min=1.0,
+                                         dr=False))
     assert not R.physical(r)
     assert list(map(int, r.latency_cmd)) == [4, 4] and list(map(int, r.latency_sensor)) == [1, 1]
     r = R.from_config(config.from_preset("cpu", dr=True))
@@ -418,14 +427,15 @@ def test_obstacle_height_contact_hand_checked_in_both_backends(obstacle_env):
 
 
 def test_obstacle_height_config_and_ranges():
-    r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.25))
+    r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.25, dr=False))
     assert r.latency_cmd is None and r.torque is None and R.physical(r)
     np.testing.assert_allclose(np.asarray(r.obstacle), [0.25, 1.0])
     r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.5, dr=True,
                                          latency="openr"))
     np.testing.assert_allclose(np.asarray(r.obstacle), [0.5, 1.0])
     assert r.torque is not None and list(map(int, r.latency_cmd)) == [4, 5]
-    r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.5, latency="openr"))
+    r = R.from_config(config.from_preset("cpu", obstacle_height_min=0.5, latency="openr",
+                                         dr=False))
     assert list(map(int, r.latency_cmd)) == [4, 4] and r.obstacle is not None
     with pytest.raises(ValueError, match="obstacle_height_min"):
         config.from_preset("cpu", obstacle_height_min=1.5)
@@ -436,6 +446,37 @@ def test_obstacle_height_config_and_ranges():
     base = R.as_arrays(R.Ranges(**R.DEFAULT_RANGES))
     a = R.sample_batch(keys, base)
     b = R.sample_batch(keys, base._replace(obstacle=jnp.asarray([0.0, 1.0])))
-    for name in R.Ranges._fields[:-1]:
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for name in R.Ranges._fields:
+        if name != "obstacle":
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert a.obstacle is None and b.obstacle.shape == (4,)
+
+
+def test_com_shift_and_sensor_noise_hand_checked(setup):
+    """com moves the trunk's centre of mass by (dx, dy) and nothing else; the sensor noise
+    of a row is std * N(0, 1) from its key, per tick, the same in the batch function the
+    C backend uses; a zero std adds exactly nothing."""
+    env = setup[0]
+    m0 = env.mj_model
+    idx = R.indices(m0)
+    m = R.apply_mjmodel(m0, R.Params(com=np.array([0.004, -0.002])))
+    want = m0.body_ipos.copy()
+    want[idx.trunk] += [0.004, -0.002, 0.0]
+    np.testing.assert_allclose(m.body_ipos, want, atol=1e-12)
+    for f in ("body_mass", "body_inertia", "geom_friction", "actuator_forcerange"):
+        np.testing.assert_array_equal(getattr(m, f), getattr(m0, f))
+    with pytest.raises(ValueError, match="'com'"):
+        R.as_arrays(R.Ranges(com=(-0.1, 0.0)))
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    sig = jnp.asarray([0.0, 0.01, 0.02, 0.01], jnp.float32)
+    batch = np.asarray(R.sensor_noise_batch(keys, sig, 5))
+    assert batch.shape == (5, 4, 12)
+    for t in (0, 4):
+        for i in range(4):
+            np.testing.assert_array_equal(batch[t, i], np.asarray(R.sensor_noise(keys[i], sig[i], t)))
+    assert not batch[:, 0].any()
+    z = np.asarray(jax.random.normal(jax.random.fold_in(jax.random.fold_in(
+        keys[1], R._SENSOR_NOISE_TICKS), 4), (12,), jnp.float32))
+    np.testing.assert_allclose(batch[4, 1], 0.01 * z, rtol=1e-6)
+    assert not np.array_equal(batch[3, 1], batch[4, 1])          # a new draw every tick
+    assert 0.005 < batch[:, 3].std() < 0.02 and 0.01 < batch[:, 2].std() < 0.04
