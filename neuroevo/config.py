@@ -106,7 +106,7 @@ class RunConfig:
                               "generations (0: never)")
     starts: int = _opt(2, "perturbed starts averaged per evaluation (1 .. 64)")
     confirm_starts: int = _opt(4, "fresh starts that confirm a new best record (1 .. 256)")
-    objective: str = _opt("mean", "team fitness over its K starts: mean, mean-std (mean - k "
+    objective: str = _opt("mean-std", "team fitness over its K starts: mean, mean-std (mean - k "
                           "std) or quantile (a low quantile q)", choices=OBJECTIVES)
     objective_k: float = _opt(1.0, "k of the mean-std objective (>= 0)")
     objective_q: float = _opt(0.25, "q of the quantile objective, numpy's linear quantile "
@@ -317,7 +317,7 @@ def save_config(cfg: RunConfig, path) -> None:
 #: Fields whose default changed when they were added, with the value every run before them
 #: had: a config.yaml without the field (an older run folder, e.g. resumed) keeps it, so
 #: that ``--resume`` continues the same program.
-ADDED_LATER = {"obstacle_height_min": 1.0, "physics": "jax",
+ADDED_LATER = {"obstacle_height_min": 1.0, "physics": "jax", "objective": "mean",
                "dr_com_mm": 0.0, "dr_sensor_noise_deg": 0.0}
 
 
