@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """The tuning stage's OpenAI-ES: the hand-written loop (``neuroevo.tuning.es.es_optimize``)
-vs evosax's ``Open_ES`` with the same optax optimiser, on the same budget (issue 11).
+vs evosax's ``Open_ES`` with the same optax optimiser, on the same budget.
 
 Both optimisers get the same population (antithetic pairs), the same constant sigma, the
 same ``optax.adam`` with the tuning stage's cosine learning-rate decay (``lr`` ->

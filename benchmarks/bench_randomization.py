@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Per-generation rollout time with latency / domain randomisation on vs off (issue 12).
+"""Per-generation rollout time with latency / domain randomisation on vs off.
 
 One population rollout per "generation" (a varied population: the seed robot network
 with ENS3 weight / bias mutations), timed side by side in ONE run, the variants
@@ -19,7 +19,7 @@ cheaper; ``--mask-done`` times the default behaviour.
     python benchmarks/bench_randomization.py --backend mjx --pops 1024 4096   # GPU
     python benchmarks/bench_randomization.py --smoke
 
-Target (issue 12): dr <= 10 % more time than off. Besides wall-clock times (median and
+Target: dr <= 10 % more time than off. Besides wall-clock times (median and
 best of ``--repeats``) the process CPU time (all threads) is recorded: on a CPU shared
 with other processes it is the steadier measure of the work. Prints a table and writes
 ``benchmarks/results/randomization_<backend>_<platform>.json``.

@@ -3,7 +3,7 @@ the float64 reference tick (``controller.tick`` of a loaded file) (experiments/r
 
 Usage: ``python benchmarks/bench_tick.py [TREE]``: times the ``neuroevo`` of the repository
 checkout TREE (default: this one), e.g. a ``git worktree`` of an older commit; before
-the one tick of issue 11 (``neuroevo/controller.py``) it times ``cmujoco._NumpyTick``.
+the one tick (``neuroevo/controller.py``) it times ``cmujoco._NumpyTick``.
 Prints one JSON line: the best of 40 runs of 125 ticks (200 for the reference), in us.
 """
 from __future__ import annotations

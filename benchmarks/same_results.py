@@ -1,4 +1,4 @@
-"""Are two checkouts' results bit-identical? (a refactor's check, issue 11)
+"""Are two checkouts' results bit-identical? (a refactor's check)
 
 Runs, once in each tree (its own ``neuroevo``, in a fresh subprocess): the C backend's
 population rollout (numpy tick and jitted tick, 60 ticks) and MJX's (15 ticks), without

@@ -21,7 +21,7 @@ end -- the same in MJX), :func:`neuroevo.controller.tick` (float64), write ``dat
 ``ers7.MIN_HEIGHT``, tilted beyond ``ers7.MAX_TILT_DEG``, or the trunk capsule touching
 the ground), the criterion of training.
 
-Latency (issue 12, the real robot's OPEN-R pipeline), in control ticks: with a command
+Latency (the real robot's OPEN-R pipeline), in control ticks: with a command
 delay of k ticks the set point computed at tick t reaches the servo at tick t + k (until
 then the servo holds the ``home`` keyframe's ctrl); with a sensor delay of k ticks the
 network at tick t reads the joint angles tick t - k read (before the first tick: the

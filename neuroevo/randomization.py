@@ -1,4 +1,4 @@
-"""Latency and domain randomisation of the ERS-7 (issue 12): ONE definition of the draws.
+"""Latency and domain randomisation of the ERS-7: ONE definition of the draws.
 
 Every evaluation (one row of a population rollout) draws its physical parameters and
 its latencies from its own reset key, :func:`sample` (pure JAX), so that

@@ -346,24 +346,6 @@ def _network_key(p: Path) -> str:
     return json.dumps(d, sort_keys=True)
 
 
-def _worst_case(rel: str, root: Path) -> str:
-    """The robustness report's worst case of the controller file ``rel``
-    (``experiments/analyze.py CONTROLLER --robustness`` writes it to
-    experiments/results/robustness/): the lowest mean speed over the plausible model
-    changes, with the falls; ``not measured`` without a report for this file."""
-    for p in sorted((root / "experiments" / "results" / "robustness").glob("*.json")):
-        try:
-            d = json.loads(p.read_text())
-        except (OSError, ValueError):
-            continue
-        pl = d.get("plausible") if isinstance(d, dict) else None
-        if (d.get("controller") or {}).get("source") == rel and isinstance(pl, dict) \
-                and "min_speed_cm_s" in pl:
-            falls = pl.get("falls") or 0
-            return f"{pl['min_speed_cm_s']:.2f}" + (f" ({falls} falls)" if falls else "")
-    return "not measured"
-
-
 def readme_results(root=None) -> str:
     """The results section of README.md (between :data:`README_BEGIN` and
     :data:`README_END`, markers included), generated from the controller files in
@@ -384,7 +366,7 @@ def readme_results(root=None) -> str:
         meta = json.loads(files[0].read_text()).get("metadata") or {}
         tuned = meta.get("tuned") or {}
         sp = next((s[0] for s in (_speed_of(p, root) for p in files) if s), None)
-        worst = next((w for w in (_worst_case(r, root) for r in rels) if w != "not measured"),
+        worst = next((w for w in (_worst_of(p, root) for p in files) if w != "—"),
                      "not measured")
         cmd = tuned.get("command") or meta.get("command")
         stages = len(meta.get("tuning_stages", [])) + (1 if tuned else 0)

@@ -148,7 +148,7 @@ def test_analyze_cli(seed_ctrl, tmp_path):
     assert (out / "frequency.png").is_file() and (out / "connectors.png").is_file()
 
 
-# ------------------------------------------------------------------ robustness (issue 12)
+# ------------------------------------------------------------------ robustness
 TUNED = REPO_ROOT / "experiments" / "results" / "ers7_tuned.json"
 QUICK = {"runup_s": 1.0, "distance_m": 0.3, "timeout_s": 2.0}
 

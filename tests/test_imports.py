@@ -1,5 +1,5 @@
 """The package's import graph, module- and function-level imports alike, has no cycle
-(issue 11: the flow is one way; ``controller`` imports nothing of neuroevo)."""
+(the flow is one way; ``controller`` imports nothing of neuroevo)."""
 import ast
 from pathlib import Path
 

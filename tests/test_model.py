@@ -357,7 +357,7 @@ def test_missing_names_error(tmp_path):
         ers7.ERS7Env(str(xml))
 
 
-# ----------------------------------------------------- servo speed under load (issue 12)
+# ----------------------------------------------------- servo speed under load
 def test_servo_speed_beyond_vmax_follows_dc_line():
     """An aiding load L drives a saturated joint past the no-load speed along the DC
     motor's torque-speed line, v = VMAX (1 + L / TMAX) (the motor brakes); the model's

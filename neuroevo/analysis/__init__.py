@@ -25,7 +25,7 @@ One module per job (every name is importable from here, ``analysis.X``):
 * :mod:`~neuroevo.analysis.robustness` -- :func:`robustness`: speed under
   single-parameter model changes, latency and random models of the
   domain-randomisation distribution; speed and stride vs CPG frequency on the nominal
-  and the random models (issue 12, ``experiments/analyze.py --robustness``).
+  and the random models (``experiments/analyze.py --robustness``).
 * :mod:`~neuroevo.analysis.paper` -- :func:`analyze`: all of the above, figures and a
   JSON-ready dict (``experiments/analyze.py``); :data:`PAPER`.
 

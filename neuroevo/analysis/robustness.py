@@ -1,4 +1,4 @@
-"""Robustness of the analysis (issue 12: gaits that survive a real ERS-7): the speed
+"""Robustness of the analysis (gaits that survive a real ERS-7): the speed
 protocol under single-parameter model changes and latency (:func:`robustness_grid`,
 :func:`variant_model`), on random models of the domain-randomisation distribution, and
 speed / stride against the CPG frequency on the nominal and the random models

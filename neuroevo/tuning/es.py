@@ -5,7 +5,7 @@ estimate is the "gradient" of a minimisation). Pure numpy/optax, any objective
 
 Hand-written rather than evosax's ``Open_ES``: benchmarks/bench_es.py measures both on
 the same budget and finds them indistinguishable (benchmarks/RESULTS.md, "Tuning ES:
-evosax vs the hand-written loop (issue 11)"); this loop keeps every recorded tuning
+evosax vs the hand-written loop"); this loop keeps every recorded tuning
 stage reproducible from its seed and needs no extra dependency.
 """
 from __future__ import annotations

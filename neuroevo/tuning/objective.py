@@ -21,7 +21,7 @@ penalised through the lateral speed ``100 |y(T) - y(T_runup)| / (T - T_runup)`` 
 (= speed * drift / 100, well behaved for slow candidates); both backends report it
 (C MuJoCo's poses are float64, MJX's float32).
 
-Domain randomisation (issue 12, ``randomization``: a :class:`neuroevo.randomization.Ranges`
+Domain randomisation (``randomization``: a :class:`neuroevo.randomization.Ranges`
 or a dict like ``randomization.DEFAULT_RANGES``): every rollout call passes the ranges
 to the backend, which draws one robot per reset key (``randomization.sample``); the ES
 keeps common random numbers, so within an iteration every candidate meets the same
