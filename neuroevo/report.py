@@ -258,7 +258,8 @@ def _worst_of(ctrl_path: Path, root: Path) -> str:
     """The "worst case" cell of a controller file: the lowest row of its robustness
     report (:func:`neuroevo.analysis.robustness`), from ``X.robustness.json``, a run
     folder's ``robustness.json`` (``evolved`` for best.json, ``final`` for tuned.json) or
-    ``experiments/results/robustness/<X>.json`` (experiments/analyze.py) of that file;
+    ``experiments/results/robustness/<X>.json`` or ``<folder>_<X>.json``
+    (experiments/analyze.py) of that file;
     "—" if there is none."""
     from neuroevo.analysis.robustness import worst_case
 
@@ -267,7 +268,9 @@ def _worst_of(ctrl_path: Path, root: Path) -> str:
     if ctrl_path.name in ("best.json", "tuned.json"):
         cands.append((ctrl_path.with_name("robustness.json"),
                       "evolved" if ctrl_path.name == "best.json" else "final"))
-    cands.append((root / "experiments" / "results" / "robustness" / ctrl_path.name, None))
+    rob = root / "experiments" / "results" / "robustness"
+    cands += [(rob / ctrl_path.name, None),
+              (rob / f"{ctrl_path.parent.name}_{ctrl_path.name}", None)]
     for p, key in cands:
         if not p.is_file():
             continue

@@ -180,10 +180,8 @@ def test_results_section_matches_the_result_files():
                  "ers7_cpu_tuned.json", "ers7_gpu.json"):
         assert f"(experiments/results/{name})" in want, name
     rows = [r for r in want.splitlines() if r.startswith("| [")]
-    # cpu_run/ holds the same networks as ers7_cpu*.json, gpu_evolution_run/ as ers7_gpu.json
-    row = next(r for r in rows if "(experiments/results/ers7_cpu.json)" in r)
-    assert "(experiments/results/cpu_run/best.json)" in row
-    assert len(rows) == len(report._result_files(ROOT)) - 3
+    # one copy of each result: no two committed controller files hold the same network
+    assert len(rows) == len(report._result_files(ROOT))
     for r in rows:
         assert len(r.split(" | ")) == 7, r
         cmd = r.rsplit(" | ", 1)[1]
