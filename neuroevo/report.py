@@ -261,7 +261,8 @@ def _worst_of(ctrl_path: Path, root: Path) -> str:
     """The "worst case" cell of a controller file: the lowest row of its robustness
     report (:func:`neuroevo.analysis.robustness`), from ``X.robustness.json``, a run
     folder's ``robustness.json`` (``evolved`` for best.json, ``final`` for tuned.json) or
-    ``experiments/results/robustness/<X>.json`` (experiments/analyze.py) of that file;
+    ``experiments/results/robustness/<X>.json`` or ``<folder>_<X>.json``
+    (experiments/analyze.py) of that file;
     "—" if there is none."""
     from neuroevo.analysis.robustness import worst_case
 
@@ -270,7 +271,9 @@ def _worst_of(ctrl_path: Path, root: Path) -> str:
     if ctrl_path.name in ("best.json", "tuned.json"):
         cands.append((ctrl_path.with_name("robustness.json"),
                       "evolved" if ctrl_path.name == "best.json" else "final"))
-    cands.append((root / "experiments" / "results" / "robustness" / ctrl_path.name, None))
+    rob = root / "experiments" / "results" / "robustness"
+    cands += [(rob / ctrl_path.name, None),
+              (rob / f"{ctrl_path.parent.name}_{ctrl_path.name}", None)]
     for p, key in cands:
         if not p.is_file():
             continue
@@ -349,24 +352,6 @@ def _network_key(p: Path) -> str:
     return json.dumps(d, sort_keys=True)
 
 
-def _worst_case(rel: str, root: Path) -> str:
-    """The robustness report's worst case of the controller file ``rel``
-    (``experiments/analyze.py CONTROLLER --robustness`` writes it to
-    experiments/results/robustness/): the lowest mean speed over the plausible model
-    changes, with the falls; ``not measured`` without a report for this file."""
-    for p in sorted((root / "experiments" / "results" / "robustness").glob("*.json")):
-        try:
-            d = json.loads(p.read_text())
-        except (OSError, ValueError):
-            continue
-        pl = d.get("plausible") if isinstance(d, dict) else None
-        if (d.get("controller") or {}).get("source") == rel and isinstance(pl, dict) \
-                and "min_speed_cm_s" in pl:
-            falls = pl.get("falls") or 0
-            return f"{pl['min_speed_cm_s']:.2f}" + (f" ({falls} falls)" if falls else "")
-    return "not measured"
-
-
 def readme_results(root=None) -> str:
     """The results section of README.md (between :data:`README_BEGIN` and
     :data:`README_END`, markers included), generated from the controller files in
@@ -387,7 +372,7 @@ def readme_results(root=None) -> str:
         meta = json.loads(files[0].read_text()).get("metadata") or {}
         tuned = meta.get("tuned") or {}
         sp = next((s[0] for s in (_speed_of(p, root) for p in files) if s), None)
-        worst = next((w for w in (_worst_case(r, root) for r in rels) if w != "not measured"),
+        worst = next((w for w in (_worst_of(p, root) for p in files) if w != "—"),
                      "not measured")
         cmd = tuned.get("command") or meta.get("command")
         stages = len(meta.get("tuning_stages", [])) + (1 if tuned else 0)
