@@ -39,12 +39,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import controller, network
-from neuroevo import selection as _selection
 from neuroevo import randomization as _rnd
 
-#: Fitness given to an individual whose simulation diverged: selection's "not viable"
-#: value (one definition, neuroevo.selection), so such runs never enter ranking or sigma.
-WORST_FITNESS = _selection.WORST_FITNESS
+#: Fitness given to an individual whose simulation diverged, and selection's "not viable"
+#: value (``neuroevo.selection`` takes it from here): finite in float32, far below any real
+#: fitness, so such runs never enter ranking or sigma.
+WORST_FITNESS = -1e30
 #: Joint movements smaller than this per tick (rad) do not count as a direction (eq. 2's c).
 DIRECTION_DEADBAND = 1.0e-3
 

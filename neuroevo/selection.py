@@ -51,6 +51,7 @@ import jax
 import jax.numpy as jnp
 
 from .network import Genome, count_hidden, count_synapses, take, where_slots
+from .rollout import WORST_FITNESS  # stand-in for a non-finite fitness
 from .variation import _validated, mutate
 
 __all__ = [
@@ -64,8 +65,6 @@ __all__ = [
     "apply_selection",
 ]
 
-#: Stand-in for a non-finite fitness: finite in float32, far below any real fitness.
-WORST_FITNESS = -1e30
 _VIABLE_CUTOFF = 0.5 * WORST_FITNESS
 
 

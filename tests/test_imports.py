@@ -83,3 +83,69 @@ def test_engine_does_not_import_the_end_of_run_layer():
     upper = {"report", "analysis", "plots", "evaluate", "render", "tune", "tuning"}
     assert not {x for x in names - {"neuroevo"} if x.split(".")[1] in upper}, names
     assert "neuroevo.backends" in names and "neuroevo.export" in names  # the check sees imports
+
+
+# ------------------------------------------------------------------ layers
+LAYERS = ("core", "simulation", "evolution", "analysis", "run")
+ARCHITECTURE = ROOT.parent / "docs" / "ARCHITECTURE.md"
+
+
+def _layer_table() -> dict[str, str]:
+    """docs/ARCHITECTURE.md's module table: ``| layer | `file` | ...`` rows -> {module
+    prefix: layer}; a folder entry (``backends/``) covers the modules inside it."""
+    import re
+    out = {}
+    for line in ARCHITECTURE.read_text().splitlines():
+        m = re.match(r"\| (\w+) \| `([\w/.]+)`", line)
+        if m and m.group(1) in LAYERS:
+            path = m.group(2).removesuffix(".py").rstrip("/").replace("/", ".")
+            out["neuroevo." + path] = m.group(1)
+    return out
+
+
+def _layer_of(module: str, table: dict[str, str]):
+    parts = module.split(".")
+    for n in range(len(parts), 1, -1):
+        if ".".join(parts[:n]) in table:
+            return table[".".join(parts[:n])]
+    return None
+
+
+def test_every_module_has_a_layer():
+    table = _layer_table()
+    missing = sorted(m for m in _graph() if m != "neuroevo" and _layer_of(m, table) is None)
+    assert not missing, f"modules without a layer in docs/ARCHITECTURE.md: {missing}"
+
+
+def _upward(graph, table) -> list[str]:
+    """Imports of a module from a higher layer than its own (the package's ``__init__``,
+    its public facade, is above them all)."""
+    rank = {name: i for i, name in enumerate(LAYERS)}
+    up = []
+    for m, deps in graph.items():
+        if m == "neuroevo":
+            continue
+        lm = _layer_of(m, table)
+        for d in deps - {"neuroevo"}:
+            ld = _layer_of(d, table)
+            if ld is not None and rank[ld] > rank[lm]:
+                up.append(f"{m} ({lm}) imports {d} ({ld})")
+    return sorted(up)
+
+
+def test_no_module_imports_a_higher_layer():
+    """The layer order of docs/ARCHITECTURE.md (core < simulation < evolution < analysis <
+    run), for module- and function-level imports."""
+    graph, table = _graph(), _layer_table()
+    assert _upward(graph, table) == []
+    # the check reads the real table: these three layers are as the document says
+    assert (_layer_of("neuroevo.controller", table), _layer_of("neuroevo.backends.cmujoco", table),
+            _layer_of("neuroevo.cli.walk", table)) == ("core", "simulation", "run")
+
+
+def test_the_layer_check_sees_an_upward_import():
+    table = {"neuroevo.a": "core", "neuroevo.b": "run", "neuroevo.c": "simulation"}
+    graph = {"neuroevo.a": {"neuroevo.c"}, "neuroevo.b": {"neuroevo.a"},
+             "neuroevo.c.x": {"neuroevo.a", "neuroevo.b"}}
+    assert _upward(graph, table) == ["neuroevo.a (core) imports neuroevo.c (simulation)",
+                                     "neuroevo.c.x (simulation) imports neuroevo.b (run)"]
