@@ -13,19 +13,20 @@
 #                call's file, if carried; default OUT/rollout_gpu_warp_vs_jax.json).
 #                The run's summary.json and speed.json are in OUT/gpu_run.tgz.
 # First, the wheels that the GPU machine lacks are installed from .whl/ (mujoco,
-# mujoco-mjx, and warp-lang: .whl/warp_lang-*.whl or WARP_WHEEL=path) into /tmp/site, as
+# mujoco-mjx, and warp-lang: .whl/warp_lang-*.whl or WARP_WHEEL=path) into $SITE (default: a folder under TMPDIR), as
 # the device-wheels tool prepares them; a machine that has them installed skips this.
 # Usage: benchmarks/gpu_warp.sh OUT_DIR bench|evolve [BUDGET_MIN]
 set -u
 OUT=${1:?out dir}; MODE=${2:?bench or evolve}; BUDGET=${3:-9}
 mkdir -p "$OUT"
+SITE=${SITE:-${TMPDIR:-/var/tmp}/neuroevo-site}
 export BENCH_OUT="$OUT"
 if ! python3 -c "import mujoco.mjx, warp" 2>/dev/null; then
   whl=$(ls .whl/*.whl 2>/dev/null); warp_whl=${WARP_WHEEL:-}
   [ -n "$whl$warp_whl" ] || { echo "no mujoco / warp-lang installed and no wheels in .whl/" >&2; exit 2; }
   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
-    --target /tmp/site $whl $warp_whl || exit 2
-  export PYTHONPATH=/tmp/site:$PWD
+    --target "$SITE" $whl $warp_whl || exit 2
+  export PYTHONPATH=$SITE:$PWD
 fi
 export PYTHONPATH=${PYTHONPATH:-$PWD}
 python3 -c "import jax, mujoco, warp; print('jax', jax.__version__, jax.devices()[0].device_kind, 'mujoco', mujoco.__version__, 'warp', warp.__version__)" \
