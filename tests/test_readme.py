@@ -228,11 +228,15 @@ def test_results_section_lists_what_exists(tmp_path):
     (res / "ers7_cpu.speed.json").write_text(json.dumps(sp))
     (res / "robustness").mkdir()
     (res / "robustness" / "ers7_cpu.json").write_text(json.dumps(
-        {"controller": {"source": "experiments/results/ers7_cpu.json"},
-         "plausible": {"min_speed_cm_s": 9.876, "falls": 2}}))
+        {"controller": {"source": "experiments/results/ers7_cpu.json"}, "trials": 4,
+         "nominal": {"name": "nominal", "mean_speed_all_cm_s": 12.3, "falls": 0},
+         "grid": [{"name": "foot friction x0.5", "mean_speed_all_cm_s": 9.876, "falls": 2},
+                  {"name": "payload +10 %", "mean_speed_all_cm_s": 11.0, "falls": 0}]}))
     t2 = report.readme_results(tmp_path)
     row = next(x for x in t2.splitlines() if "ers7_cpu.json" in x)
-    assert "| 12.35 / 24.67 (7/10 trials, 3 falls) | 9.88 (2 falls) |" in row
+    # the worst case is the lowest row of the whole report
+    assert ("| 12.35 / 24.67 (7/10 trials, 3 falls) | 9.88 (foot friction x0.5; 4 trials a "
+            "row) |") in row
     assert "python experiments/aibo_walk.py" in row
     assert t2.index("ers7_cpu.json") < t2.index("run/best.json")  # top level first
     # the same network under a second name, its metadata changed: one row, both names,
