@@ -143,7 +143,7 @@ _VARIANTS: dict[str, dict] = {
 #: that.
 #: The robustness settings every variant ran with (the nominal robot unless a variant sets
 #: dr; --dr's draws as they were then), pinned since the presets randomise by default.
-PRE_ROBUST = dict(dr=False, dr_latency_sensor_max=2, dr_com_mm=0.0, dr_sensor_noise_deg=0.0)
+PRE_ROBUST = dict(dr=False, objective="mean", dr_latency_sensor_max=2, dr_com_mm=0.0, dr_sensor_noise_deg=0.0)
 OLD = dict(starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2, leg_p_w=None,
            leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0, **PRE_ROBUST)
 VARIANTS = {name: {**OLD, **v} for name, v in _VARIANTS.items()}

@@ -242,4 +242,5 @@ def test_analyze_cli_robustness(tmp_path):
     res = json.loads((tmp_path / "t.json").read_text())
     assert [g["name"] for g in res["grid"]] == ["kp x0.5"]
     assert "--robustness" in res["command"] and (tmp_path / "t.png").is_file()
-    assert "| kp x0.5 * |" in r.stdout
+    assert "| kp x0.5 | " in r.stdout and "Worst row: " in r.stdout   # every row counts
+    assert "plausible changes" not in r.stdout

@@ -135,14 +135,17 @@ def _sweep_module():
 
 def test_sweep_preset_is_the_cpu_preset():
     """The sweep's PRESET (the base of its seed studies) is the cpu preset the main job
-    runs: its variant "obs0_s0" gives the same RunConfig as ``from_preset("cpu")``, and
-    "p200" the preset as it was before the obstacle heights were drawn (fixed 16 mm)."""
+    runs, with the robustness settings the studies ran with (``PRE_ROBUST``: the nominal
+    robot): its variant "obs0_s0" gives the same RunConfig as ``from_preset("cpu")`` with
+    them, and "p200" the preset as it was before the obstacle heights were drawn (fixed
+    16 mm)."""
     sweep_evolution = _sweep_module()
     from neuroevo import config
+    pre = sweep_evolution.PRE_ROBUST
     assert (config.from_preset("cpu", **sweep_evolution.VARIANTS["obs0_s0"])
-            == config.from_preset("cpu"))
+            == config.from_preset("cpu", **pre))
     assert (config.from_preset("cpu", **sweep_evolution.VARIANTS["p200"])
-            == config.from_preset("cpu", obstacle_height_min=1.0))
+            == config.from_preset("cpu", **pre, obstacle_height_min=1.0))
 
 
 def test_sweep_gpu_forecast_is_the_gpu_preset():
@@ -155,23 +158,27 @@ def test_sweep_gpu_forecast_is_the_gpu_preset():
     from neuroevo import config
     v = dict(sweep_evolution.VARIANTS["gpu2_nodr_s3"])
     assert v.pop("preset") == "gpu"
+    pre = {**sweep_evolution.PRE_ROBUST, "dr": False}
     assert config.from_preset("gpu", **v) == config.from_preset(
-        "gpu", islands=2, slots=112, generations=30, obstacle_height_min=0.0, dr=False,
-        seed=3, timestep=None)
+        "gpu", islands=2, slots=112, generations=30, obstacle_height_min=0.0,
+        seed=3, timestep=None, **pre)
     v = dict(sweep_evolution.VARIANTS["gpu2_dr_s0"])
     v.pop("preset")
+    pre = {**sweep_evolution.PRE_ROBUST, "dr": True}
     assert config.from_preset("gpu", **v) == config.from_preset(
-        "gpu", islands=2, slots=112, generations=30, obstacle_height_min=0.0, dr=True,
-        seed=0, timestep=None)
-    # the gpu preset itself since the forecast: their "nodr" with 24 islands, 400
-    # generations and the 4 ms step of "gpu2dt4" (which is the preset's two islands for 60)
+        "gpu", islands=2, slots=112, generations=30, obstacle_height_min=0.0,
+        seed=0, timestep=None, **pre)
+    # the gpu preset itself since the forecast: theirs with 24 islands, 400 generations,
+    # the 4 ms step of "gpu2dt4" and the robust defaults (randomisation, delays, objective)
+    robust = {k: getattr(config.RunConfig(), k) for k in sweep_evolution.PRE_ROBUST}
     assert config.from_preset("gpu") == config.from_preset(
-        "gpu", **{**v, "islands": 24, "generations": 400, "dr": False, "timestep": 0.004})
+        "gpu", **{**v, "islands": 24, "generations": 400, "timestep": 0.004, **robust})
     assert config.from_preset("gpu", **v).timestep is None
     v = dict(sweep_evolution.VARIANTS["gpu2dt4_nodr_s1"])
     v.pop("preset")
     assert config.from_preset("gpu", **v) == config.from_preset(
-        "gpu", islands=2, generations=60, obstacle_height_min=0.0, seed=1)
+        "gpu", islands=2, generations=60, obstacle_height_min=0.0, seed=1,
+        **{**sweep_evolution.PRE_ROBUST, "dr": False})
     assert config.from_preset("gpu", **v).timestep == 0.004
     g = config.from_preset("gpu")
     assert g.islands * 3 * g.slots * g.starts + g.confirm_starts == 16_136
@@ -278,7 +285,7 @@ def test_run_throughput_counts_live_rows_without_compile_generations(tmp_path, c
     out = capsys.readouterr().out
     assert "18 of 20 generations counted (compiled: [18, 19])" in out
     assert f"live {live:.0f} robot-s/s" in out
-    assert "test card, randomization obstacle" in out and "live 0.500" in out
+    assert "test card, physics jax, randomization obstacle" in out and "live 0.500" in out
     assert out.count(" vs ") == 1                   # only the same batch and timestep
     assert "row at timestep 0.004 s left out (the run's: 0.002 s)" in out
 

@@ -63,7 +63,7 @@ def test_constants_and_io():
     np.testing.assert_allclose(io["output_scale"], OUTPUT_SCALE)
     # input 0 means home: a_in = input_scale * HOME + input_offset = 0
     np.testing.assert_allclose(io["input_scale"] * HOME + io["input_offset"], 0.0, atol=1e-6)
-    np.testing.assert_allclose(io.input_scale * io.output_scale, 1.0, rtol=1e-6)
+    np.testing.assert_allclose(io["input_scale"] * io["output_scale"], 1.0, rtol=1e-6)
 
 
 def test_home_plus_scale_mostly_inside_limits(env):

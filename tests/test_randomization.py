@@ -473,7 +473,10 @@ def test_com_shift_and_sensor_noise_hand_checked(setup):
     assert batch.shape == (5, 4, 12)
     for t in (0, 4):
         for i in range(4):
-            np.testing.assert_array_equal(batch[t, i], np.asarray(R.sensor_noise(keys[i], sig[i], t)))
+            # the same draw; the batched program's normal may round 1 ulp apart from the
+            # single call's (XLA fuses the two programs differently): 2 ulp of float32
+            np.testing.assert_allclose(batch[t, i], np.asarray(R.sensor_noise(keys[i], sig[i], t)),
+                                       rtol=2.4e-7, atol=0)
     assert not batch[:, 0].any()
     z = np.asarray(jax.random.normal(jax.random.fold_in(jax.random.fold_in(
         keys[1], R._SENSOR_NOISE_TICKS), 4), (12,), jnp.float32))

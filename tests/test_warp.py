@@ -65,7 +65,7 @@ def _assert_agree(a, b, loose=()):
     np.testing.assert_allclose(b.end_pose[ok][:, :2], a.end_pose[ok][:, :2], rtol=0,
                                atol=DIST_ATOL)
     np.testing.assert_allclose(b.fitness[ok], a.fitness[ok], rtol=FIT_RTOL, atol=1e-5)
-    np.testing.assert_array_equal(a.fitness[~ok], b.fitness[~ok])   # WORST_FITNESS
+    np.testing.assert_array_equal(a.fitness[~a.valid], b.fitness[~a.valid])   # WORST_FITNESS
 
 
 def test_warp_model_runs_without_x64():

@@ -101,9 +101,6 @@ def robustness_main(args, argv) -> int:
     res["command"] = command_line("analyze", argv)
     res["device"] = tune_device()
     print(analysis.format_robustness(res))
-    pl = res["plausible"]
-    print(f"plausible changes: worst {pl['min_speed_cm_s']:.2f} cm/s, falls {pl['falls']}, "
-          f"all >= 40 without falls: {pl['all_ok']}")
     out = out_dir / f"{name}.json"
     atomic_write_text(out, json.dumps(res, indent=1) + "\n")
     print(f"wrote {out}, {res.get('plot')} ({time.perf_counter() - t0:.0f} s)")
