@@ -218,13 +218,16 @@ def test_committed_controllers_roles():
     they name (the layout of the largest leg module the tests use)."""
     import json
 
-    from neuroevo import modules
-    lay = modules.RobotLayout(modules.LegLayout(max(TEST_MAX_HIDDEN)))
+    from neuroevo import modules, tropism
+    leg = modules.LegLayout(max(TEST_MAX_HIDDEN))
+    walk, steer = modules.RobotLayout(leg), modules.RobotLayout(leg, tropism.N_INPUTS)
     paths = [p for p in sorted(RESULTS.glob("*.json"))
              if json.loads(p.read_text()).get("format") == export.FORMAT]
     assert len(paths) >= 5
     for p in paths:
         c = export.load_controller(p)
+        # a follow-ball controller names its tropism inputs too
+        lay = walk if set(c.names) <= set(walk.names) else steer
         slots = [lay.names.index(n) for n in c.names]
         want = C.Roles(*(x[slots] for x in lay.roles()))
         _assert_roles_equal(C.roles_from_names(c.names, c.kinds), want)
