@@ -199,7 +199,7 @@ def _finish_run(cfg, run_dir: Path, log) -> dict:
         files |= controller_figures(tpath, run_dir / "plots", prefix="tuned_")
         videos.append("tuned")
         out |= _speed_fields(tsp, "tuned_")
-        final, final_sp = tpath, tsp
+        final = tpath
     rob = {"evolved": path} | ({"final": final} if final != path else {})
     out |= robustness_reports(cfg, rob, run_dir, log)
     if cfg.robustness_trials > 0:
