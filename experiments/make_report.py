@@ -2,9 +2,8 @@
 """Regenerate docs/reproduction.md and docs/figures/: every number of the paper's section 3
 beside ours, with the commands, seeds and devices used; and README.md's results section.
 
-    python experiments/make_report.py --reuse          # from the committed files alone
-    python experiments/make_report.py --evolved runs/aibo_walk/best.json \\
-        --tuned experiments/results/ers7_tuned.json
+    python experiments/make_report.py --in-place --reuse   # from the committed files alone
+    python experiments/make_report.py --out-dir runs/report --evolved runs/aibo_walk/best.json
     python experiments/make_report.py --readme-only    # README.md's results table only
 
 README.md's results section (between ``<!-- results:begin -->`` and ``<!-- results:end -->``)
@@ -300,13 +299,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evolved controller of the report (default: %(default)s)")
     p.add_argument("--tuned", type=Path, default=Path("experiments/results/ers7_tuned.json"),
                    help="tuned controller of the report (default: %(default)s)")
-    p.add_argument("--out", type=Path, default=Path("docs/reproduction.md"),
-                   help="report to write (default: %(default)s)")
-    p.add_argument("--figures", type=Path, default=Path("docs/figures"),
-                   help="folder of the report's figures (default: %(default)s)")
-    p.add_argument("--results", type=Path, default=Path("experiments/results"),
-                   help="folder of the analysis JSON files, the committed results "
-                        "(default: %(default)s)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--in-place", action="store_true",
+                       help="regenerate the checkout's report: docs/reproduction.md, "
+                            "docs/figures/, experiments/results/analysis_{evolved,tuned}.json "
+                            "and README.md's results section")
+    where.add_argument("--out-dir", type=Path, default=None,
+                       help="write the report elsewhere: DIR/reproduction.md, DIR/figures/ "
+                            "and DIR/analysis_{evolved,tuned}.json (README.md untouched)")
     p.add_argument("--trials", type=int, default=10,
                    help="speed-protocol trials of the baseline and lesions (default 10)")
     p.add_argument("--sweep-trials", type=int, default=10,
@@ -329,6 +329,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     p = build_parser()
     args = p.parse_args(argv)
+    if not (args.readme_only or args.in_place or args.out_dir):
+        p.error("say where the report goes: --in-place (the checkout's docs/ and "
+                "experiments/results/) or --out-dir DIR")
+    if args.in_place:
+        args.out, args.figures = REPO / "docs" / "reproduction.md", REPO / "docs" / "figures"
+        args.results = REPO / "experiments" / "results"
+    elif args.out_dir:
+        args.out, args.figures = args.out_dir / "reproduction.md", args.out_dir / "figures"
+        args.results = args.out_dir
     log = (lambda *a, **k: None) if args.quiet else print
     if args.readme_only:
         changed = report.update_readme(args.readme)
@@ -373,8 +382,9 @@ def main(argv=None) -> int:
     md = build_markdown(ev, tu, hist, info, args, args.out)
     atomic_write_text(args.out, md)
     log(f"wrote {args.out} ({info['wall_s']:.0f} s)")
-    changed = report.update_readme(args.readme)
-    log(f"{'updated' if changed else 'unchanged'}: {rel(args.readme)} results section")
+    if args.in_place:
+        changed = report.update_readme(args.readme)
+        log(f"{'updated' if changed else 'unchanged'}: {rel(args.readme)} results section")
     return 0
 
 

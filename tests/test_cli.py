@@ -115,8 +115,29 @@ def test_one_name_per_concept_across_scripts():
 
 
 @pytest.mark.parametrize("name", ["aibo_walk", "replay", "analyze", "tune", "measure_speed",
-                                  "ball_protocol"])
+                                  "ball_protocol", "make_report"])
 def test_no_default_writes_into_the_results_folder(name):
     parser = PARSERS[name]()
     for a in parser._actions:
+        if a.dest in READ_ONLY.get(name, ()):
+            continue
         assert "experiments/results" not in str(a.default), (name, a.option_strings)
+
+
+# flags whose default names a committed file the script only reads
+READ_ONLY = {"make_report": ("evolved", "tuned")}
+
+
+def test_make_report_writes_only_where_it_is_told(tmp_path, capsys):
+    """Without --in-place or --out-dir the report refuses to run (and writes nothing)."""
+    spec = importlib.util.spec_from_file_location("make_report",
+                                                  ROOT / "experiments" / "make_report.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    with pytest.raises(SystemExit) as e:
+        mod.main(["--evolved", str(tmp_path / "none.json")])
+    assert e.value.code == 2
+    assert "--in-place" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(SystemExit):
+        mod.build_parser().parse_args(["--in-place", "--out-dir", str(tmp_path)])
