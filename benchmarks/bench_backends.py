@@ -397,20 +397,39 @@ def bench_one(env, spec, genomes, p, T, reps, nthread, do_mjx, scene, max_hidden
     return out
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this benchmark (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--pops", default="16,64,128", help="population sizes, comma separated")
-    ap.add_argument("--ticks", type=int, default=125, help="control ticks per rollout (1/125 s)")
-    ap.add_argument("--reps", type=int, default=5, help="timed runs per backend (best kept)")
-    ap.add_argument("--nthread", type=int, default=None, help="C threads (default: all CPUs)")
-    ap.add_argument("--scene", default="ers7_scene.xml")
-    ap.add_argument("--max-hidden", type=int, default=3)
-    ap.add_argument("--no-mjx", action="store_true", help="skip the MJX-on-CPU backend")
-    ap.add_argument("--mjx", action="store_true", help="run MJX even with --smoke")
+    ap.add_argument("--pops", default="16,64,128",
+                    help="population sizes P, comma separated (default: %(default)s)")
+    ap.add_argument("--ticks", type=int, default=125,
+                    help="control ticks per rollout, 8 ms each (default: %(default)s = 1 s)")
+    ap.add_argument("--reps", type=int, default=5,
+                    help="timed runs per backend, the best kept (default: %(default)s)")
+    ap.add_argument("--nthread", type=int, default=None,
+                    help="C MuJoCo threads (default: all CPUs)")
+    ap.add_argument("--scene", default="ers7_scene.xml",
+                    help="MJCF scene: a file name in models/ or a path "
+                         "(default: %(default)s)")
+    ap.add_argument("--max-hidden", type=int, default=3,
+                    help="hidden neurons per leg module, leg module capacity 7 + N "
+                         "(default: %(default)s)")
+    ap.add_argument("--no-mjx", action="store_true",
+                    help="skip the MJX-on-CPU backend (default: MJX runs, except with "
+                         "--smoke)")
+    ap.add_argument("--mjx", action="store_true",
+                    help="run MJX also with --smoke (default: off)")
     ap.add_argument("--smoke", action="store_true",
                     help="tiny run for CI (P = 4, 8; 25 ticks; 1 rep; no MJX): < 1 minute")
-    ap.add_argument("--out", default=None, help="JSON output path")
+    ap.add_argument("--out", default=None,
+                    help="JSON output path (default: benchmarks/results/backends_cpu.json, "
+                         "with --smoke backends_cpu_smoke.json)")
     ap.add_argument("--_mjx-worker", dest="mjx_worker", default=None, help=argparse.SUPPRESS)
+    return ap
+
+
+def main(argv=None):
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.mjx_worker:
         res = mjx_worker(*json.loads(args.mjx_worker))

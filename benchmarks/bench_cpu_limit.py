@@ -68,17 +68,34 @@ def summarize(r: dict) -> dict:
     )
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this benchmark (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--pops", type=int, nargs="+", default=[16, 64, 128])
-    ap.add_argument("--ticks", type=int, default=50, help="control ticks (8 ms) per rollout")
-    ap.add_argument("--scene", default="ers7_obstacles.xml")
-    ap.add_argument("--max-hidden", type=int, default=3)
-    ap.add_argument("--reps", type=int, default=3, help="timed runs per backend (best kept)")
-    ap.add_argument("--nthread", type=int, default=None, help="C threads (default: all CPUs)")
-    ap.add_argument("--smoke", action="store_true", help="P = 4, 10 ticks, 1 rep: < 1 minute")
-    ap.add_argument("--name", default=None, help="result file name")
+    ap.add_argument("--pops", type=int, nargs="+", default=[16, 64, 128],
+                    help="population sizes P (default: %(default)s)")
+    ap.add_argument("--ticks", type=int, default=50,
+                    help="control ticks (8 ms) per rollout (default: %(default)s)")
+    ap.add_argument("--scene", default="ers7_obstacles.xml",
+                    help="MJCF scene: a file name in models/ or a path "
+                         "(default: %(default)s)")
+    ap.add_argument("--max-hidden", type=int, default=3,
+                    help="hidden neurons per leg module, leg module capacity 7 + N "
+                         "(default: %(default)s)")
+    ap.add_argument("--reps", type=int, default=3,
+                    help="timed runs per backend, the best kept (default: %(default)s)")
+    ap.add_argument("--nthread", type=int, default=None,
+                    help="C MuJoCo threads (default: all CPUs)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="P = 4, 10 ticks, 1 rep: < 1 minute (default: off)")
+    ap.add_argument("--name", default=None,
+                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
+                         ".json (default: cpu_limit, with --smoke cpu_limit_smoke)")
+    return ap
+
+
+def main(argv=None):
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.smoke:
         args.pops, args.ticks, args.reps = [4], 10, 1

@@ -214,31 +214,66 @@ def bench_physics(args, opts):
     return rows, runs, info
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this benchmark (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--problems", nargs="+", default=["sphere", "ellipsoid", "rosenbrock"],
-                    choices=("sphere", "ellipsoid", "rosenbrock"))
-    ap.add_argument("--dim", type=int, default=30)
-    ap.add_argument("--noise", type=float, default=1.0, help="noise std per evaluation")
-    ap.add_argument("--seeds", type=int, default=10)
-    ap.add_argument("--iterations", type=int, default=150)
-    ap.add_argument("--pop", type=int, default=32)
-    ap.add_argument("--sigma", type=float, default=0.2)
-    ap.add_argument("--lr", type=float, default=0.1)
-    ap.add_argument("--lr-final", type=float, default=0.02)
-    ap.add_argument("--optimizers", nargs="+", default=list(OPTIMISERS), choices=OPTIMISERS)
-    ap.add_argument("--physics", action="store_true", help="also (b), the speed objective")
-    ap.add_argument("--controller", default="experiments/results/default_cpu_run/best.json")
-    ap.add_argument("--phys-iterations", type=int, default=30)
-    ap.add_argument("--phys-pop", type=int, default=16)
-    ap.add_argument("--phys-seeds", type=int, default=5)
-    ap.add_argument("--episode", type=float, default=3.0, help="episode, s")
-    ap.add_argument("--runup", type=float, default=1.0, help="flying-start run-up, s")
-    ap.add_argument("--eval-episodes", type=int, default=8)
-    ap.add_argument("--nthread", type=int, default=2)
-    ap.add_argument("--smoke", action="store_true")
-    ap.add_argument("--name", default=None)
+                    choices=("sphere", "ellipsoid", "rosenbrock"),
+                    help="analytic problems of (a) (default: %(default)s)")
+    ap.add_argument("--dim", type=int, default=30,
+                    help="dimensions of the analytic problems (default: %(default)s)")
+    ap.add_argument("--noise", type=float, default=1.0,
+                    help="std of the Gaussian noise on every analytic evaluation, in loss "
+                         "units (default: %(default)s)")
+    ap.add_argument("--seeds", type=int, default=10,
+                    help="seeds per analytic problem and optimiser (default: %(default)s)")
+    ap.add_argument("--iterations", type=int, default=150,
+                    help="ES iterations of (a) (default: %(default)s)")
+    ap.add_argument("--pop", type=int, default=32,
+                    help="ES population of (a), drawn in antithetic pairs (default: %(default)s)")
+    ap.add_argument("--sigma", type=float, default=0.2,
+                    help="ES noise std, constant, in parameter units (normalised units "
+                         "for (b)) (default: %(default)s)")
+    ap.add_argument("--lr", type=float, default=0.1,
+                    help="Adam learning rate at the start, cosine decay to --lr-final "
+                         "(default: %(default)s)")
+    ap.add_argument("--lr-final", type=float, default=0.02,
+                    help="Adam learning rate at the last iteration (default: %(default)s)")
+    ap.add_argument("--optimizers", nargs="+", default=list(OPTIMISERS), choices=OPTIMISERS,
+                    help="hand: neuroevo.tuning.es.es_optimize; evosax: evosax's Open_ES "
+                         "(default: %(default)s)")
+    ap.add_argument("--physics", action="store_true",
+                    help="also (b), the tuning stage's speed objective (default: off)")
+    ap.add_argument("--controller", default="experiments/results/default_cpu_run/best.json",
+                    help="neuroevo-controller/1 JSON that (b) tunes, read only "
+                         "(default: %(default)s)")
+    ap.add_argument("--phys-iterations", type=int, default=30,
+                    help="ES iterations of (b) (default: %(default)s)")
+    ap.add_argument("--phys-pop", type=int, default=16,
+                    help="ES population of (b), drawn in antithetic pairs (default: %(default)s)")
+    ap.add_argument("--phys-seeds", type=int, default=5,
+                    help="seeds per optimiser of (b) (default: %(default)s)")
+    ap.add_argument("--episode", type=float, default=3.0,
+                    help="episode of (b), run-up included, s (default: %(default)s)")
+    ap.add_argument("--runup", type=float, default=1.0,
+                    help="flying-start run-up of (b), s (default: %(default)s)")
+    ap.add_argument("--eval-episodes", type=int, default=8,
+                    help="held-out reset keys that score (b)'s final centre "
+                         "(default: %(default)s)")
+    ap.add_argument("--nthread", type=int, default=2,
+                    help="C MuJoCo threads of (b) (default: %(default)s)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="tiny run of (a) and (b) for CI: 5 dimensions, 2 seeds, 4 "
+                         "iterations, population 4 (default: off)")
+    ap.add_argument("--name", default=None,
+                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
+                         ".json (default: bench_es, with --smoke bench_es_smoke)")
+    return ap
+
+
+def main(argv=None):
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.smoke:
         args.dim, args.seeds, args.iterations, args.pop = 5, 2, 4, 4

@@ -29,6 +29,7 @@ import os
 import time
 
 from common import device_info, peak_memory_bytes, save, table, timed
+from neuroevo import config   # common puts the repository on sys.path
 
 
 def compiled(fn, *args):
@@ -116,18 +117,34 @@ def bench_one(p, max_hidden, ticks, scheme, repeats):
     )
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this benchmark (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--pops", type=int, nargs="+", default=[64, 256, 1024],
-                    help="slots of each population (all alive)")
+                    help="slots of each population, all alive (default: %(default)s)")
     ap.add_argument("--max-hidden", type=int, nargs="+", default=[3, 8, 20],
-                    help="hidden neurons per leg module: leg capacity 7 + max_hidden")
-    ap.add_argument("--ticks", type=int, default=125, help="network ticks per scan (1 s)")
-    ap.add_argument("--scheme", default="best", help="pairing scheme (engine default: best)")
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--smoke", action="store_true", help="tiny run for CI (seconds)")
-    ap.add_argument("--name", default=None, help="result file name (default by platform)")
+                    help="hidden neurons per leg module: leg capacity 7 + max_hidden "
+                         "(default: %(default)s)")
+    ap.add_argument("--ticks", type=int, default=125,
+                    help="network ticks per scan, 8 ms each (default: %(default)s = 1 s)")
+    ap.add_argument("--scheme", default="best", choices=config.PAIRINGS,
+                    help="pairing scheme, as the main job's pairing field (default: "
+                         "%(default)s, the engine's)")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="timed calls of each compiled function, the best kept "
+                         "(default: %(default)s)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="tiny run for CI, seconds: P 8, max_hidden 3, 10 ticks, 1 repeat "
+                         "(default: off)")
+    ap.add_argument("--name", default=None,
+                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
+                         ".json (default: evolution_<platform>, _smoke appended with --smoke)")
+    return ap
+
+
+def main(argv=None):
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.smoke:
         args.pops, args.max_hidden, args.ticks, args.repeats = [8], [3], 10, 1

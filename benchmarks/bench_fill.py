@@ -51,14 +51,23 @@ def fill(overrides: dict, generations: int, episode_s: float = 0.2) -> dict:
             "rows": rows}
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this benchmark (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--generations", type=int, default=10)
+    ap.add_argument("--generations", type=int, default=10,
+                    help="generations of every sizing (default: %(default)s)")
     ap.add_argument("--episode-s", type=float, default=0.2,
-                    help="episode seconds (0.2: fast, overestimates the fill; the preset: 4)")
-    ap.add_argument("--variant", action="append", default=[],
-                    help="NAME=islands,slots,mean_size (default: the gpu preset and 16,170,56)")
+                    help="episode, s (0.2: fast, overestimates the fill; the preset's: 4) "
+                         "(default: %(default)s)")
+    ap.add_argument("--variant", action="append", default=[], metavar="NAME=I,S,N",
+                    help="a sizing besides the gpu preset: NAME=islands,slots,mean_size, "
+                         "repeatable (default: 16x170=16,170,56)")
+    return ap
+
+
+def main(argv=None):
+    ap = build_parser()
     args = ap.parse_args(argv)
     variants = {"gpu preset": {}}
     for v in args.variant or ["16x170=16,170,56"]:

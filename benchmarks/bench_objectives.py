@@ -130,25 +130,45 @@ def _aggregate(out):
     return rows
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this benchmark (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--variants", nargs="*", default=list(VARIANTS),
-                    choices=list(VARIANTS) + list(REFERENCE))
+                    choices=list(VARIANTS) + list(REFERENCE),
+                    help="team objectives compared (mean, mean - 1 std, 25 %% quantile "
+                         "over the starts); nominal: the main job's --nominal (nominal "
+                         "robot, no delays, the plain mean) (default: %(default)s)")
     ap.add_argument("--main-job", action="store_true",
                     help="run each variant's whole main job (the cpu preset's generations, "
                          "tuning, both robustness reports; resumed where a run folder has "
-                         "checkpoints) instead of evolution for --generations")
-    ap.add_argument("--seeds", nargs="*", type=int, default=[0])
+                         "checkpoints) instead of evolution for --generations (default: off)")
+    ap.add_argument("--seeds", nargs="*", type=int, default=[0],
+                    help="run seeds; every variant runs at each (default: %(default)s)")
     ap.add_argument("--generations", type=int, default=200,
-                    help="generations of every run (the same budget for all)")
-    ap.add_argument("--trials", type=int, default=10, help="trials a row of the report")
-    ap.add_argument("--random", type=int, default=8, help="random models of the report")
-    ap.add_argument("--cores", type=int, default=2, help="CPU cores per run")
-    ap.add_argument("--runs-dir", default="runs/bench_objectives")
-    ap.add_argument("--name", default="bench_objectives")
+                    help="generations of every run, the same budget for all "
+                         "(default: %(default)s)")
+    ap.add_argument("--trials", type=int, default=10,
+                    help="speed-protocol trials a row of the robustness report "
+                         "(default: %(default)s)")
+    ap.add_argument("--random", type=int, default=8,
+                    help="random models of the robustness report (default: %(default)s)")
+    ap.add_argument("--cores", type=int, default=2,
+                    help="CPU cores per run (default: %(default)s)")
+    ap.add_argument("--runs-dir", default="runs/bench_objectives",
+                    help="folder of the runs' folders, NAME_sSEED each "
+                         "(default: %(default)s)")
+    ap.add_argument("--name", default="bench_objectives",
+                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
+                         ".json; _smoke appended with --smoke (default: %(default)s)")
     ap.add_argument("--smoke", action="store_true",
-                    help="tiny populations, 2 generations, 1 trial, short timeouts")
+                    help="tiny populations, 2 generations, 1 trial, short timeouts "
+                         "(default: off)")
+    return ap
+
+
+def main(argv=None):
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.smoke:
         args.generations, args.trials, args.random = 2, 1, 1

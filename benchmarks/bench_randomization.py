@@ -33,21 +33,41 @@ import time
 from common import device_info, save, table
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this benchmark (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--backend", choices=("cmujoco", "mjx"), default="cmujoco")
-    ap.add_argument("--pops", type=int, nargs="+", default=[24])
-    ap.add_argument("--ticks", type=int, default=750, help="control ticks per rollout (6 s)")
-    ap.add_argument("--scene", default="ers7_obstacles.xml")
-    ap.add_argument("--max-hidden", type=int, default=3)
-    ap.add_argument("--repeats", type=int, default=5, help="timed generations per variant")
-    ap.add_argument("--nthread", type=int, default=None, help="C backend threads")
+    ap.add_argument("--backend", choices=("cmujoco", "mjx"), default="cmujoco",
+                    help="population-rollout backend: C MuJoCo or MJX "
+                         "(default: %(default)s)")
+    ap.add_argument("--pops", type=int, nargs="+", default=[24],
+                    help="population sizes (default: %(default)s)")
+    ap.add_argument("--ticks", type=int, default=750,
+                    help="control ticks per rollout, 8 ms each (default: %(default)s = 6 s)")
+    ap.add_argument("--scene", default="ers7_obstacles.xml",
+                    help="MJCF scene: a file name in models/ or a path "
+                         "(default: %(default)s)")
+    ap.add_argument("--max-hidden", type=int, default=3,
+                    help="hidden neurons per leg module, leg module capacity 7 + N "
+                         "(default: %(default)s)")
+    ap.add_argument("--repeats", type=int, default=5,
+                    help="timed generations per variant (default: %(default)s)")
+    ap.add_argument("--nthread", type=int, default=None,
+                    help="C backend threads (default: the backend's, all CPUs)")
     ap.add_argument("--mask-done", action="store_true",
                     help="C backend: stop stepping fallen worlds (default: step all, so "
                          "that variants with more falls do not look faster)")
-    ap.add_argument("--smoke", action="store_true")
-    ap.add_argument("--name", default=None)
+    ap.add_argument("--smoke", action="store_true",
+                    help="tiny run for CI: P 4, 20 ticks, 1 repeat (default: off)")
+    ap.add_argument("--name", default=None,
+                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
+                         ".json (default: randomization_<backend>_<platform>, _smoke "
+                         "appended with --smoke)")
+    return ap
+
+
+def main(argv=None):
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.smoke:
         args.pops, args.ticks, args.repeats = [4], 20, 1

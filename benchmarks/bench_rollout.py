@@ -35,23 +35,51 @@ RANDOMIZATION = {"none": None, "obstacle": dict(obstacle_height_min=0.0, dr=Fals
                  "dr": dict(obstacle_height_min=0.0, dr=True)}
 
 
-def main(argv=None):
+class _Physics(tuple):
+    """The --physics choices; a value may name several, comma separated (jax,warp)."""
+
+    def __contains__(self, value):
+        parts = [x for x in str(value).split(",") if x]
+        return bool(parts) and all(tuple.__contains__(self, x) for x in parts)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this benchmark (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--pops", type=int, nargs="+", default=[16, 64, 128])
-    ap.add_argument("--ticks", type=int, default=50, help="control ticks (8 ms) per rollout")
+    ap.add_argument("--pops", type=int, nargs="+", default=[16, 64, 128],
+                    help="population sizes (default: %(default)s)")
+    ap.add_argument("--ticks", type=int, default=50,
+                    help="control ticks (8 ms) per rollout (default: %(default)s)")
     ap.add_argument("--timestep", type=float, nargs="+", default=[0.002],
-                    help="physics timestep(s) in s; 0.004 = 2 substeps per tick")
-    ap.add_argument("--scene", default="ers7_obstacles.xml")
-    ap.add_argument("--max-hidden", type=int, default=3)
-    ap.add_argument("--repeats", type=int, default=2)
+                    help="physics timestep(s) in s; 0.004 = 2 substeps per tick "
+                         "(default: %(default)s)")
+    ap.add_argument("--scene", default="ers7_obstacles.xml",
+                    help="MJCF scene: a file name in models/ or a path "
+                         "(default: %(default)s)")
+    ap.add_argument("--max-hidden", type=int, default=3,
+                    help="hidden neurons per leg module, leg module capacity 7 + N "
+                         "(default: %(default)s)")
+    ap.add_argument("--repeats", type=int, default=2,
+                    help="timed calls per measurement, the best kept (default: %(default)s)")
     ap.add_argument("--randomization", nargs="+", default=["none"],
                     choices=list(RANDOMIZATION),
-                    help="none | obstacle (heights drawn per robot) | dr (and --dr)")
+                    help="none | obstacle (heights drawn per robot) | dr (and --dr); "
+                         "several side by side (default: %(default)s)")
     ap.add_argument("--physics", nargs="+", default=["auto"],
-                    help="MJX physics: auto | jax | warp, several (or comma-separated) "
-                         "side by side, e.g. jax,warp")
-    ap.add_argument("--smoke", action="store_true")
-    ap.add_argument("--name", default=None, help="result file name (default by platform)")
+                    choices=_Physics(("auto", "jax", "warp")),
+                    help="MJX physics, several (or comma-separated) side by side, e.g. "
+                         "jax,warp; auto: warp on a GPU with warp-lang, else jax "
+                         "(default: %(default)s)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="tiny run for CI: P 4, 10 ticks, 1 repeat (default: off)")
+    ap.add_argument("--name", default=None,
+                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
+                         ".json (default: rollout_<platform>, _smoke appended with --smoke)")
+    return ap
+
+
+def main(argv=None):
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.smoke:
         args.pops, args.ticks, args.repeats = [4], 10, 1

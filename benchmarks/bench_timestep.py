@@ -21,16 +21,28 @@ from pathlib import Path
 from common import device_info, save, table
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this benchmark (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("controllers", type=Path, nargs="+", help="neuroevo-controller/1 JSON")
-    ap.add_argument("--timesteps", type=float, nargs="+", default=[0.001, 0.002, 0.004])
-    ap.add_argument("--trials", type=int, default=10)
+    ap.add_argument("--timesteps", type=float, nargs="+", default=[0.001, 0.002, 0.004],
+                    help="physics steps to measure at, s (default: %(default)s)")
+    ap.add_argument("--trials", type=int, default=10,
+                    help="speed-protocol trials per controller and step "
+                         "(default: %(default)s)")
     ap.add_argument("--seed", type=int, default=None,
                     help="protocol seed (default: the controller's metadata seed, else 0)")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--name", default="timestep_transfer")
+    ap.add_argument("--workers", type=int, default=2,
+                    help="speed-protocol threads, results identical (default: %(default)s)")
+    ap.add_argument("--name", default="timestep_transfer",
+                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
+                         ".json (default: %(default)s)")
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
     args = ap.parse_args(argv)
     from neuroevo import evaluate, export, files
     from neuroevo.envs import ers7

@@ -54,11 +54,18 @@ def model_timestep(scene) -> float:
     return float(mujoco.MjModel.from_xml_path(str(ers7.resolve_model_path(scene))).opt.timestep)
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("run_dir", type=Path)
+    ap.add_argument("run_dir", type=Path,
+                    help="run folder with config.yaml and log.jsonl (read only)")
     ap.add_argument("bench", type=Path, nargs="*", help="bench_rollout.py result JSON")
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
     args = ap.parse_args(argv)
     from neuroevo import config
 

@@ -242,20 +242,35 @@ def _one(args):
                                                "best_so_far", "wall_seconds")} for r in rows]}
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this sweep (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS),
+                    help="variants to run, the names of VARIANTS in this file (default: all "
+                         f"{len(VARIANTS)})")
     ap.add_argument("--budget-min", type=float, default=6.0,
-                    help="evolution wall-clock budget per variant (minutes)")
+                    help="evolution wall-clock budget per variant, minutes "
+                         "(default: %(default)s)")
     ap.add_argument("--cores", type=int, default=2,
                     help="CPU cores per variant, taken in order from the cores this process "
                          "may use: a second sweep started beside a running one shares its "
-                         "cores unless started under taskset -c (e.g. taskset -c 1)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--runs-dir", default="runs/sweep")
-    ap.add_argument("--name", default="sweep_cpu")
-    ap.add_argument("--smoke", action="store_true", help="tiny populations and episodes")
+                         "cores unless started under taskset -c (e.g. taskset -c 1) "
+                         "(default: %(default)s)")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="run seed of variants that set none (default: %(default)s)")
+    ap.add_argument("--runs-dir", default="runs/sweep",
+                    help="folder of the variants' run folders (default: %(default)s)")
+    ap.add_argument("--name", default="sweep_cpu",
+                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
+                         ".json; _smoke appended with --smoke (default: %(default)s)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="tiny populations and episodes (default: off)")
+    return ap
+
+
+def main(argv=None):
+    ap = build_parser()
     args = ap.parse_args(argv)
     avail = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
         else list(range(os.cpu_count() or 1))

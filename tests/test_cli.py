@@ -2,6 +2,7 @@
 lists its choices, the main job's help shows the chosen preset's defaults, one name per
 concept across the scripts, and no default writes into ``experiments/results/``."""
 import argparse
+import functools
 import importlib.util
 import re
 import subprocess
@@ -24,13 +25,41 @@ def _make_report_parser():
     return mod.build_parser()
 
 
+BENCH = ROOT / "benchmarks"
+#: the command-line scripts of benchmarks/ (each has a build_parser())
+BENCH_SCRIPTS = ("bench_backends", "bench_cpu_limit", "bench_es", "bench_evolution",
+                 "bench_fill", "bench_objectives", "bench_randomization", "bench_rollout",
+                 "bench_timestep", "run_throughput", "sweep_evolution")
+
+
+@functools.lru_cache(maxsize=None)
+def _bench_module(name):
+    """A benchmark script loaded once by its path (it imports ``common`` from its folder)."""
+    if str(BENCH) not in sys.path:
+        sys.path.insert(0, str(BENCH))
+    spec = importlib.util.spec_from_file_location(f"benchmarks_{name}", BENCH / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 PARSERS = {
     "aibo_walk": lambda: walk.build_parser(),
     "aibo_walk --preset gpu": lambda: walk.build_parser("gpu"),
     "replay": replay.build_parser, "analyze": analyze.build_parser,
     "tune": tune.build_parser, "measure_speed": speed.build_parser,
     "make_report": _make_report_parser, "ball_protocol": ball_protocol.build_parser,
+    **{f"benchmarks/{n}.py": functools.partial(lambda n: _bench_module(n).build_parser(), n)
+       for n in BENCH_SCRIPTS},
 }
+#: flags whose default is a committed file the script only reads
+READ_ONLY_DEFAULTS = {"benchmarks/bench_es.py": {"--controller"}}
+
+
+def test_every_benchmark_command_line_is_checked():
+    """Every script of benchmarks/ that parses a command line is in BENCH_SCRIPTS."""
+    with_argparse = {p.stem for p in BENCH.glob("*.py") if "argparse" in p.read_text()}
+    assert with_argparse == set(BENCH_SCRIPTS)
 
 
 def _flags(parser):
@@ -115,8 +144,21 @@ def test_one_name_per_concept_across_scripts():
 
 
 @pytest.mark.parametrize("name", ["aibo_walk", "replay", "analyze", "tune", "measure_speed",
-                                  "ball_protocol"])
+                                  "ball_protocol",
+                                  *(f"benchmarks/{n}.py" for n in BENCH_SCRIPTS)])
 def test_no_default_writes_into_the_results_folder(name):
     parser = PARSERS[name]()
     for a in parser._actions:
+        if set(a.option_strings) & READ_ONLY_DEFAULTS.get(name, set()):
+            assert (ROOT / a.default).is_file(), (name, a.option_strings, a.default)
+            continue
         assert "experiments/results" not in str(a.default), (name, a.option_strings)
+
+
+def test_bench_rollout_physics_takes_comma_separated_choices(capsys):
+    parser = _bench_module("bench_rollout").build_parser()
+    assert parser.parse_args(["--physics", "jax,warp", "auto"]).physics == ["jax,warp", "auto"]
+    for bad in ("jax,mjx", ","):
+        with pytest.raises(SystemExit):
+            parser.parse_args(["--physics", bad])
+        assert "invalid choice" in capsys.readouterr().err
