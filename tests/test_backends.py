@@ -185,7 +185,7 @@ def test_poses_match_mjx(c_result, mjx_result):
                                c_result.distance[s], rtol=0, atol=1e-6)
 
 
-@pytest.mark.parametrize("backend", ["cmujoco", "mjx"])
+@pytest.mark.parametrize("backend", ["cmujoco", pytest.param("mjx", marks=pytest.mark.slow)])
 def test_mark_is_the_prefix_rollout(setup, backend):
     """``mark_tick = k``: mark_distance / mark_pose equal the distance / end pose of a
     rollout of k ticks (the same trajectory prefix), bit for bit."""

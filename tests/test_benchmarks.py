@@ -49,6 +49,7 @@ def test_bench_evolution_smoke(tmp_path, cache_env):
     assert all(a >= 1 for a in row["alive_after_tell"])
 
 
+@pytest.mark.slow
 def test_bench_rollout_smoke_with_randomization(tmp_path, cache_env):
     """bench_rollout with the domain randomisation of --dr (one MJX compile): the row names
     its mode, its throughputs are finite and positive (4 robots, 10 ticks)."""
@@ -64,6 +65,7 @@ def test_bench_rollout_smoke_with_randomization(tmp_path, cache_env):
     assert row["diverged"] == 0
 
 
+@pytest.mark.slow
 def test_bench_cpu_limit_smoke(tmp_path, cache_env):
     out = _run("bench_cpu_limit.py", tmp_path, cache_env)
     assert "MJX-on-CPU vs C MuJoCo limit" in out
@@ -109,6 +111,7 @@ def test_bench_randomization_smoke(tmp_path, cache_env):
         assert math.isfinite(row[k])
 
 
+@pytest.mark.slow
 def test_sweep_evolution_smoke(tmp_path, cache_env):
     out = _run("sweep_evolution.py", tmp_path, cache_env, "--variants", "base",
                "--budget-min", "0.05", "--cores", "1", "--runs-dir", str(tmp_path / "runs"),

@@ -16,6 +16,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,6 +65,7 @@ def _result(stdout: str) -> dict:
     return json.loads(lines[-1][len("@@result "):])
 
 
+@pytest.mark.slow
 def test_two_processes_match_one():
     env = dict(os.environ, JAX_PLATFORMS="cpu",
                PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))

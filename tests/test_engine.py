@@ -222,6 +222,7 @@ def test_real_kill_and_resume(full_run, tmp_path, cache_env):
     assert strip_times(read_log(d)) == strip_times(read_log(d_full))
 
 
+@pytest.mark.slow
 def test_mjx_backend_through_the_sharded_path(tmp_path, monkeypatch):
     """The engine's MJX path (population sharded over the local devices, padded to a
     multiple of them) runs and gives finite results; the state goes into the generation

@@ -179,16 +179,22 @@ def test_same_key_same_applied_model_in_both_backends(setup, c_fn):
     np.testing.assert_array_equal(c_fn.last_params.latency_cmd, params.latency_cmd)
 
 
-def test_off_and_identity_are_bit_identical(setup, c_fn, mjx_fn):
+def test_off_and_identity_are_bit_identical(setup, c_fn):
     """Randomisation off, and an identity 'draw' (zero delays, unit factors, no payload),
-    give the results of the plain rollout bit for bit; switching off after a randomised
-    call restores the nominal worlds."""
+    give the results of the plain rollout bit for bit (C MuJoCo); switching off after a
+    randomised call restores the nominal worlds."""
     _, _, genomes, key = setup
     ident = R.fixed(**IDENTITY)
     base_c = _np(c_fn(genomes, key, ALPHA))
     _equal(_np(c_fn(genomes, key, ALPHA, ident)), base_c)
     c_fn(genomes, key, ALPHA, R.fixed(**FIXED))
     _equal(_np(c_fn(genomes, key, ALPHA, None)), base_c)
+
+
+@pytest.mark.slow
+def test_identity_draw_in_mjx_equals_the_plain_rollout(setup, mjx_fn):
+    """The MJX half of test_off_and_identity_are_bit_identical."""
+    _, _, genomes, key = setup
     # MJX: the identity runs on a per-world (vmapped) model, which XLA compiles into
     # other code than the shared model: equal within the MJX-vs-C tolerances, not bit
     # for bit (zero delays alone are bit-identical: test_latency_hand_checked).

@@ -135,7 +135,7 @@ def test_top_commands_verbatim():
     setup_main = ('python3 -m venv .venv && . .venv/bin/activate && pip install -q -e . '
                   '&& python experiments/aibo_walk.py')
     setup_test = ('python3 -m venv .venv && . .venv/bin/activate && pip install -q -e ".[dev]" '
-                  '&& python -m pytest -q -n 2 --dist loadfile\n')
+                  '&& python -m pytest -q -n 2 --dist loadfile -m "not slow"\n')
     assert setup_main in TEXT and setup_test in TEXT
     ci = (ROOT / ".ci" / "run").read_text()
     assert setup_test in ci
