@@ -253,16 +253,16 @@ def controller_to_genome(ctrl, capacity: int | None = None):
 
 class BallEpisode:
     """One C MuJoCo run of a follow-ball controller with balls to follow (the viewer and
-    videos of ``experiments/replay.py``): ``evaluate``'s episode of its joint inputs, the
+    videos of ``experiments/replay.py``): ``episode.Episode`` of its joint inputs, the
     tropism inputs from a one-world :class:`BallTask` (random balls from ``seed``, a new
     one when reached), the scene's ``ball`` mocap body moved to the current ball.
-    Attributes as ``evaluate._Episode``: ``d``, ``k``, ``diverged``, ``pose()``,
+    Attributes as ``episode.Episode``: ``d``, ``k``, ``diverged``, ``pose()``,
     ``tick()``; ``b`` the binding; ``reached`` the balls reached so far."""
 
     def __init__(self, ctrl, scene=None, seed: int = 0, noise: float = 0.0, **task_kw):
         import mujoco
 
-        from neuroevo import evaluate
+        from neuroevo import episode
 
         self.ctrl = _in_task_order(ctrl)
         n = len(ers7.SENSOR_NAMES)
@@ -271,8 +271,8 @@ class BallEpisode:
                             input_scale=np.asarray(c.input_scale)[:n],
                             input_offset=np.asarray(c.input_offset)[:n],
                             info=c.info.replace(sensors=tuple(c.sensors[:n])))
-        self.b = evaluate.bind_controller(joints, scene)
-        self._ep = evaluate._Episode(self.b, joints, float(noise), np.random.default_rng(seed))
+        self.b = episode.bind_controller(joints, scene)
+        self._ep = episode.Episode(self.b, joints, float(noise), np.random.default_rng(seed))
         self.d = self._ep.d
         m = self.b.model
         bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ball")

@@ -97,12 +97,57 @@ def ball_protocol(ctrl, *, bearings_deg=tuple(np.linspace(-90.0, 90.0, 9)), tria
     bearings = np.asarray(bearings_deg, np.float64)
     nb = len(bearings)
     start = np.asarray(env.home_qpos[:2], np.float64)
+    keys = jax.random.split(jax.random.PRNGKey(seed), nb * trials + trials)
+    r = _bearing_trials(genome, spec, env, bearings, trials, distance, start,
+                        int(round(limit_s * hz)), np.asarray(keys[:nb * trials]), camera,
+                        turn_window_s)
+    per, reached, hit, radii = r["per"], r["reached"], r["hit"], r["radii"]
+    mres, mtr = _moving_ball(genome, spec, env, start, moving_speed, moving_radius,
+                             moving_s, camera, np.asarray(keys[nb * trials:]))
+    reached_shares = [p["share_reached"] for p in per]
+    out = {
+        "controller": str(c.source), "scene": scene, "seed": seed, "trials": trials,
+        "distance_m": distance, "limit_s": limit_s, "reach_m": ball.REACH_RADIUS,
+        "camera": {k: float(v) for k, v in camera._asdict().items()},
+        "bearings": per,
+        "share_reached": float(np.mean(reached)),
+        "min_share_reached": float(min(reached_shares)),
+        "mean_time_s": float(np.mean((hit[reached] + 1) / hz)) if reached.any() else None,
+        "path_ratio": (float(np.mean([p["path_ratio"] for p in per if p["path_ratio"]]))
+                       if any(p["path_ratio"] for p in per) else None),
+        "min_turn_radius_m": float(min(radii)) if radii else None,
+        "median_turn_radius_m": float(np.median(radii)) if radii else None,
+        "straight_speed_cm_s": float(np.mean(r["speeds"])) if r["speeds"] else None,
+        "moving": {"speed_m_s": moving_speed, "radius_m": moving_radius, "seconds": moving_s,
+                   "mean_distance_m": float(mtr.dist.mean()),
+                   "final_distance_m": float(mtr.dist[-1].mean()),
+                   "falls": int(np.asarray(mres.fallen).sum())},
+        "moving_mean_distance_m": float(mtr.dist.mean()),
+        "falls": int(r["fallen"].sum()),
+    }
+    out["targets"] = {k: {"target": text, "value": out[k],
+                          "met": bool(out[k] is not None and test(out[k]))}
+                      for k, (test, text) in TARGETS.items()}
+    if keep_traces:
+        out["traces"] = {"paths": r["paths"], "bearing_deg": np.repeat(bearings, trials),
+                         "balls": r["balls"][:, 0], "moving_paths": mtr.pose[:, :, :2],
+                         "moving_ball": mtr.ball[:, 0], "reached": reached}
+    return out
+
+
+def _bearing_trials(genome, spec, env, bearings, trials, distance, start, n, keys, camera,
+                    turn_window_s) -> dict:
+    """The bearing trials (module docstring; ``n`` ticks, one of ``keys`` each) and their
+    figures: ``per`` (one row per bearing), ``radii`` (the turning radii), ``paths`` (the
+    trunk paths until reached or fallen), ``speeds`` (straight ahead, cm/s), ``balls``
+    (P, 1, 2) and, per trial, ``fallen``, ``hit`` (the tick that reached the ball, -1:
+    none) and ``reached`` (before any fall)."""
+    hz = ers7.CONTROL_HZ
+    nb = len(bearings)
     b = np.radians(np.repeat(bearings, trials))
     balls = (start + distance * np.stack([np.cos(b), np.sin(b)], 1))[:, None, :]
-    keys = jax.random.split(jax.random.PRNGKey(seed), nb * trials + trials)
     task = ball.BallTask(env.mj_model, balls=balls, record=True, camera=camera)
-    n = int(round(limit_s * hz))
-    res, tr = _run(genome, spec, env, task, n, np.asarray(keys[:nb * trials]))
+    res, tr = _run(genome, spec, env, task, n, keys)
     fallen = np.asarray(res.fallen)
     fell_at = np.where(fallen, np.asarray(res.ticks), n)
     hit = _first(tr.reached >= 1)
@@ -131,45 +176,21 @@ def ball_protocol(ctrl, *, bearings_deg=tuple(np.linspace(-90.0, 90.0, 9)), tria
     for r in zero:
         end = hit[r] if reached[r] else fell_at[r] - 1
         speeds.append(100.0 * (d_start[r] - tr.dist[end, r]) / ((end + 1) / hz))
+    return {"per": per, "radii": radii, "paths": paths, "speeds": speeds, "balls": balls,
+            "fallen": fallen, "hit": hit, "reached": reached}
 
-    # moving ball
+
+def _moving_ball(genome, spec, env, start, moving_speed, moving_radius, moving_s, camera,
+                 keys):
+    """The moving-ball runs (module docstring): their rollout result and trace."""
+    hz = ers7.CONTROL_HZ
     w = moving_speed / moving_radius
 
     def path(t_s):
         return start + moving_radius * np.array([math.cos(w * t_s), math.sin(w * t_s)])
 
     mtask = ball.BallTask(env.mj_model, path=path, record=True, camera=camera)
-    mres, mtr = _run(genome, spec, env, mtask, int(round(moving_s * hz)),
-                     np.asarray(keys[nb * trials:]))
-    reached_shares = [p["share_reached"] for p in per]
-    out = {
-        "controller": str(c.source), "scene": scene, "seed": seed, "trials": trials,
-        "distance_m": distance, "limit_s": limit_s, "reach_m": ball.REACH_RADIUS,
-        "camera": {k: float(v) for k, v in camera._asdict().items()},
-        "bearings": per,
-        "share_reached": float(np.mean(reached)),
-        "min_share_reached": float(min(reached_shares)),
-        "mean_time_s": float(np.mean((hit[reached] + 1) / hz)) if reached.any() else None,
-        "path_ratio": (float(np.mean([p["path_ratio"] for p in per if p["path_ratio"]]))
-                       if any(p["path_ratio"] for p in per) else None),
-        "min_turn_radius_m": float(min(radii)) if radii else None,
-        "median_turn_radius_m": float(np.median(radii)) if radii else None,
-        "straight_speed_cm_s": float(np.mean(speeds)) if speeds else None,
-        "moving": {"speed_m_s": moving_speed, "radius_m": moving_radius, "seconds": moving_s,
-                   "mean_distance_m": float(mtr.dist.mean()),
-                   "final_distance_m": float(mtr.dist[-1].mean()),
-                   "falls": int(np.asarray(mres.fallen).sum())},
-        "moving_mean_distance_m": float(mtr.dist.mean()),
-        "falls": int(fallen.sum()),
-    }
-    out["targets"] = {k: {"target": text, "value": out[k],
-                          "met": bool(out[k] is not None and test(out[k]))}
-                      for k, (test, text) in TARGETS.items()}
-    if keep_traces:
-        out["traces"] = {"paths": paths, "bearing_deg": np.repeat(bearings, trials),
-                         "balls": balls[:, 0], "moving_paths": mtr.pose[:, :, :2],
-                         "moving_ball": mtr.ball[:, 0], "reached": reached}
-    return out
+    return _run(genome, spec, env, mtask, int(round(moving_s * hz)), keys)
 
 
 def top_view(result: dict, path) -> Path:

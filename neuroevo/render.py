@@ -1,7 +1,7 @@
 """See a controller walk: the interactive MuJoCo viewer and offscreen MP4 videos (host).
 
-Both run the controller in C MuJoCo through :mod:`neuroevo.evaluate` -- the same binding
-(:func:`evaluate.bind_controller`), reset and control tick (``evaluate._Episode``) as the
+Both run the controller in C MuJoCo through :mod:`neuroevo.episode` -- the same binding
+(:func:`episode.bind_controller`), reset and control tick (``episode.Episode``) as the
 speed protocol, at the controller's ``update_hz`` (125 Hz) -- and only add the pictures.
 
 * :func:`replay_viewer`: ``mujoco.viewer.launch_passive``, real time, a camera that
@@ -18,14 +18,13 @@ speed protocol, at the controller's ``update_hz`` (125 Hz) -- and only add the p
   OSMesa that can create a context (probed in a subprocess), written to ``MUJOCO_GL`` and
   ``PYOPENGL_PLATFORM``. Neither working raises :class:`RenderUnavailable` naming what to
   install. mujoco reads ``MUJOCO_GL`` when it is first imported, so call this first (the
-  command-line entry point :func:`main` does).
+  command line, :mod:`neuroevo.cli.replay`, does).
 
 Command line: ``python experiments/replay.py CONTROLLER.json [--video out.mp4]
-[--seconds 10] [--scene SCENE]`` (= ``python -m neuroevo.render``).
+[--seconds 10] [--scene SCENE]`` (= ``neuroevo-replay``, :mod:`neuroevo.cli.replay`).
 """
 from __future__ import annotations
 
-import argparse
 import importlib
 import math
 import os
@@ -143,7 +142,7 @@ def _check_mujoco_import(backend: str) -> None:
 
 
 # ======================================================================================
-# The simulation (neuroevo.evaluate's episode) and the camera
+# The simulation (neuroevo.episode's episode) and the camera
 # ======================================================================================
 
 def resolve_scene(scene) -> Path | None:
@@ -158,7 +157,7 @@ def resolve_scene(scene) -> Path | None:
 
 
 def _episode(controller, scene, seed: int, noise: float):
-    from neuroevo import evaluate, export
+    from neuroevo import episode, export
 
     import numpy as np
     ctrl = export.as_controller(controller)
@@ -166,8 +165,8 @@ def _episode(controller, scene, seed: int, noise: float):
     if ball.is_ball_controller(ctrl):   # tropism inputs: balls to follow, shown in the scene
         ep = ball.BallEpisode(ctrl, resolve_scene(scene), seed, float(noise))
         return ctrl, ep.b, ep
-    b = evaluate.bind_controller(ctrl, resolve_scene(scene))
-    ep = evaluate._Episode(b, ctrl, float(noise), np.random.default_rng(seed))
+    b = episode.bind_controller(ctrl, resolve_scene(scene))
+    ep = episode.Episode(b, ctrl, float(noise), np.random.default_rng(seed))
     return ctrl, b, ep
 
 
@@ -250,15 +249,8 @@ def render_video(controller, path, seconds: float = 10.0, scene=None, fps: int =
     Returns ``{"path", "frames", "fps", "seconds", "width", "height", "gl_backend",
     "fell", "distance_m"}``. Raises :class:`RenderUnavailable` without a GL backend.
     """
-    if not (seconds > 0 and math.isfinite(seconds)):
-        raise ValueError(f"seconds must be a finite number > 0, got {seconds!r}")
-    if fps < 1 or width < 16 or height < 16 or width % 2 or height % 2:
-        raise ValueError(f"need fps >= 1 and even width, height >= 16 (H.264); got fps "
-                         f"{fps}, {width}x{height}")
+    _check_video_args(seconds, fps, width, height)
     backend = choose_gl_backend()
-    import imageio.v2 as imageio
-    import mujoco
-
     ctrl, b, ep = _episode(controller, scene, seed, noise)
     m = b.model
     m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), int(width))
@@ -272,8 +264,48 @@ def render_video(controller, path, seconds: float = 10.0, scene=None, fps: int =
     label = label if label is not None else Path(str(ctrl.source)).name
     font = _font(max(12, height // 26))
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    bar, renderer, writer = _video_output(path, m, width, height, fps, n_frames, progress)
+    try:
+        for k in range(n_frames):
+            target = int(math.floor(k * hz / fps + 1e-9))  # ticks done at frame k
+            while ep.k < target and not ep.diverged:
+                ep.tick()
+                x, y, _, yaw, _, fallen = ep.pose()
+                fell = fell or fallen
+                v = speed.update(x, y, yaw)
+            frame = _render_frame(renderer, ep.d, cam, pretty)
+            writer.append_data(draw_overlay(frame, _status_lines(label, ep, hz, v, fell), font,
+                                            warn=fell or ep.diverged))
+            bar.update(1)
+    finally:
+        writer.close()
+        renderer.close()
+        bar.close()
+    x, y, *_ = ep.pose()
+    return {"path": str(path), "frames": n_frames, "fps": fps, "seconds": n_frames / fps,
+            "width": width, "height": height, "gl_backend": backend, "fell": bool(fell),
+            "distance_m": float(math.hypot(x - x0, y - y0))}
+
+
+def _check_video_args(seconds, fps, width, height):
+    """ValueError unless the video's length, frame rate and (H.264: even) size are valid."""
+    if not (seconds > 0 and math.isfinite(seconds)):
+        raise ValueError(f"seconds must be a finite number > 0, got {seconds!r}")
+    if fps < 1 or width < 16 or height < 16 or width % 2 or height % 2:
+        raise ValueError(f"need fps >= 1 and even width, height >= 16 (H.264); got fps "
+                         f"{fps}, {width}x{height}")
+
+
+def _video_output(path: Path, m, width: int, height: int, fps: int, n_frames: int,
+                  progress: bool):
+    """``(bar, renderer, writer)`` of :func:`render_video`: the tqdm bar, a
+    ``mujoco.Renderer`` of ``m`` and the MP4 writer of ``path`` (its folder created).
+    Raises :class:`RenderUnavailable` if the renderer cannot start."""
+    import imageio.v2 as imageio
+    import mujoco
     from tqdm.auto import tqdm
+
+    path.parent.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=n_frames, unit="frame", desc=f"rendering {path.name}",
                dynamic_ncols=True, disable=not progress)
     try:
@@ -285,33 +317,28 @@ def render_video(controller, path, seconds: float = 10.0, scene=None, fps: int =
     writer = imageio.get_writer(str(path), format="FFMPEG", mode="I", fps=fps,
                                 codec="libx264", pixelformat="yuv420p", quality=7,
                                 macro_block_size=1, ffmpeg_log_level="error")
-    x = y = 0.0
-    try:
-        for k in range(n_frames):
-            target = int(math.floor(k * hz / fps + 1e-9))  # ticks done at frame k
-            while ep.k < target and not ep.diverged:
-                ep.tick()
-                x, y, _, yaw, _, fallen = ep.pose()
-                fell = fell or fallen
-                v = speed.update(x, y, yaw)
-            renderer.update_scene(ep.d, camera=cam)
-            if not pretty:
-                renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-                renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            frame = renderer.render()
-            lines = [label, f"t = {ep.k / hz:5.2f} s", f"forward {100 * v:5.1f} cm/s"]
-            if fell or ep.diverged:
-                lines.append("fallen" if not ep.diverged else "physics diverged")
-            writer.append_data(draw_overlay(frame, lines, font, warn=fell or ep.diverged))
-            bar.update(1)
-    finally:
-        writer.close()
-        renderer.close()
-        bar.close()
-    x, y, *_ = ep.pose()
-    return {"path": str(path), "frames": n_frames, "fps": fps, "seconds": n_frames / fps,
-            "width": width, "height": height, "gl_backend": backend, "fell": bool(fell),
-            "distance_m": float(math.hypot(x - x0, y - y0))}
+    return bar, renderer, writer
+
+
+def _render_frame(renderer, d, cam, pretty: bool):
+    """The picture of the state ``d`` from ``cam``; shadows and reflections only if
+    ``pretty``."""
+    import mujoco
+
+    renderer.update_scene(d, camera=cam)
+    if not pretty:
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+    return renderer.render()
+
+
+def _status_lines(label, ep, hz, v, fell) -> list[str]:
+    """The overlay's lines: the label, the time, the forward speed ``v`` (m/s) and, after a
+    fall or a physics divergence, which."""
+    lines = [label, f"t = {ep.k / hz:5.2f} s", f"forward {100 * v:5.1f} cm/s"]
+    if fell or ep.diverged:
+        lines.append("fallen" if not ep.diverged else "physics diverged")
+    return lines
 
 
 def render_videos_subprocess(jobs, seconds: float = 6.0, width: int = 640,
@@ -411,68 +438,3 @@ def replay_viewer(controller, scene=None, seconds: float | None = None, seed: in
             else:
                 viewer.sync()
                 time.sleep(0.02)
-
-
-# ======================================================================================
-# Command line (experiments/replay.py)
-# ======================================================================================
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog=None,
-        description="Replay a neuroevo-controller/1 controller in C MuJoCo: the interactive "
-                    "viewer (real time, 125 Hz control), or with --video an offscreen MP4 "
-                    "(tracking camera, time and forward-speed overlay). Headless: the GL "
-                    "backend (EGL, else OSMesa) is chosen automatically.")
-    p.add_argument("controller", type=Path, help="controller JSON (neuroevo-controller/1)")
-    p.add_argument("--video", type=Path, default=None,
-                   help="write an MP4 here instead of opening the viewer")
-    p.add_argument("--seconds", type=float, default=None,
-                   help="simulated seconds (default: 10 for --video, until the window is "
-                        "closed for the viewer)")
-    p.add_argument("--scene", default=None,
-                   help="MJCF scene: a path or a name in models/ (default: the controller's "
-                        "model, the flat scene)")
-    p.add_argument("--fps", type=int, default=30, help="video frames per second (default 30)")
-    p.add_argument("--width", type=int, default=640, help="video width in pixels (even)")
-    p.add_argument("--height", type=int, default=480, help="video height in pixels (even)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the initial joint noise")
-    p.add_argument("--noise", type=float, default=0.0,
-                   help="U(-n, n) rad joint noise at reset (default 0)")
-    p.add_argument("--distance", type=float, default=0.9, help="camera distance (m)")
-    p.add_argument("--azimuth", type=float, default=135.0, help="camera azimuth (deg)")
-    p.add_argument("--elevation", type=float, default=-20.0, help="camera elevation (deg)")
-    p.add_argument("--pretty", action="store_true",
-                   help="video with shadows and floor reflections (slower)")
-    p.add_argument("--no-progress", dest="progress", action="store_false",
-                   help="no tqdm progress bar")
-    return p
-
-
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        if args.video is not None:
-            choose_gl_backend()  # before anything imports mujoco's GL
-            res = render_video(args.controller, args.video,
-                               seconds=10.0 if args.seconds is None else args.seconds,
-                               scene=args.scene, fps=args.fps, width=args.width,
-                               height=args.height, progress=args.progress, seed=args.seed,
-                               noise=args.noise, camera_distance=args.distance,
-                               azimuth=args.azimuth, elevation=args.elevation,
-                               pretty=args.pretty)
-            print(f"wrote {res['path']}: {res['frames']} frames, {res['width']}x"
-                  f"{res['height']} at {res['fps']} fps ({res['seconds']:.1f} s, GL "
-                  f"{res['gl_backend']}{', fell' if res['fell'] else ''})")
-        else:
-            replay_viewer(args.controller, scene=args.scene, seconds=args.seconds,
-                          seed=args.seed, noise=args.noise, camera_distance=args.distance,
-                          azimuth=args.azimuth, elevation=args.elevation)
-    except (RenderUnavailable, FileNotFoundError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return EXIT_NO_GL if isinstance(e, RenderUnavailable) else 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -27,7 +27,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from neuroevo import evaluate, export
+from neuroevo import episode, export
 from neuroevo.backends import device_description
 from neuroevo.config import RunConfig
 from neuroevo.envs import ers7
@@ -97,7 +97,7 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
     t0 = time.perf_counter()
     c = export.as_controller(ctrl)
     space = ParamSpace(c, groups=groups, scales=scales, tie=tie)
-    scene = evaluate.resolve_model_path(c) if scene is None else ers7.resolve_model_path(scene)
+    scene = episode.resolve_model_path(c) if scene is None else ers7.resolve_model_path(scene)
     used_backend = "custom objective"
     if objective is None:
         objective = make_speed_objective(space, backend=backend, episode_s=episode_s,

@@ -13,9 +13,9 @@ import pytest
 from pathlib import Path
 
 from neuroevo.envs import ers7
-from neuroevo.files import MODELS_DIR
-from neuroevo.evaluate import (REPO_ROOT, bind_controller, format_speed_table,
-                               run_controller, speed_protocol)
+from neuroevo.episode import Episode, bind_controller
+from neuroevo.files import MODELS_DIR, REPO_ROOT
+from neuroevo.evaluate import format_speed_table, run_controller, speed_protocol
 from neuroevo.export import FORMAT, ControllerFormatError, controller_from_dict
 
 SCENE = "models/ers7_scene.xml"
@@ -127,15 +127,13 @@ def test_foot_contacts_match_contact_list():
     the contact list of the last physics step: a foot geom touching a non-robot geom."""
     import mujoco
 
-    from neuroevo import evaluate
-
     c = controller_from_dict(cpg_controller(drive=1.0, lift=1.0))
     b = bind_controller(c)
     m = b.model
     feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot") for leg in ers7.LEGS]
     trunk_root = m.body_rootid[b.trunk_body]
     off_robot = m.body_rootid[m.geom_bodyid] != trunk_root
-    ep = evaluate._Episode(b, c, 0.0, np.random.default_rng(0))
+    ep = Episode(b, c, 0.0, np.random.default_rng(0))
     seen = []
     for _ in range(375):
         ep.tick()
@@ -217,10 +215,9 @@ def test_binding_shared():
 
 def test_divergence_is_detected(tmp_path, monkeypatch):
     """A NaN in the physics state (MuJoCo warns and resets the data) is flagged."""
-    from neuroevo.evaluate import _Episode
     monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the cwd
     c = controller_from_dict(hold_controller())
-    ep = _Episode(bind_controller(c), c, 0.0, np.random.default_rng(0))
+    ep = Episode(bind_controller(c), c, 0.0, np.random.default_rng(0))
     ep.tick()
     assert not ep.diverged
     ep.d.qvel[0] = np.nan
@@ -234,10 +231,9 @@ def test_command_delay_shifts_set_points():
     """Command delay k: the set point of tick t reaches the servo at tick t + k (home
     keyframe ctrl before); open loop, so the delayed run's physics is the nominal run's
     shifted by k ticks of held home."""
-    from neuroevo.evaluate import _Episode
     ctrl = controller_from_dict(cpg_controller(drive=1.0))
     b = bind_controller(ctrl)
-    ep = _Episode(b, ctrl, 0.0, np.random.default_rng(0), command_delay=3)
+    ep = Episode(b, ctrl, 0.0, np.random.default_rng(0), command_delay=3)
     home = ep.d.ctrl.copy()
     rec = {"sensors": [], "ctrl": [], "activation": [], "contact": []}
     applied = []

@@ -378,11 +378,11 @@ def test_servo_speed_beyond_vmax_follows_dc_line():
 def test_tuned_gait_peak_joint_speed(scene):
     """Committed tuned gait, flat scene, 4 s: J1 is back-driven past VMAX by at most 20 %
     (measured 14-17 %), with the motor braking (net torque against the motion); J2, J3 stay within 2 % of VMAX."""
-    from neuroevo import controller, evaluate, export
+    from neuroevo import controller, episode, export
     c = export.as_controller(ers7.MODELS_DIR.parents[1] / "experiments/results/ers7_tuned.json")
-    b = evaluate.bind_controller(c)
+    b = episode.bind_controller(c)
     m = b.model
-    ep = evaluate._Episode(b, c, 0.05, np.random.default_rng(0))
+    ep = episode.Episode(b, c, 0.05, np.random.default_rng(0))
     dof = m.jnt_dofadr[m.actuator_trnid[:12, 0]]
     peak = np.zeros(12)
     brake = []   # net motor torque along the motion while overspeeding

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from neuroevo import render, report
+from neuroevo.cli import replay
 
 ROOT = Path(__file__).resolve().parents[1]
 TUNED = ROOT / "experiments" / "results" / "ers7_tuned.json"
@@ -189,7 +190,7 @@ def test_viewer_without_display_says_so(monkeypatch):
         render.replay_viewer(TUNED)
     monkeypatch.setattr(render, "replay_viewer", lambda *a, **k: (_ for _ in ()).throw(
         render.RenderUnavailable("needs a display")))
-    assert render.main([str(TUNED)]) == render.EXIT_NO_GL
+    assert replay.main([str(TUNED)]) == render.EXIT_NO_GL
 
 
 def test_forward_speed_and_overlay():

@@ -12,7 +12,7 @@ from typing import Mapping
 
 import numpy as np
 
-from neuroevo import evaluate, export
+from neuroevo import episode, evaluate, export
 from neuroevo.analysis.speed import speed_summary
 from neuroevo.analysis.transforms import LEGS
 
@@ -64,7 +64,7 @@ def duty_factor(ctrl, seconds: float = 8.0, skip_s: float = 3.0, trials: int = 3
     :func:`_summary`, :func:`_touchdown_phase`, :func:`_gait_plot`.)
     """
     c = export.as_controller(ctrl)
-    b = evaluate.bind_controller(c)
+    b = episode.bind_controller(c)
     seqs = np.random.SeedSequence(int(seed)).spawn(int(trials))
     per_leg = {leg: [] for leg in LEGS}
     phases = {leg: [] for leg in LEGS}
@@ -169,7 +169,7 @@ def heading_drift(ctrl, trials: int = 4, seed: int = 0, runup_s: float = 3.0,
       the project's straightness number, target < 10) and its signed mean.
     """
     c = export.as_controller(ctrl)
-    b = evaluate.bind_controller(c)
+    b = episode.bind_controller(c)
     seqs = np.random.SeedSequence(int(seed)).spawn(int(trials))
     slopes, lats, falls = [], [], 0
     for i in range(int(trials)):

@@ -81,16 +81,7 @@ def analyze(ctrl, out_dir, trials: int = 10, sweep_trials: int = 10,
         res["duty_factor"] = duty_factor(c, seed=seed, plot_path=out_dir / "gait.png")
         figs["gait"] = res["duty_factor"].get("plot")
         log(f"  beta = {res['duty_factor']['duty_factor']}")
-    if "lesions" not in skip:
-        log("[analyze] output lesions")
-        res["lesions"] = lesion_study(c, lesions, trials=trials, seed=seed, baseline=base,
-                                      protocol=protocol)
-        log(f"  hind M2 gain {res['lesions'].get('hind_M2_gain_pct')}")
-    if "inputs" not in skip:
-        log("[analyze] input lesions")
-        res["inputs"] = input_lesions(c, trials=trials, seed=seed, baseline=base,
-                                      protocol=protocol)
-        log(f"  sensors that matter: {res['inputs']['matters']}")
+    res.update(_lesion_studies(c, lesions, trials, seed, base, protocol, skip, log))
     if "frequency" not in skip and ring is not None:
         log("[analyze] frequency sweep")
         res["frequency"] = frequency_sweep(c, freqs, sweep_trials, seed,
@@ -114,6 +105,23 @@ def analyze(ctrl, out_dir, trials: int = 10, sweep_trials: int = 10,
     res["figures"] = {k: v for k, v in figs.items() if v}
     res["wall_s"] = time.perf_counter() - t0
     return jsonable(res)
+
+
+def _lesion_studies(c, lesions, trials, seed, base, protocol, skip, log) -> dict:
+    """The ``lesions`` (outputs) and ``inputs`` (sensors) parts of :func:`analyze`, those
+    not in ``skip``; ``base``: the intact controller's speed summary."""
+    res = {}
+    if "lesions" not in skip:
+        log("[analyze] output lesions")
+        res["lesions"] = lesion_study(c, lesions, trials=trials, seed=seed, baseline=base,
+                                      protocol=protocol)
+        log(f"  hind M2 gain {res['lesions'].get('hind_M2_gain_pct')}")
+    if "inputs" not in skip:
+        log("[analyze] input lesions")
+        res["inputs"] = input_lesions(c, trials=trials, seed=seed, baseline=base,
+                                      protocol=protocol)
+        log(f"  sensors that matter: {res['inputs']['matters']}")
+    return res
 
 
 def _controller_summary(c, ring) -> dict:

@@ -131,21 +131,15 @@ def robustness(ctrl, trials: int = 10, n_random: int = 8, seed: int = 0, ranges=
       the smallest share of the nominal speed kept, and whether all hold.
     * ``plausible``: the :data:`PLAUSIBLE` changes alone (experiments/tune.py's check);
       plot_path: a figure of all of it.
-    Returns a JSON-ready dict; ``wall_s`` its cost. (Split: :func:`_frequency_robustness`,
-    :func:`_plausible_summary`.)
+    Returns a JSON-ready dict; ``wall_s`` its cost. (Split: :func:`_grid_rows`,
+    :func:`_random_summary`, :func:`_frequency_robustness`, :func:`_plausible_summary`.)
     """
-    from neuroevo import randomization as R
     t0 = time.perf_counter()
     c = export.as_controller(ctrl)
     protocol = dict(protocol or {})
     log = log or (lambda *a, **k: None)
     variants = [_variant("nominal")] + list(robustness_grid() if grid is None else grid)
-    rows = []
-    for v in variants:
-        rows.append(_variant_speed(c, v, trials, seed, protocol, scene))
-        r = rows[-1]
-        log(f"  {r['name']:28s} {r['mean_speed_cm_s']:6.2f} cm/s  {r['n_success']}/"
-            f"{trials} ok  falls {r['falls']}")
+    rows = _grid_rows(c, variants, trials, seed, protocol, scene, log)
     rand = [_variant_speed(c, v, trials, seed, protocol, scene)
             for v in _random_variants(n_random, seed, ranges)] if n_random else []
     rv = np.array([r["mean_speed_all_cm_s"] for r in rand]) if rand else np.zeros(0)
@@ -161,11 +155,7 @@ def robustness(ctrl, trials: int = 10, n_random: int = 8, seed: int = 0, ranges=
     res = {"controller": {"source": repo_relative(c.source),
                           "cpg_freq_hz": None if ring is None else ring[3]},
            "nominal": rows[0], "grid": rows[1:], "random": rand,
-           "random_summary": {"n": len(rand),
-                              "mean_speed_cm_s": float(rv.mean()) if rand else None,
-                              "min_speed_cm_s": float(rv.min()) if rand else None,
-                              "falls": int(sum(r["falls"] for r in rand)),
-                              "ranges": jsonable(dict(ranges or R.DEFAULT_RANGES))},
+           "random_summary": _random_summary(rand, rv, ranges),
            "plausible": _plausible_summary(rows),
            "summary": worst_case(rows[0], rows[1:], rand),
            "frequency": freq, "trials": int(trials), "seed": int(seed),
@@ -175,6 +165,30 @@ def robustness(ctrl, trials: int = 10, n_random: int = 8, seed: int = 0, ranges=
         res["plot"] = str(plots.robustness_figure(res, plot_path))
     res["wall_s"] = time.perf_counter() - t0
     return jsonable(res)
+
+
+def _grid_rows(c, variants, trials, seed, protocol, scene, log) -> list[dict]:
+    """The speed-protocol row of each of ``variants`` (:func:`_variant_speed`), each
+    logged."""
+    rows = []
+    for v in variants:
+        rows.append(_variant_speed(c, v, trials, seed, protocol, scene))
+        r = rows[-1]
+        log(f"  {r['name']:28s} {r['mean_speed_cm_s']:6.2f} cm/s  {r['n_success']}/"
+            f"{trials} ok  falls {r['falls']}")
+    return rows
+
+
+def _random_summary(rand, rv, ranges) -> dict:
+    """The ``random_summary`` of :func:`robustness`: the random models' rows ``rand``,
+    their speeds ``rv`` (``mean_speed_all_cm_s``) and the ``ranges`` they were drawn
+    from."""
+    from neuroevo import randomization as R
+    return {"n": len(rand),
+            "mean_speed_cm_s": float(rv.mean()) if rand else None,
+            "min_speed_cm_s": float(rv.min()) if rand else None,
+            "falls": int(sum(r["falls"] for r in rand)),
+            "ranges": jsonable(dict(ranges or R.DEFAULT_RANGES))}
 
 
 def worst_case(nominal: Mapping, grid: Sequence[Mapping], random: Sequence[Mapping],
