@@ -149,3 +149,41 @@ def test_the_layer_check_sees_an_upward_import():
              "neuroevo.c.x": {"neuroevo.a", "neuroevo.b"}}
     assert _upward(graph, table) == ["neuroevo.a (core) imports neuroevo.c (simulation)",
                                      "neuroevo.c.x (simulation) imports neuroevo.b (run)"]
+
+
+# ------------------------------------------------------------------ sizes
+MAX_MODULE_LINES = 450
+MAX_FUNCTION_LINES = 60
+
+
+def _sizes(files) -> tuple[list[str], list[str]]:
+    """Modules over MAX_MODULE_LINES lines and functions (methods and nested functions
+    too, from the ``def`` line to the last line of the body) over MAX_FUNCTION_LINES."""
+    long_modules, long_functions = [], []
+    for p, text in files:
+        n = len(text.splitlines())
+        if n > MAX_MODULE_LINES:
+            long_modules.append(f"{p}: {n} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                length = node.end_lineno - node.lineno + 1
+                if length > MAX_FUNCTION_LINES:
+                    long_functions.append(f"{p}:{node.lineno} {node.name}: {length} lines")
+    return long_modules, long_functions
+
+
+def test_no_long_module_and_no_long_function():
+    files = [(p.relative_to(ROOT.parent).as_posix(), p.read_text())
+             for p in sorted(ROOT.rglob("*.py"))]
+    assert _sizes(files) == ([], [])
+
+
+def test_the_size_check_sees_a_long_module_and_a_long_function():
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
+    long_def = f"def f():\n{body}\n"                     # 61 lines
+    short_def = "def g():\n" + "\n".join(body.splitlines()[1:]) + "\n"   # 60 lines
+    filler = "\n" * (MAX_MODULE_LINES - 60)
+    assert _sizes([("a.py", long_def), ("b.py", short_def + filler)]) == (
+        [], ["a.py:1 f: 61 lines"])
+    big = short_def + "\n" * (MAX_MODULE_LINES - 59)
+    assert _sizes([("c.py", big)])[0] == [f"c.py: {MAX_MODULE_LINES + 1} lines"]
