@@ -163,7 +163,7 @@ class _Episode:
         self.d.qvel[:] = 0.0
         mujoco.mj_forward(m, self.d)
         if self.cmd_delay or self.sens_delay:  # the backends' delay rule (one definition)
-            from neuroevo.randomization import DelayLine
+            from neuroevo.dr_latency import DelayLine
             self.cmd_line = DelayLine(self.d.ctrl[b.actuator_id][None], [self.cmd_delay])
             self.sens_line = DelayLine(self.d.sensordata[b.sensor_adr][None],
                                        [self.sens_delay])

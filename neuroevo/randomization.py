@@ -43,30 +43,18 @@ them never recompiles; a field left ``None`` is not randomised and costs nothing
   drawn independently from (lo, hi)): where battery, head and attachments put the mass
   (the trunk is 0.61 kg of the 1.62 kg; its COM is a guess, ../shared/ERS7.md). Its
   inertia about the COM is kept.
-* ``sensor_noise``: std (rad) of the joint-angle sensor noise, one per robot; every tick
-  each of the 12 readings the network gets is the joint angle plus ``std * N(0, 1)``
-  (:func:`sensor_noise`: a stream of the row key, the same in both backends), added
-  before the sensor delay. Not a model property: the physics is unchanged.
+* ``sensor_noise``: std (rad) of the joint-angle sensor noise, one per robot, added to
+  the 12 readings the network gets every tick (:mod:`neuroevo.dr_latency`). Not a model
+  property: the physics is unchanged.
 * ``latency_cmd``, ``latency_sensor``: integer delays in 8 ms control ticks, inclusive
-  ranges, each at most :data:`MAX_LATENCY_TICKS`. Command delay k: the set point the
-  network computes at tick t reaches the servo at tick t + k (before that the servo
-  holds the home set point); sensor delay k: the network at tick t reads the joint
-  angles of tick t - k (before tick k: those of the reset). Eq. 2 still counts the
-  direction changes of the set points the network computes. Same rule as
-  ``neuroevo.evaluate`` (the speed protocol).
+  ranges, each at most :data:`MAX_LATENCY_TICKS` (the rule, and OPEN-R's delays:
+  :mod:`neuroevo.dr_latency`).
 
 Derived model constants (``body_subtreemass``, ``*_invweight0``) are NOT recomputed,
 in either backend (MJX has no ``mj_setConst``), so both simulate the same model; the
 stale inverse weights only change the constraint regularisation by a few per cent.
 
-OPEN-R latency (../shared/ERS7.md: actuator frames of 8 ms, commands sent in blocks of
-4 frames = 32 ms). A frame computed while block n plays can only go out with block
-n + 1, i.e. about 4 frames later; the joint angles of a sensor frame reach the program
-one frame after they were read. :data:`LATENCY_PRESETS` ``"openr"`` = command 4 ticks
-(32 ms), sensor 1 tick (8 ms): a 40 ms loop delay beyond the simulation's ideal
-(where a set point acts during the tick it was computed, on sensors read at its start).
-Modelled as constant delays; the within-block jitter of a real block scheduler (frames
-computed in bursts) is not modelled.
+The model entries each field changes and the formulas: :mod:`neuroevo.dr_model`.
 
 Default ranges (:data:`DEFAULT_RANGES`, the config's ``dr_*`` defaults), and why:
 
@@ -93,21 +81,22 @@ Default ranges (:data:`DEFAULT_RANGES`, the config's ``dr_*`` defaults), and why
 """
 from __future__ import annotations
 
+import collections
 import copy
-import functools
 import math
-from typing import NamedTuple, Optional
+from typing import Optional
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from neuroevo.dr_model import WRITES, Indices, derive, indices
+
 __all__ = [
-    "MAX_LATENCY_TICKS", "LATENCY_PRESETS", "DEFAULT_RANGES", "Ranges", "Params", "Indices",
-    "indices", "as_arrays", "fixed", "sample", "sample_batch", "apply_mjx", "apply_mjmodel",
-    "write_fields", "model_fields", "from_config", "latency_ticks", "physical",
-    "has_latency", "has_sensor_noise", "sensor_noise", "sensor_noise_batch", "DelayLine",
-    "MAX_COM_SHIFT",
+    "MAX_LATENCY_TICKS", "LATENCY_PRESETS", "DEFAULT_RANGES", "Ranges", "Params",
+    "as_arrays", "fixed", "sample", "sample_batch", "apply_mjx", "apply_mjmodel",
+    "write_fields", "model_fields", "from_config", "physical", "has_latency",
+    "has_sensor_noise", "MAX_COM_SHIFT",
 ]
 
 #: Longest command or sensor delay, ticks (static: the rollouts' ring buffers hold
@@ -116,7 +105,7 @@ MAX_LATENCY_TICKS = 8
 #: Largest trunk centre-of-mass shift a ``com`` range may ask for, m.
 MAX_COM_SHIFT = 0.05
 
-#: Named (command, sensor) delays in ticks; see the module docstring.
+#: Named (command, sensor) delays in ticks; see :mod:`neuroevo.dr_latency`.
 LATENCY_PRESETS = {"none": (0, 0), "openr": (4, 1)}
 
 #: fold_in constant that separates the randomisation stream from the reset noise, which
@@ -125,8 +114,6 @@ _STREAM = 0x0D12
 #: the obstacle height's own stream (drawn apart from the split of the other fields, so
 #: that adding it left every earlier draw as it was)
 _STREAM_OBSTACLE = 0x0B57
-#: the per-tick sensor noise stream (fold_in of the row key; apart from the draws)
-_SENSOR_NOISE_TICKS = 0x5E16
 
 _FLOAT_FIELDS = ("torque", "speed", "kp", "armature", "friction", "payload", "slope",
                  "obstacle", "com")
@@ -136,7 +123,14 @@ _OWN_STREAMS = {"obstacle": 0x0B57, "com": 0x0C0A, "sensor_noise": 0x5E15}
 _INT_FIELDS = ("latency_cmd", "latency_sensor")
 
 
-class Ranges(NamedTuple):
+#: The randomised quantities, in draw order: the fields of :class:`Ranges` and
+#: :class:`Params` (each None = not randomised / nominal).
+_FIELDS = ("torque", "speed", "kp", "armature", "friction", "payload", "slope",
+           "latency_cmd", "latency_sensor", "obstacle", "com", "sensor_noise")
+_Fields = collections.namedtuple("_Fields", _FIELDS, defaults=(None,) * len(_FIELDS))
+
+
+class Ranges(_Fields):
     """(lo, hi) of every randomised quantity, or None = not randomised (static skip).
 
     Factors (x nominal): torque, speed, kp, armature, friction, obstacle (height, 0 .. 1).
@@ -147,21 +141,10 @@ class Ranges(NamedTuple):
     values are not.
     """
 
-    torque: Optional[jax.Array] = None
-    speed: Optional[jax.Array] = None
-    kp: Optional[jax.Array] = None
-    armature: Optional[jax.Array] = None
-    friction: Optional[jax.Array] = None
-    payload: Optional[jax.Array] = None
-    slope: Optional[jax.Array] = None
-    latency_cmd: Optional[jax.Array] = None
-    latency_sensor: Optional[jax.Array] = None
-    obstacle: Optional[jax.Array] = None
-    com: Optional[jax.Array] = None
-    sensor_noise: Optional[jax.Array] = None
+    __slots__ = ()
 
 
-class Params(NamedTuple):
+class Params(_Fields):
     """One robot's draw (or, with a leading axis, a population's). None = nominal.
 
     torque, speed, kp, armature, friction, obstacle: () factors; payload: () fraction of
@@ -172,18 +155,7 @@ class Params(NamedTuple):
     ``Params(latency_cmd=4)``, for :func:`apply_mjmodel` / the speed protocol.
     """
 
-    torque: Optional[jax.Array] = None
-    speed: Optional[jax.Array] = None
-    kp: Optional[jax.Array] = None
-    armature: Optional[jax.Array] = None
-    friction: Optional[jax.Array] = None
-    payload: Optional[jax.Array] = None
-    slope: Optional[jax.Array] = None
-    latency_cmd: Optional[jax.Array] = None
-    latency_sensor: Optional[jax.Array] = None
-    obstacle: Optional[jax.Array] = None
-    com: Optional[jax.Array] = None
-    sensor_noise: Optional[jax.Array] = None
+    __slots__ = ()
 
 
 #: the fields drawn from the split of ``fold_in(key, _STREAM)`` (in this order): all but
@@ -257,22 +229,6 @@ def has_sensor_noise(x) -> bool:
     return x is not None and getattr(x, "sensor_noise", None) is not None
 
 
-def sensor_noise(key: jax.Array, sigma, t) -> jax.Array:
-    """Pure JAX: the (12,) float32 joint-angle sensor noise of tick ``t`` of the row with
-    reset key ``key``: ``sigma * N(0, 1)``, drawn from ``fold_in(fold_in(key, stream),
-    t)`` (the one rule of both backends; the C backend vmaps it over rows and ticks)."""
-    k = jax.random.fold_in(jax.random.fold_in(key, _SENSOR_NOISE_TICKS), t)
-    return jnp.asarray(sigma, jnp.float32) * jax.random.normal(k, (12,), jnp.float32)
-
-
-@functools.partial(jax.jit, static_argnums=2)
-def sensor_noise_batch(keys: jax.Array, sigma: jax.Array, n_ticks: int) -> jax.Array:
-    """:func:`sensor_noise` of (P, 2) row keys and (P,) std for ticks 0 .. n_ticks - 1:
-    (n_ticks, P, 12) float32 (jitted)."""
-    ts = jnp.arange(n_ticks, dtype=jnp.int32)
-    return jax.vmap(lambda t: jax.vmap(sensor_noise, in_axes=(0, 0, None))(keys, sigma, t))(ts)
-
-
 def has_latency(x) -> bool:
     """Whether Ranges / Params ``x`` sets a command or sensor delay (static)."""
     return x is not None and any(getattr(x, n) is not None for n in _INT_FIELDS)
@@ -312,66 +268,6 @@ def sample_batch(keys: jax.Array, ranges: Ranges) -> Params:
 
 
 # ------------------------------------------------------------------ the model entries
-class Indices(NamedTuple):
-    """Host ids of the model entries randomisation touches (numpy)."""
-
-    act: np.ndarray        # (12,) actuators of the 12 joints
-    dof: np.ndarray        # (12,) their dofs
-    friction_geoms: np.ndarray   # the 4 foot balls and the world body's geoms (ground)
-    trunk: int             # trunk body
-    obstacles: np.ndarray  # the world body's geoms named ers7.OBSTACLE_PREFIX* (may be empty)
-
-
-def _names(m, adr) -> list[str]:
-    raw = m.names
-    return [raw[a:raw.index(b"\0", a)].decode() for a in np.asarray(adr)]
-
-
-def indices(model) -> Indices:
-    """:class:`Indices` of an ``mujoco.MjModel`` or an ``mjx.Model`` (by name)."""
-    from neuroevo.envs import ers7
-
-    def ids(adr, names, what, all_names=None):
-        all_names = _names(model, adr) if all_names is None else all_names
-        table = {n: i for i, n in enumerate(all_names)}
-        missing = [n for n in names if n not in table]
-        if missing:
-            raise ValueError(f"model lacks {what}: {missing}")
-        return np.array([table[n] for n in names], np.int32)
-
-    jnt = ids(model.name_jntadr, ers7.JOINT_NAMES, "joints")
-    act = ids(model.name_actuatoradr, ers7.JOINT_NAMES, "actuators")
-    geom_names = _names(model, model.name_geomadr)
-    feet = ids(model.name_geomadr, ers7.FOOT_GEOMS, "foot geoms", geom_names)
-    (trunk,) = ids(model.name_bodyadr, (ers7.TRUNK_BODY,), "the trunk body")
-    ground = np.flatnonzero(np.asarray(model.geom_bodyid) == 0).astype(np.int32)
-    obstacles = np.array([g for g in ground
-                          if geom_names[g].startswith(ers7.OBSTACLE_PREFIX)], np.int32)
-    return Indices(act=act, dof=np.asarray(model.jnt_dofadr)[jnt].astype(np.int32),
-                   friction_geoms=np.concatenate([feet, ground]).astype(np.int32),
-                   trunk=int(trunk), obstacles=obstacles)
-
-
-#: The touched model entries: (model field, ``Indices`` field or None, column or None,
-#: _derive key, the Params fields that change it). Shapes of the entries: forcerange
-#: (12, 2); damping, gain0, bias1, armature (12,); friction0 (G,); trunk_mass ();
-#: trunk_inertia (3,); gravity (3,); trunk_ipos (3,); obstacle_r (radius), obstacle_z (centre height) (O,).
-_WRITES = (
-    ("actuator_forcerange", "act", None, "forcerange", ("torque",)),
-    ("dof_damping", "dof", None, "damping", ("torque", "speed")),
-    ("actuator_gainprm", "act", 0, "gain0", ("kp",)),
-    ("actuator_biasprm", "act", 1, "bias1", ("kp",)),
-    ("dof_armature", "dof", None, "armature", ("armature",)),
-    ("geom_friction", "friction_geoms", 0, "friction0", ("friction",)),
-    ("body_mass", "trunk", None, "trunk_mass", ("payload",)),
-    ("body_inertia", "trunk", None, "trunk_inertia", ("payload",)),
-    ("opt.gravity", None, None, "gravity", ("slope",)),
-    ("geom_size", "obstacles", 0, "obstacle_r", ("obstacle",)),
-    ("geom_pos", "obstacles", 2, "obstacle_z", ("obstacle",)),
-    ("body_ipos", "trunk", None, "trunk_ipos", ("com",)),
-)
-
-
 def _model_array(model, field):
     return model.opt.gravity if field == "opt.gravity" else getattr(model, field)
 
@@ -384,59 +280,24 @@ def _sel(idx: Indices, where, col) -> tuple:
 def _nominal(model, idx: Indices, xp) -> dict:
     """The nominal values of the touched entries (xp arrays), plus ``total_mass``."""
     nom = {key: xp.asarray(_model_array(model, field))[_sel(idx, where, col)]
-           for field, where, col, key, _ in _WRITES}
+           for field, where, col, key, _ in WRITES}
     nom["total_mass"] = xp.asarray(model.body_mass).sum()
     return nom
-
-
-#: The entries that are their nominal value times one Params factor (forcerange: both
-#: limits; gain0, bias1: kp; obstacle_r, obstacle_z: radius and centre height both x f).
-_FACTORS = {"forcerange": "torque", "gain0": "kp", "bias1": "kp", "armature": "armature",
-            "friction0": "friction", "obstacle_r": "obstacle", "obstacle_z": "obstacle"}
-
-
-def _derive(xp, nom: dict, p: Params) -> dict:
-    """New values of the touched entries: ``{name: array}`` with the shapes of ``nom``
-    plus the leading axes of the Params fields. THE formulas (both backends)."""
-    def c(v, extra=1):                       # scalar/(B,) -> broadcastable, extra axes
-        v = xp.asarray(v)
-        return v.reshape(v.shape + (1,) * extra)
-
-    out = {key: nom[key] * c(getattr(p, f), nom[key].ndim) for key, f in _FACTORS.items()
-           if getattr(p, f) is not None}
-    if p.torque is not None or p.speed is not None:
-        t = 1.0 if p.torque is None else xp.asarray(p.torque)
-        s = 1.0 if p.speed is None else xp.asarray(p.speed)
-        out["damping"] = nom["damping"] * c(t / s)
-    if p.payload is not None:
-        m_new = nom["trunk_mass"] + xp.asarray(p.payload) * nom["total_mass"]
-        out["trunk_mass"] = m_new
-        out["trunk_inertia"] = nom["trunk_inertia"] * c(m_new / nom["trunk_mass"])
-    if p.com is not None:      # trunk centre of mass shifted by (dx, dy), height kept
-        d = xp.asarray(p.com)
-        out["trunk_ipos"] = nom["trunk_ipos"] + xp.concatenate(
-            [d, xp.zeros(d.shape[:-1] + (1,), d.dtype)], axis=-1)
-    if p.slope is not None:
-        s = xp.asarray(p.slope)
-        pitch, roll = s[..., 0], s[..., 1]
-        g = xp.sqrt(xp.sum(nom["gravity"] ** 2))
-        out["gravity"] = g * xp.stack([-xp.sin(pitch) * xp.cos(roll), xp.sin(roll),
-                                       -xp.cos(pitch) * xp.cos(roll)], axis=-1)
-    return out
 
 
 def apply_mjx(mjx_model, params: Params, idx: Optional[Indices] = None):
     """Pure JAX: the ``mjx.Model`` with one robot's parameters (vmap over params to get a
     per-world model; only the touched fields get a batch axis). Latency fields are
-    ignored (they are not model properties). ``idx``: :func:`indices` (computed from the
-    model's names when None; pass it to avoid the host work inside a trace)."""
+    ignored (they are not model properties). ``idx``: :func:`neuroevo.dr_model.indices`
+    (computed from the model's names when None; pass it to avoid the host work inside a
+    trace)."""
     if not physical(params):
         return mjx_model
     idx = indices(mjx_model) if idx is None else idx
     m = mjx_model
-    v = _derive(jnp, _nominal(m, idx, jnp), params)
+    v = derive(jnp, _nominal(m, idx, jnp), params)
     rep = {}
-    for field, where, col, key, _ in _WRITES:
+    for field, where, col, key, _ in WRITES:
         if key not in v:
             continue
         if field == "opt.gravity":
@@ -449,7 +310,7 @@ def apply_mjx(mjx_model, params: Params, idx: Optional[Indices] = None):
 def model_fields(params: Params) -> list[str]:
     """Names (``mujoco.batch`` spelling: ``opt.gravity``) of the MjModel fields that
     ``params`` (Params or Ranges: which fields are set) changes."""
-    return [f for f, _, _, _, src in _WRITES
+    return [f for f, _, _, _, src in WRITES
             if params is not None and any(getattr(params, n) is not None for n in src)]
 
 
@@ -466,11 +327,11 @@ def write_fields(arrays: dict, mj_model, params: Optional[Params],
     idx = indices(mj_model) if idx is None else idx
     if physical(params):
         p = Params(*[None if x is None else np.asarray(x, np.float64) for x in params])
-        v = _derive(np, _nominal(mj_model, idx, np), p)
+        v = derive(np, _nominal(mj_model, idx, np), p)
     else:
         v = {}
     lead = (slice(None),) if batched else ()
-    for field, where, col, key, _ in _WRITES:
+    for field, where, col, key, _ in WRITES:
         if field not in arrays:
             continue
         dst = arrays[field]
@@ -484,54 +345,14 @@ def write_fields(arrays: dict, mj_model, params: Optional[Params],
 def apply_mjmodel(mj_model, params: Params, idx: Optional[Indices] = None):
     """numpy: a COPY of the ``mujoco.MjModel`` with one robot's parameters (for C MuJoCo
     and the speed protocol's single changes, e.g. ``apply_mjmodel(m, Params(kp=0.7))``);
-    the argument is not modified. Latency fields are ignored (see :class:`DelayLine`).
+    the argument is not modified. Latency fields are ignored (see
+    :class:`neuroevo.dr_latency.DelayLine`).
     Derived constants are not recomputed (module docstring), as in the MJX path."""
     out = copy.copy(mj_model)
     fields = model_fields(params)
     write_fields({f: _model_array(out, f) for f in fields}, mj_model, params, idx,
                  batched=False)
     return out
-
-
-# ------------------------------------------------------------------ latency
-def latency_ticks(params: Optional[Params], p: int):
-    """(cmd, sensor) (P,) int arrays of the delays in ``params`` (zeros where unset)."""
-    params = Params() if params is None else params
-    return tuple(np.zeros(p, np.intp) if v is None
-                 else np.broadcast_to(np.asarray(v, np.intp), (p,)).copy()
-                 for v in (params.latency_cmd, params.latency_sensor))
-
-
-class DelayLine:
-    """numpy ring buffer of a per-row delay (host loops: the C backend, the protocol).
-
-    ``DelayLine(init (P, n), delays (P,) ints <= MAX_LATENCY_TICKS)``; at tick t call
-    ``push(t, value (P, n))`` then ``read(t)`` -> (P, n) (both: ``through(t, value)``):
-    the value pushed at tick ``t - delay`` (the initial value before tick ``delay``).
-    Delay 0 returns the value just pushed, bit for bit.
-    """
-
-    def __init__(self, init, delays):
-        init = np.asarray(init)
-        self.delays = np.asarray(delays, np.intp)
-        if (self.delays < 0).any() or (self.delays > MAX_LATENCY_TICKS).any():
-            raise ValueError(f"delays must be 0 .. {MAX_LATENCY_TICKS} ticks, got {delays}")
-        self.n = MAX_LATENCY_TICKS + 1
-        self.buf = np.broadcast_to(init, (self.n,) + init.shape).copy()
-        self.rows = np.arange(init.shape[0])
-        self.zero = not self.delays.any()
-
-    def push(self, t: int, value):
-        self.buf[t % self.n] = value
-
-    def read(self, t: int):
-        if self.zero:
-            return self.buf[t % self.n]
-        return self.buf[(t - self.delays) % self.n, self.rows]
-
-    def through(self, t: int, value):
-        self.push(t, value)
-        return self.read(t)
 
 
 # ------------------------------------------------------------------ configuration

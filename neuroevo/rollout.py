@@ -26,7 +26,7 @@ eq. 1, set points ``output_offset + output_scale * tanh(a_out)``), then 1/125 s 
 With latency (:mod:`neuroevo.randomization`: OPEN-R's delays, or drawn per evaluation)
 the physics gets the set point of tick t - d_cmd (home before) and step (1) reads the
 joint angles of tick t - d_sensor (the reset reading before); eq. 2 still counts the
-set points the network computes. With sensor noise (``randomization.sensor_noise``) the
+set points the network computes. With sensor noise (``dr_latency.sensor_noise``) the
 joint angles read at tick t carry that tick's noise (before the sensor delay).
 """
 from __future__ import annotations
@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo import controller, network
+from neuroevo import controller, dr_latency, dr_model, network
 from neuroevo import randomization as _rnd
 
 #: Fitness given to an individual whose simulation diverged, and selection's "not viable"
@@ -304,8 +304,8 @@ def _rollout_one(env, spec: controller.Controller, n_ticks: int, signed: bool, m
     def body(carry, t):
         state, act, acc, q_obs, *bufs, pacc = carry
         done = state.fallen | ~state.valid
-        if noisy:      # the reading is noisy, then delayed (randomization.sensor_noise)
-            q_obs_read = q_obs + _rnd.sensor_noise(key, params.sensor_noise, t)
+        if noisy:      # the reading is noisy, then delayed (dr_latency.sensor_noise)
+            q_obs_read = q_obs + dr_latency.sensor_noise(key, params.sensor_noise, t)
         else:
             q_obs_read = q_obs
         q_in = q_obs_read
@@ -358,7 +358,7 @@ def make_rollout(env, spec: controller.Controller, n_ticks: int, *, square: str 
         raise ValueError(f"square must be 'signed' or 'plain', got {square!r}")
     if int(n_ticks) <= 0:
         raise ValueError(f"n_ticks must be a positive integer, got {n_ticks!r}")
-    model_indices = functools.cache(lambda: _rnd.indices(env.mj_model))   # on first use
+    model_indices = functools.cache(lambda: dr_model.indices(env.mj_model))   # on first use
     u_home = jnp.asarray(getattr(env, "home_ctrl", spec.output_offset), jnp.float32)
     single = functools.partial(_rollout_one, env, spec, int(n_ticks), square == "signed",
                                int(mark_tick), u_home, model_indices)

@@ -19,8 +19,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_backends import ALPHA, P, T, _assert_close, _equal, _population  # noqa: E402
 
-from neuroevo import config, controller, network, randomization as R, rollout  # noqa: E402
-from neuroevo.backends import cmujoco  # noqa: E402
+from neuroevo import (config, controller, dr_latency, dr_model, network,  # noqa: E402
+                      randomization as R, rollout)
+from neuroevo.backends import cmujoco, cmujoco_parts  # noqa: E402
 from neuroevo.envs import ers7  # noqa: E402
 from neuroevo.network import INPUT, OUTPUT  # noqa: E402
 
@@ -146,7 +147,7 @@ def test_apply_mjmodel_single_change_copy(setup):
 
 
 def test_delay_line():
-    d = R.DelayLine(np.zeros((3, 2)), [0, 1, 3])
+    d = dr_latency.DelayLine(np.zeros((3, 2)), [0, 1, 3])
     out = []
     for t in range(6):
         d.push(t, np.full((3, 2), t + 1.0))
@@ -154,7 +155,7 @@ def test_delay_line():
     np.testing.assert_array_equal(np.array(out).T, [[1, 2, 3, 4, 5, 6], [0, 1, 2, 3, 4, 5],
                                                     [0, 0, 0, 1, 2, 3]])
     with pytest.raises(ValueError, match="delays"):
-        R.DelayLine(np.zeros((1, 2)), [9])
+        dr_latency.DelayLine(np.zeros((1, 2)), [9])
 
 
 # ------------------------------------------------------------------ both backends
@@ -166,7 +167,7 @@ def test_same_key_same_applied_model_in_both_backends(setup, c_fn):
     c_fn(genomes, rows, ALPHA, ranges)
     params = R.sample_batch(rows, ranges)
     mm = jax.vmap(R.apply_mjx, in_axes=(None, 0, None))(env.mjx_model, params,
-                                                        R.indices(env.mj_model))
+                                                        dr_model.indices(env.mj_model))
     w = c_fn.worlds(P)
     for f in R.model_fields(params):
         mj = np.asarray(mm.opt.gravity if f == "opt.gravity" else getattr(mm, f))
@@ -336,7 +337,7 @@ def test_obstacle_height_changes_only_the_obstacles(obstacle_env):
     and the C batch's per-world models; a scene without obstacles is left as it is."""
     env = obstacle_env
     m0 = env.mj_model
-    idx = R.indices(m0)
+    idx = dr_model.indices(m0)
     names = [m0.geom(i).name for i in idx.obstacles]
     assert len(names) == 20 and all(n.startswith(ers7.OBSTACLE_PREFIX) for n in names)
     assert (m0.geom_bodyid[idx.obstacles] == 0).all()
@@ -357,7 +358,7 @@ def test_obstacle_height_changes_only_the_obstacles(obstacle_env):
                           R.as_arrays(R.Ranges(obstacle=(0.25, 1.0))))
     f = np.asarray(draw.obstacle, np.float64)
     assert len(set(f.tolist())) == 3 and ((0.25 <= f) & (f <= 1.0)).all()
-    w = cmujoco._Worlds(m0, 3, 1)
+    w = cmujoco_parts.Worlds(m0, 3, 1)
     w.set_params(m0, draw, idx)
     for i in range(3):
         got = w.batch.get_model(i)
@@ -366,7 +367,7 @@ def test_obstacle_height_changes_only_the_obstacles(obstacle_env):
     w.set_params(m0, R.Params(torque=np.ones(3)), idx)             # obstacle off again
     np.testing.assert_array_equal(w.batch.get_model(2).geom_size, m0.geom_size)
     flat = ers7.ERS7Env(scene="ers7_scene.xml").mj_model
-    assert R.indices(flat).obstacles.size == 0
+    assert dr_model.indices(flat).obstacles.size == 0
     np.testing.assert_array_equal(R.apply_mjmodel(flat, R.Params(obstacle=0.4)).geom_size,
                                   flat.geom_size)
 
@@ -380,7 +381,7 @@ def test_obstacle_height_contact_hand_checked_in_both_backends(obstacle_env):
     import mujoco
     env = obstacle_env
     m0 = env.mj_model
-    idx = R.indices(m0)
+    idx = dr_model.indices(m0)
     obst, foot = int(idx.obstacles[0]), int(env.foot_geom_ids[0])
     r_foot = float(m0.geom_size[foot, 0])
     d = mujoco.MjData(m0)
@@ -464,7 +465,7 @@ def test_com_shift_and_sensor_noise_hand_checked(setup):
     C backend uses; a zero std adds exactly nothing."""
     env = setup[0]
     m0 = env.mj_model
-    idx = R.indices(m0)
+    idx = dr_model.indices(m0)
     m = R.apply_mjmodel(m0, R.Params(com=np.array([0.004, -0.002])))
     want = m0.body_ipos.copy()
     want[idx.trunk] += [0.004, -0.002, 0.0]
@@ -475,17 +476,17 @@ def test_com_shift_and_sensor_noise_hand_checked(setup):
         R.as_arrays(R.Ranges(com=(-0.1, 0.0)))
     keys = jax.random.split(jax.random.PRNGKey(3), 4)
     sig = jnp.asarray([0.0, 0.01, 0.02, 0.01], jnp.float32)
-    batch = np.asarray(R.sensor_noise_batch(keys, sig, 5))
+    batch = np.asarray(dr_latency.sensor_noise_batch(keys, sig, 5))
     assert batch.shape == (5, 4, 12)
     for t in (0, 4):
         for i in range(4):
             # the same draw; the batched program's normal may round 1 ulp apart from the
             # single call's (XLA fuses the two programs differently): 2 ulp of float32
-            np.testing.assert_allclose(batch[t, i], np.asarray(R.sensor_noise(keys[i], sig[i], t)),
-                                       rtol=2.4e-7, atol=0)
+            one = dr_latency.sensor_noise(keys[i], sig[i], t)
+            np.testing.assert_allclose(batch[t, i], np.asarray(one), rtol=2.4e-7, atol=0)
     assert not batch[:, 0].any()
     z = np.asarray(jax.random.normal(jax.random.fold_in(jax.random.fold_in(
-        keys[1], R._SENSOR_NOISE_TICKS), 4), (12,), jnp.float32))
+        keys[1], dr_latency._SENSOR_NOISE_TICKS), 4), (12,), jnp.float32))
     np.testing.assert_allclose(batch[4, 1], 0.01 * z, rtol=1e-6)
     assert not np.array_equal(batch[3, 1], batch[4, 1])          # a new draw every tick
     assert 0.005 < batch[:, 3].std() < 0.02 and 0.01 < batch[:, 2].std() < 0.04

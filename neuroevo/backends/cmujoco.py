@@ -60,9 +60,10 @@ How one call runs
   of the batch (``mujoco.batch.Batch.expand``: forcerange, damping, gain/bias, armature,
   friction, trunk mass/inertia, gravity; expanded on first use, reset to the model's
   values when a later call leaves them nominal); the delays run through
-  :class:`randomization.DelayLine` ring buffers (set points to the servos, joint angles
-  to the networks), the rule of the MJX rollout. ``fn.last_params``: the last call's
-  draws (numpy, leading axis P) or None. Cost: see benchmarks/bench_randomization.py.
+  :class:`neuroevo.dr_latency.DelayLine` ring buffers (set points to the servos, joint
+  angles to the networks), the rule of the MJX rollout. ``fn.last_params``: the last
+  call's draws (numpy, leading axis P) or None. Cost: see
+  benchmarks/bench_randomization.py.
 
 Masking (``mask_done=True``, default). Once a world has fallen or diverged its physics
 no longer matters to eq. 2 (x and the network's inputs are frozen; the MJX rollout keeps
@@ -88,8 +89,7 @@ from __future__ import annotations
 import functools
 import os
 import time
-from pathlib import Path
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -98,8 +98,9 @@ import mujoco.batch
 import numpy as np
 
 from neuroevo import controller as _ctl  # (`controller` is an argument below)
-from neuroevo import network, rollout
+from neuroevo import dr_latency, dr_model, network, rollout
 from neuroevo import randomization as _rnd
+from neuroevo.backends.cmujoco_parts import Worlds, as_env, fitness_fn, initial_joints_fn
 from neuroevo.envs import ers7
 from neuroevo.network import Genome
 
@@ -120,78 +121,17 @@ INSTABILITY_WARNINGS = (
 MAX_QVEL = ers7.MAX_QVEL
 
 
-def _as_env(env_or_scene):
-    if isinstance(env_or_scene, (str, Path)):
-        return ers7.ERS7Env(scene=env_or_scene)
-    for attr in ("mj_model", "substeps", "sensor_adr", "qpos_adr", "jnt_range",
-                 "root_qpos_adr", "trunk_contact_adr", "home_qpos", "home_ctrl",
-                 "init_noise"):
-        if not hasattr(env_or_scene, attr):
-            raise TypeError(f"expected an envs.ers7.ERS7Env or a scene name/path, got "
-                            f"{type(env_or_scene).__name__} (no attribute {attr!r})")
-    return env_or_scene
+class _Run(NamedTuple):
+    """What the control ticks of a call leave (:meth:`CMujocoRollout._loop`)."""
 
-
-class _Worlds:
-    """P C-MuJoCo worlds in one ``mujoco.batch.Batch`` plus the views the loop reads."""
-
-    def __init__(self, model: mujoco.MjModel, n: int, nthread: int):
-        self.n = n
-        self.batch = b = mujoco.batch.Batch(model, n, nthread=nthread)
-        self.qpos = b.bind("qpos")          # (P, nq) live views of the state rows
-        self.qvel = b.bind("qvel")
-        self.ctrl = b.bind("ctrl")
-        self.sensordata = b.bind("sensordata")   # (P, nsensordata), refreshed per call
-        self.warning = b.warning            # (P, mjNWARNING, 2) int32, [..., 1] = count
-        self.expanded: dict = {}            # model field -> live (P, ...) per-world values
-
-    def set_params(self, model: mujoco.MjModel, params, idx):
-        """Per-world physical parameters (randomization.Params with a leading axis P, or
-        None = nominal). Fields are expanded on first use; expanded fields that
-        ``params`` leaves nominal get the model's values back."""
-        for f in _rnd.model_fields(params):
-            if f not in self.expanded:
-                self.expanded[f] = self.batch.expand(f)
-        if self.expanded:
-            _rnd.write_fields(self.expanded, model, params, idx, batched=True)
-
-
-def _initial_joints_fn(env):
-    """Jitted ``keys (P, 2) -> (P, 12)`` float32 joint angles at reset: ERS7Env.reset's
-    rule, same keys."""
-    init_noise = float(env.init_noise)
-    qadr = jnp.asarray(env.qpos_adr)
-    jr = np.asarray(env.jnt_range, np.float32)
-    home32 = jnp.asarray(env.home_qpos, jnp.float32)
-
-    def one(k):
-        q = home32[qadr]
-        if init_noise > 0.0:   # the world contract's reset rule (envs/ers7.py)
-            q = ers7.perturbed_joints(q, ers7.joint_noise(k, init_noise), jr)
-        return q
-
-    return jax.jit(jax.vmap(one))
-
-
-def _fitness_fn(spec: _ctl.Controller, signed: bool):
-    """Jitted ``fitness(x0, us, xs, active, fallen, valid, alpha) -> RolloutResult``: eq. 2
-    with the MJX rollout's functions, scanned over the recorded ticks.
-
-    us (T, P, 12) commanded set points, xs (T, P) trunk x, active (T, P)."""
-    u_home = jnp.asarray(spec.output_offset, jnp.float32)
-    update = jax.vmap(lambda a, u, x, on: rollout.fitness_update(a, u, x, on, signed))
-
-    @jax.jit
-    def fitness(x0, us, xs, active, fallen, valid, alpha):
-        acc = jax.vmap(rollout.fitness_init, in_axes=(None, 0))(u_home, x0)
-        acc, _ = jax.lax.scan(lambda acc, inp: (update(acc, *inp), None), acc,
-                              (us, xs, active))
-        return jax.vmap(rollout.finish_fitness, in_axes=(0, 0, 0, None))(
-            acc, fallen, valid, alpha)
-
-    return fitness
-
-
+    us: np.ndarray          # (T, P, 12) float32 commanded set points
+    xs: np.ndarray          # (T, P) float32 eq. 2's x of every tick
+    active: np.ndarray      # (T, P) bool
+    fallen: np.ndarray      # (P,) bool, sticky
+    valid: np.ndarray       # (P,) bool, sticky
+    pose: rollout.PoseAcc   # the trunk poses (end, and at mark_tick)
+    ticks_run: int          # ticks with physics
+    steps_run: int          # physics steps taken, all worlds
 
 
 class CMujocoRollout:
@@ -232,7 +172,7 @@ class CMujocoRollout:
         nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
         if nthread < 1:
             raise ValueError(f"nthread must be >= 1, got {nthread}")
-        env = _as_env(env_or_scene)
+        env = as_env(env_or_scene)
         self.env, self.spec, self.controller = env, spec, controller
         self.n_ticks = int(n_ticks)
         self.signed = square == "signed"
@@ -257,50 +197,50 @@ class CMujocoRollout:
         limited = np.asarray(m.actuator_ctrllimited, bool)
         self._ctrl_lo = np.where(limited, m.actuator_ctrlrange[:, 0], -np.inf)
         self._ctrl_hi = np.where(limited, m.actuator_ctrlrange[:, 1], np.inf)
-        self._worlds: dict[int, _Worlds] = {}
+        self._worlds: dict[int, Worlds] = {}
         self.timings: dict = {}
 
         self._row_keys = jax.jit(functools.partial(
             rollout.population_keys, common_random_numbers=self.common_random_numbers),
             static_argnums=1)
-        self._initial_joints_rows = _initial_joints_fn(env)
+        self._initial_joints_rows = initial_joints_fn(env)
         self._initial_joints = lambda key, p: self._initial_joints_rows(self._row_keys(key, p))
-        self._rnd_idx = _rnd.indices(m)
+        self._rnd_idx = dr_model.indices(m)
         self.last_params = None     # numpy Params of the last call's draws (or None)
 
         # the controller pytree, masks applied once per call; the jitted JAX tick
         self._policy = jax.jit(lambda genomes: network.to_controller(genomes, spec))
         self._tick = jax.jit(lambda policy, act, q: _ctl.tick(policy, act, q, xp=jnp))
-        self._fitness = _fitness_fn(spec, self.signed)
+        self._fitness = fitness_fn(spec, self.signed)
 
     # ------------------------------------------------------------------ helpers
-    def worlds(self, p: int) -> _Worlds:
+    def worlds(self, p: int) -> Worlds:
         """The (cached) batch of ``p`` worlds."""
         w = self._worlds.get(p)
         if w is None:
-            w = self._worlds[p] = _Worlds(self.model, p, self.nthread)
+            w = self._worlds[p] = Worlds(self.model, p, self.nthread)
         return w
 
     def close(self):
         """Drop the C thread pools (a later call creates them again)."""
         self._worlds.clear()
 
-    def _observe(self, w: _Worlds) -> ers7.Observation:
+    def _observe(self, w: Worlds) -> ers7.Observation:
         """The world contract's observation (``ers7.observe``): joint sensors in float64,
         the trunk pose and the fall rule in float32, as MJX evaluates them."""
         return ers7.observe(self._world, w.qpos.astype(np.float32), w.sensordata)
 
-    def _finite(self, w: _Worlds) -> np.ndarray:
+    def _finite(self, w: Worlds) -> np.ndarray:
         """(P,) bool: the contract's validity rule plus C MuJoCo's instability warnings."""
         return (ers7.valid_state(w.qpos, w.qvel, w.sensordata)
                 & ~w.warning[:, INSTABILITY_WARNINGS, 1].any(axis=1))
 
-    def _pose(self, w: _Worlds) -> np.ndarray:
+    def _pose(self, w: Worlds) -> np.ndarray:
         """(P, 3) float64 trunk x, y and heading (C MuJoCo's precision)."""
         q = w.qpos[:, self._root:self._root + 7]
         return np.stack([q[:, 0], q[:, 1], ers7.heading(q[:, 3:7])], axis=1)
 
-    def _step(self, w: _Worlds, ids: Optional[np.ndarray]) -> np.ndarray:
+    def _step(self, w: Worlds, ids: Optional[np.ndarray]) -> np.ndarray:
         """One control tick of physics for ``ids`` (None: all); returns ids that raised."""
         try:
             w.batch.step(ids, nstep=self.substeps)
@@ -309,7 +249,7 @@ class CMujocoRollout:
         return np.zeros(0, np.intp)
 
     # ------------------------------------------------------------ steps of a call
-    def _reset(self, w: _Worlds, key, ranges, slot_mask):
+    def _reset(self, w: Worlds, key, ranges, slot_mask):
         """Per-row keys, draws and reset (ERS7Env.reset): keyframe, joint noise, forward.
 
         The draws (``randomization.sample_batch`` of the row keys, numpy) become
@@ -351,14 +291,14 @@ class CMujocoRollout:
     def _delays(self, params, q0: np.ndarray):
         """``(sense, command)``, each ``f(t, value) -> value``: the joint angles the networks
         read at tick t and the set points the servos get. Without latency the values
-        themselves; with it command / sensor delays through randomization.DelayLine (MJX's
+        themselves; with it command / sensor delays through dr_latency.DelayLine (MJX's
         ring buffers: the home set point / the reset reading before the delay)."""
         if not _rnd.has_latency(params):
             return (lambda t, q: q), (lambda t, u: u)
         p = q0.shape[0]
-        d_cmd, d_sen = _rnd.latency_ticks(params, p)
-        return (_rnd.DelayLine(q0, d_sen).through,
-                _rnd.DelayLine(np.broadcast_to(self._home_ctrl32, (p, 12)), d_cmd).through)
+        d_cmd, d_sen = dr_latency.latency_ticks(params, p)
+        return (dr_latency.DelayLine(q0, d_sen).through,
+                dr_latency.DelayLine(np.broadcast_to(self._home_ctrl32, (p, 12)), d_cmd).through)
 
     def _set_points(self, applied, out: np.ndarray, valid, step_mask):
         """Write the servo set points ``applied`` (P, 12) into ``out`` (float64), clamped
@@ -374,7 +314,7 @@ class CMujocoRollout:
             out[bad_ctrl] = 0.0
         return valid, step_mask
 
-    def _physics(self, w: _Worlds, t: int, ctrl: np.ndarray, step_mask, n_step: int, hook):
+    def _physics(self, w: Worlds, t: int, ctrl: np.ndarray, step_mask, n_step: int, hook):
         """One control tick of physics with ``ctrl`` for the ``n_step`` worlds of
         ``step_mask``; returns the observation and (P,) ok: a finite state, no instability
         warning and no MuJoCo error."""
@@ -388,6 +328,56 @@ class CMujocoRollout:
         if failed.size:
             ok[failed] = False
         return o, ok
+
+    def _with_noise(self, sense, params, key, p: int):
+        """``sense`` with the joint-angle sensor noise of the row keys added to its input
+        (before the delay; ``dr_latency.sensor_noise``, as the MJX rollout)."""
+        if not _rnd.has_sensor_noise(params):
+            return sense
+        noise = np.asarray(dr_latency.sensor_noise_batch(
+            self._row_keys(key, p), jnp.asarray(params.sensor_noise), self.n_ticks))
+        return functools.partial(lambda f, t, q: f(t, q + noise[t]), sense)
+
+    def _loop(self, w: Worlds, tick, act, sense, command, q0, fallen, valid, pose, hook):
+        """The control ticks of a call: network tick, delays, set points, physics of the
+        worlds still stepped, and the records for eq. 2 (the MJX rollout's scan carries
+        the same quantities). Returns a :class:`_Run`."""
+        T, p = self.n_ticks, w.n
+        us = np.zeros((T, p, 12), np.float32)
+        xs = np.zeros((T, p), np.float32)
+        active = np.zeros((T, p), bool)
+        q_cur = q0
+        ticks_run = 0
+        steps_run = 0
+        ctrl64 = np.empty((p, 12))
+        task = self.task
+        for t in range(T):
+            done = fallen | ~valid
+            step_mask = ~done if self.mask_done else valid.copy()
+            # the network keeps running after a world is done (eq. 2 counts the direction
+            # changes of its set points over the whole episode), on frozen inputs
+            q_in = sense(t, q_cur) if task is None else task.inputs(t, sense(t, q_cur))
+            act, us[t] = tick(act, q_in)   # eq. 2 counts the commanded set points
+            valid, step_mask = self._set_points(command(t, us[t]), ctrl64, valid, step_mask)
+            n_step = int(np.count_nonzero(step_mask))
+            if n_step == 0:      # every world is done: only the networks keep running
+                continue
+            o, ok = self._physics(w, t, ctrl64, step_mask, n_step, hook)
+            ticks_run += 1
+            steps_run += n_step * self.substeps
+            new_valid = valid & (ok | ~step_mask)
+            fell = o.fallen & new_valid & step_mask
+            on = ~done & new_valid
+            active[t] = on
+            xs[t] = (o.pos[:, 0] if task is None
+                     else task.update(t, w.qpos[:, self._root:self._root + 7], on))
+            pose = rollout.pose_update(pose, self._pose(w), on, t < self.mark_tick)
+            # sensor inputs freeze once a world is done (as in the MJX rollout)
+            joints = o.joints.astype(np.float32)      # float64 -> float32 (MJX's dtype)
+            q_cur = joints if on.all() else np.where(on[:, None], joints, q_cur)
+            valid = new_valid
+            fallen |= fell
+        return _Run(us, xs, active, fallen, valid, pose, ticks_run, steps_run)
 
     # ------------------------------------------------------------------ the rollout
     def __call__(self, genomes: Genome, key, alpha, randomization=None, *,
@@ -407,67 +397,27 @@ class CMujocoRollout:
         """
         t_start = time.perf_counter()
         p = int(genomes.bias.shape[0])
-        T = self.n_ticks
         w = self.worlds(p)
         params, o, valid = self._reset(w, key, randomization, slot_mask)
         fallen = o.fallen & valid
-
-        # Records for eq. 2 (the MJX rollout's scan carries the same quantities).
         q0 = o.joints.astype(np.float32)
         x0 = o.pos[:, 0].copy()
         p0 = self._pose(w)                         # float64; pose_update never writes in place
-        pose = rollout.PoseAcc(end=p0, mark=p0)
-        us = np.zeros((T, p, 12), np.float32)
-        xs = np.zeros((T, p), np.float32)
-        active = np.zeros((T, p), bool)
-
         tick, act = self._network(genomes, p)
         sense, command = self._delays(params, q0)
-        if _rnd.has_sensor_noise(params):   # randomization.sensor_noise, as the MJX rollout
-            noise = np.asarray(_rnd.sensor_noise_batch(
-                self._row_keys(key, p), jnp.asarray(params.sensor_noise), T))
-            sense = functools.partial(lambda f, t, q: f(t, q + noise[t]), sense)
-        q_cur = q0
+        sense = self._with_noise(sense, params, key, p)
         t_reset = time.perf_counter()
-        ticks_run = 0
-        steps_run = 0
-        ctrl64 = np.empty((p, 12))
-        task = self.task
-        for t in range(T):
-            done = fallen | ~valid
-            step_mask = ~done if self.mask_done else valid.copy()
-            # the network keeps running after a world is done (eq. 2 counts the direction
-            # changes of its set points over the whole episode), on frozen inputs
-            q_in = sense(t, q_cur) if task is None else task.inputs(t, sense(t, q_cur))
-            act, us[t] = tick(act, q_in)   # eq. 2 counts the commanded set points
-            valid, step_mask = self._set_points(command(t, us[t]), ctrl64, valid, step_mask)
-            n_step = int(np.count_nonzero(step_mask))
-            if n_step == 0:      # every world is done: only the networks keep running
-                continue
-            o, ok = self._physics(w, t, ctrl64, step_mask, n_step, _hook)
-            ticks_run += 1
-            steps_run += n_step * self.substeps
-            new_valid = valid & (ok | ~step_mask)
-            fell = o.fallen & new_valid & step_mask
-            on = ~done & new_valid
-            active[t] = on
-            xs[t] = (o.pos[:, 0] if task is None
-                     else task.update(t, w.qpos[:, self._root:self._root + 7], on))
-            pose = rollout.pose_update(pose, self._pose(w), on, t < self.mark_tick)
-            # sensor inputs freeze once a world is done (as in the MJX rollout)
-            joints = o.joints.astype(np.float32)      # float64 -> float32 (MJX's dtype)
-            q_cur = joints if on.all() else np.where(on[:, None], joints, q_cur)
-            valid = new_valid
-            fallen |= fell
+        run = self._loop(w, tick, act, sense, command, q0, fallen, valid,
+                         rollout.PoseAcc(end=p0, mark=p0), _hook)
         t_loop = time.perf_counter()
-        res = self._fitness(x0 if task is None else task.x0, us, xs, active, fallen, valid,
-                            jnp.asarray(alpha, jnp.float32))
+        res = self._fitness(x0 if self.task is None else self.task.x0, run.us, run.xs,
+                            run.active, run.fallen, run.valid, jnp.asarray(alpha, jnp.float32))
         res = jax.block_until_ready(res)
-        res = rollout.with_pose(res, x0, pose)     # the poses stay numpy float64
+        res = rollout.with_pose(res, x0, run.pose)     # the poses stay numpy float64
         t_end = time.perf_counter()
         self.timings = {"reset_s": t_reset - t_start, "loop_s": t_loop - t_reset,
-                        "fitness_s": t_end - t_loop, "ticks_run": ticks_run,
-                        "physics_steps": steps_run}
+                        "fitness_s": t_end - t_loop, "ticks_run": run.ticks_run,
+                        "physics_steps": run.steps_run}
         return res
 
 

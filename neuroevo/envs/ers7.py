@@ -13,7 +13,6 @@ the MJCF, so C MuJoCo and MJX simulate the same robot.
 """
 from __future__ import annotations
 
-import copy
 import math
 from pathlib import Path
 from typing import NamedTuple, Optional, Union
@@ -25,6 +24,7 @@ import numpy as np
 from mujoco import mjx
 
 from neuroevo import files
+from neuroevo.envs.mjx_env import MjxEnv, apply_overrides, substeps_per_tick
 
 __all__ = [
     "LEGS", "JOINT_NAMES", "SENSOR_NAMES", "FOOT_GEOMS", "OBSTACLE_PREFIX", "HOME",
@@ -283,7 +283,7 @@ def _ids(m: mujoco.MjModel, objtype, names, what: str, path: Path) -> np.ndarray
     return ids
 
 
-class ERS7Env:
+class ERS7Env(MjxEnv):
     """The ERS-7 on a scene; host setup in ``__init__``, pure ``reset`` / ``step``.
 
     Args:
@@ -325,44 +325,15 @@ class ERS7Env:
         contacts_per_world: Optional[int] = None,
         constraints_per_world: Optional[int] = None,
     ):
-        from neuroevo import physics as physics_lib
-
         path = resolve_model_path(scene)
         m = _load_model(path)
-        for name, v, cast in (("timestep", timestep, float), ("iterations", iterations, int),
-                              ("ls_iterations", ls_iterations, int)):
-            if v is not None:
-                setattr(m.opt, name, cast(v))
-
+        apply_overrides(m, timestep, iterations, ls_iterations)
         ctrl_dt = 1.0 / float(control_hz)
-        if substeps is None:
-            ratio = ctrl_dt / m.opt.timestep
-            substeps = int(round(ratio))
-            if substeps < 1 or abs(ratio - substeps) > 1e-6 * ratio:
-                raise ValueError(
-                    f"control period {ctrl_dt} s is not a multiple of the model timestep "
-                    f"{m.opt.timestep} s ({path}); pass substeps explicitly")
-        substeps = int(substeps)
-        if substeps < 1:
-            raise ValueError(f"substeps must be >= 1, got {substeps}")
+        substeps = substeps_per_tick(ctrl_dt, m.opt.timestep, substeps, path)
 
         self.world = w = bind(m, path)
         self.scene_path = path
         self.mj_model = m
-        # this process's own device (jax.devices()[0], MJX's default, belongs to process 0
-        # under jax.distributed)
-        device = jax.local_devices()[0]
-        self.physics = physics_lib.resolve(physics, device)
-        if self.physics == "warp":
-            self.mjx_model = physics_lib.put_model_warp(m, device=device)
-            nc, nj = physics_lib.buffer_sizes(m)
-            self.contacts_per_world = int(contacts_per_world or nc)
-            self.constraints_per_world = int(constraints_per_world or nj)
-        else:
-            self.mjx_model = mjx.put_model(m, device=device)
-            self.contacts_per_world = self.constraints_per_world = None
-        self.batch = 1
-        self._templates = {}
         self.control_hz = float(control_hz)
         self.dt = ctrl_dt
         self.substeps = substeps
@@ -375,52 +346,8 @@ class ERS7Env:
                      "trunk_body_id", "foot_geom_ids", "floor_geom_id", "home_qpos",
                      "home_ctrl"):
             setattr(self, name, getattr(w, name))
-        # Template physics state (host, once): zeros with MJX's fixed contact layout
-        # (Warp: buffers for a batch of ``self.batch`` worlds, :meth:`for_batch`).
-        self._device = device
-        self._data0 = self._template(1)
-
-    def _template(self, batch: int):
-        # Built eagerly even when first asked for inside a traced function (``for_batch``
-        # under ``jit``): the cached arrays must be concrete, or a second program reusing
-        # them would see the first program's tracers.
-        if batch not in self._templates:
-            with jax.ensure_compile_time_eval():
-                self._templates[batch] = self._make_template(batch)
-        return self._templates[batch]
-
-    def _make_template(self, batch: int):
-        if self.physics == "warp":
-            return mjx.make_data(
-                self.mj_model, device=self._device, impl="warp",
-                naconmax=int(batch) * self.contacts_per_world,
-                njmax=self.constraints_per_world)
-        return mjx.make_data(self.mjx_model, device=self._device)
-
-    def for_batch(self, batch: int) -> "ERS7Env":
-        """The env for ``vmap`` over ``batch`` worlds: with Warp a shallow copy whose
-        template holds the contact buffer of the whole batch (``naconmax`` is the total
-        over the vmapped worlds); with jax the env itself."""
-        batch = int(batch)
-        if self.physics != "warp" or batch == self.batch:
-            return self
-        env = copy.copy(self)
-        env.batch = batch
-        env._data0 = self._template(batch)
-        return env
-
-    def overflowed(self, data) -> jax.Array:
-        """() bool: Warp's contact or constraint buffer overflowed in the last physics step
-        (it counts every contact / row it found, also those it had no room for). False for
-        jax (its layout is fixed)."""
-        if self.physics != "warp":
-            return jnp.zeros((), bool)
-        from neuroevo import physics as physics_lib
-
-        impl = data._impl
-        return (jnp.any((impl.overflow & physics_lib.buffer_overflow_bits()) != 0)
-                | jnp.any(impl.nacon > impl.naconmax)
-                | jnp.any(impl.nefc > self.constraints_per_world))
+        # physics, mjx_model, Warp's buffers and the template state (MjxEnv)
+        self._setup_physics(m, physics, contacts_per_world, constraints_per_world)
 
     # ------------------------------------------------------------------ pure functions
     def _state(self, data: mjx.Data, t, valid, fallen=False) -> EnvState:
@@ -478,13 +405,8 @@ class ERS7Env:
         data = state.data.replace(ctrl=action.astype(state.data.ctrl.dtype))
 
         m = self.mjx_model if model is None else model
+        data, over = self._substeps(m, data)
         if self.physics == "warp":
-            def sub(carry, _):
-                d, over = carry
-                d = mjx.step(m, d)
-                return (d, over | self.overflowed(d)), None
-            (data, over), _ = jax.lax.scan(sub, (data, jnp.zeros((), bool)), None,
-                                           length=self.substeps)
             # Warp clamps a NaN set point into ctrlrange (jax's physics goes NaN): a
             # non-finite action makes the world invalid here as it does with jax
             valid = (state.valid & ~over & jnp.all(jnp.isfinite(action))
@@ -492,11 +414,9 @@ class ERS7Env:
             # Keep the last finite physics state once invalid (Warp's contact buffer is
             # shared by the batch: Data.where leaves it alone).
             data = state.data.where(valid, data)
-            return self._state(data, state.t + 1, valid, state.fallen)
-        data, _ = jax.lax.scan(lambda d, _: (mjx.step(m, d), None), data, None,
-                               length=self.substeps)
-        valid = state.valid & valid_state(data.qpos, data.qvel, data.sensordata)
-        # Keep the last finite physics state once invalid (masks, no Python branching).
-        data = jax.tree_util.tree_map(lambda new, old: jnp.where(valid, new, old),
-                                      data, state.data)
+        else:
+            valid = state.valid & valid_state(data.qpos, data.qvel, data.sensordata)
+            # Keep the last finite physics state once invalid (masks, no Python branching).
+            data = jax.tree_util.tree_map(lambda new, old: jnp.where(valid, new, old),
+                                          data, state.data)
         return self._state(data, state.t + 1, valid, state.fallen)
