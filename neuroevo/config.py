@@ -5,14 +5,12 @@ the compiled code; every numeric setting that may change during a run (alpha, co
 mutation rates, gamma) is copied into traced arrays of the evolution state and can be
 changed through the run folder's ``settings.yaml`` (see :mod:`neuroevo.settings`).
 
-Each field carries its help text and allowed values (``_opt``) beside its definition; the
-command line is built from them with argparse (standard library, no extra dependency):
-one flat ``--field-name`` per field, the names every committed command line uses, grouped
-by section in ``--help``, which shows the chosen ``--preset``'s defaults.
+Each field carries its help text and allowed values (``_opt``) beside its definition;
+:mod:`neuroevo.config_flags` builds the command line's flags from them, and
+:func:`run_command` writes a config as the command line that makes its run.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -143,8 +141,8 @@ class RunConfig:
     tune_pop: int = _opt(32, "ES samples per iteration (an even number >= 2)")
     tune_sigma: float = _opt(0.2, "ES noise, normalised parameter units (> 0)")
     tune_lr: float = _opt(0.1, "Adam learning rate of the ES (> 0)")
-    tune_episode_s: float = _opt(5.0, "tuning episode, simulated s (> 2: 1.5 s run-up + "
-                                 "timing)")
+    tune_episode_s: float = _opt(
+        5.0, "tuning episode, simulated s (> 2: 1.5 s run-up + timing)")
     tune_episodes: int = _opt(2, "robots per candidate and ES iteration, averaged (>= 1)")
     tune_dr_nominal: bool = _opt(True, "with dr: the first of those robots is the nominal one")
     # --- bookkeeping ------------------------------------------------------------
@@ -152,85 +150,22 @@ class RunConfig:
                                   "generation count then depends on the machine's speed)")
     checkpoint_every: int = _opt(10, "generations between checkpoints (>= 1)")
     keep_checkpoints: int = _opt(3, "checkpoints kept (>= 2: a corrupt latest falls back)")
-    speed_trials: int = _opt(10, "trials of the speed protocol of the best controllers (>= 1)")
+    speed_trials: int = _opt(
+        10, "trials of the speed protocol of the best controllers (>= 1)")
     robustness_trials: int = _opt(10, "trials per row of the end-of-run robustness report "
                                   "(0: no report)")
     robustness_random: int = _opt(8, "random models in that report (>= 0)")
     progress: bool = _opt(True, "progress bar and per-generation log lines")
 
     def validate(self) -> "RunConfig":
+        """The config itself if every field holds an allowed value, else a ValueError
+        naming the first field that does not, its value and what it allows."""
         def need(cond, name, allowed):
             if not cond:
                 raise ValueError(f"config field {name!r} = {getattr(self, name)!r}: "
                                  f"allowed {allowed}")
-        need(self.generations >= 1, "generations", ">= 1")
-        need(self.episode_s > 0, "episode_s", "> 0 seconds")
-        need(0 <= self.init_noise <= 0.5, "init_noise", "0 .. 0.5 rad")
-        need(self.timestep is None or self.timestep in TIMESTEPS, "timestep",
-             f"unset (the model's) or one of {TIMESTEPS} s")
-        need(self.alpha >= 0, "alpha", ">= 0")
-        need(self.square in SQUARES, "square", SQUARES)
-        need(self.task in TASKS, "task", TASKS)
-        need(self.task == "walk" or self.backend in ("auto", "cmujoco"), "backend",
-             "'cmujoco' or 'auto' for task 'follow-ball' (no MJX version yet)")
-        need(self.backend in BACKENDS, "backend", BACKENDS)
-        need(self.physics in PHYSICS, "physics", PHYSICS)
-        need(self.latency in ("none", "openr"), "latency", ("none", "openr"))
-        for name in ("latency_cmd_ticks", "latency_sensor_ticks", "dr_latency_cmd_max",
-                     "dr_latency_sensor_max"):   # randomization.MAX_LATENCY_TICKS = 8
-            v = getattr(self, name)
-            need(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 8, name,
-                 "a whole number of ticks 0 .. 8")
-        need((4 if self.latency == "openr" else 0) + self.latency_cmd_ticks <= 8,
-             "latency_cmd_ticks", "0 .. 8 minus the preset's 4 ('openr')")
-        need((1 if self.latency == "openr" else 0) + self.latency_sensor_ticks <= 8,
-             "latency_sensor_ticks", "0 .. 8 minus the preset's 1 ('openr')")
-        for name in ("dr_torque", "dr_speed", "dr_kp", "dr_armature", "dr_friction"):
-            need(0 <= getattr(self, name) < 1, name, "0 <= value < 1 (a +- fraction)")
-        need(0 <= self.dr_payload <= 1, "dr_payload", "0 .. 1 (fraction of the robot mass)")
-        need(0 <= self.dr_slope_deg <= 15, "dr_slope_deg", "0 .. 15 degrees")
-        need(0 <= self.dr_com_mm <= 50, "dr_com_mm", "0 .. 50 mm")
-        need(0 <= self.dr_sensor_noise_deg <= 10, "dr_sensor_noise_deg", "0 .. 10 degrees")
-        need(0 <= self.obstacle_height_min <= 1, "obstacle_height_min",
-             "0 .. 1 (a factor on the scene's obstacle height)")
-        need(0 <= self.max_hidden <= 64, "max_hidden", "0 .. 64")
-        need(0.2 <= self.cpg_freq_hz <= 10, "cpg_freq_hz", "0.2 .. 10 Hz")
-        need(1.0 < self.cpg_alpha <= 1.3, "cpg_alpha", "(1, 1.3]")
-        need(self.pairing in PAIRINGS, "pairing", PAIRINGS)
-        need(self.slots >= 2, "slots", ">= 2")
-        need(1 <= self.islands <= 4096, "islands", "1 .. 4096")
-        need(self.migrate_every >= 0, "migrate_every", ">= 0 generations (0: never)")
-        need(1 <= self.starts <= 64, "starts", "1 .. 64")
-        need(1 <= self.confirm_starts <= 256, "confirm_starts", "1 .. 256")
-        need(self.objective in OBJECTIVES, "objective", OBJECTIVES)
-        need(0 <= self.objective_k <= 10, "objective_k", "0 .. 10 (multiples of the std)")
-        need(0 <= self.objective_q <= 1, "objective_q", "0 .. 1 (a quantile)")
-        need(1.0 <= self.memory <= 1e6, "memory", "1 .. 1e6 evaluations")
-        need(1 <= self.scan_generations <= 1000, "scan_generations", "1 .. 1000")
-        need(1 <= self.initial_size <= self.slots, "initial_size", f"1 .. slots ({self.slots})")
-        need(0 < self.mean_size <= self.slots, "mean_size", f"(0, slots = {self.slots}]")
-        for name in ("gamma", "cost_neuron", "cost_synapse"):
-            need(getattr(self, name) >= 0, name, ">= 0")
-        need(self.variation in ("gentle", "isee"), "variation", ("gentle", "isee"))
-        need(self.coord_weight_limit > 0, "coord_weight_limit", "> 0")
-        for name in ("leg_p_w", "leg_p_b"):
-            v = getattr(self, name)
-            need(v is None or 0 <= v <= 1, name, "0 .. 1 or unset")
-        for name in ("leg_sigma_w", "leg_sigma_b"):
-            v = getattr(self, name)
-            need(v is None or v > 0, name, "> 0 or unset")
-        need(self.checkpoint_every >= 1, "checkpoint_every", ">= 1")
-        need(self.time_budget_min >= 0, "time_budget_min", ">= 0 minutes (0: no budget)")
-        need(self.keep_checkpoints >= 2, "keep_checkpoints", ">= 2 (a corrupt latest falls back)")
-        need(self.speed_trials >= 1, "speed_trials", ">= 1")
-        need(self.robustness_trials >= 0, "robustness_trials", ">= 0 (0: no report)")
-        need(self.robustness_random >= 0, "robustness_random", ">= 0")
-        need(self.tune_iterations >= 0, "tune_iterations", ">= 0 (0: no tuning stage)")
-        need(self.tune_pop >= 2 and self.tune_pop % 2 == 0, "tune_pop", "an even number >= 2")
-        need(self.tune_sigma > 0, "tune_sigma", "> 0")
-        need(self.tune_lr > 0, "tune_lr", "> 0")
-        need(1 <= self.tune_episodes <= 64, "tune_episodes", "1 .. 64")
-        need(self.tune_episode_s > 2.0, "tune_episode_s", "> 2 s (1.5 s run-up + timing)")
+        for check in (_check_task, _check_robustness, _check_evolution, _check_run):
+            check(self, need)
         return self
 
     @property
@@ -240,6 +175,93 @@ class RunConfig:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+
+def _check_task(cfg: RunConfig, need) -> None:
+    """``need(condition, field, allowed)`` of :meth:`RunConfig.validate` for the fields
+    of generations, the task, its episode and fitness, the physics."""
+    need(cfg.generations >= 1, "generations", ">= 1")
+    need(cfg.episode_s > 0, "episode_s", "> 0 seconds")
+    need(0 <= cfg.init_noise <= 0.5, "init_noise", "0 .. 0.5 rad")
+    need(cfg.timestep is None or cfg.timestep in TIMESTEPS, "timestep",
+         f"unset (the model's) or one of {TIMESTEPS} s")
+    need(cfg.alpha >= 0, "alpha", ">= 0")
+    need(cfg.square in SQUARES, "square", SQUARES)
+    need(cfg.task in TASKS, "task", TASKS)
+    need(cfg.task == "walk" or cfg.backend in ("auto", "cmujoco"), "backend",
+         "'cmujoco' or 'auto' for task 'follow-ball' (no MJX version yet)")
+    need(cfg.backend in BACKENDS, "backend", BACKENDS)
+    need(cfg.physics in PHYSICS, "physics", PHYSICS)
+
+
+def _check_robustness(cfg: RunConfig, need) -> None:
+    """``need(condition, field, allowed)`` of :meth:`RunConfig.validate` for the fields
+    of latency, domain randomisation and obstacle heights."""
+    need(cfg.latency in ("none", "openr"), "latency", ("none", "openr"))
+    for name in ("latency_cmd_ticks", "latency_sensor_ticks", "dr_latency_cmd_max",
+                 "dr_latency_sensor_max"):   # randomization.MAX_LATENCY_TICKS = 8
+        v = getattr(cfg, name)
+        need(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 8, name,
+             "a whole number of ticks 0 .. 8")
+    need((4 if cfg.latency == "openr" else 0) + cfg.latency_cmd_ticks <= 8,
+         "latency_cmd_ticks", "0 .. 8 minus the preset's 4 ('openr')")
+    need((1 if cfg.latency == "openr" else 0) + cfg.latency_sensor_ticks <= 8,
+         "latency_sensor_ticks", "0 .. 8 minus the preset's 1 ('openr')")
+    for name in ("dr_torque", "dr_speed", "dr_kp", "dr_armature", "dr_friction"):
+        need(0 <= getattr(cfg, name) < 1, name, "0 <= value < 1 (a +- fraction)")
+    need(0 <= cfg.dr_payload <= 1, "dr_payload", "0 .. 1 (fraction of the robot mass)")
+    need(0 <= cfg.dr_slope_deg <= 15, "dr_slope_deg", "0 .. 15 degrees")
+    need(0 <= cfg.dr_com_mm <= 50, "dr_com_mm", "0 .. 50 mm")
+    need(0 <= cfg.dr_sensor_noise_deg <= 10, "dr_sensor_noise_deg", "0 .. 10 degrees")
+    need(0 <= cfg.obstacle_height_min <= 1, "obstacle_height_min",
+         "0 .. 1 (a factor on the scene's obstacle height)")
+
+
+def _check_evolution(cfg: RunConfig, need) -> None:
+    """``need(condition, field, allowed)`` of :meth:`RunConfig.validate` for the fields
+    of the networks and ENS3 co-evolution."""
+    need(0 <= cfg.max_hidden <= 64, "max_hidden", "0 .. 64")
+    need(0.2 <= cfg.cpg_freq_hz <= 10, "cpg_freq_hz", "0.2 .. 10 Hz")
+    need(1.0 < cfg.cpg_alpha <= 1.3, "cpg_alpha", "(1, 1.3]")
+    need(cfg.pairing in PAIRINGS, "pairing", PAIRINGS)
+    need(cfg.slots >= 2, "slots", ">= 2")
+    need(1 <= cfg.islands <= 4096, "islands", "1 .. 4096")
+    need(cfg.migrate_every >= 0, "migrate_every", ">= 0 generations (0: never)")
+    need(1 <= cfg.starts <= 64, "starts", "1 .. 64")
+    need(1 <= cfg.confirm_starts <= 256, "confirm_starts", "1 .. 256")
+    need(cfg.objective in OBJECTIVES, "objective", OBJECTIVES)
+    need(0 <= cfg.objective_k <= 10, "objective_k", "0 .. 10 (multiples of the std)")
+    need(0 <= cfg.objective_q <= 1, "objective_q", "0 .. 1 (a quantile)")
+    need(1.0 <= cfg.memory <= 1e6, "memory", "1 .. 1e6 evaluations")
+    need(1 <= cfg.scan_generations <= 1000, "scan_generations", "1 .. 1000")
+    need(1 <= cfg.initial_size <= cfg.slots, "initial_size", f"1 .. slots ({cfg.slots})")
+    need(0 < cfg.mean_size <= cfg.slots, "mean_size", f"(0, slots = {cfg.slots}]")
+    for name in ("gamma", "cost_neuron", "cost_synapse"):
+        need(getattr(cfg, name) >= 0, name, ">= 0")
+    need(cfg.variation in ("gentle", "isee"), "variation", ("gentle", "isee"))
+    need(cfg.coord_weight_limit > 0, "coord_weight_limit", "> 0")
+    for name in ("leg_p_w", "leg_p_b"):
+        v = getattr(cfg, name)
+        need(v is None or 0 <= v <= 1, name, "0 .. 1 or unset")
+    for name in ("leg_sigma_w", "leg_sigma_b"):
+        v = getattr(cfg, name)
+        need(v is None or v > 0, name, "> 0 or unset")
+
+
+def _check_run(cfg: RunConfig, need) -> None:
+    """``need(condition, field, allowed)`` of :meth:`RunConfig.validate` for the fields
+    of checkpoints, time budget, protocol and the tuning stage."""
+    need(cfg.checkpoint_every >= 1, "checkpoint_every", ">= 1")
+    need(cfg.time_budget_min >= 0, "time_budget_min", ">= 0 minutes (0: no budget)")
+    need(cfg.keep_checkpoints >= 2, "keep_checkpoints", ">= 2 (a corrupt latest falls back)")
+    need(cfg.speed_trials >= 1, "speed_trials", ">= 1")
+    need(cfg.robustness_trials >= 0, "robustness_trials", ">= 0 (0: no report)")
+    need(cfg.robustness_random >= 0, "robustness_random", ">= 0")
+    need(cfg.tune_iterations >= 0, "tune_iterations", ">= 0 (0: no tuning stage)")
+    need(cfg.tune_pop >= 2 and cfg.tune_pop % 2 == 0, "tune_pop", "an even number >= 2")
+    need(cfg.tune_sigma > 0, "tune_sigma", "> 0")
+    need(cfg.tune_lr > 0, "tune_lr", "> 0")
+    need(1 <= cfg.tune_episodes <= 64, "tune_episodes", "1 .. 64")
+    need(cfg.tune_episode_s > 2.0, "tune_episode_s", "> 2 s (1.5 s run-up + timing)")
 
 #: Named presets; flags given on the command line override them.
 PRESETS: dict[str, dict] = {
@@ -366,69 +388,6 @@ def _flatten(data: dict, path) -> dict:
                              f"{key!r} (its fields: {list(GROUPS[key])})")
         flat.update(value)
     return flat
-
-
-#: What each section configures and the module that reads it (the ``--help`` sections).
-SECTION_HELP: dict[str, str] = {
-    "run": "the run as a whole (neuroevo.engine, neuroevo.report)",
-    "task": "the evaluation episode and its fitness (neuroevo.envs.ers7, neuroevo.rollout)",
-    "robustness": "latency and domain randomisation per evaluation (neuroevo.randomization)",
-    "network": "the leg modules and the CPG (neuroevo.modules, neuroevo.cpg)",
-    "evolution": "ENS3 co-evolution (neuroevo.evolution, neuroevo.selection, "
-                 "neuroevo.variation, neuroevo.coevolution)",
-    "tuning": "the tuning stage after evolution, OpenAI-ES + Adam (neuroevo.tune)",
-    "protocol": "the speed protocol of the best controllers (neuroevo.evaluate)",
-    "checkpoints": "Orbax checkpoints of the run folder (neuroevo.checkpoint)",
-}
-
-
-def add_arguments(parser: argparse.ArgumentParser, preset: str = "cpu") -> None:
-    """Add ``--preset`` and one ``--flag`` per config field, in one ``--help`` section per
-    config group, each with its help text, its allowed values and the default of
-    ``preset`` (the flag's own default is None: take the preset's value)."""
-    parser.add_argument("--preset", default="cpu", choices=sorted(PRESETS),
-                        help="named preset that the flags below override; --help shows "
-                             "the chosen preset's defaults (default: cpu)")
-    shown = RunConfig(**PRESETS.get(preset, {}))
-    parser.add_argument("--nominal", action="store_true",
-                        help="evolve and tune the nominal robot: no domain randomisation, "
-                             "no delays, the mean over starts (sets " +
-                             ", ".join(f"{k}={v}" for k, v in NOMINAL.items()) +
-                             "; other flags still override)")
-    by_name = {f.name: f for f in fields(RunConfig)}
-    for group, names in GROUPS.items():
-        section = parser.add_argument_group(group, SECTION_HELP.get(group))
-        for name in names:
-            f = by_name[name]
-            flag = "--" + name.replace("_", "-")
-            value = getattr(shown, name)
-            help = f"{f.metadata['help']} (default: {'unset' if value is None else value})"
-            if f.type in ("bool", bool):
-                section.add_argument(flag, dest=name, action=argparse.BooleanOptionalAction,
-                                     default=None, help=help)
-            else:
-                typ = {"int": int, "float": float, "str": str,
-                       "float | None": float}.get(str(f.type), str)
-                choices = f.metadata["choices"]
-                metavar = None if choices else {int: "N", float: "X"}.get(typ, "STR")
-                section.add_argument(flag, dest=name, type=typ, default=None,
-                                     choices=choices, metavar=metavar, help=help)
-
-
-def preset_of(argv) -> str:
-    """The ``--preset`` value of a command line (``cpu`` if absent), read before the full
-    parse so that ``--help`` can show that preset's defaults."""
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--preset", default="cpu")
-    return pre.parse_known_args(argv)[0].preset
-
-
-def from_args(args: argparse.Namespace) -> RunConfig:
-    overrides = {f.name: getattr(args, f.name) for f in fields(RunConfig)
-                 if getattr(args, f.name, None) is not None}
-    if getattr(args, "nominal", False):
-        overrides = {**NOMINAL, **overrides}
-    return from_preset(args.preset, **overrides)
 
 
 def run_command(cfg: RunConfig) -> str:

@@ -41,12 +41,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo import coevolution, modules, network, rollout
+from neuroevo import coevolution, migration, modules, network, rollout
 from neuroevo.coevolution import POPULATIONS
 from neuroevo.network import Genome
 
 __all__ = ["Plan", "Candidate", "BestRecord", "RunState", "Rows", "init_islands", "island_params",
-           "init_run_state", "team_fitness", "confirm", "prepare", "finish", "migrate", "make_generation",
+           "init_run_state", "team_fitness", "confirm", "prepare", "finish", "make_generation",
            "make_host_generation", "confirm_last", "n_rows", "metrics_to_host"]
 
 _VIABLE = 0.5 * rollout.WORST_FITNESS
@@ -238,31 +238,6 @@ def _pick(pops, island, pairing, e):
                             pops[n].genomes) for n in POPULATIONS}
 
 
-def migrate(evo: coevolution.CoevoState) -> coevolution.CoevoState:
-    """Ring migration: island i receives island (i - 1) mod I's best team (the best
-    genome of each of its populations). The migrant takes the first dead slot of each
-    population, or if none is dead the last slot (after ENS3 selection the last slot is
-    the lowest-ranked offspring; the best is slot 0). It arrives unevaluated
-    (fitness NaN, 0 evaluations) and alive."""
-    pops = {}
-    for n in POPULATIONS:
-        p = evo.populations[n]
-        incoming = jax.tree.map(lambda x: jnp.roll(x, 1, axis=0), p.best_genome)
-
-        def put(alive, genomes, fitness, count, best_index, mig):
-            P = alive.shape[0]
-            t = jnp.where(jnp.all(alive), P - 1, jnp.argmax(~alive)).astype(jnp.int32)
-            t = jnp.where(t == best_index, (t + P - 1) % P, t)
-            genomes = jax.tree.map(lambda g, m: g.at[t].set(m.astype(g.dtype)), genomes, mig)
-            return (alive.at[t].set(True), genomes, fitness.at[t].set(jnp.nan),
-                    count.at[t].set(0))
-
-        alive, genomes, fitness, count = jax.vmap(put)(p.alive, p.genomes, p.fitness,
-                                                       p.evaluations, p.best_index, incoming)
-        pops[n] = p._replace(alive=alive, genomes=genomes, fitness=fitness, evaluations=count)
-    return evo._replace(populations=pops)
-
-
 def confirm(best: BestRecord, cand: Candidate, f, ok, distance, plan: Plan = Plan()):
     """The record after confirming ``cand`` on fresh starts: f, ok, distance (Kc,) of
     its rows. The candidate replaces the record only if it exists (generation >= 0),
@@ -303,15 +278,8 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
                                          pair, state.params)
 
     # candidate: the generation's best team by its K-start mean
-    Fs = jnp.where(scored, F, -jnp.inf)
-    t = jnp.argmax(Fs)
-    has = jnp.any(scored)
-    team = _pick(state.evo.populations, t // E, pair, t % E)
+    cand, Fs, t, has = _next_candidate(state, gen, pair, F, scored)
     old = state.candidate
-    cand = Candidate(**{n: jax.tree.map(lambda a, b: jnp.where(has, a.astype(b.dtype), b),
-                                        team[n], getattr(old, n)) for n in POPULATIONS},
-                     fitness=jnp.where(has, F[t], rollout.WORST_FITNESS).astype(jnp.float32),
-                     generation=jnp.where(has, jnp.asarray(gen, jnp.int32), -1).astype(jnp.int32))
 
     # confirmation of the previous candidate on Kc fresh starts
     c = slice(T * K, T * K + Kc)
@@ -320,7 +288,8 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
     migrated = jnp.asarray(False)
     if I > 1 and plan.migrate_every > 0:
         migrated = (jnp.asarray(gen) + 1) % plan.migrate_every == 0
-        new_evo = jax.tree.map(lambda a, c: jnp.where(migrated, a, c), migrate(new_evo), new_evo)
+        new_evo = jax.tree.map(lambda a, c: jnp.where(migrated, a, c),
+                               migration.migrate(new_evo), new_evo)
 
     n_scored = jnp.maximum(jnp.sum(scored), 1)
     island_F = jnp.max(Fs.reshape(I, E), axis=1)
@@ -346,8 +315,33 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
         "island_best_fitness": jnp.where(jnp.isfinite(island_F), island_F, jnp.nan),
         "migrated": migrated,
     }
+    metrics.update(_population_metrics(new_evo))
+    return state._replace(evo=new_evo, best=best, candidate=cand), metrics
+
+
+def _next_candidate(state: RunState, gen, pair, F, scored):
+    """The generation's best scored team as the next candidate (the old candidate where no
+    team scored): (candidate, F with -inf for unscored teams, the team's index, any
+    scored?)."""
+    E = pair.valid.shape[1]
+    Fs = jnp.where(scored, F, -jnp.inf)
+    t = jnp.argmax(Fs)
+    has = jnp.any(scored)
+    team = _pick(state.evo.populations, t // E, pair, t % E)
+    old = state.candidate
+    cand = Candidate(**{n: jax.tree.map(lambda a, b: jnp.where(has, a.astype(b.dtype), b),
+                                        team[n], getattr(old, n)) for n in POPULATIONS},
+                     fitness=jnp.where(has, F[t], rollout.WORST_FITNESS).astype(jnp.float32),
+                     generation=jnp.where(has, jnp.asarray(gen, jnp.int32), -1).astype(jnp.int32))
+    return cand, Fs, t, has
+
+
+def _population_metrics(evo: coevolution.CoevoState) -> dict:
+    """Per population: its size and, for the leg modules, the mean hidden neurons and
+    synapses of its living members."""
+    metrics = {}
     for n in POPULATIONS:
-        p = new_evo.populations[n]
+        p = evo.populations[n]
         alive = p.alive
         metrics[f"{n}_size"] = jnp.sum(alive).astype(jnp.int32)
         if n != "coord":
@@ -356,7 +350,7 @@ def finish(state: RunState, gen, plan: Plan, rows: Rows, res) -> tuple[RunState,
                 jnp.where(alive, network.count_hidden(p.genomes), 0)) / na
             metrics[f"{n}_synapses_mean"] = jnp.sum(
                 jnp.where(alive, network.count_synapses(p.genomes), 0)) / na
-    return state._replace(evo=new_evo, best=best, candidate=cand), metrics
+    return metrics
 
 
 # --------------------------------------------------------------------------- programs

@@ -316,6 +316,23 @@ def initial_activation(layout: RobotLayout | LegLayout | int = RobotLayout(),
     return a
 
 
+def _check_modules(fore: Genome, hind: Genome, coord: Genome) -> int:
+    """Nl, the leg capacity of :func:`assemble`'s genomes; ValueError unless they are single
+    genomes, fore and hind alike, and coord has ``COORD_CAPACITY`` slots + tropism inputs."""
+    nl = fore.bias.shape[-1]
+    if fore.bias.ndim != 1:
+        raise ValueError("assemble takes single genomes; use jax.vmap for populations")
+    if hind.bias.shape[-1] != nl:
+        raise ValueError(f"fore and hind modules must have the same capacity, "
+                         f"got {nl} and {hind.bias.shape[-1]}")
+    role = coord.role[COORD_CAPACITY:]
+    if coord.bias.shape[-1] < COORD_CAPACITY or (
+            not isinstance(role, jax.core.Tracer) and np.any(np.asarray(role) != INPUT)):
+        raise ValueError(f"coordination genome must have capacity {COORD_CAPACITY} "
+                         f"(+ tropism inputs, role INPUT), got {coord.bias.shape[-1]} slots")
+    return nl
+
+
 def assemble(fore: Genome, hind: Genome, coord: Genome) -> Genome:
     """Assemble one robot network from the three module genomes (pure JAX).
 
@@ -339,18 +356,7 @@ def assemble(fore: Genome, hind: Genome, coord: Genome) -> Genome:
     Weights of absent synapses are 0 in the result. Protection modes are carried over
     for information (the assembled network is not varied).
     """
-    nl = fore.bias.shape[-1]
-    if fore.bias.ndim != 1:
-        raise ValueError("assemble takes single genomes; use jax.vmap for populations")
-    if hind.bias.shape[-1] != nl:
-        raise ValueError(f"fore and hind modules must have the same capacity, "
-                         f"got {nl} and {hind.bias.shape[-1]}")
-    role = coord.role[COORD_CAPACITY:]
-    if coord.bias.shape[-1] < COORD_CAPACITY or (
-            not isinstance(role, jax.core.Tracer) and np.any(np.asarray(role) != INPUT)):
-        raise ValueError(f"coordination genome must have capacity {COORD_CAPACITY} "
-                         f"(+ tropism inputs, role INPUT), got {coord.bias.shape[-1]} "
-                         f"slots")
+    nl = _check_modules(fore, hind, coord)
     layout = RobotLayout(LegLayout.from_capacity(nl), coord.bias.shape[-1] - COORD_CAPACITY)
     n = layout.capacity
     blocks = np.arange(4)[:, None] * nl + np.arange(nl)[None, :]   # (4, Nl)
@@ -398,8 +404,6 @@ def seed_controller(layout=None, freq_hz: float = 2.2, metadata: Mapping | None 
     """The seed robot network (seed leg modules + the CPG at ``freq_hz``, the start of
     evolution) as a ``neuroevo-controller/1`` dict with the ERS-7 default I/O maps
     (:func:`neuroevo.export.to_dict` of ``network.to_controller`` on :func:`wiring`)."""
-    import jax
-
     from neuroevo import export, network
 
     lay = RobotLayout() if layout is None else layout

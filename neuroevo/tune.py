@@ -3,8 +3,10 @@
 The paper tuned the CPG frequency (2.2 Hz -> 1.8 Hz) and the leg posture (output biases)
 by hand after evolution, and equalised the legs' signals so that the robot walked
 straight; it noted that "this was done manually, but could have been done using
-evolution". This stage does it with an evolution strategy. This module is the driver
-(:func:`tune`) and the public facade of the pieces, one job per module:
+evolution". This stage does it with an evolution strategy: its defaults (150 x 32, sigma
+0.2, lr 0.1 -> 0.02) took the seed controller from 0 to 38 cm/s (speed protocol) in ~5 min
+on 2 CPU cores (C MuJoCo). This module is the driver (:func:`tune`) and the public facade
+of the pieces, one job per module:
 
 * :mod:`neuroevo.tuning.ring`: the CPG ring (:func:`ring_of` of weights + roles,
   :func:`ring_info`, ring weights for a batch of frequencies).
@@ -77,9 +79,6 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
     groups, scales, tie: the :class:`ParamSpace` (default ``tie="pairs"``: left and right
       legs of a pair share their parameters, like the paper's modules; the connector ->
       CPG feedback weights stay per leg, so the tuner can still straighten the walk).
-
-    The defaults (150 x 32, sigma 0.2, lr 0.1 -> 0.02) took the seed controller from
-    0 to 38 cm/s (speed protocol) in ~5 min on 2 CPU cores (C MuJoCo).
     objective: replaces the physics objective, ``f(thetas (M, D), key) -> scores``
       (for tests / other criteria); theta is still the ParamSpace's.
     weight_decay, select, lr_final, sigma_final: see :func:`es_optimize`.
@@ -90,24 +89,40 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
 
     Returns (tuned controller dict, history dict with "rows" per iteration, "theta",
     "params" (raw values), "param_names", "config", "wall_s", "freq_hz_before/after").
-
-    (Over 80 lines only through this docstring, one entry per argument; the body is
-    about 40 lines: build the objective, run :func:`es_optimize`, record the settings.)
     """
     t0 = time.perf_counter()
     c = export.as_controller(ctrl)
     space = ParamSpace(c, groups=groups, scales=scales, tie=tie)
     scene = evaluate.resolve_model_path(c) if scene is None else ers7.resolve_model_path(scene)
-    used_backend = "custom objective"
-    if objective is None:
-        objective = make_speed_objective(space, backend=backend, episode_s=episode_s,
-                                         runup_s=runup_s, drift_weight=drift_weight,
-                                         init_noise=init_noise, episodes=episodes,
-                                         nthread=nthread, randomization=randomization,
-                                         dr_nominal=dr_nominal, scene=scene,
-                                         physics=physics)
-        used_backend = objective.backend
+    episode = dict(episode_s=episode_s, runup_s=runup_s, drift_weight=drift_weight,
+                   init_noise=init_noise, episodes=episodes, randomization=randomization,
+                   dr_nominal=dr_nominal)   # the objective's settings, recorded in config
+    objective, used_backend = _objective(objective, space, backend=backend, nthread=nthread,
+                                         scene=scene, physics=physics, **episode)
+    theta, rows = es_optimize(objective, np.zeros(space.dim), iterations, pop_size, sigma, lr,
+                              seed, weight_decay=weight_decay, select=select,
+                              callback=_progress(verbose, callback), lr_final=lr_final,
+                              sigma_final=sigma_final)
+    wall = time.perf_counter() - t0
+    config = _stage_config(space, iterations=iterations, pop_size=pop_size, sigma=sigma, lr=lr,
+                           seed=seed, backend=used_backend, groups=groups, tie=tie,
+                           weight_decay=weight_decay, select=select, lr_final=lr_final,
+                           sigma_final=sigma_final, scene=scene, **episode)
+    tuned = space.controller(theta, metadata=_tuned_metadata(c, space, theta, rows, wall, config))
+    return tuned, _history(space, theta, rows, config, wall, objective)
 
+
+def _objective(objective, space, **kw):
+    """``(objective, "custom objective")`` for a given objective, else the physics objective
+    (:func:`make_speed_objective` with ``kw``) and its backend."""
+    if objective is not None:
+        return objective, "custom objective"
+    objective = make_speed_objective(space, **kw)
+    return objective, objective.backend
+
+
+def _progress(verbose, callback):
+    """The ES's per-iteration callback: a progress line if ``verbose``, then ``callback``."""
     def cb(row):
         if verbose:
             print(f"it {row['iteration']:3d}  centre {row['center_score']:8.2f}  "
@@ -115,27 +130,27 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
                   f"|theta| {row['theta_norm']:.2f}  {row['wall_s']:.1f}s", flush=True)
         if callback is not None:
             callback(row)
+    return cb
 
-    theta, rows = es_optimize(objective, np.zeros(space.dim), iterations, pop_size, sigma,
-                              lr, seed, weight_decay=weight_decay, callback=cb,
-                              select=select, lr_final=lr_final, sigma_final=sigma_final)
-    wall = time.perf_counter() - t0
-    config = {"iterations": int(iterations), "pop_size": int(pop_size),
-              "sigma": float(sigma), "lr": float(lr), "seed": int(seed),
-              "backend": used_backend, "episode_s": float(episode_s),
-              "runup_s": float(runup_s), "groups": list(groups),
-              "scales": {g: space.scales[g] for g in groups}, "tie": tie,
-              "drift_weight": float(drift_weight), "init_noise": float(init_noise),
-              "episodes": int(episodes), "weight_decay": float(weight_decay),
-              "select": select, "lr_final": lr_final, "sigma_final": sigma_final,
-              "scene": repo_relative(scene),
-              "randomization": ranges_dict(randomization),
-              "dr_nominal": bool(dr_nominal),
-              "optimizer": "OpenAI-ES (antithetic, centred ranks) + optax.adam",
-              "device": device_description(used_backend)}
-    tuned = space.controller(theta, metadata=_tuned_metadata(c, space, theta, rows, wall,
-                                                             config))
-    return tuned, _history(space, theta, rows, config, wall, objective)
+
+def _stage_config(space, *, iterations, pop_size, sigma, lr, seed, backend, episode_s,
+                  runup_s, groups, tie, drift_weight, init_noise, episodes, weight_decay,
+                  select, lr_final, sigma_final, scene, randomization, dr_nominal) -> dict:
+    """The tuning stage's settings as recorded in the history and the tuned controller's
+    metadata (``backend``: the objective's, or ``"custom objective"``)."""
+    return {"iterations": int(iterations), "pop_size": int(pop_size),
+            "sigma": float(sigma), "lr": float(lr), "seed": int(seed),
+            "backend": backend, "episode_s": float(episode_s),
+            "runup_s": float(runup_s), "groups": list(groups),
+            "scales": {g: space.scales[g] for g in groups}, "tie": tie,
+            "drift_weight": float(drift_weight), "init_noise": float(init_noise),
+            "episodes": int(episodes), "weight_decay": float(weight_decay),
+            "select": select, "lr_final": lr_final, "sigma_final": sigma_final,
+            "scene": repo_relative(scene),
+            "randomization": ranges_dict(randomization),
+            "dr_nominal": bool(dr_nominal),
+            "optimizer": "OpenAI-ES (antithetic, centred ranks) + optax.adam",
+            "device": device_description(backend)}
 
 
 def _tuned_metadata(c, space, theta, rows, wall, config) -> dict:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from neuroevo import config, engine, export, report
+from neuroevo import config, config_flags, engine, export, report
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -171,7 +171,7 @@ def test_config_sections(tmp_path):
     with pytest.raises(ValueError, match=r"config.yaml.*\['islands'\].*'tuning'"):
         config.load_config(p)
     parser = argparse.ArgumentParser()
-    config.add_arguments(parser)
+    config_flags.add_arguments(parser)
     titles = [g.title for g in parser._action_groups]
     assert all(g in titles for g in config.GROUPS)
 

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import coevolution, evolution, modules, rollout, selection, variation
+from neuroevo import coevolution, evolution, migration, modules, rollout, selection, variation
 
 LAYOUT = modules.LegLayout(max_hidden=2)
 
@@ -217,7 +217,7 @@ def test_ring_migration_moves_each_islands_best_to_the_next():
         bg = p.best_genome._replace(bias=p.best_genome.bias.at[:, 0].set(
             jnp.array([11.0, 22.0, 33.0])))
         pops[n] = p._replace(best_genome=bg)
-    moved = evolution.migrate(evo._replace(populations=pops))
+    moved = migration.migrate(evo._replace(populations=pops))
     for n in coevolution.POPULATIONS:
         p0, p1 = pops[n], moved.populations[n]
         for i, src in enumerate([33.0, 11.0, 22.0]):        # island i gets island i-1's

@@ -41,6 +41,19 @@ def build_parser():
                    help="tuned controller JSON; beside it OUT.cpp, OUT.history.json and "
                         "OUT.history.png (default: NAME.tuned.json in the current "
                         "directory, NAME the controller's)")
+    _add_es_flags(p)
+    _add_objective_flags(p)
+    _add_protocol_and_dr_flags(p)
+    p.add_argument("--nthread", type=int, default=None,
+                   help="C MuJoCo threads (default: the backend's; results do not depend on it)")
+    p.add_argument("--quiet", action="store_true", help="no per-iteration lines")
+    return p
+
+
+def _add_es_flags(p):
+    """The ES flags: iterations, samples, noise, learning rate and episode length (the run
+    config's ``tune_*`` names and defaults, the old names as hidden aliases), the two
+    schedules and the seed."""
     d = RunConfig    # the defaults and flag names: the run config's tune_* fields (one set)
     hidden = argparse.SUPPRESS
 
@@ -63,6 +76,11 @@ def build_parser():
     p.add_argument("--sigma-final", type=float, default=None,
                    help="decay sigma geometrically to this value (default: constant sigma)")
     p.add_argument("--seed", type=int, default=0, help="seed of the ES (default 0)")
+
+
+def _add_objective_flags(p):
+    """The objective's flags (backend, run-up, episodes, drift, noise) and the parameter
+    space's (groups, scales, tie), weight decay and which centre is the result."""
     p.add_argument("--backend", default="auto", choices=BACKENDS,
                    help="population rollouts: auto = MJX on an accelerator, C MuJoCo on a "
                         "CPU (default auto)")
@@ -88,6 +106,10 @@ def build_parser():
                    help="Adam weight decay of theta (default 0)")
     p.add_argument("--select", default="final", choices=("final", "best"),
                    help="result: the final ES centre or the best centre seen (default final)")
+
+
+def _add_protocol_and_dr_flags(p):
+    """The speed protocol's trials and the domain randomisation flags."""
     p.add_argument("--trials", type=int, default=10,
                    help="speed-protocol trials before and after (default 10)")
     p.add_argument("--dr", action="store_true",
@@ -100,10 +122,6 @@ def build_parser():
     p.add_argument("--dr-nominal", action="store_true",
                    help="with --dr: the first of the --episodes robots is the nominal one "
                         "(default off)")
-    p.add_argument("--nthread", type=int, default=None,
-                   help="C MuJoCo threads (default: the backend's; results do not depend on it)")
-    p.add_argument("--quiet", action="store_true", help="no per-iteration lines")
-    return p
 
 
 def main(argv=None) -> int:
@@ -111,14 +129,9 @@ def main(argv=None) -> int:
     argv_used = list(argv if argv is not None else sys.argv[1:])
     if args.out is None:
         args.out = Path(f"{args.controller.stem}.tuned.json")
-    scales = {}
-    for s in args.scale:
-        g, _, v = s.partition("=")
-        if g not in tune.GROUPS or not v:
-            print(f"error: --scale {s!r}: expected GROUP=VALUE with GROUP in {tune.GROUPS}",
-                  file=sys.stderr)
-            return 2
-        scales[g] = float(v)
+    scales = _scales(args.scale)
+    if scales is None:
+        return 2
     try:
         ranges = dr_ranges(args)
     except ValueError as e:
@@ -160,31 +173,57 @@ def main(argv=None) -> int:
     hist.update({"command": command, "speed_before": before, "speed_after": after,
                  "source": repo_relative(args.controller)})
     if ranges is not None:
-        from neuroevo import analysis
-        grid = [v for v in analysis.robustness_grid() if v["plausible"]]
-        rob = analysis.robustness(tuned, trials=args.trials, n_random=0, grid=grid,
-                                  freq_random=0, freqs=[], log=None)
-        hist["plausible"] = {"rows": [{k: r[k] for k in ("name", "mean_speed_all_cm_s",
-                                                          "n_success", "falls")}
-                                      for r in rob["grid"]], **rob["plausible"]}
-        tuned["metadata"]["tuned"]["plausible_min_speed_cm_s"] = \
-            rob["plausible"]["min_speed_cm_s"]
-        for r in hist["plausible"]["rows"]:
-            print(f"  {r['name']:24s} {r['mean_speed_all_cm_s']:6.2f} cm/s, falls "
-                  f"{r['falls']}")
-        save_controller(tuned, out)
-        save_cpp(out, out.with_suffix(".cpp"))
+        _plausible(tuned, hist, args.trials, out)
     hist["total_wall_s"] = time.perf_counter() - t0
     hpath = out.with_suffix(".history.json")
     atomic_write_text(hpath, json.dumps(hist, indent=1) + "\n")
     plot_history(hist, out.with_suffix(".history.png"))
-    print(f"speed protocol: before {before['mean_speed_cm_s']:.2f} cm/s -> after "
-          f"{after['mean_speed_cm_s']:.2f} cm/s (top {after['top_speed_cm_s']:.2f}), "
-          f"falls {after['falls']}/{args.trials}, drift {after['lateral_drift_cm_per_m']} "
-          f"cm/m; CPG {hist['freq_hz_before']} -> {hist['freq_hz_after']} Hz; tuning "
-          f"{hist['wall_s']:.0f} s")
+    _print_result(before, after, hist, args.trials)
     print(f"wrote {out}, {out.with_suffix('.cpp')}, {hpath}")
     return 0
+
+
+def _scales(flags):
+    """The ``--scale GROUP=VALUE`` flags as ``{group: scale}``, or None after printing the
+    error of a malformed one."""
+    scales = {}
+    for s in flags:
+        g, _, v = s.partition("=")
+        if g not in tune.GROUPS or not v:
+            print(f"error: --scale {s!r}: expected GROUP=VALUE with GROUP in {tune.GROUPS}",
+                  file=sys.stderr)
+            return None
+        scales[g] = float(v)
+    return scales
+
+
+def _plausible(tuned, hist, trials, out):
+    """Measure the tuned controller under the plausible single model changes (speed
+    protocol, ``trials`` each), print them, record them in ``hist`` and the controller's
+    metadata and write the controller (JSON and C++) again."""
+    from neuroevo import analysis
+    grid = [v for v in analysis.robustness_grid() if v["plausible"]]
+    rob = analysis.robustness(tuned, trials=trials, n_random=0, grid=grid,
+                              freq_random=0, freqs=[], log=None)
+    hist["plausible"] = {"rows": [{k: r[k] for k in ("name", "mean_speed_all_cm_s",
+                                                      "n_success", "falls")}
+                                  for r in rob["grid"]], **rob["plausible"]}
+    tuned["metadata"]["tuned"]["plausible_min_speed_cm_s"] = \
+        rob["plausible"]["min_speed_cm_s"]
+    for r in hist["plausible"]["rows"]:
+        print(f"  {r['name']:24s} {r['mean_speed_all_cm_s']:6.2f} cm/s, falls "
+              f"{r['falls']}")
+    save_controller(tuned, out)
+    save_cpp(out, out.with_suffix(".cpp"))
+
+
+def _print_result(before, after, hist, trials):
+    """The summary line: speed protocol before and after, CPG frequency, tuning time."""
+    print(f"speed protocol: before {before['mean_speed_cm_s']:.2f} cm/s -> after "
+          f"{after['mean_speed_cm_s']:.2f} cm/s (top {after['top_speed_cm_s']:.2f}), "
+          f"falls {after['falls']}/{trials}, drift {after['lateral_drift_cm_per_m']} "
+          f"cm/m; CPG {hist['freq_hz_before']} -> {hist['freq_hz_after']} Hz; tuning "
+          f"{hist['wall_s']:.0f} s")
 
 
 def dr_ranges(args):

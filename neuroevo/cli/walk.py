@@ -15,14 +15,14 @@ neuroevo.config.RunConfig is a flag (``--episode-s 8``, ``--alpha 1``); edit
 import argparse
 import sys
 
-from neuroevo import config
+from neuroevo import config_flags
 
 
 def build_parser(preset: str = "cpu", prog: str | None = None) -> argparse.ArgumentParser:
     """The main job's parser, its ``--help`` showing the defaults of ``preset``."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    config.add_arguments(parser, preset=preset)
+    config_flags.add_arguments(parser, preset=preset)
     parser.add_argument("--resume", action="store_true",
                         help="continue from the latest good checkpoint in --run-dir")
     return parser
@@ -30,10 +30,10 @@ def build_parser(preset: str = "cpu", prog: str | None = None) -> argparse.Argum
 
 def main(argv=None, prog: str | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser(config.preset_of(argv), prog)
+    parser = build_parser(config_flags.preset_of(argv), prog)
     args = parser.parse_args(argv)
     try:
-        cfg = config.from_args(args)
+        cfg = config_flags.from_args(args)
     except ValueError as e:
         parser.error(str(e))
     from neuroevo import report   # jax and the engine: not needed for --help

@@ -43,6 +43,34 @@ def _optimizer(lr, lr_final, iterations):
     return optax.adam(sched)
 
 
+def _check(pop_size, select) -> None:
+    """ValueError for an odd or too small population or an unknown ``select``."""
+    if pop_size < 2 or pop_size % 2:
+        raise ValueError(f"pop_size must be an even number >= 2 (antithetic pairs), "
+                         f"got {pop_size}")
+    if select not in ("final", "best"):
+        raise ValueError(f"select must be 'final' or 'best', got {select!r}")
+
+
+def _sigma_ratio(sigma, sigma_final, iterations) -> float:
+    """The per-iteration factor of the geometric sigma decay (1 without ``sigma_final``)."""
+    return 1.0 if sigma_final is None else (float(sigma_final) / float(sigma)) ** (
+        1.0 / max(int(iterations) - 1, 1))
+
+
+def _sample(objective, theta, rng, sig, pop_size, key):
+    """One iteration's antithetic perturbations eps (P, D) and the objective's scores
+    (P + 1,) and diagnostics of ``theta + sig * eps`` and of the centre (the last row)."""
+    eps = rng.standard_normal((pop_size // 2, theta.shape[0]))
+    eps = np.concatenate([eps, -eps])
+    cand = np.concatenate([theta + sig * eps, theta[None]])
+    scores, extra = _scores(objective(cand, key))
+    if scores.shape != (pop_size + 1,):
+        raise ValueError(f"objective returned scores of shape {scores.shape}, "
+                         f"expected ({pop_size + 1},)")
+    return eps, scores, extra
+
+
 def _row(it, s_pop, s_center, extra, grad, theta, sig, pop_size, t0) -> dict:
     """One history row: the iteration's scores, norms, sigma, wall time and the centre /
     population mean of every per-candidate diagnostic of the objective."""
@@ -88,31 +116,20 @@ def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16
     import jax
     import jax.numpy as jnp
 
-    if pop_size < 2 or pop_size % 2:
-        raise ValueError(f"pop_size must be an even number >= 2 (antithetic pairs), "
-                         f"got {pop_size}")
-    if select not in ("final", "best"):
-        raise ValueError(f"select must be 'final' or 'best', got {select!r}")
+    _check(pop_size, select)
     theta = np.asarray(theta0, np.float64).reshape(-1).copy()
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7E5]))
     base_key = jax.random.PRNGKey(int(seed))
     opt = _optimizer(lr, lr_final, iterations)
-    # per-iteration factor of the geometric sigma decay (1 without sigma_final)
-    sig_ratio = 1.0 if sigma_final is None else (float(sigma_final) / float(sigma)) ** (
-        1.0 / max(int(iterations) - 1, 1))
+    sig_ratio = _sigma_ratio(sigma, sigma_final, iterations)
     state = opt.init(jnp.asarray(theta, jnp.float32))
     rows = []
     best = (-math.inf, theta.copy(), -1)
     for it in range(int(iterations)):
         t0 = time.perf_counter()
         sig = float(sigma) * sig_ratio ** it
-        eps = rng.standard_normal((pop_size // 2, theta.shape[0]))
-        eps = np.concatenate([eps, -eps])
-        cand = np.concatenate([theta + sig * eps, theta[None]])
-        scores, extra = _scores(objective(cand, jax.random.fold_in(base_key, it)))
-        if scores.shape != (pop_size + 1,):
-            raise ValueError(f"objective returned scores of shape {scores.shape}, "
-                             f"expected ({pop_size + 1},)")
+        eps, scores, extra = _sample(objective, theta, rng, sig, pop_size,
+                                     jax.random.fold_in(base_key, it))
         s_pop, s_center = scores[:pop_size], float(scores[-1])
         if s_center > best[0]:
             best = (s_center, theta.copy(), it)
