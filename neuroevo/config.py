@@ -266,10 +266,10 @@ def _check_run(cfg: RunConfig, need) -> None:
 #: Named presets; flags given on the command line override them.
 PRESETS: dict[str, dict] = {
     # default: a 2-core laptop CPU, C MuJoCo backend, < 15 minutes. Under the robust
-    # defaults a generation costs 2.5-5.5 s on two free cores (C MuJoCo steps most of it)
-    # and a tuning iteration ~2.8 s (two randomised episodes a sample): 80 generations
-    # and 60 iterations leave time for the robustness report of both controllers
-    "cpu": dict(generations=80, tune_iterations=60),
+    # defaults a generation costs ~2 s on two free cores (C MuJoCo steps most of it) and
+    # a tuning iteration ~1.6 s (two randomised episodes a sample): 140 generations and
+    # 120 iterations leave time for the robustness report of both controllers
+    "cpu": dict(generations=140, tune_iterations=120),
     # a smoke run for CI and tests: seconds, not minutes
     # (two islands, two starts and a memory, so that the engine tests cover them; robust
     # like the default, so that they cover its program too; no robustness report: its
