@@ -35,8 +35,8 @@ GENTLE_SMALL = dict(leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1)
 
 GENTLE_TINY = dict(leg_sigma_w=0.1, leg_p_w=0.2, leg_sigma_b=0.05)
 
-#: the cpu preset ("k2m4g2s_f3" at the main job's 200 generations), which the seed
-#: studies below vary one size or rate of
+#: the cpu preset ("k2m4g2s_f3" at the 200 generations the main job ran before the robust
+#: defaults), which the seed studies below vary one size or rate of
 PRESET = dict(starts=2, memory=4.0, gamma=2.0, cpg_freq_hz=3.0, generations=200,
               **GENTLE_SMALL)
 

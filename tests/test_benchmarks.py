@@ -139,12 +139,13 @@ def _sweep_module():
 def test_sweep_preset_is_the_cpu_preset():
     """The sweep's PRESET (the base of its seed studies) is the cpu preset the main job
     runs, with the robustness settings the studies ran with (``PRE_ROBUST``: the nominal
-    robot): its variant "obs0_s0" gives the same RunConfig as ``from_preset("cpu")`` with
-    them, and "p200" the preset as it was before the obstacle heights were drawn (fixed
-    16 mm)."""
+    robot) and their 200 generations (the robust preset runs fewer): its variant "obs0_s0"
+    gives the same RunConfig as ``from_preset("cpu")`` with them, and "p200" the preset as
+    it was before the obstacle heights were drawn (fixed 16 mm)."""
     sweep_evolution = _sweep_module()
     from neuroevo import config
-    pre = sweep_evolution.PRE_ROBUST
+    pre = {**sweep_evolution.PRE_ROBUST, "generations": 200}
+    assert sweep_evolution.PRESET["generations"] == 200
     assert (config.from_preset("cpu", **sweep_evolution.VARIANTS["obs0_s0"])
             == config.from_preset("cpu", **pre))
     assert (config.from_preset("cpu", **sweep_evolution.VARIANTS["p200"])
