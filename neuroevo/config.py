@@ -51,7 +51,7 @@ class RunConfig:
     run_dir: str = _opt("runs/aibo_walk", "run folder: config, log, checkpoints, controllers, "
                         "plots (created; --resume continues the one there)")
     seed: int = _opt(0, "seed of the whole run (same seed, same result on a CPU)")
-    generations: int = _opt(200, "evolution generations (>= 1)")
+    generations: int = _opt(140, "evolution generations (>= 1)")
     # --- task -------------------------------------------------------------------
     task: str = _opt("walk", "what evolution rewards: walk = walk straight ahead (eq. 2); "
                      "follow-ball = walk to balls seen by the nose camera (C MuJoCo backend, "
@@ -137,7 +137,7 @@ class RunConfig:
     leg_sigma_b: float | None = _opt(0.1, "leg modules: bias mutation width, the output bias "
                                      "being the posture (> 0; unset: the preset's)")
     # --- tuning stage (paper section 3, by machine: OpenAI-ES + optax.adam) -------
-    tune_iterations: int = _opt(150, "ES iterations of the tuning stage (0: no tuning)")
+    tune_iterations: int = _opt(120, "ES iterations of the tuning stage (0: no tuning)")
     tune_pop: int = _opt(32, "ES samples per iteration (an even number >= 2)")
     tune_sigma: float = _opt(0.2, "ES noise, normalised parameter units (> 0)")
     tune_lr: float = _opt(0.1, "Adam learning rate of the ES (> 0)")
@@ -265,11 +265,12 @@ def _check_run(cfg: RunConfig, need) -> None:
 
 #: Named presets; flags given on the command line override them.
 PRESETS: dict[str, dict] = {
-    # default: a 2-core laptop CPU, C MuJoCo backend, < 15 minutes. Under the robust
-    # defaults a generation costs ~2 s on two free cores (C MuJoCo steps most of it) and
-    # a tuning iteration ~1.6 s (two randomised episodes a sample): 140 generations and
-    # 120 iterations leave time for the robustness report of both controllers
-    "cpu": dict(generations=140, tune_iterations=120),
+    # default (RunConfig's own defaults): a 2-core laptop CPU, C MuJoCo backend, < 15
+    # minutes. Under the robust defaults a generation costs ~2 s on two free cores (C
+    # MuJoCo steps most of it) and a tuning iteration ~1.3-1.6 s (two randomised episodes a
+    # sample): 140 generations and 120 iterations leave time for the robustness report of
+    # both controllers
+    "cpu": dict(),
     # a smoke run for CI and tests: seconds, not minutes
     # (two islands, two starts and a memory, so that the engine tests cover them; robust
     # like the default, so that they cover its program too; no robustness report: its
@@ -305,7 +306,7 @@ PRESETS: dict[str, dict] = {
                   initial_size=50, max_hidden=6, checkpoint_every=100, variation="gentle",
                   islands=1, starts=1, memory=1.0, gamma=0.55, cpg_freq_hz=2.2,
                   leg_p_w=None, leg_sigma_w=None, leg_sigma_b=None, obstacle_height_min=1.0,
-                  **NOMINAL),   # the paper evolved the nominal robot
+                  tune_iterations=150, **NOMINAL),   # the paper evolved the nominal robot
 }
 
 

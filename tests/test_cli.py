@@ -126,6 +126,15 @@ def test_help_shows_the_chosen_presets_defaults():
     assert "(default: 512)" in block and "(default: 32)" not in block, block
 
 
+def test_the_default_run_is_the_plain_command():
+    """The cpu preset is RunConfig's defaults, so the default run records the plain command
+    (the command results carry in their metadata) and a changed field shows as its flag."""
+    assert config.from_preset("cpu") == config.RunConfig().validate()
+    assert config.run_command(config.from_preset("cpu")) == "python experiments/aibo_walk.py"
+    assert (config.run_command(config.from_preset("cpu", generations=7, dr=False))
+            == "python experiments/aibo_walk.py --generations 7 --no-dr")
+
+
 def test_one_name_per_concept_across_scripts():
     """The tuning flags are the main job's names in tune.py; the scene flag is --scene."""
     walk_flags = {s for a in _flags(walk.build_parser()) for s in a.option_strings}
