@@ -1,21 +1,24 @@
 run:
   run_dir: runs/aibo_walk
   seed: 0
-  generations: 200
+  generations: 140
   backend: auto
+  physics: auto
   time_budget_min: 0.0
-  progress: false
+  progress: true
 task:
+  task: walk
   scene: ers7_obstacles.xml
   episode_s: 6.0
   init_noise: 0.02
+  timestep: null
   alpha: 0.05
   square: signed
 robustness:
   latency: none
   latency_cmd_ticks: 0
   latency_sensor_ticks: 0
-  dr: false
+  dr: true
   dr_torque: 0.2
   dr_speed: 0.1
   dr_kp: 0.35
@@ -23,8 +26,10 @@ robustness:
   dr_friction: 0.5
   dr_payload: 0.12
   dr_slope_deg: 2.0
+  dr_com_mm: 10.0
+  dr_sensor_noise_deg: 1.0
   dr_latency_cmd_max: 5
-  dr_latency_sensor_max: 2
+  dr_latency_sensor_max: 5
   obstacle_height_min: 0.0
 network:
   max_hidden: 3
@@ -36,6 +41,9 @@ evolution:
   migrate_every: 10
   starts: 2
   confirm_starts: 4
+  objective: mean-std
+  objective_k: 1.0
+  objective_q: 0.25
   memory: 4.0
   scan_generations: 1
   slots: 24
@@ -51,14 +59,18 @@ evolution:
   leg_p_b: null
   leg_sigma_b: 0.1
 tuning:
-  tune_iterations: 150
+  tune_iterations: 120
   tune_pop: 32
   tune_sigma: 0.2
   tune_lr: 0.1
   tune_episode_s: 5.0
+  tune_episodes: 2
+  tune_dr_nominal: true
 protocol:
   eval_scene: ers7_scene.xml
   speed_trials: 10
+  robustness_trials: 10
+  robustness_random: 8
 checkpoints:
   checkpoint_every: 10
   keep_checkpoints: 3
