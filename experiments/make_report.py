@@ -63,11 +63,23 @@ def run_analysis(ctrl_path: Path, fig_dir: Path, json_path: Path, args, log) -> 
         res = analysis.analyze(ctrl_path, fig_dir, trials=args.trials,
                                sweep_trials=args.sweep_trials,
                                posture_trials=args.posture_trials, seed=args.seed, log=log)
+    res = _relative_paths(res)     # figure paths as the checkout names them
     res["controller_sha256"] = digest
     res["controller_path"] = rel(ctrl_path)
     res["budget"] = budget(args)
     atomic_write_text(json_path, json.dumps(res, indent=1) + "\n")
     return res
+
+
+def _relative_paths(x):
+    """``x`` with every string that is a path inside the repository made repo-relative."""
+    if isinstance(x, dict):
+        return {k: _relative_paths(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_relative_paths(v) for v in x]
+    if isinstance(x, str) and x.startswith(str(REPO) + "/"):
+        return rel(x)
+    return x
 
 
 def budget(args) -> dict:

@@ -166,6 +166,22 @@ def test_no_default_writes_into_the_results_folder(name):
         assert "experiments/results" not in str(a.default), (name, a.option_strings)
 
 
+def test_make_report_records_figures_by_repo_relative_paths():
+    """The in-place report's analysis JSON names its figures as the checkout does (no
+    absolute path of the machine that made it); other strings and paths stay."""
+    spec = importlib.util.spec_from_file_location("make_report",
+                                                  ROOT / "experiments" / "make_report.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    inside = str(ROOT / "docs" / "figures" / "evolved" / "gait.png")
+    res = {"figures": {"gait": inside}, "rows": [{"f": inside, "n": 1}], "note": "x",
+           "elsewhere": "/elsewhere/a.png"}
+    assert mod._relative_paths(res) == {
+        "figures": {"gait": "docs/figures/evolved/gait.png"},
+        "rows": [{"f": "docs/figures/evolved/gait.png", "n": 1}], "note": "x",
+        "elsewhere": "/elsewhere/a.png"}
+
+
 def test_make_report_writes_only_where_it_is_told(tmp_path, capsys):
     """Without --in-place or --out-dir the report refuses to run (and writes nothing)."""
     spec = importlib.util.spec_from_file_location("make_report",
