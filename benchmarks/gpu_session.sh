@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One GPU session of issue 14, as run through the device tool (one call, < 10 min):
+# One GPU session, as run through the device tool (one call, < 10 min):
 #   1. bench_rollout at the gpu preset's batch (16,136 robots, 4 s = 500 ticks, obstacle
 #      scene, dt 2 ms): the throughput the evolution run is compared with;
 #   2. the gpu preset's evolution alone (no tuning stage), wall-clock budget BUDGET_MIN,

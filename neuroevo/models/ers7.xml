@@ -65,7 +65,7 @@
           overshoot ~6 % (J1); standing torque 0.15 N*m (fore J1), 1.4 deg sag.
         Note: the joint damping acts in addition to the (clipped) actuator force; the net
           motor torque at the joint is tau_act - d * qdot.
-        Review (issue 12): an aiding load L (gravity, the body's momentum) drives the joint
+        Review: an aiding load L (gravity, the body's momentum) drives the joint
           past VMAX along the same line, v = VMAX * (1 + L / TMAX), with the motor braking
           (generator regime of a DC motor at full PWM). In the tuned gaits J1 peaks at
           5.5-5.8 rad/s (+10-17 %, 4-15 % of the time, net motor torque -0.06..-0.07
