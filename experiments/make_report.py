@@ -277,7 +277,8 @@ def build_markdown(ev, tu, hist, info, args, md_path: Path) -> str:
             continue
         L.append(f"### {label}\n")
         for name, p in (a.get("figures") or {}).items():
-            if Path(p).is_file():
+            p = REPO / p           # repo-relative in a written analysis; absolute stays
+            if p.is_file():
                 L.append(f"![{label} {name}]({_relpath(p, md_dir)})")
         L.append("")
     L.append("## How this was made\n")
