@@ -17,12 +17,17 @@ from neuroevo.cli import analyze, ball_protocol, replay, speed, tune, walk
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _make_report_parser():
+def _make_report():
+    """experiments/make_report.py loaded by its path."""
     spec = importlib.util.spec_from_file_location("make_report",
                                                   ROOT / "experiments" / "make_report.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod.build_parser()
+    return mod
+
+
+def _make_report_parser():
+    return _make_report().build_parser()
 
 
 BENCH = ROOT / "benchmarks"
@@ -169,10 +174,7 @@ def test_no_default_writes_into_the_results_folder(name):
 def test_make_report_records_figures_by_repo_relative_paths():
     """The in-place report's analysis JSON names its figures as the checkout does (no
     absolute path of the machine that made it); other strings and paths stay."""
-    spec = importlib.util.spec_from_file_location("make_report",
-                                                  ROOT / "experiments" / "make_report.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _make_report()
     inside = str(ROOT / "docs" / "figures" / "evolved" / "gait.png")
     res = {"figures": {"gait": inside}, "rows": [{"f": inside, "n": 1}], "note": "x",
            "elsewhere": "/elsewhere/a.png"}
@@ -184,10 +186,7 @@ def test_make_report_records_figures_by_repo_relative_paths():
 
 def test_make_report_writes_only_where_it_is_told(tmp_path, capsys):
     """Without --in-place or --out-dir the report refuses to run (and writes nothing)."""
-    spec = importlib.util.spec_from_file_location("make_report",
-                                                  ROOT / "experiments" / "make_report.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _make_report()
     with pytest.raises(SystemExit) as e:
         mod.main(["--evolved", str(tmp_path / "none.json")])
     assert e.value.code == 2
