@@ -55,6 +55,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from common import add_model_flags  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
@@ -408,12 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="timed runs per backend, the best kept (default: %(default)s)")
     ap.add_argument("--nthread", type=int, default=None,
                     help="C MuJoCo threads (default: all CPUs)")
-    ap.add_argument("--scene", default="ers7_scene.xml",
-                    help="MJCF scene: a file name in models/ or a path "
-                         "(default: %(default)s)")
-    ap.add_argument("--max-hidden", type=int, default=3,
-                    help="hidden neurons per leg module, leg module capacity 7 + N "
-                         "(default: %(default)s)")
+    add_model_flags(ap, scene="ers7_scene.xml")
     ap.add_argument("--no-mjx", action="store_true",
                     help="skip the MJX-on-CPU backend (default: MJX runs, except with "
                          "--smoke)")

@@ -35,7 +35,7 @@ import os
 import time
 
 import bench_backends
-from common import save, table
+from common import add_model_flags, add_name_flag, save, table
 
 
 def summarize(r: dict) -> dict:
@@ -76,21 +76,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="population sizes P (default: %(default)s)")
     ap.add_argument("--ticks", type=int, default=50,
                     help="control ticks (8 ms) per rollout (default: %(default)s)")
-    ap.add_argument("--scene", default="ers7_obstacles.xml",
-                    help="MJCF scene: a file name in models/ or a path "
-                         "(default: %(default)s)")
-    ap.add_argument("--max-hidden", type=int, default=3,
-                    help="hidden neurons per leg module, leg module capacity 7 + N "
-                         "(default: %(default)s)")
+    add_model_flags(ap)
     ap.add_argument("--reps", type=int, default=3,
                     help="timed runs per backend, the best kept (default: %(default)s)")
     ap.add_argument("--nthread", type=int, default=None,
                     help="C MuJoCo threads (default: all CPUs)")
     ap.add_argument("--smoke", action="store_true",
                     help="P = 4, 10 ticks, 1 rep: < 1 minute (default: off)")
-    ap.add_argument("--name", default=None,
-                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
-                         ".json (default: cpu_limit, with --smoke cpu_limit_smoke)")
+    add_name_flag(ap, tail=" (default: cpu_limit, with --smoke cpu_limit_smoke)")
     return ap
 
 

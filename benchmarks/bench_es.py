@@ -37,7 +37,7 @@ import os
 import statistics
 import time
 
-from common import ROOT, device_info, save, table
+from common import ROOT, add_name_flag, device_info, save, table
 
 
 # --------------------------------------------------------------------------- objectives
@@ -266,9 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--smoke", action="store_true",
                     help="tiny run of (a) and (b) for CI: 5 dimensions, 2 seeds, 4 "
                          "iterations, population 4 (default: off)")
-    ap.add_argument("--name", default=None,
-                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
-                         ".json (default: bench_es, with --smoke bench_es_smoke)")
+    add_name_flag(ap, tail=" (default: bench_es, with --smoke bench_es_smoke)")
     return ap
 
 

@@ -28,7 +28,8 @@ import argparse
 import os
 import time
 
-from common import device_info, peak_memory_bytes, save, table, timed
+from common import (add_name_flag, device_info, peak_memory_bytes, save, table,
+                    timed)
 from neuroevo import config   # common puts the repository on sys.path
 
 
@@ -137,9 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--smoke", action="store_true",
                     help="tiny run for CI, seconds: P 8, max_hidden 3, 10 ticks, 1 repeat "
                          "(default: off)")
-    ap.add_argument("--name", default=None,
-                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
-                         ".json (default: evolution_<platform>, _smoke appended with --smoke)")
+    add_name_flag(ap, tail=" (default: evolution_<platform>, _smoke appended with --smoke)")
     return ap
 
 

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import device_info, save, table  # noqa: E402
+from common import add_name_flag, device_info, save, table  # noqa: E402
 
 #: the objectives compared (RunConfig overrides)
 VARIANTS: dict[str, dict] = {
@@ -158,9 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--runs-dir", default="runs/bench_objectives",
                     help="folder of the runs' folders, NAME_sSEED each "
                          "(default: %(default)s)")
-    ap.add_argument("--name", default="bench_objectives",
-                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
-                         ".json; _smoke appended with --smoke (default: %(default)s)")
+    add_name_flag(ap, "bench_objectives",
+                  tail="; _smoke appended with --smoke (default: %(default)s)")
     ap.add_argument("--smoke", action="store_true",
                     help="tiny populations, 2 generations, 1 trial, short timeouts "
                          "(default: off)")

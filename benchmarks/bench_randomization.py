@@ -30,7 +30,7 @@ import argparse
 import statistics
 import time
 
-from common import device_info, save, table
+from common import add_model_flags, add_name_flag, device_info, save, table
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,12 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="population sizes (default: %(default)s)")
     ap.add_argument("--ticks", type=int, default=750,
                     help="control ticks per rollout, 8 ms each (default: %(default)s = 6 s)")
-    ap.add_argument("--scene", default="ers7_obstacles.xml",
-                    help="MJCF scene: a file name in models/ or a path "
-                         "(default: %(default)s)")
-    ap.add_argument("--max-hidden", type=int, default=3,
-                    help="hidden neurons per leg module, leg module capacity 7 + N "
-                         "(default: %(default)s)")
+    add_model_flags(ap)
     ap.add_argument("--repeats", type=int, default=5,
                     help="timed generations per variant (default: %(default)s)")
     ap.add_argument("--nthread", type=int, default=None,
@@ -59,10 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "that variants with more falls do not look faster)")
     ap.add_argument("--smoke", action="store_true",
                     help="tiny run for CI: P 4, 20 ticks, 1 repeat (default: off)")
-    ap.add_argument("--name", default=None,
-                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
-                         ".json (default: randomization_<backend>_<platform>, _smoke "
-                         "appended with --smoke)")
+    add_name_flag(ap, tail=" (default: randomization_<backend>_<platform>, _smoke "
+                           "appended with --smoke)")
     return ap
 
 

@@ -27,7 +27,8 @@ from __future__ import annotations
 
 import argparse
 
-from common import device_info, peak_memory_bytes, save, table, timed
+from common import (add_model_flags, add_name_flag, device_info, peak_memory_bytes, save,
+                    table, timed)
 
 
 #: --randomization modes: the RunConfig fields whose randomization.from_config draws them
@@ -53,12 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--timestep", type=float, nargs="+", default=[0.002],
                     help="physics timestep(s) in s; 0.004 = 2 substeps per tick "
                          "(default: %(default)s)")
-    ap.add_argument("--scene", default="ers7_obstacles.xml",
-                    help="MJCF scene: a file name in models/ or a path "
-                         "(default: %(default)s)")
-    ap.add_argument("--max-hidden", type=int, default=3,
-                    help="hidden neurons per leg module, leg module capacity 7 + N "
-                         "(default: %(default)s)")
+    add_model_flags(ap)
     ap.add_argument("--repeats", type=int, default=2,
                     help="timed calls per measurement, the best kept (default: %(default)s)")
     ap.add_argument("--randomization", nargs="+", default=["none"],
@@ -72,9 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default: %(default)s)")
     ap.add_argument("--smoke", action="store_true",
                     help="tiny run for CI: P 4, 10 ticks, 1 repeat (default: off)")
-    ap.add_argument("--name", default=None,
-                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
-                         ".json (default: rollout_<platform>, _smoke appended with --smoke)")
+    add_name_flag(ap, tail=" (default: rollout_<platform>, _smoke appended with --smoke)")
     return ap
 
 

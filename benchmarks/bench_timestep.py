@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common import device_info, save, table
+from common import add_name_flag, device_info, save, table
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,9 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="protocol seed (default: the controller's metadata seed, else 0)")
     ap.add_argument("--workers", type=int, default=2,
                     help="speed-protocol threads, results identical (default: %(default)s)")
-    ap.add_argument("--name", default="timestep_transfer",
-                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
-                         ".json (default: %(default)s)")
+    add_name_flag(ap, "timestep_transfer")
     return ap
 
 

@@ -65,6 +65,25 @@ def _fmt(v):
     return str(v)
 
 
+def add_model_flags(ap, scene="ers7_obstacles.xml") -> None:
+    """``--scene`` and ``--max-hidden``: the scene and the leg-module size of a benchmark's
+    random population."""
+    ap.add_argument("--scene", default=scene,
+                    help="MJCF scene: a file name in models/ or a path "
+                         "(default: %(default)s)")
+    ap.add_argument("--max-hidden", type=int, default=3,
+                    help="hidden neurons per leg module, leg module capacity 7 + N "
+                         "(default: %(default)s)")
+
+
+def add_name_flag(ap, default=None, tail=" (default: %(default)s)") -> None:
+    """``--name``: the result file's name for :func:`save`; ``tail`` ends its help (the
+    default, and what ``--smoke`` appends)."""
+    ap.add_argument("--name", default=default,
+                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
+                         ".json" + tail)
+
+
 def save(name, payload, out_dir=None):
     out = Path(out_dir or os.environ.get("BENCH_OUT") or RESULTS)
     out.mkdir(parents=True, exist_ok=True)

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import device_info, save, table  # noqa: E402
+from common import add_name_flag, device_info, save, table  # noqa: E402
 
 GENTLE_SMALL = dict(leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1)
 
@@ -261,9 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run seed of variants that set none (default: %(default)s)")
     ap.add_argument("--runs-dir", default="runs/sweep",
                     help="folder of the variants' run folders (default: %(default)s)")
-    ap.add_argument("--name", default="sweep_cpu",
-                    help="result file name in benchmarks/results/ (or $BENCH_OUT), without "
-                         ".json; _smoke appended with --smoke (default: %(default)s)")
+    add_name_flag(ap, "sweep_cpu",
+                  tail="; _smoke appended with --smoke (default: %(default)s)")
     ap.add_argument("--smoke", action="store_true",
                     help="tiny populations and episodes (default: off)")
     return ap
