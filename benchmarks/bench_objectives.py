@@ -36,6 +36,9 @@ VARIANTS: dict[str, dict] = {
     "mean": dict(objective="mean"),
     "mean-std1": dict(objective="mean-std", objective_k=1.0),
     "quantile25": dict(objective="quantile", objective_q=0.25),
+    # mean-std1 with the ranges widening from the nominal robot over the first 70
+    # generations (half of the cpu preset's 140)
+    "widen70": dict(objective="mean-std", objective_k=1.0, dr_widen_generations=70),
 }
 #: today's nominal run (``--nominal``), the reference the robust runs are compared with
 REFERENCE = {"nominal": "NOMINAL"}
@@ -137,7 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--variants", nargs="*", default=list(VARIANTS),
                     choices=list(VARIANTS) + list(REFERENCE),
                     help="team objectives compared (mean, mean - 1 std, 25 %% quantile "
-                         "over the starts); nominal: the main job's --nominal (nominal "
+                         "over the starts; widen70: mean - 1 std with the ranges widening "
+                         "over the first 70 generations); nominal: the main job's --nominal (nominal "
                          "robot, no delays, the plain mean) (default: %(default)s)")
     ap.add_argument("--main-job", action="store_true",
                     help="run each variant's whole main job (the cpu preset's generations, "

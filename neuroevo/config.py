@@ -95,6 +95,10 @@ class RunConfig:
                                    "(0 .. 8)")
     dr_latency_sensor_max: int = _opt(5, "sensor delay U{fixed .. value} ticks, 0-40 ms with 5 "
                                       "(0 .. 8)")
+    dr_widen_generations: int = _opt(0, "the dr ranges widen linearly from the nominal robot "
+                                     "to their full width over this many generations; the "
+                                     "kept best follows the candidates meanwhile (0: full "
+                                     "from the start; >= 0)")
     obstacle_height_min: float = _opt(0.0, "obstacle height x U(value, 1) per evaluation "
                                       "(1: always the scene's 16 mm, as the paper; 0 .. 1)")
     # --- networks ---------------------------------------------------------------
@@ -212,6 +216,9 @@ def _check_robustness(cfg: RunConfig, need) -> None:
     need(0 <= cfg.dr_slope_deg <= 15, "dr_slope_deg", "0 .. 15 degrees")
     need(0 <= cfg.dr_com_mm <= 50, "dr_com_mm", "0 .. 50 mm")
     need(0 <= cfg.dr_sensor_noise_deg <= 10, "dr_sensor_noise_deg", "0 .. 10 degrees")
+    need(isinstance(cfg.dr_widen_generations, int) and not isinstance(
+        cfg.dr_widen_generations, bool) and cfg.dr_widen_generations >= 0,
+        "dr_widen_generations", "a whole number of generations >= 0")
     need(0 <= cfg.obstacle_height_min <= 1, "obstacle_height_min",
          "0 .. 1 (a factor on the scene's obstacle height)")
 
@@ -325,7 +332,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "robustness": ("latency", "latency_cmd_ticks", "latency_sensor_ticks", "dr", "dr_torque",
                    "dr_speed", "dr_kp", "dr_armature", "dr_friction", "dr_payload",
                    "dr_slope_deg", "dr_com_mm", "dr_sensor_noise_deg", "dr_latency_cmd_max",
-                   "dr_latency_sensor_max",
+                   "dr_latency_sensor_max", "dr_widen_generations",
                    "obstacle_height_min"),
     "network": ("max_hidden", "cpg_freq_hz", "cpg_alpha"),
     "evolution": ("pairing", "islands", "migrate_every", "starts", "confirm_starts", "objective",

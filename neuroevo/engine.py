@@ -77,7 +77,8 @@ class Experiment:
                                    migrate_every=cfg.migrate_every, scheme=cfg.pairing,
                                    pad_multiple=n_dev, seed=cfg.seed,
                                    objective=cfg.objective, objective_k=cfg.objective_k,
-                                   objective_q=cfg.objective_q)
+                                   objective_q=cfg.objective_q,
+                                   widen_generations=cfg.dr_widen_generations)
         # MJX: one device program per generation (several with scan_generations > 1)
         mjx = self.backend == "mjx"
         self.step = (evolution.make_generation if mjx else evolution.make_host_generation)(

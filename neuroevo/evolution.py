@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo import coevolution, migration, modules, network, rollout
+from neuroevo import randomization as randomization_lib
 from neuroevo.coevolution import POPULATIONS
 from neuroevo.network import Genome
 
@@ -61,6 +62,9 @@ class Plan(NamedTuple):
     is padded to a multiple of this (the MJX mesh size). seed: the run's seed.
     objective, objective_k, objective_q: how a team's fitness over its starts is formed
     (:func:`team_fitness`), for selection, the candidate and its confirmation alike.
+    widen_generations: the randomisation ranges widen from the nominal robot to their
+    full width over this many generations (``randomization.scheduled``); meanwhile the
+    record takes every confirmed candidate (their confirmations ran at narrower ranges).
     """
 
     islands: int = 1
@@ -73,6 +77,7 @@ class Plan(NamedTuple):
     objective: str = "mean"
     objective_k: float = 1.0
     objective_q: float = 0.25
+    widen_generations: int = 0
 
 
 class Candidate(NamedTuple):
@@ -246,7 +251,8 @@ def confirm(best: BestRecord, cand: Candidate, f, ok, distance, plan: Plan = Pla
     mean is the plan's objective (:func:`team_fitness`) over the fresh starts."""
     cf, csd, cgood = _team_fitness(plan, f, ok)
     confirmed = (cand.generation >= 0) & cgood
-    better = confirmed & (cf > best.fitness)
+    widening = cand.generation + 1 < plan.widen_generations
+    better = confirmed & ((cf > best.fitness) | widening)
     new = BestRecord(
         **{n: jax.tree.map(lambda a, c: jnp.where(better, a, c), getattr(cand, n),
                            getattr(best, n)) for n in POPULATIONS},
@@ -367,7 +373,9 @@ def make_generation(plan: Plan, rollout_fn: Callable, scan: int = 1):
     """
     def one(state, gen, randomization=None):
         rows = prepare(state, gen, plan)
-        res = rollout_fn(rows.genomes, rows.keys, state.alpha, randomization)
+        res = rollout_fn(rows.genomes, rows.keys, state.alpha,
+                         randomization_lib.scheduled(randomization, gen,
+                                                     plan.widen_generations))
         return finish(state, gen, plan, rows, res)
 
     if scan <= 1:
@@ -390,8 +398,8 @@ def make_host_generation(plan: Plan, rollout_fn: Callable):
 
     def fn(state, gen, randomization=None):
         rows = prep(state, gen)
-        res = rollout_fn(rows.genomes, rows.keys, state.alpha, randomization,
-                         slot_mask=np.asarray(rows.mask))
+        res = rollout_fn(rows.genomes, rows.keys, state.alpha, randomization_lib.scheduled(
+            randomization, gen, plan.widen_generations), slot_mask=np.asarray(rows.mask))
         res = jax.tree.map(jnp.asarray, res)
         return fin(state, gen, rows, res)
 
@@ -413,7 +421,8 @@ def confirm_last(state: RunState, plan: Plan, gen: int, rollout_fn: Callable,
     keys = jax.random.split(k_conf, Kc)
     keys = jnp.concatenate([keys, jnp.repeat(keys[:1], n - Kc, 0)])
     kw = {"slot_mask": np.arange(n) < Kc} if host else {}
-    res = rollout_fn(genomes, keys, state.alpha, randomization, **kw)
+    res = rollout_fn(genomes, keys, state.alpha,
+                     randomization_lib.scheduled(randomization, gen, plan.widen_generations), **kw)
     f = jnp.asarray(res.fitness, jnp.float32)[:Kc]
     ok = jnp.asarray(res.valid, bool)[:Kc] & (f > _VIABLE)
     best, _, _, _ = confirm(state.best, c, f, ok,

@@ -261,6 +261,43 @@ def sample(key: jax.Array, ranges: Ranges) -> Params:
     return Params(**out)
 
 
+#: the nominal robot's value of each quantity that :func:`widened` narrows toward (factors
+#: 1, shifts and noise 0; the delays their range's lower end, the fixed delay)
+_NOMINAL_POINT = dict(torque=1.0, speed=1.0, kp=1.0, armature=1.0, friction=1.0, payload=0.0,
+                      slope=0.0, com=0.0, sensor_noise=0.0)
+
+
+def widened(ranges: Optional[Ranges], s) -> Optional[Ranges]:
+    """Ranges narrowed toward the nominal robot by the factor ``s`` in 0 .. 1 (traced or
+    not): each end moves to ``p + s (end - p)``, p the nominal value clipped into the
+    range, so s = 1 gives ``ranges``, s = 0 the nominal robot; delays rounded to whole
+    ticks; the obstacle heights (a task setting) unchanged."""
+    if ranges is None:
+        return None
+    s = jnp.clip(jnp.asarray(s, jnp.float32), 0.0, 1.0)
+    out = {}
+    for name in Ranges._fields:
+        r = getattr(ranges, name)
+        if r is None or name == "obstacle":
+            out[name] = r
+            continue
+        r = jnp.asarray(r)
+        lo, hi = r[0].astype(jnp.float32), r[1].astype(jnp.float32)
+        p = jnp.clip(_NOMINAL_POINT.get(name, lo), lo, hi)
+        w = jnp.stack([p + s * (lo - p), p + s * (hi - p)])
+        out[name] = jnp.round(w).astype(jnp.int32) if name in _INT_FIELDS else w
+    return Ranges(**out)
+
+
+def scheduled(ranges: Optional[Ranges], gen, generations: int) -> Optional[Ranges]:
+    """The ranges of generation ``gen`` (traced or not) under a linear widening over the
+    first ``generations``: :func:`widened` by ``min(gen / generations, 1)``; 0 = no
+    schedule (``ranges`` itself)."""
+    if generations <= 0 or ranges is None:
+        return ranges
+    return widened(ranges, jnp.minimum(jnp.asarray(gen, jnp.float32) / generations, 1.0))
+
+
 @jax.jit
 def sample_batch(keys: jax.Array, ranges: Ranges) -> Params:
     """:func:`sample` for (P, 2) row keys -> Params with a leading axis P (jitted)."""

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from neuroevo import coevolution, evolution, migration, modules, rollout, selection, variation
+from neuroevo import randomization as R
 
 LAYOUT = modules.LegLayout(max_hidden=2)
 
@@ -185,6 +186,37 @@ def test_best_record_changes_only_on_a_confirmed_improvement():
     assert int(st3.best.generation) == 0
     assert float(st3.best.fitness) == float(st2.best.fitness)
     assert float(m2["confirmed_fitness"]) < float(st2.best.fitness)
+
+
+def test_widening_schedule_narrows_the_ranges_and_the_record_follows_the_candidates():
+    """With ``widen_generations`` W, generation g's rollout gets the ranges narrowed by
+    g / W (``randomization.scheduled``) and, while the confirmations run at narrowed
+    ranges, a worse confirmed candidate replaces the record; from W on, the plain rule."""
+    seen = []
+    base_fn = fake_rollout(noise=0.0)
+
+    def recording(genomes, keys, alpha, randomization=None, slot_mask=None):
+        seen.append(np.asarray(randomization.torque))
+        return base_fn(genomes, keys, alpha, randomization, slot_mask)
+
+    ranges = R.as_arrays(R.Ranges(torque=(0.8, 1.2)))
+    st = _state(islands=1)
+    plan = evolution.Plan(islands=1, starts=2, confirm_starts=3, widen_generations=4)
+    fn = evolution.make_host_generation(plan, recording)
+    st1, _ = fn(st, 0, ranges)
+    st2, _ = fn(st1, 1, ranges)
+    worse = st2._replace(candidate=st2.candidate._replace(
+        fore=st2.candidate.fore._replace(bias=st2.candidate.fore.bias - 5.0),
+        generation=jnp.asarray(1, jnp.int32)))
+    st3, m = fn(worse, 2, ranges)
+    assert float(m["confirmed_fitness"]) < float(st2.best.fitness)
+    assert int(st3.best.generation) == 1          # taken although worse: widening
+    late = worse._replace(candidate=worse.candidate._replace(
+        generation=jnp.asarray(3, jnp.int32)))
+    st4, _ = fn(late, 4, ranges)                  # confirmed at full ranges: plain rule
+    assert int(st4.best.generation) == 0
+    np.testing.assert_allclose(np.stack(seen), [[1.0, 1.0], [0.95, 1.05], [0.9, 1.1],
+                                                [0.8, 1.2]], rtol=1e-6)
 
 
 def test_noisy_lucky_draw_is_not_kept():

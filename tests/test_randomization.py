@@ -490,3 +490,37 @@ def test_com_shift_and_sensor_noise_hand_checked(setup):
     np.testing.assert_allclose(batch[4, 1], 0.01 * z, rtol=1e-6)
     assert not np.array_equal(batch[3, 1], batch[4, 1])          # a new draw every tick
     assert 0.005 < batch[:, 3].std() < 0.02 and 0.01 < batch[:, 2].std() < 0.04
+
+
+def test_widened_ranges_hand_checked():
+    """widened(r, s): each end moves to p + s (end - p), p the nominal value (factors 1,
+    shifts 0, the delays' lower end); s = 1 is the ranges bit for bit, obstacles kept."""
+    r = R.as_arrays(R.Ranges(torque=(0.8, 1.2), payload=(0.0, 0.12), slope=(-0.04, 0.04),
+                             latency_cmd=(1, 5), latency_sensor=(0, 5), obstacle=(0.0, 1.0),
+                             friction=(1.1, 1.5)))
+    full = R.widened(r, 1.0)
+    for name in R.Ranges._fields:
+        a, b = getattr(r, name), getattr(full, name)
+        assert (a is None) == (b is None)
+        if a is not None:
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+            assert np.asarray(b).dtype == np.asarray(a).dtype
+    zero, half = R.widened(r, 0.0), R.widened(r, 0.5)
+    np.testing.assert_allclose(np.asarray(zero.torque), [1.0, 1.0])
+    np.testing.assert_allclose(np.asarray(half.torque), [0.9, 1.1], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(half.payload), [0.0, 0.06], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(half.slope), [-0.02, 0.02], rtol=1e-6)
+    # a range without the nominal value narrows toward its nearest end
+    np.testing.assert_allclose(np.asarray(zero.friction), [1.1, 1.1], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(half.friction), [1.1, 1.3], rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(zero.latency_cmd), [1, 1])
+    np.testing.assert_array_equal(np.asarray(half.latency_cmd), [1, 3])
+    np.testing.assert_array_equal(np.asarray(half.latency_sensor), [0, 2])   # 2.5 rounds to even
+    assert np.asarray(half.latency_cmd).dtype == np.int32
+    for w in (zero, half):
+        np.testing.assert_array_equal(np.asarray(w.obstacle), [0.0, 1.0])
+    assert R.scheduled(r, 7, 0) is r and R.scheduled(None, 3, 10) is None
+    np.testing.assert_allclose(np.asarray(R.scheduled(r, 5, 10).torque), [0.9, 1.1], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(R.scheduled(r, 50, 10).torque), [0.8, 1.2])
+    with pytest.raises(ValueError, match="dr_widen_generations"):
+        config.from_preset("tiny", dr_widen_generations=-1)
