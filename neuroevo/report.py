@@ -336,7 +336,11 @@ def _short_command(cmd: str) -> str:
 
 def _machine(device, backend) -> str:
     """The machine of a result, short: its device string without the backend and jax
-    parts and without parenthesised remarks, then the simulation backend in brackets."""
+    parts and without parenthesised remarks, then the simulation backend in brackets; an
+    accelerator named in the jax part ("jax 0.11 on gpu (NVIDIA H100)") is the machine."""
+    accel = re.search(r"jax \S+ on (?:gpu|tpu|cuda|rocm) \(([^)]*)\)", str(device or ""))
+    if accel:
+        return f"{accel.group(1)} ({backend})" if backend else accel.group(1)
     text = re.sub(r"\s*\([^)]*\)", "", str(device or ""))
     parts = [s.strip() for s in text.split(";")]
     parts = [s for s in parts if s and not s.startswith(("backend ", "jax "))]
@@ -392,8 +396,10 @@ def readme_results(root=None) -> str:
         seed = tuned.get("seed", meta.get("seed"))
         version = next((v for v in ((json.loads(p.read_text()).get("metadata") or {})
                                     .get("code_version") for p in files) if v), None)
+        backend = tuned.get("backend") or meta.get("backend")
+        physics = tuned.get("physics") or meta.get("physics")
         machine = _machine(tuned.get("device") or meta.get("device"),
-                           tuned.get("backend") or meta.get("backend"))
+                           f"{backend}, {physics}" if backend and physics else backend)
         rows.append([link, speed, worst, "n/a" if seed is None else str(seed),
                      _cell(machine), f"`{_cell(version)}`" if version else "not recorded", made])
     L = [README_BEGIN,

@@ -244,3 +244,27 @@ def test_analyze_cli_robustness(tmp_path):
     assert "--robustness" in res["command"] and (tmp_path / "t.png").is_file()
     assert "| kp x0.5 | " in r.stdout and "Worst row: " in r.stdout   # every row counts
     assert "plausible changes" not in r.stdout
+
+
+def test_random_models_are_drawn_on_the_cpu(monkeypatch):
+    """The report's random models are drawn on the CPU device whatever the default device
+    (a GPU's float32 draws can differ in the last bit), and are the plain draws of
+    ``randomization.sample`` from keys ``fold_in(PRNGKey(seed), i)``."""
+    import jax
+    from neuroevo import randomization as R
+    import importlib
+    rob = importlib.import_module("neuroevo.analysis.robustness")
+
+    devices, real = [], R.sample
+
+    def recording(key, ranges):
+        devices.append({d.platform for d in key.devices()})
+        return real(key, ranges)
+
+    monkeypatch.setattr(R, "sample", recording)
+    vs = rob._random_variants(3, 5, None)
+    assert devices == [{"cpu"}] * 3
+    r = R.as_arrays(R.Ranges(**R.DEFAULT_RANGES))
+    p = real(jax.random.fold_in(jax.random.PRNGKey(5), 2), r)
+    assert vs[2]["name"] == "random 2"
+    assert vs[2]["params"]["torque"] == pytest.approx(float(p.torque), abs=0)

@@ -201,6 +201,9 @@ def test_short_command():
     assert report._machine("backend cmujoco; jax 0.10.2 on cpu (cpu); CPU AMD EPYC x2",
                            "cmujoco") == "CPU AMD EPYC x2 (cmujoco)"
     assert report._machine(None, None) == "not recorded"
+    assert report._machine("backend mjx; jax 0.11.2 on gpu (NVIDIA H100 80GB HBM3); CPU "
+                           "Intel(R) Xeon(R) Processor x16", "mjx, warp") \
+        == "NVIDIA H100 80GB HBM3 (mjx, warp)"
 
 
 def test_results_section_lists_what_exists(tmp_path):

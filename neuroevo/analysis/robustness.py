@@ -93,13 +93,18 @@ def _variant_speed(c, v: Mapping, trials, seed, protocol, scene) -> dict:
 def _random_variants(n, seed, ranges) -> list[dict]:
     """``n`` draws of the domain-randomisation distribution (``randomization.sample``,
     keys ``fold_in(PRNGKey(seed), i)``), as variants (latency included where drawn; the
-    joint-angle sensor noise left out: the speed protocol has none)."""
+    joint-angle sensor noise left out: the speed protocol has none). Drawn on the CPU
+    device, so that a report is the same on every machine (a GPU's float32 draws can differ
+    in the last bit, and a gait can be sensitive to that)."""
     import jax
     from neuroevo import randomization as R
-    r = R.as_arrays(R.Ranges(**dict(R.DEFAULT_RANGES if ranges is None else ranges)))
+    with jax.default_device(jax.devices("cpu")[0]):
+        r = R.as_arrays(R.Ranges(**dict(R.DEFAULT_RANGES if ranges is None else ranges)))
+        keys = [jax.random.fold_in(jax.random.PRNGKey(int(seed)), i) for i in range(int(n))]
+        draws = [R.sample(k, r) for k in keys]
     out = []
-    for i in range(int(n)):
-        p = R.sample(jax.random.fold_in(jax.random.PRNGKey(int(seed)), i), r)
+    for p in draws:
+        i = len(out)
         # (the speed protocol reads noise-free sensors: a sensor_noise draw is dropped, so
         # every row's variant is exactly what it simulated)
         d = {k: np.asarray(x).tolist() for k, x in p._asdict().items()
