@@ -22,14 +22,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import os
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import add_name_flag, device_info, save, table  # noqa: E402
+from common import add_name_flag, device_info, run_pinned, save, table  # noqa: E402
 
 #: the objectives compared (RunConfig overrides)
 VARIANTS: dict[str, dict] = {
@@ -42,16 +41,6 @@ VARIANTS: dict[str, dict] = {
 }
 #: today's nominal run (``--nominal``), the reference the robust runs are compared with
 REFERENCE = {"nominal": "NOMINAL"}
-
-
-def _pin(core_sets):
-    cores = core_sets.get()
-    try:
-        os.sched_setaffinity(0, cores)
-    except (AttributeError, OSError):
-        pass
-    n = len(cores)
-    os.cpu_count = lambda: n          # the C backend's thread count follows the pinning
 
 
 def _overrides(name):
@@ -175,18 +164,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.smoke:
         args.generations, args.trials, args.random = 2, 1, 1
-    avail = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
-        else list(range(os.cpu_count() or 1))
     jobs = [(v, None if args.main_job else _overrides(v), s, args.generations, args.trials,
              args.random, args.runs_dir, args.smoke) for s in args.seeds for v in args.variants]
-    n_par = max(1, min(len(jobs), len(avail) // args.cores))
-    ctx = mp.get_context("spawn")
-    core_sets = ctx.Queue()
-    for slot in range(n_par):
-        core_sets.put(set(avail[slot * args.cores:(slot + 1) * args.cores]) or set(avail))
     t0 = time.perf_counter()
-    with ctx.Pool(n_par, initializer=_pin, initargs=(core_sets,)) as pool:
-        out = pool.map(_one, jobs, chunksize=1)
+    out = run_pinned(_one, jobs, args.cores)
     if args.main_job:
         cols = ["variant", "seed", "wall_s", "evolved_nominal_cm_s", "evolved_worst_cm_s",
                 "evolved_min_kept", "final_nominal_cm_s", "final_worst_cm_s", "final_worst_row",

@@ -105,3 +105,36 @@ def timed(fn, *args, repeats=1):
         out = jax.block_until_ready(fn(*args))
         best = min(best, time.perf_counter() - t0)
     return first, best, out
+
+
+def _pin(core_sets):
+    """Pool initializer: pin this worker to one set of cores from the queue; the C
+    backend's thread count follows (os.cpu_count)."""
+    cores = core_sets.get()
+    try:
+        os.sched_setaffinity(0, cores)
+    except (AttributeError, OSError):
+        pass
+    n = len(cores)
+    os.cpu_count = lambda: n
+
+
+def run_pinned(fn, jobs, cores: int, on_result=None) -> list:
+    """``[fn(job) for job in jobs]`` in worker processes of ``cores`` CPU cores each (as
+    many at once as this process's cores allow), in order; ``on_result(result)`` as each
+    comes back (so that a run cut off keeps what finished)."""
+    import multiprocessing as mp
+    avail = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
+        else list(range(os.cpu_count() or 1))
+    n_par = max(1, min(len(jobs), len(avail) // cores))
+    ctx = mp.get_context("spawn")
+    core_sets = ctx.Queue()
+    for slot in range(n_par):
+        core_sets.put(set(avail[slot * cores:(slot + 1) * cores]) or set(avail))
+    out = []
+    with ctx.Pool(n_par, initializer=_pin, initargs=(core_sets,)) as pool:
+        for r in pool.imap(fn, jobs, chunksize=1):
+            out.append(r)
+            if on_result is not None:
+                on_result(r)
+    return out

@@ -149,6 +149,8 @@ class RunConfig:
         5.0, "tuning episode, simulated s (> 2: 1.5 s run-up + timing)")
     tune_episodes: int = _opt(2, "robots per candidate and ES iteration, averaged (>= 1)")
     tune_dr_nominal: bool = _opt(True, "with dr: the first of those robots is the nominal one")
+    tune_score_k: float = _opt(0.0, "a candidate's score: the mean over those robots less this "
+                               "times their standard deviation (0 .. 4)")
     # --- bookkeeping ------------------------------------------------------------
     time_budget_min: float = _opt(0.0, "stop evolving after this many minutes (0: off; the "
                                   "generation count then depends on the machine's speed)")
@@ -268,6 +270,7 @@ def _check_run(cfg: RunConfig, need) -> None:
     need(cfg.tune_sigma > 0, "tune_sigma", "> 0")
     need(cfg.tune_lr > 0, "tune_lr", "> 0")
     need(1 <= cfg.tune_episodes <= 64, "tune_episodes", "1 .. 64")
+    need(0 <= cfg.tune_score_k <= 4, "tune_score_k", "0 .. 4")
     need(cfg.tune_episode_s > 2.0, "tune_episode_s", "> 2 s (1.5 s run-up + timing)")
 
 #: Named presets; flags given on the command line override them.
@@ -341,7 +344,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
                   "cost_neuron", "cost_synapse", "variation", "coord_weight_limit",
                   "leg_p_w", "leg_sigma_w", "leg_p_b", "leg_sigma_b"),
     "tuning": ("tune_iterations", "tune_pop", "tune_sigma", "tune_lr", "tune_episode_s",
-               "tune_episodes", "tune_dr_nominal"),
+               "tune_episodes", "tune_dr_nominal", "tune_score_k"),
     "protocol": ("eval_scene", "speed_trials", "robustness_trials", "robustness_random"),
     "checkpoints": ("checkpoint_every", "keep_checkpoints"),
 }

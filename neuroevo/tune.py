@@ -61,7 +61,7 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
          lr_final: float | None = 0.02, sigma_final: float | None = None,
          objective: Callable | None = None, nthread: int | None = None,
          callback: Callable | None = None, verbose: bool = False, randomization=None,
-         dr_nominal: bool = False, scene=None, physics: str = "auto"):
+         dr_nominal: bool = False, scene=None, physics: str = "auto", score_k: float = 0.0):
     """Tune a controller's continuous parameters with OpenAI-ES + Adam.
 
     ctrl: Controller / dict / JSON path (a controller of the ERS-7).
@@ -85,7 +85,8 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
     randomization: domain randomisation of the objective (:mod:`neuroevo.tuning.objective`;
       Ranges or a dict like ``randomization.DEFAULT_RANGES``; None = the nominal robot);
       use ``episodes`` > 1 to average over several robots per iteration; ``dr_nominal``:
-      the first of them is the nominal robot.
+      the first of them is the nominal robot; ``score_k``: a candidate's score is the
+      mean over the episodes less ``score_k`` times their standard deviation.
 
     Returns (tuned controller dict, history dict with "rows" per iteration, "theta",
     "params" (raw values), "param_names", "config", "wall_s", "freq_hz_before/after").
@@ -96,7 +97,7 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
     scene = episode.resolve_model_path(c) if scene is None else ers7.resolve_model_path(scene)
     settings = dict(episode_s=episode_s, runup_s=runup_s, drift_weight=drift_weight,
                     init_noise=init_noise, episodes=episodes, randomization=randomization,
-                    dr_nominal=dr_nominal)   # the objective's settings, recorded in config
+                    dr_nominal=dr_nominal, score_k=score_k)   # recorded in config
     objective, used_backend = _objective(objective, space, backend=backend, nthread=nthread,
                                          scene=scene, physics=physics, **settings)
     theta, rows = es_optimize(objective, np.zeros(space.dim), iterations, pop_size, sigma, lr,
@@ -135,7 +136,8 @@ def _progress(verbose, callback):
 
 def _stage_config(space, *, iterations, pop_size, sigma, lr, seed, backend, episode_s,
                   runup_s, groups, tie, drift_weight, init_noise, episodes, weight_decay,
-                  select, lr_final, sigma_final, scene, randomization, dr_nominal) -> dict:
+                  select, lr_final, sigma_final, scene, randomization, dr_nominal,
+                  score_k=0.0) -> dict:
     """The tuning stage's settings as recorded in the history and the tuned controller's
     metadata (``backend``: the objective's, or ``"custom objective"``)."""
     return {"iterations": int(iterations), "pop_size": int(pop_size),
@@ -148,7 +150,7 @@ def _stage_config(space, *, iterations, pop_size, sigma, lr, seed, backend, epis
             "select": select, "lr_final": lr_final, "sigma_final": sigma_final,
             "scene": repo_relative(scene),
             "randomization": ranges_dict(randomization),
-            "dr_nominal": bool(dr_nominal),
+            "dr_nominal": bool(dr_nominal), "score_k": float(score_k),
             "optimizer": "OpenAI-ES (antithetic, centred ranks) + optax.adam",
             "device": device_description(backend)}
 

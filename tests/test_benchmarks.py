@@ -337,3 +337,22 @@ def test_same_results_compares_bit_for_bit():
     assert not sr.same(a, {"n": 3, "x": a["x"], "s": a["s"]})
     assert not sr.same(a, {**a, "s": [0.5, 0.0]})
     assert not sr.same(a, {**a, "n": 4})
+
+
+@pytest.mark.slow
+def test_bench_tuning_smoke(tmp_path, cache_env):
+    """Two tuning variants from the committed evolved controller: each row comes from its
+    own robustness report (the main job's), and the variants' settings reach the stage."""
+    out = _run("bench_tuning.py", tmp_path, cache_env, "--variants", "main-job", "k1",
+               "--runs-dir", str(tmp_path / "runs"))
+    assert "worst_cm_s" in out
+    d = json.loads((tmp_path / "bench_tuning_smoke.json").read_text())
+    rows = {r["variant"]: r for r in d["results"]}
+    assert set(rows) == {"main-job", "k1"}
+    for name, r in rows.items():
+        rob = json.loads((tmp_path / "runs" / name / "robustness.json").read_text())["final"]
+        assert r["worst_cm_s"] == rob["summary"]["worst_speed_cm_s"]
+        assert r["nominal_cm_s"] == rob["nominal"]["mean_speed_all_cm_s"]
+        hist = json.loads((tmp_path / "runs" / name / "tune_history.json").read_text())
+        assert hist["config"]["score_k"] == (1.0 if name == "k1" else 0.0)
+        assert hist["config"]["episodes"] == 2

@@ -205,6 +205,12 @@ def test_objective_randomization(seed_ctrl):
     want = (tune.SpeedObjective(sp, **kw).episode(g, k0)["score"] +
             weak.episode(g, k1)["score"]) / 2
     np.testing.assert_allclose(mix(th, key)["score"], want)
+    # score_k: the mean over the episodes less k x their (population) standard deviation
+    a = tune.SpeedObjective(sp, **kw).episode(g, k0)["score"]
+    b = weak.episode(g, k1)["score"]
+    spread = tune.SpeedObjective(sp, randomization=R.fixed(torque=0.3), episodes=2,
+                                 dr_nominal=True, score_k=1.5, **kw)
+    np.testing.assert_allclose(spread(th, key)["score"], (a + b) / 2 - 1.5 * np.abs(a - b) / 2)
     _, hist = tune.tune(seed_ctrl, iterations=1, pop_size=2, groups=("posture",),
                         randomization={"torque": (0.9, 1.0)}, dr_nominal=True, **kw)
     assert hist["config"]["randomization"] == {"torque": [pytest.approx(0.9), 1.0]}

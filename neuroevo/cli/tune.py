@@ -91,6 +91,9 @@ def _add_objective_flags(p):
                    help="flying-start run-up of the objective, s (default %(default)s)")
     p.add_argument("--episodes", type=int, default=1,
                    help="episodes per candidate per iteration (default 1)")
+    p.add_argument("--score-k", type=float, default=0.0,
+                   help="a candidate's score: the mean over its episodes less this times "
+                        "their standard deviation (default %(default)s: the mean)")
     p.add_argument("--drift-weight", type=float, default=0.5,
                    help="penalty per cm/s of sideways speed (default %(default)s)")
     p.add_argument("--noise", type=float, default=0.05,
@@ -158,7 +161,7 @@ def main(argv=None) -> int:
                             lr_final=args.lr_final, sigma_final=args.sigma_final,
                             verbose=not args.quiet, randomization=ranges,
                             nthread=args.nthread, dr_nominal=args.dr_nominal,
-                            physics=args.physics)
+                            physics=args.physics, score_k=args.score_k)
     from neuroevo.evaluate import speed_protocol
     after_full = speed_protocol(tuned, trials=args.trials, seed=0)
     print(format_speed_table(after_full))

@@ -27,7 +27,8 @@ to the backend, which draws one robot per reset key (``randomization.sample``); 
 keeps common random numbers, so within an iteration every candidate meets the same
 ``episodes`` robots (keys split from the iteration key; the run-up rollout reuses the
 episode's key, hence its robot), and each iteration meets new ones. The score is the
-mean over those robots (a fall on any of them costs ``FALL_SCORE / episodes``). With
+mean over those robots (a fall on any of them costs ``FALL_SCORE / episodes``), less
+``score_k`` times their standard deviation (``score_k`` 0: the plain mean). With
 ``dr_nominal`` the first of the ``episodes`` robots is the nominal one (the score then
 weighs the nominal robot 1 / episodes, the random ones the rest).
 """
@@ -55,7 +56,7 @@ class SpeedObjective:
     def __init__(self, space: ParamSpace, backend="auto", episode_s=5.0, runup_s=1.5,
                  drift_weight=0.0, init_noise=0.05, episodes=1, scene="ers7_scene.xml",
                  nthread=None, env=None, randomization=None, dr_nominal=False,
-                 physics="auto"):
+                 physics="auto", score_k=0.0):
         from neuroevo import backends
         from neuroevo.envs import ers7
 
@@ -85,6 +86,7 @@ class SpeedObjective:
         self._rkw = {} if self.randomization is None else {
             "randomization": self.randomization}
         self.dr_nominal = bool(dr_nominal)
+        self.score_k = float(score_k)
 
     def episode(self, genomes, key, randomize=True):
         import jax
@@ -122,8 +124,8 @@ class SpeedObjective:
         res = {}
         for k in outs[0]:
             v = np.stack([o[k] for o in outs])
-            if k == "score":
-                res[k] = v.mean(0)
+            if k == "score":   # the mean over the robots, less score_k x their spread
+                res[k] = v.mean(0) - self.score_k * v.std(0) if self.score_k else v.mean(0)
             elif k == "fallen":
                 res[k] = v.max(0)
             else:
