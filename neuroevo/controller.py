@@ -78,25 +78,12 @@ class Controller(NamedTuple):
         """Neuron slots N."""
         return int(np.shape(self.initial_activation)[-1])
 
-    @property
-    def names(self) -> tuple:
-        return self.info.names
-
-    @property
-    def kinds(self) -> tuple:
-        return self.info.kinds
-
-    @property
-    def sensors(self) -> tuple:
-        return self.info.sensors
-
-    @property
-    def actuators(self) -> tuple:
-        return self.info.actuators
-
-    @property
-    def model(self) -> str:
-        return self.info.model
+    # the static Info's fields, read through the record
+    names = property(lambda self: self.info.names, doc="Neuron names.")
+    kinds = property(lambda self: self.info.kinds, doc="Neuron kinds.")
+    sensors = property(lambda self: self.info.sensors, doc="Sensor names, in tick order.")
+    actuators = property(lambda self: self.info.actuators, doc="Actuator names, in tick order.")
+    model = property(lambda self: self.info.model, doc="The MJCF model file.")
 
     @property
     def update_hz(self) -> float:

@@ -84,9 +84,8 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
     weight_decay, select, lr_final, sigma_final: see :func:`es_optimize`.
     randomization: domain randomisation of the objective (:mod:`neuroevo.tuning.objective`;
       Ranges or a dict like ``randomization.DEFAULT_RANGES``; None = the nominal robot);
-      use ``episodes`` > 1 to average over several robots per iteration; ``dr_nominal``:
-      the first of them is the nominal robot; ``score_k``: a candidate's score is the
-      mean over the episodes less ``score_k`` times their standard deviation.
+      use ``episodes`` > 1 to average over several robots per iteration (less ``score_k``
+      times their standard deviation); ``dr_nominal``: the first is the nominal robot.
 
     Returns (tuned controller dict, history dict with "rows" per iteration, "theta",
     "params" (raw values), "param_names", "config", "wall_s", "freq_hz_before/after").

@@ -34,7 +34,7 @@ BENCH = ROOT / "benchmarks"
 #: the command-line scripts of benchmarks/ (each has a build_parser())
 BENCH_SCRIPTS = ("bench_backends", "bench_cpu_limit", "bench_es", "bench_evolution",
                  "bench_fill", "bench_objectives", "bench_randomization", "bench_rollout",
-                 "bench_timestep", "run_throughput", "sweep_evolution")
+                 "bench_timestep", "bench_tuning", "run_throughput", "sweep_evolution")
 
 
 @functools.lru_cache(maxsize=None)
@@ -60,6 +60,7 @@ PARSERS = {
 #: flags whose default is a committed file the script only reads
 # flags whose default names a committed file the script only reads
 READ_ONLY_DEFAULTS = {"benchmarks/bench_es.py": {"--controller"},
+                      "benchmarks/bench_tuning.py": {"--controller"},
                       "make_report": {"--evolved", "--tuned"}}
 
 

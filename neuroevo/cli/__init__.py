@@ -32,3 +32,20 @@ def command_line(script: str, argv) -> str:
             or prog in ("-c", "pytest", "__main__.py") else [prog])
     args = [repo_relative(a) if os.path.isabs(a) else a for a in map(str, argv)]
     return " ".join(head + args)
+
+
+def add_number_flags(parser, rows) -> None:
+    """One flag per row ``(flag, type, default, help)`` of ``parser`` (or an argument
+    group), its help ending with ``(default <default>)``."""
+    for flag, kind, default, text in rows:
+        parser.add_argument(flag, type=kind, default=default, help=f"{text} (default {default})")
+
+
+def controller_parser(doc: str, controller_help: str):
+    """The parser of a command on one controller file: ``doc`` as its description (kept
+    as written), the positional ``controller`` path."""
+    import argparse
+    p = argparse.ArgumentParser(description=doc,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("controller", type=Path, help=controller_help)
+    return p

@@ -19,14 +19,13 @@ the controller's file name).
 
 In a checkout, ``python experiments/analyze.py`` is the same command.
 """
-import argparse
 import json
 import sys
 import time
 from pathlib import Path
 
 from neuroevo import analysis
-from neuroevo.cli import command_line
+from neuroevo.cli import add_number_flags, command_line, controller_parser
 from neuroevo.export import ControllerFormatError
 from neuroevo.files import atomic_write_text, repo_relative
 
@@ -34,18 +33,14 @@ SECTIONS = ("duty_factor", "lesions", "inputs", "frequency", "posture", "heading
 
 
 def build_parser():
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("controller", type=Path, help="neuroevo-controller/1 JSON")
+    p = controller_parser(__doc__, "neuroevo-controller/1 JSON")
     p.add_argument("--out", type=Path, default=None,
                    help="output directory (default: analysis_NAME, with --robustness "
                         "robustness, in the current directory; NAME the controller's)")
-    p.add_argument("--trials", type=int, default=10,
-                   help="speed-protocol trials for the baseline and lesions (default 10)")
-    p.add_argument("--sweep-trials", type=int, default=10,
-                   help="trials per frequency point (default 10)")
-    p.add_argument("--posture-trials", type=int, default=5,
-                   help="trials per posture point (default 5)")
+    add_number_flags(p, [
+        ("--trials", int, 10, "speed-protocol trials for the baseline and lesions"),
+        ("--sweep-trials", int, 10, "trials per frequency point"),
+        ("--posture-trials", int, 5, "trials per posture point")])
     p.add_argument("--freqs", type=float, nargs="+", default=None,
                    help="CPG frequencies, Hz (default 1.4 1.6 ... 2.6)")
     p.add_argument("--posture-deltas", type=float, nargs="+",
@@ -64,14 +59,11 @@ def build_parser():
     g = p.add_argument_group("robustness report")
     g.add_argument("--robustness", action="store_true",
                    help="run the robustness report instead of the analysis")
-    g.add_argument("--robustness-trials", type=int, default=10,
-                   help="speed-protocol trials per model change / random model (default 10)")
-    g.add_argument("--random-models", type=int, default=8,
-                   help="random models of the randomisation distribution (default 8)")
-    g.add_argument("--freq-trials", type=int, default=4,
-                   help="trials per frequency point, nominal model (default 4)")
-    g.add_argument("--freq-random", type=int, default=4,
-                   help="random models per frequency point, 1 trial each (default 4)")
+    add_number_flags(g, [
+        ("--robustness-trials", int, 10, "speed-protocol trials per model change / random model"),
+        ("--random-models", int, 8, "random models of the randomisation distribution"),
+        ("--freq-trials", int, 4, "trials per frequency point, nominal model"),
+        ("--freq-random", int, 4, "random models per frequency point, 1 trial each")])
     g.add_argument("--only", nargs="+", default=None, metavar="NAME",
                    help="only these single changes (names as printed; default: all)")
     g.add_argument("--name", default=None,

@@ -15,14 +15,12 @@ import json
 import sys
 from pathlib import Path
 
+from neuroevo.cli import controller_parser
 from neuroevo.files import atomic_write_text, jsonable, repo_relative
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("controller", type=Path,
-                   help="neuroevo-controller/1 JSON file with the tropism inputs")
+    p = controller_parser(__doc__, "neuroevo-controller/1 JSON file with the tropism inputs")
     p.add_argument("--trials", type=int, default=5, help="starts per bearing (default: 5)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the starts' joint noise (default: 0)")

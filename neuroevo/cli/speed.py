@@ -15,15 +15,14 @@ import json
 import sys
 from pathlib import Path
 
+from neuroevo.cli import controller_parser
 from neuroevo.evaluate import format_speed_table, speed_protocol
 from neuroevo.export import ControllerFormatError
 from neuroevo.files import atomic_write_text, model_file
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("controller", type=Path, help="neuroevo-controller/1 JSON file")
+    p = controller_parser(__doc__, "neuroevo-controller/1 JSON file")
     p.add_argument("--trials", type=int, default=10, help="trials (default 10)")
     p.add_argument("--seed", type=int, default=0, help="seed of the joint noise (default 0)")
     p.add_argument("--runup", type=float, default=3.0, help="run-up, s (default 3)")

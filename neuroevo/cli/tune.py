@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 from neuroevo import tune
-from neuroevo.cli import command_line
+from neuroevo.cli import add_number_flags, command_line, controller_parser
 from neuroevo.config import BACKENDS, RunConfig
 from neuroevo.cpp import save_cpp
 from neuroevo.evaluate import format_speed_table
@@ -34,9 +34,7 @@ from neuroevo.files import atomic_write_text, repo_relative
 
 
 def build_parser():
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("controller", type=Path, help="neuroevo-controller/1 JSON to tune")
+    p = controller_parser(__doc__, "neuroevo-controller/1 JSON to tune")
     p.add_argument("--out", type=Path, default=None,
                    help="tuned controller JSON; beside it OUT.cpp, OUT.history.json and "
                         "OUT.history.png (default: NAME.tuned.json in the current "
@@ -87,17 +85,13 @@ def _add_objective_flags(p):
     p.add_argument("--physics", default="auto", choices=("auto", "jax", "warp"),
                    help="MJX physics: jax, warp (MuJoCo Warp) or auto (warp on a GPU "
                         "with warp-lang, else jax); MJX backend only")
-    p.add_argument("--runup", type=float, default=1.5,
-                   help="flying-start run-up of the objective, s (default %(default)s)")
-    p.add_argument("--episodes", type=int, default=1,
-                   help="episodes per candidate per iteration (default 1)")
-    p.add_argument("--score-k", type=float, default=0.0,
-                   help="a candidate's score: the mean over its episodes less this times "
-                        "their standard deviation (default %(default)s: the mean)")
-    p.add_argument("--drift-weight", type=float, default=0.5,
-                   help="penalty per cm/s of sideways speed (default %(default)s)")
-    p.add_argument("--noise", type=float, default=0.05,
-                   help="reset joint noise U(-noise, noise), rad (default %(default)s)")
+    add_number_flags(p, [
+        ("--runup", float, 1.5, "flying-start run-up of the objective, s"),
+        ("--episodes", int, 1, "episodes per candidate per iteration"),
+        ("--score-k", float, 0.0, "a candidate's score: the mean over its episodes less this "
+         "times their standard deviation (0: the mean)"),
+        ("--drift-weight", float, 0.5, "penalty per cm/s of sideways speed"),
+        ("--noise", float, 0.05, "reset joint noise U(-noise, noise), rad")])
     p.add_argument("--groups", nargs="+", default=list(tune.DEFAULT_GROUPS),
                    choices=tune.GROUPS, help="parameter groups (default: %(default)s)")
     p.add_argument("--scale", action="append", default=[], metavar="GROUP=VALUE",
