@@ -30,6 +30,7 @@ robustness:
   dr_sensor_noise_deg: 1.0
   dr_latency_cmd_max: 5
   dr_latency_sensor_max: 5
+  dr_widen_generations: 0
   obstacle_height_min: 0.0
 network:
   max_hidden: 3
@@ -66,6 +67,7 @@ tuning:
   tune_episode_s: 5.0
   tune_episodes: 2
   tune_dr_nominal: true
+  tune_score_k: 0.0
 protocol:
   eval_scene: ers7_scene.xml
   speed_trials: 10
