@@ -2,7 +2,7 @@
 
 Compares, for each population size P, on the same cores and the same worlds:
 
-* ``cmujoco``: :func:`neuroevo.backends.cmujoco.make_rollout_cmujoco`, the controller in
+* ``cmujoco``: :func:`neuroevo.simulation.backends.cmujoco.make_rollout_cmujoco`, the controller in
   the loop (eq. 1 tick between control steps, by default in numpy; eq. 2 afterwards in
   jitted JAX), with ``mask_done=False`` so that every world is stepped every tick (the
   same physics workload as the baselines); also with ``controller="jax"`` (the jitted
@@ -13,7 +13,7 @@ Compares, for each population size P, on the same cores and the same worlds:
   steps, full state and sensor recording, which ``mujoco.rollout`` always does);
 * ``bare batch``: ``mujoco.batch.Batch.rollout`` replaying the same set points (one
   call, nothing recorded): the C engine of the ``cmujoco`` backend without any Python;
-* ``mjx``: :func:`neuroevo.rollout.make_rollout` on the CPU (JAX's XLA CPU backend).
+* ``mjx``: :func:`neuroevo.simulation.rollout.make_rollout` on the CPU (JAX's XLA CPU backend).
 
 Both replays must end in the closed-loop run's final state (checked: "same worlds and
 steps"). Compile/first-call time and run time are reported separately; run times are the
@@ -62,9 +62,10 @@ import mujoco  # noqa: E402
 import mujoco.batch  # noqa: E402
 import mujoco.rollout  # noqa: E402
 
-from neuroevo import modules, network, rollout  # noqa: E402
-from neuroevo.backends import cmujoco  # noqa: E402
-from neuroevo.envs import ers7  # noqa: E402
+from neuroevo.core import network  # noqa: E402
+from neuroevo.simulation import modules, rollout  # noqa: E402
+from neuroevo.simulation.backends import cmujoco  # noqa: E402
+from neuroevo.simulation.envs import ers7  # noqa: E402
 
 
 def cpu_name() -> str:

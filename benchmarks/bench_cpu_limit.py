@@ -8,9 +8,9 @@ defaults, in one run so that machine load hits all of them alike:
 * C limit: ``mujoco.rollout.Rollout(nthread=all cores).rollout`` stepping P worlds for
   ticks x substeps steps in one call, open loop (the set points the closed-loop C
   backend produced, replayed); also ``mujoco.batch.Batch.rollout`` (nothing recorded);
-* MJX on CPU: ``neuroevo.rollout.make_rollout`` (the rollout ``bench_rollout.py``
+* MJX on CPU: ``neuroevo.simulation.rollout.make_rollout`` (the rollout ``bench_rollout.py``
   times), network in the loop;
-* the C MuJoCo backend (``neuroevo.backends.cmujoco``, network in the loop).
+* the C MuJoCo backend (``neuroevo.simulation.backends.cmujoco``, network in the loop).
 
 This is a thin wrapper of ``bench_backends.bench_one`` (which does all the measuring:
 the C cases interleaved best-of-``--reps``, MJX best-of-``--reps`` in a fresh worker
@@ -93,8 +93,8 @@ def main(argv=None):
     if args.smoke:
         args.pops, args.ticks, args.reps = [4], 10, 1
 
-    from neuroevo import rollout
-    from neuroevo.envs import ers7
+    from neuroevo.simulation import rollout
+    from neuroevo.simulation.envs import ers7
 
     nthread = args.nthread or os.cpu_count() or 1
     env = ers7.ERS7Env(scene=args.scene, init_noise=0.02)

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The tuning stage's OpenAI-ES: the hand-written loop (``neuroevo.tuning.es.es_optimize``)
+"""The tuning stage's OpenAI-ES: the hand-written loop (``neuroevo.analysis.tuning.es.es_optimize``)
 vs evosax's ``Open_ES`` with the same optax optimiser, on the same budget.
 
 Both optimisers get the same population (antithetic pairs), the same constant sigma, the
@@ -81,7 +81,7 @@ def make_analytic(name, dim, noise):
 def run_hand(objective, dim, cfg, seed):
     import numpy as np
 
-    from neuroevo.tuning.es import es_optimize
+    from neuroevo.analysis.tuning.es import es_optimize
 
     calls = [0]
 
@@ -105,7 +105,7 @@ def run_evosax(objective, dim, cfg, seed):
     import optax
     from evosax.algorithms import Open_ES
 
-    from neuroevo.tuning.es import _optimizer
+    from neuroevo.analysis.tuning.es import _optimizer
 
     calls = [0]
     t0 = time.perf_counter()
@@ -170,7 +170,7 @@ def bench_physics(args, opts):
     import jax
     import numpy as np
 
-    from neuroevo import tune
+    from neuroevo.analysis import tune
 
     space = tune.ParamSpace(args.controller, tie="pairs")
     obj = tune.make_speed_objective(space, backend="cmujoco", episode_s=args.episode,
@@ -241,7 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--lr-final", type=float, default=0.02,
                     help="Adam learning rate at the last iteration (default: %(default)s)")
     ap.add_argument("--optimizers", nargs="+", default=list(OPTIMISERS), choices=OPTIMISERS,
-                    help="hand: neuroevo.tuning.es.es_optimize; evosax: evosax's Open_ES "
+                    help="hand: neuroevo.analysis.tuning.es.es_optimize; evosax: evosax's Open_ES "
                          "(default: %(default)s)")
     ap.add_argument("--physics", action="store_true",
                     help="also (b), the tuning stage's speed objective (default: off)")

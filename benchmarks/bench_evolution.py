@@ -30,7 +30,7 @@ import time
 
 from common import (add_name_flag, device_info, peak_memory_bytes, save, table,
                     timed)
-from neuroevo import config   # common puts the repository on sys.path
+from neuroevo.core import config  # common puts the repository on sys.path
 
 
 def compiled(fn, *args):
@@ -46,7 +46,9 @@ def coevo_state(p: int, max_hidden: int, seed: int = 0):
     """Co-evolution state of three populations of p slots, all alive (mutated seeds)."""
     import jax
 
-    from neuroevo import coevolution, modules, network
+    from neuroevo.core import network
+    from neuroevo.evolution import coevolution
+    from neuroevo.simulation import modules
 
     leg = modules.LegLayout(max_hidden=max_hidden)
     seeds = modules.seed_genomes(leg)
@@ -66,8 +68,10 @@ def bench_one(p, max_hidden, ticks, scheme, repeats):
     import jax.numpy as jnp
     import numpy as np
 
-    from neuroevo import coevolution, controller, network, rollout
-    from neuroevo.envs import ers7
+    from neuroevo.core import controller, network
+    from neuroevo.evolution import coevolution
+    from neuroevo.simulation import rollout
+    from neuroevo.simulation.envs import ers7
 
     state, layout, params = coevo_state(p, max_hidden)
     spec = rollout.make_spec(layout, ers7.default_io())

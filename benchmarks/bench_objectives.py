@@ -3,7 +3,7 @@
 
 Every variant is the cpu preset's evolution (domain randomisation and delays on, as the
 main job; no tuning stage) with one ``objective`` setting, at the same seeds and the same
-number of generations, so the variants differ only in how ``evolution.team_fitness``
+number of generations, so the variants differ only in how ``generation.team_fitness``
 forms a team's fitness from its starts (selection, the candidate and its confirmation on
 fresh randomised starts alike). Each run's kept best (``best.json``) is then scored by the
 project's robustness report (``neuroevo.analysis.robustness``: nominal, every single
@@ -44,7 +44,7 @@ REFERENCE = {"nominal": "NOMINAL"}
 
 
 def _overrides(name):
-    from neuroevo import config
+    from neuroevo.core import config
     return dict(config.NOMINAL) if name in REFERENCE else dict(VARIANTS[name])
 
 
@@ -52,7 +52,8 @@ def _main_job(name, seed, runs_dir):
     """The whole main job (``experiments/aibo_walk.py`` with the variant's flags: evolution,
     tuning, both robustness reports), resumed from its checkpoints if a run folder holds
     them; scored from its summary and robustness.json."""
-    from neuroevo import config, report
+    from neuroevo.core import config
+    from neuroevo.run import report
     overrides = _overrides(name)
     run_dir = Path(runs_dir) / f"{name}_s{seed}"
     cfg = config.from_preset("cpu", run_dir=str(run_dir), seed=seed, progress=False,
@@ -79,7 +80,9 @@ def _one(args):
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
     if overrides is None:
         return _main_job(name, seed, runs_dir)
-    from neuroevo import analysis, config, engine
+    from neuroevo import analysis
+    from neuroevo.core import config
+    from neuroevo.run import engine
 
     base = dict(run_dir=str(Path(runs_dir) / f"{name}_s{seed}"), seed=seed, progress=False,
                 backend="cmujoco", tune_iterations=0, generations=generations,

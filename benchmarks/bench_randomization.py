@@ -8,7 +8,7 @@ processes hits them alike:
 
 * ``off``: ``fn(genomes, key, alpha)`` (today's rollout);
 * ``latency``: the OPEN-R delays only (command 4, sensor 1 ticks: ring buffers);
-* ``dr``: the default ranges of ``neuroevo.randomization`` (every physical parameter
+* ``dr``: the default ranges of ``neuroevo.simulation.randomization`` (every physical parameter
   and both delays drawn per row; ``common_random_numbers=False`` so every world differs).
 
 The C backend steps every world for the whole episode here (``mask_done=False``, as
@@ -68,8 +68,10 @@ def main(argv=None):
     import jax
     import numpy as np
 
-    from neuroevo import backends, modules, network, randomization, rollout, variation
-    from neuroevo.envs import ers7
+    from neuroevo.core import network
+    from neuroevo.evolution import variation
+    from neuroevo.simulation import backends, modules, randomization, rollout
+    from neuroevo.simulation.envs import ers7
 
     info = device_info()
     layout = modules.RobotLayout(modules.LegLayout(max_hidden=args.max_hidden))

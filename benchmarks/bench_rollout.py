@@ -86,8 +86,10 @@ def main(argv=None):
     import jax.numpy as jnp
     import numpy as np
 
-    from neuroevo import coevolution, config, controller, modules, network, physics, randomization, rollout
-    from neuroevo.envs import ers7
+    from neuroevo.core import config, controller, network, physics
+    from neuroevo.evolution import coevolution
+    from neuroevo.simulation import modules, randomization, rollout
+    from neuroevo.simulation.envs import ers7
 
     info = device_info()
     layout = modules.RobotLayout(modules.LegLayout(max_hidden=args.max_hidden))

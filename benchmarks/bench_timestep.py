@@ -42,8 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    from neuroevo import evaluate, export, files
-    from neuroevo.envs import ers7
+    from neuroevo.core import export, files
+    from neuroevo.simulation import evaluate
+    from neuroevo.simulation.envs import ers7
 
     envs = {dt: ers7.ERS7Env(scene="ers7_scene.xml", timestep=dt) for dt in args.timesteps}
     rows = []

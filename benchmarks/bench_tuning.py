@@ -45,7 +45,8 @@ VARIANTS: dict[str, dict] = {
 def _one(args):
     name, controller, runs_dir, smoke = args
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    from neuroevo import config, report
+    from neuroevo.core import config
+    from neuroevo.run import report
 
     run_dir = Path(runs_dir) / name
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -15,7 +15,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from neuroevo import evaluate, report  # noqa: E402
+from neuroevo.run import report  # noqa: E402
+from neuroevo.simulation import evaluate  # noqa: E402
 
 
 def main() -> int:

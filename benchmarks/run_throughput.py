@@ -50,7 +50,7 @@ def model_timestep(scene) -> float:
     """The physics step of a scene's model file (what a run without ``timestep`` steps)."""
     import mujoco
 
-    from neuroevo.envs import ers7
+    from neuroevo.simulation.envs import ers7
     return float(mujoco.MjModel.from_xml_path(str(ers7.resolve_model_path(scene))).opt.timestep)
 
 
@@ -67,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    from neuroevo import config
+    from neuroevo.core import config
 
     cfg = config.load_config(args.run_dir / "config.yaml")
     dt = cfg.timestep or model_timestep(cfg.scene)

@@ -26,11 +26,18 @@ import numpy as np
 
 def dump(tree: str, out: str) -> None:
     sys.path[:0] = [tree, os.path.join(tree, "tests")]
+    import importlib.util
+
     import jax
     import neuroevo
-    from neuroevo import evaluate, randomization as R, rollout
-    from neuroevo.backends import cmujoco
-    from neuroevo.envs import ers7
+    if importlib.util.find_spec("neuroevo.simulation") is not None:   # the layered package
+        from neuroevo.simulation import evaluate, randomization as R, rollout
+        from neuroevo.simulation.backends import cmujoco
+        from neuroevo.simulation.envs import ers7
+    else:   # a tree from before the layer subpackages: one flat package
+        from neuroevo import evaluate, randomization as R, rollout
+        from neuroevo.backends import cmujoco
+        from neuroevo.envs import ers7
     import test_backends as tb
     assert os.path.realpath(neuroevo.__file__).startswith(os.path.realpath(tree))
     res = {}

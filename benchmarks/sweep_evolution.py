@@ -205,8 +205,10 @@ def _one(args):
     overrides = dict(overrides)
     preset = overrides.pop("preset", "cpu")
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    from neuroevo import config, evaluate, report
-    from neuroevo.envs import ers7
+    from neuroevo.core import config
+    from neuroevo.run import report
+    from neuroevo.simulation import evaluate
+    from neuroevo.simulation.envs import ers7
 
     base = dict(run_dir=str(Path(out_dir) / name), seed=seed, progress=False,
                 backend="cmujoco", tune_iterations=0, time_budget_min=budget_min,

@@ -3,7 +3,7 @@
     python docs/make_gait_gif.py                      # -> docs/figures/gait.gif
     python docs/make_gait_gif.py CONTROLLER.json --out walk.gif --seconds 3 --fps 12
 
-The frames come from the project's renderer (``neuroevo.render.render_video``, the same
+The frames come from the project's renderer (``neuroevo.analysis.render.render_video``, the same
 simulation as the speed protocol, camera tracking the trunk) as an MP4 in a temporary
 folder; the GIF keeps frames from ``--start`` s on, on one shared 128-colour palette.
 Needs an OpenGL backend (headless: ``MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa`` with
@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     import imageio.v2 as imageio
     from PIL import Image
-    from neuroevo import render
+    from neuroevo.analysis import render
 
     with tempfile.TemporaryDirectory() as tmp:
         mp4 = Path(tmp) / "walk.mp4"

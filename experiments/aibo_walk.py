@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The main job (``neuroevo.cli.walk``; installed: ``neuroevo-walk``). See --help.
+"""The main job (``neuroevo.run.cli.walk``; installed: ``neuroevo-walk``). See --help.
 
     python experiments/aibo_walk.py                      # 2-core CPU default (< 15 min)
     python experiments/aibo_walk.py --preset gpu         # one GPU, big populations
@@ -10,7 +10,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from neuroevo.cli.walk import main  # noqa: E402
+from neuroevo.run.cli.walk import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main(prog="aibo_walk.py"))

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The paper's analysis or the robustness report of a controller (``neuroevo.cli.analyze``;
+"""The paper's analysis or the robustness report of a controller (``neuroevo.run.cli.analyze``;
 installed: ``neuroevo-analyze``). See --help.
 
     python experiments/analyze.py runs/aibo_walk/best.json --out analysis_best
@@ -10,7 +10,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from neuroevo.cli.analyze import main  # noqa: E402
+from neuroevo.run.cli.analyze import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

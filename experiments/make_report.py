@@ -7,7 +7,7 @@ beside ours, with the commands, seeds and devices used; and README.md's results 
     python experiments/make_report.py --readme-only    # README.md's results table only
 
 README.md's results section (between ``<!-- results:begin -->`` and ``<!-- results:end -->``)
-is ``neuroevo.report.readme_results()``: one row per result controller in
+is ``neuroevo.run.report.readme_results()``: one row per result controller in
 experiments/results/ with its speed-protocol result, worst case, seed, machine, code
 version and command.
 
@@ -31,15 +31,16 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from neuroevo import analysis, report  # noqa: E402
-from neuroevo.export import load_controller, save_controller  # noqa: E402
-from neuroevo.files import atomic_write_text, repo_relative  # noqa: E402
+from neuroevo import analysis  # noqa: E402
+from neuroevo.core.export import load_controller, save_controller  # noqa: E402
+from neuroevo.core.files import atomic_write_text, repo_relative  # noqa: E402
+from neuroevo.run import report  # noqa: E402
 
 P = analysis.PAPER
 
 
 def seed_controller(path: Path) -> Path:
-    from neuroevo import modules
+    from neuroevo.simulation import modules
 
     d = modules.seed_controller(metadata={"origin": "seed controller (start of "
                                                     "evolution), 2.2 Hz CPG"})
@@ -57,7 +58,7 @@ def run_analysis(ctrl_path: Path, fig_dir: Path, json_path: Path, args, log) -> 
         if old.get("controller_sha256") == digest and old.get("budget") == budget(args):
             log(f"[report] reusing {json_path}")
             return old
-    from neuroevo import plots
+    from neuroevo.analysis import plots
 
     with plots.labelled(f"controller {rel(ctrl_path)}, seed {args.seed}"):
         res = analysis.analyze(ctrl_path, fig_dir, trials=args.trials,
@@ -183,7 +184,7 @@ def build_markdown(ev, tu, hist, info, args, md_path: Path) -> str:
                  "the *seed controller* (the start of evolution) stands in for the evolved "
                  "controller. Rerun this command once the evolution run has written it.\n")
     L.append("All our speeds are the project's speed protocol "
-             "(`neuroevo.evaluate.speed_protocol`: C MuJoCo, flat scene, 3 s flying start, "
+             "(`neuroevo.simulation.evaluate.speed_protocol`: C MuJoCo, flat scene, 3 s flying start, "
              "time for 1 m along the run-up heading, 10 trials with U(±0.05) rad joint "
              "noise, mean over successful trials). The paper's tuned speeds were measured "
              "on the real robot; ours are in simulation.\n")

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """See a controller walk: the interactive MuJoCo viewer, or an MP4 video
-(``neuroevo.cli.replay``, ``neuroevo.render``; installed: ``neuroevo-replay``). See --help.
+(``neuroevo.run.cli.replay``, ``neuroevo.analysis.render``; installed: ``neuroevo-replay``). See --help.
 
     python experiments/replay.py experiments/results/ers7_tuned.json              # viewer
     python experiments/replay.py experiments/results/ers7_tuned.json --video walk.mp4
@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from neuroevo.cli import replay  # noqa: E402  (imports no mujoco: the GL backend comes first)
+from neuroevo.run.cli import replay  # noqa: E402  (imports no mujoco: the GL backend comes first)
 
 if __name__ == "__main__":
     sys.exit(replay.main())

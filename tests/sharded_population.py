@@ -3,8 +3,10 @@ tests/test_distributed.py): four mutated fore-leg modules with the seed hind leg
 CPG, 25 ticks on the flat scene. Imported by their subprocesses (not a test module)."""
 import jax
 
-from neuroevo import modules, network, rollout, variation
-from neuroevo.envs import ers7
+from neuroevo.core import network
+from neuroevo.evolution import variation
+from neuroevo.simulation import modules, rollout
+from neuroevo.simulation.envs import ers7
 
 
 def population():

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from neuroevo import analysis as A
-from neuroevo import controller, cpg, export, modules
 from neuroevo.analysis.gait import _close_gaps
 from neuroevo.analysis.transforms import cpg_ring, input_neurons
-from neuroevo.envs import ers7
-from neuroevo.files import REPO_ROOT
+from neuroevo.core import controller, cpg, export
+from neuroevo.core.files import REPO_ROOT
+from neuroevo.simulation import modules
+from neuroevo.simulation.envs import ers7
 
 # Short protocol for tests: the seed controller walks slowly, so cap the timeout.
 FAST = {"timeout_s": 2.0, "runup_s": 1.0}
@@ -155,7 +156,7 @@ QUICK = {"runup_s": 1.0, "distance_m": 0.3, "timeout_s": 2.0}
 
 def test_robustness_grid_and_variant_model():
     import mujoco
-    from neuroevo import randomization as R
+    from neuroevo.simulation import randomization as R
     grid = {v["name"]: v for v in A.robustness_grid()}
     assert set(A.PLAUSIBLE) <= set(grid)
     assert all(grid[n]["plausible"] for n in A.PLAUSIBLE)
@@ -175,7 +176,7 @@ def test_robustness_grid_and_variant_model():
 def test_robustness_tiny(tmp_path):
     """Two single changes, one random model, a 2-point frequency sweep; each row is the
     speed protocol on the changed model (checked against a direct call)."""
-    from neuroevo import evaluate
+    from neuroevo.simulation import evaluate
     grid = [v for v in A.robustness_grid()
             if v["name"] in ("motor torque -20 %", "command latency 32 ms",
                              "sensor latency 32 ms")]
@@ -251,7 +252,7 @@ def test_random_models_are_drawn_on_the_cpu(monkeypatch):
     (a GPU's float32 draws can differ in the last bit), and are the plain draws of
     ``randomization.sample`` from keys ``fold_in(PRNGKey(seed), i)``."""
     import jax
-    from neuroevo import randomization as R
+    from neuroevo.simulation import randomization as R
     import importlib
     rob = importlib.import_module("neuroevo.analysis.robustness")
 

@@ -1,4 +1,4 @@
-"""The C MuJoCo population rollout (neuroevo.backends.cmujoco) against the MJX rollout.
+"""The C MuJoCo population rollout (neuroevo.simulation.backends.cmujoco) against the MJX rollout.
 
 Population: 8 assembled robot networks: the seed (seed legs + coordination genome), a
 mild bias mutant, two posture mutants that fall (after 86 and 104 ticks), a mild and a
@@ -42,9 +42,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import backends, modules, network, rollout
-from neuroevo.backends import cmujoco
-from neuroevo.envs import ers7
+from neuroevo.core import network
+from neuroevo.simulation import backends, modules, rollout
+from neuroevo.simulation.backends import cmujoco
+from neuroevo.simulation.envs import ers7
 
 P = 8
 T = 150

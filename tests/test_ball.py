@@ -7,9 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import ball, controller, cpp, export, modules, network, rollout, tropism
-from neuroevo.backends import cmujoco
-from neuroevo.envs import ers7
+from neuroevo.core import controller, cpp, export, network
+from neuroevo.simulation import ball, modules, rollout, tropism
+from neuroevo.simulation.backends import cmujoco
+from neuroevo.simulation.envs import ers7
 
 LEG = modules.LegLayout(max_hidden=2)
 LAY = modules.RobotLayout(LEG, tropism.N_INPUTS)
@@ -212,7 +213,7 @@ def test_replay_episode_moves_the_ball(env):
 
 
 def test_task_config():
-    from neuroevo import config
+    from neuroevo.core import config
 
     assert config.RunConfig().task == "walk"
     with pytest.raises(ValueError, match="'task'"):
@@ -223,7 +224,7 @@ def test_task_config():
 
 
 def test_protocol_reach_rule_and_turn_radius():
-    from neuroevo import ball_protocol as bp
+    from neuroevo.analysis import ball_protocol as bp
 
     c = _controller(ball_network(0, steer=0.0))
     # 0.3 m ahead of the trunk centre = 0.07 m from the nose: reached at the first tick;

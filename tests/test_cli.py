@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from neuroevo import config
-from neuroevo.cli import analyze, ball_protocol, replay, speed, tune, walk
+from neuroevo.core import config
+from neuroevo.run.cli import analyze, ball_protocol, replay, speed, tune, walk
 
 ROOT = Path(__file__).resolve().parents[1]
 

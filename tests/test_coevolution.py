@@ -4,8 +4,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import coevolution as co
-from neuroevo import modules, selection, variation
+from neuroevo.evolution import coevolution as co
+from neuroevo.evolution import selection, variation
+from neuroevo.simulation import modules
 
 LAYOUT = modules.LegLayout(max_hidden=2)
 ROBOT = modules.RobotLayout(LAYOUT)
@@ -323,7 +324,7 @@ def test_population_params():
     connector) and their overrides; the CPG keeps its structure and pays no size cost."""
     import numpy as np
 
-    from neuroevo import coevolution as co, variation
+    from neuroevo.evolution import coevolution as co, variation
 
     leg = co.variation_params("fore", max_hidden=3, p_w=0.3, sigma_b=None)
     ref = variation.gentle_variation_params(max_hidden=4, p_w=0.3)

@@ -1,4 +1,4 @@
-"""neuroevo.controller: the controller record and its one tick (numpy and jax, one network
+"""neuroevo.core.controller: the controller record and its one tick (numpy and jax, one network
 and a batch)."""
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import controller as C
-from neuroevo import export, network, tune
-from neuroevo.envs import ers7
+from neuroevo.analysis import tune
+from neuroevo.core import controller as C
+from neuroevo.core import export, network
+from neuroevo.simulation.envs import ers7
 
 TUNED = Path(__file__).resolve().parents[1] / "experiments" / "results" / "ers7_tuned.json"
 
@@ -198,7 +199,7 @@ def _kinds(role):
 def test_layout_roles_are_what_the_names_serialise(max_hidden):
     """RobotLayout.roles() (from the index maps) == roles_from_names of the layout's names
     (every slot) and of the exported seed controller's names (its alive slots)."""
-    from neuroevo import modules
+    from neuroevo.simulation import modules
     lay = modules.RobotLayout(modules.LegLayout(max_hidden))
     r = lay.roles()
     nl = lay.leg_capacity
@@ -218,7 +219,7 @@ def test_committed_controllers_roles():
     they name (the layout of the largest leg module the tests use)."""
     import json
 
-    from neuroevo import modules, tropism
+    from neuroevo.simulation import modules, tropism
     leg = modules.LegLayout(max(TEST_MAX_HIDDEN))
     walk, steer = modules.RobotLayout(leg), modules.RobotLayout(leg, tropism.N_INPUTS)
     paths = [p for p in sorted(RESULTS.glob("*.json"))
@@ -248,7 +249,7 @@ def test_the_policy_carries_the_roles():
     (network.to_controller with rollout.make_spec: the layout's roles, through jit as
     well), an exported file's (its names' roles), a padded file (controller.pad: the
     names' roles, padded); the tick ignores them."""
-    from neuroevo import modules, rollout
+    from neuroevo.simulation import modules, rollout
 
     lay = modules.RobotLayout(modules.LegLayout(3))
     s = modules.seed_genomes(lay.leg)

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from neuroevo import cpg
+from neuroevo.core import cpg
 
 # ENS3.md section 5 table: (f_u, f, phi at alpha -> 1, phi at alpha = 1.05)
 TABLE = [

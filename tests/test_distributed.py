@@ -36,7 +36,7 @@ SCRIPT = textwrap.dedent("""
         from jax.experimental import multihost_utils
         multihost_utils.sync_global_devices("start")
     import numpy as np
-    from neuroevo import rollout
+    from neuroevo.simulation import rollout
     from sharded_population import population    # tests/sharded_population.py
     env, spec, pop = population()
     pop = jax.tree.map(np.asarray, pop)       # the same host population in every process

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from neuroevo import config, config_flags, engine, export, report
+from neuroevo.core import config, config_flags, export
+from neuroevo.run import engine, report
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -128,7 +129,7 @@ def test_runtime_settings_applied_and_bad_values_rejected(tmp_path):
 
 
 def test_settings_unknown_key_names_file_and_key(tmp_path):
-    from neuroevo import settings
+    from neuroevo.evolution import settings
 
     p = tmp_path / "settings.yaml"
     p.write_text("hind.sigma_ww: 1\n")
@@ -253,7 +254,7 @@ def test_fitness_plot_marks_the_exported_record(tmp_path, monkeypatch):
     """The last generation's candidate is confirmed after the last log row, so the
     exported record can be newer than the log's kept best: the fitness plot marks it
     (and only then), at its generation and F."""
-    from neuroevo import plots
+    from neuroevo.analysis import plots
     figs = []
     monkeypatch.setattr(plots, "_save", lambda fig, path: figs.append(fig) or path)
     rows = [{"generation": g, "best_fitness": 10.0 * g, "mean_fitness": 5.0 * g,
@@ -278,7 +279,8 @@ def test_main_job_robustness_reports_plumbing(tmp_path, monkeypatch):
     summary entries (the final controller unprefixed; without tuning the evolved one is
     also the final one); robustness_trials = 0: no report."""
     import json
-    from neuroevo import analysis, report
+    from neuroevo import analysis
+    from neuroevo.run import report
     calls = []
 
     def fake(path, trials, n_random, seed, freqs, log):

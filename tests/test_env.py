@@ -1,4 +1,4 @@
-"""neuroevo.envs.ers7: the MJX environment (CPU, small).
+"""neuroevo.simulation.envs.ers7: the MJX environment (CPU, small).
 
 Compiled functions are shared through module-scoped fixtures: one env (the default
 obstacle scene), jit(reset), jit(step), and their vmapped versions for a batch of 3.
@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from neuroevo.envs import (CONTROL_HZ, HOME, JOINT_NAMES, LEGS, MODELS_DIR, OUTPUT_SCALE,
+from neuroevo.simulation.envs import (CONTROL_HZ, HOME, JOINT_NAMES, LEGS, MODELS_DIR, OUTPUT_SCALE,
                            ERS7Env, EnvState, default_io, foot_contacts)
 
 # MJX (float32) vs C MuJoCo (float64), same initial state and set points for 1 s:

@@ -1,4 +1,4 @@
-"""Tests of neuroevo.evaluate: C MuJoCo runs of exported controllers, speed protocol."""
+"""Tests of neuroevo.simulation.evaluate: C MuJoCo runs of exported controllers, speed protocol."""
 from __future__ import annotations
 
 import json
@@ -12,11 +12,11 @@ import pytest
 
 from pathlib import Path
 
-from neuroevo.envs import ers7
-from neuroevo.episode import Episode, bind_controller
-from neuroevo.files import MODELS_DIR, REPO_ROOT
-from neuroevo.evaluate import format_speed_table, run_controller, speed_protocol
-from neuroevo.export import FORMAT, ControllerFormatError, controller_from_dict
+from neuroevo.core.export import FORMAT, ControllerFormatError, controller_from_dict
+from neuroevo.core.files import MODELS_DIR, REPO_ROOT
+from neuroevo.simulation.envs import ers7
+from neuroevo.simulation.episode import Episode, bind_controller
+from neuroevo.simulation.evaluate import format_speed_table, run_controller, speed_protocol
 
 SCENE = "models/ers7_scene.xml"
 
@@ -148,7 +148,7 @@ def test_foot_contacts_match_contact_list():
 
 def test_seed_robot_network_runs():
     """The real pipeline: seed modules -> assemble -> export -> C MuJoCo."""
-    from neuroevo.modules import seed_controller
+    from neuroevo.simulation.modules import seed_controller
 
     d = seed_controller(metadata={"seed": 0})
     r = run_controller(d, seconds=2.0, record=True)
@@ -180,7 +180,7 @@ def test_errors():
 
 
 def test_cli(tmp_path, capsys):
-    from neuroevo.export import save_controller
+    from neuroevo.core.export import save_controller
     p = save_controller(hold_controller(), tmp_path / "hold.json")
     out = tmp_path / "speed.json"
     r = subprocess.run([sys.executable, str(REPO_ROOT / "experiments/measure_speed.py"),

@@ -1,4 +1,4 @@
-"""The island-model generation program (neuroevo.evolution) against hand-built cases.
+"""The island-model generation program (neuroevo.evolution.generation) against hand-built cases.
 
 A fake rollout (fitness = a function of the network plus a key-dependent noise) makes
 every expectation computable by hand; the real physics is covered by test_engine."""
@@ -9,8 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import coevolution, evolution, migration, modules, rollout, selection, variation
-from neuroevo import randomization as R
+from neuroevo.evolution import coevolution, generation, migration, selection, variation
+from neuroevo.simulation import modules, rollout
+from neuroevo.simulation import randomization as R
 
 LAYOUT = modules.LegLayout(max_hidden=2)
 
@@ -28,12 +29,12 @@ def _state(islands=2, slots=6, memory=4.0, **sel):
         var[n] = var[n]._replace(max_hidden=jnp.asarray(3, jnp.int32))
     sp = {n: selection.default_selection_params(memory=memory, mean_size=3.0, **sel)
           for n in coevolution.POPULATIONS}
-    evo = evolution.init_islands(jax.random.PRNGKey(3), seeds, islands, slots, 4, var)
-    params = evolution.island_params(coevolution.Params(var, sp), islands)
-    return evolution.init_run_state(evo, params, seeds, 0.05)
+    evo = generation.init_islands(jax.random.PRNGKey(3), seeds, islands, slots, 4, var)
+    params = generation.island_params(coevolution.Params(var, sp), islands)
+    return generation.init_run_state(evo, params, seeds, 0.05)
 
 
-_prepare = jax.jit(evolution.prepare, static_argnums=2)
+_prepare = jax.jit(generation.prepare, static_argnums=2)
 
 
 def fake_rollout(noise=1.0):
@@ -85,12 +86,12 @@ def test_memory_one_is_the_last_draw_bit_for_bit():
 
 def test_rows_common_starts_and_fresh_confirmation_keys():
     st = _state(islands=2)
-    plan = evolution.Plan(islands=2, starts=3, confirm_starts=4, seed=1)
+    plan = generation.Plan(islands=2, starts=3, confirm_starts=4, seed=1)
     rows = _prepare(st, jnp.asarray(5), plan)
     E = rows.pairing.valid.shape[1]
     T = 2 * E
     keys = np.asarray(rows.keys)
-    assert keys.shape[0] == evolution.n_rows(st.evo, plan) == T * 3 + 4
+    assert keys.shape[0] == generation.n_rows(st.evo, plan) == T * 3 + 4
     starts = keys[:T * 3].reshape(T, 3, 2)
     assert (starts == starts[:1]).all()                      # same K starts for every team
     assert len({tuple(k) for k in starts[0]}) == 3           # K different starts
@@ -105,9 +106,9 @@ def test_rows_common_starts_and_fresh_confirmation_keys():
 
 def test_padding_to_the_mesh():
     st = _state(islands=1)
-    plan = evolution.Plan(islands=1, starts=1, confirm_starts=3, pad_multiple=8)
+    plan = generation.Plan(islands=1, starts=1, confirm_starts=3, pad_multiple=8)
     rows = _prepare(st, jnp.asarray(0), plan)
-    assert rows.mask.shape[0] % 8 == 0 and rows.mask.shape[0] == evolution.n_rows(st.evo, plan)
+    assert rows.mask.shape[0] % 8 == 0 and rows.mask.shape[0] == generation.n_rows(st.evo, plan)
 
 
 # --------------------------------------------------------------------------- finish
@@ -115,7 +116,7 @@ def test_padding_to_the_mesh():
 def test_team_fitness_is_the_mean_over_starts_and_worst_if_any_diverged():
     f = jnp.array([[0.0, 1.0], [2.0, 3.0], [4.0, 5.0]], jnp.float32)
     ok = jnp.array([[True, True], [True, False], [True, True]])
-    m, sd, good = evolution.team_fitness(f, ok)
+    m, sd, good = generation.team_fitness(f, ok)
     np.testing.assert_array_equal(np.asarray(m), np.float32([0.5, rollout.WORST_FITNESS, 4.5]))
     np.testing.assert_allclose(np.asarray(sd), [0.5, 0.0, 0.5])
     np.testing.assert_array_equal(np.asarray(good), [True, False, True])
@@ -131,7 +132,7 @@ def test_team_fitness_objectives_match_numpy(objective, k, q):
                   [1.0, 2.0, 3.0, 4.0]], np.float32)
     ok = np.ones_like(f, bool)
     ok[3, 2] = False
-    v, sd, good = evolution.team_fitness(jnp.asarray(f), jnp.asarray(ok), objective, k, q)
+    v, sd, good = generation.team_fitness(jnp.asarray(f), jnp.asarray(ok), objective, k, q)
     want = {"mean": f.mean(1), "mean-std": f.mean(1) - k * f.std(1),
             "quantile": np.quantile(f, q, axis=1)}[objective]
     want[3] = rollout.WORST_FITNESS
@@ -142,7 +143,7 @@ def test_team_fitness_objectives_match_numpy(objective, k, q):
     if objective == "quantile" and q == 0.0:
         np.testing.assert_array_equal(np.asarray(v)[:3], f.min(1)[:3])
     with pytest.raises(ValueError, match="objective"):
-        evolution.team_fitness(jnp.asarray(f), jnp.asarray(ok), "median")
+        generation.team_fitness(jnp.asarray(f), jnp.asarray(ok), "median")
 
 
 def test_finish_uses_the_plan_objective():
@@ -151,14 +152,14 @@ def test_finish_uses_the_plan_objective():
     st = _state(islands=1)
     best = {}
     for objective in ("mean", "quantile"):
-        plan = evolution.Plan(islands=1, starts=3, confirm_starts=2, objective=objective,
+        plan = generation.Plan(islands=1, starts=3, confirm_starts=2, objective=objective,
                               objective_q=0.0)
-        fn = evolution.make_host_generation(plan, fake_rollout(noise=1.0))
+        fn = generation.make_host_generation(plan, fake_rollout(noise=1.0))
         _, m = fn(st, 0)
         best[objective] = m["best_fitness"]
     # every team meets the same 3 starts (common random numbers): the same team is best
     # by both, and its values differ by mean(noise) - min(noise) of those starts
-    k_eval = evolution._keys(plan, 0)[1]
+    k_eval = generation._keys(plan, 0)[1]
     u = np.array([float(jax.random.uniform(k)) for k in jax.random.split(k_eval, 3)])
     u = np.round(64.0 * u) / 64.0
     np.testing.assert_allclose(best["mean"] - best["quantile"], u.mean() - u.min(), atol=1e-3)
@@ -166,8 +167,8 @@ def test_finish_uses_the_plan_objective():
 
 def test_best_record_changes_only_on_a_confirmed_improvement():
     st = _state(islands=1)
-    plan = evolution.Plan(islands=1, starts=2, confirm_starts=3)
-    fn = evolution.make_host_generation(plan, fake_rollout(noise=0.0))
+    plan = generation.Plan(islands=1, starts=2, confirm_starts=3)
+    fn = generation.make_host_generation(plan, fake_rollout(noise=0.0))
     st1, m0 = fn(st, 0)
     # generation 0 proposes a candidate; nothing is confirmed yet
     assert int(st1.candidate.generation) == 0
@@ -201,8 +202,8 @@ def test_widening_schedule_narrows_the_ranges_and_the_record_follows_the_candida
 
     ranges = R.as_arrays(R.Ranges(torque=(0.8, 1.2)))
     st = _state(islands=1)
-    plan = evolution.Plan(islands=1, starts=2, confirm_starts=3, widen_generations=4)
-    fn = evolution.make_host_generation(plan, recording)
+    plan = generation.Plan(islands=1, starts=2, confirm_starts=3, widen_generations=4)
+    fn = generation.make_host_generation(plan, recording)
     st1, _ = fn(st, 0, ranges)
     st2, _ = fn(st1, 1, ranges)
     worse = st2._replace(candidate=st2.candidate._replace(
@@ -223,8 +224,8 @@ def test_noisy_lucky_draw_is_not_kept():
     """With noise, the kept value is the confirmed mean, never above what fresh starts
     give: the generation's max over teams (the estimate) is optimistic, the record not."""
     st = _state(islands=1)
-    plan = evolution.Plan(islands=1, starts=1, confirm_starts=16)
-    fn = evolution.make_host_generation(plan, fake_rollout(noise=50.0))
+    plan = generation.Plan(islands=1, starts=1, confirm_starts=16)
+    fn = generation.make_host_generation(plan, fake_rollout(noise=50.0))
     s = st
     for g in range(3):
         s, m = fn(s, g)
@@ -268,11 +269,11 @@ def test_ring_migration_moves_each_islands_best_to_the_next():
 
 def test_device_program_equals_host_path_and_scan_equals_loop():
     st = _state(islands=2)
-    plan = evolution.Plan(islands=2, starts=2, confirm_starts=2, migrate_every=2, seed=4)
+    plan = generation.Plan(islands=2, starts=2, confirm_starts=2, migrate_every=2, seed=4)
     roll = fake_rollout(noise=3.0)
-    dev = evolution.make_generation(plan, roll)
-    host = evolution.make_host_generation(plan, roll)
-    many = evolution.make_generation(plan, roll, scan=3)
+    dev = generation.make_generation(plan, roll)
+    host = generation.make_host_generation(plan, roll)
+    many = generation.make_generation(plan, roll, scan=3)
     a, b = st, st
     ms = []
     for g in range(3):
@@ -291,10 +292,10 @@ def test_device_program_equals_host_path_and_scan_equals_loop():
 def test_settings_change_params_without_recompiling(tmp_path):
     """settings.yaml's values reach the generation program as traced arguments: other
     variation / selection values and alpha give another result and no new compilation."""
-    from neuroevo import settings
+    from neuroevo.evolution import settings
     st = _state(islands=2)
-    plan = evolution.Plan(islands=2, starts=2, confirm_starts=2, seed=4)
-    dev = evolution.make_generation(plan, fake_rollout(noise=3.0))
+    plan = generation.Plan(islands=2, starts=2, confirm_starts=2, seed=4)
+    dev = generation.make_generation(plan, fake_rollout(noise=3.0))
     a, _ = dev(st, jnp.asarray(0, jnp.int32))
     n = dev._cache_size()
     p = tmp_path / "settings.yaml"
@@ -315,8 +316,8 @@ def test_population_mean_climbs_on_a_learnable_fake_task():
     """ENS3 + K starts + memory on a task whose fitness is the networks' bias sum plus
     noise: the population mean must rise (the algorithm climbs, not only its max)."""
     st = _state(islands=2, slots=12, memory=4.0, gamma=2.0)
-    plan = evolution.Plan(islands=2, starts=2, confirm_starts=2, migrate_every=5)
-    fn = evolution.make_generation(plan, fake_rollout(noise=20.0))
+    plan = generation.Plan(islands=2, starts=2, confirm_starts=2, migrate_every=5)
+    fn = generation.make_generation(plan, fake_rollout(noise=20.0))
     means = []
     s = st
     for g in range(30):

@@ -1,4 +1,4 @@
-"""Tests of neuroevo.export: genome -> Controller -> JSON -> Controller round trip,
+"""Tests of neuroevo.core.export: genome -> Controller -> JSON -> Controller round trip,
 validation, C++."""
 from __future__ import annotations
 
@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from neuroevo import controller as C
-from neuroevo import network as nw
-from neuroevo.cpp import controller_to_cpp, save_cpp
-from neuroevo.export import (FORMAT, ControllerFormatError, controller_from_dict,
+from neuroevo.core import controller as C
+from neuroevo.core import network as nw
+from neuroevo.core.cpp import controller_to_cpp, save_cpp
+from neuroevo.core.export import (FORMAT, ControllerFormatError, controller_from_dict,
                              load_controller, save_controller, to_dict)
 
 
@@ -56,7 +56,7 @@ def genome_to_controller(g, names, in_idx, out_idx, io, a0, sensor_names=None,
                          actuator_names=None, metadata=None, **info):
     """``export.to_dict`` of ``network.to_controller(g, wiring)``, the wiring built from
     the arguments (kinds from the genome's roles; ERS-7 names by default)."""
-    from neuroevo.envs import ers7
+    from neuroevo.simulation.envs import ers7
     kinds = tuple(("input", "output", "hidden")[int(r)] for r in np.asarray(g.role).reshape(-1))
     wiring = C.Controller(
         None, None, None, None, input_index=np.asarray(in_idx),
@@ -127,7 +127,7 @@ def test_round_trip_matches_network_step(tmp_path, seed):
 def random_leg_module(rng, kind, layout):
     """A seed leg module with random weights/biases and some random hidden neurons and
     synapses (some free slots stay dead)."""
-    from neuroevo import modules
+    from neuroevo.simulation import modules
     g = jax_to_np(modules.seed_leg_genome(kind, layout))
     n = g.bias.shape[0]
     alive = g.alive.copy()
@@ -151,8 +151,8 @@ def jax_to_np(g):
 def test_round_trip_assembled_robot_network(tmp_path):
     """A random assembled robot network (modules replicated, CPG included) -> JSON ->
     load -> ticks equal to eq. 1 of the genome with the ERS-7 input/output mapping."""
-    from neuroevo import modules
-    from neuroevo.envs import ers7
+    from neuroevo.simulation import modules
+    from neuroevo.simulation.envs import ers7
     rng = np.random.default_rng(7)
     lay = modules.RobotLayout()
     fore = random_leg_module(rng, "fore", lay.leg)
@@ -450,7 +450,7 @@ def test_c_abi_text_and_relative_source(tmp_path):
 
 
 def test_repo_relative():
-    from neuroevo.files import REPO_ROOT, repo_relative
+    from neuroevo.core.files import REPO_ROOT, repo_relative
     assert repo_relative(REPO_ROOT / "experiments" / "results" / "x.json") == \
         "experiments/results/x.json"
     assert repo_relative("/somewhere/else/run/best.json") == "best.json"

@@ -1,5 +1,7 @@
 """The package's import graph, module- and function-level imports alike, has no cycle
-(the flow is one way; ``controller`` imports nothing of neuroevo)."""
+(the flow is one way; ``controller`` imports nothing of neuroevo), the modules are in the
+subpackages of their layers as docs/ARCHITECTURE.md's module table says, no module imports
+a higher layer, and no module or function is too long."""
 import ast
 from pathlib import Path
 
@@ -63,7 +65,8 @@ def _cycles(graph):
 
 def test_no_import_cycles():
     graph = _graph()
-    assert graph["neuroevo.rollout"] >= {"neuroevo.controller", "neuroevo.network"}
+    assert graph["neuroevo.simulation.rollout"] >= {"neuroevo.core.controller",
+                                                    "neuroevo.core.network"}
     assert _cycles(graph) == []
 
 
@@ -72,17 +75,18 @@ def test_the_cycle_check_sees_a_cycle():
 
 
 def test_controller_imports_nothing_of_neuroevo():
-    assert _graph()["neuroevo.controller"] == set()
+    assert _graph()["neuroevo.core.controller"] == set()
 
 
 def test_engine_does_not_import_the_end_of_run_layer():
     """The flow is one way: experiment script -> report.main_job -> engine.run (evolution,
     export of best.json) -> report.finish_run (measure, tune, figures); the engine imports
     nothing of report / analysis / evaluation, at module or function level."""
-    names = _graph()["neuroevo.engine"]
-    upper = {"report", "analysis", "plots", "evaluate", "render", "tune", "tuning"}
-    assert not {x for x in names - {"neuroevo"} if x.split(".")[1] in upper}, names
-    assert "neuroevo.backends" in names and "neuroevo.export" in names  # the check sees imports
+    names = _graph()["neuroevo.run.engine"]
+    upper = {"neuroevo.run.report", "neuroevo.simulation.evaluate"}
+    assert not {x for x in names if x.startswith("neuroevo.analysis") or x in upper}, names
+    assert ("neuroevo.simulation.backends" in names
+            and "neuroevo.core.export" in names)  # the check sees imports
 
 
 # ------------------------------------------------------------------ layers
@@ -90,9 +94,16 @@ LAYERS = ("core", "simulation", "evolution", "analysis", "run")
 ARCHITECTURE = ROOT.parent / "docs" / "ARCHITECTURE.md"
 
 
+def _layer_of(module: str):
+    """A module's layer: the first subpackage under ``neuroevo/`` (``neuroevo.core.config``
+    -> ``core``); None for the package's own ``__init__`` and anything outside a layer."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[1] in LAYERS else None
+
+
 def _layer_table() -> dict[str, str]:
     """docs/ARCHITECTURE.md's module table: ``| layer | `file` | ...`` rows -> {module
-    prefix: layer}; a folder entry (``backends/``) covers the modules inside it."""
+    prefix: layer}; a folder entry (``simulation/backends/``) covers the modules inside it."""
     import re
     out = {}
     for line in ARCHITECTURE.read_text().splitlines():
@@ -103,31 +114,70 @@ def _layer_table() -> dict[str, str]:
     return out
 
 
-def _layer_of(module: str, table: dict[str, str]):
+def _table_entry(module: str, table: dict[str, str]):
+    """The table's row of a module: its own, else the nearest folder above it; a layer's
+    folder itself (``neuroevo.core``) is no row of its modules. None if there is none."""
     parts = module.split(".")
-    for n in range(len(parts), 1, -1):
+    for n in range(len(parts), 2, -1):
         if ".".join(parts[:n]) in table:
-            return table[".".join(parts[:n])]
+            return ".".join(parts[:n])
     return None
 
 
-def test_every_module_has_a_layer():
+def _table_mismatches(modules, table) -> list[str]:
+    """Modules (other than ``neuroevo`` and the layer packages' ``__init__``) outside a layer
+    subpackage, without a row in the table, or whose row gives another layer than the path."""
+    bad = []
+    for m in sorted(modules):
+        if m == "neuroevo" or (m.count(".") == 1 and _layer_of(m)):
+            continue
+        layer, row = _layer_of(m), _table_entry(m, table)
+        if layer is None:
+            bad.append(f"{m}: not in a layer subpackage of neuroevo/ ({', '.join(LAYERS)})")
+        elif row is None:
+            bad.append(f"{m}: no row in docs/ARCHITECTURE.md's module table")
+        elif table[row] != layer:
+            bad.append(f"{m}: in {layer}/, but the table's row {row} says {table[row]}")
+    return bad
+
+
+def test_every_module_is_in_the_table_with_its_layer():
+    """Every module lives in the subpackage of its layer (``neuroevo/core/``, ...,
+    ``neuroevo/run/``), and docs/ARCHITECTURE.md's module table has it in that layer."""
+    assert _table_mismatches(_graph(), _layer_table()) == []
+
+
+def test_every_table_row_names_a_file_of_the_package():
     table = _layer_table()
-    missing = sorted(m for m in _graph() if m != "neuroevo" and _layer_of(m, table) is None)
-    assert not missing, f"modules without a layer in docs/ARCHITECTURE.md: {missing}"
+    missing = [m for m in table
+               if not (ROOT.parent / (m.replace(".", "/") + ".py")).is_file()
+               and not (ROOT.parent / m.replace(".", "/") / "__init__.py").is_file()]
+    assert not missing, f"rows of docs/ARCHITECTURE.md naming no module: {missing}"
 
 
-def _upward(graph, table) -> list[str]:
+def test_the_table_check_sees_a_wrong_or_missing_row():
+    table = {"neuroevo.core.a": "core", "neuroevo.core.b": "simulation",
+             "neuroevo.simulation.envs": "simulation"}
+    mods = ["neuroevo", "neuroevo.core", "neuroevo.core.a", "neuroevo.core.b",
+            "neuroevo.core.c", "neuroevo.simulation.envs.x", "neuroevo.x"]
+    assert _table_mismatches(mods, table) == [
+        "neuroevo.core.b: in core/, but the table's row neuroevo.core.b says simulation",
+        "neuroevo.core.c: no row in docs/ARCHITECTURE.md's module table",
+        "neuroevo.x: not in a layer subpackage of neuroevo/ (core, simulation, evolution, "
+        "analysis, run)"]
+
+
+def _upward(graph) -> list[str]:
     """Imports of a module from a higher layer than its own (the package's ``__init__``,
     its public facade, is above them all)."""
     rank = {name: i for i, name in enumerate(LAYERS)}
     up = []
     for m, deps in graph.items():
-        if m == "neuroevo":
+        lm = _layer_of(m)
+        if lm is None:
             continue
-        lm = _layer_of(m, table)
-        for d in deps - {"neuroevo"}:
-            ld = _layer_of(d, table)
+        for d in deps:
+            ld = _layer_of(d)
             if ld is not None and rank[ld] > rank[lm]:
                 up.append(f"{m} ({lm}) imports {d} ({ld})")
     return sorted(up)
@@ -135,20 +185,21 @@ def _upward(graph, table) -> list[str]:
 
 def test_no_module_imports_a_higher_layer():
     """The layer order of docs/ARCHITECTURE.md (core < simulation < evolution < analysis <
-    run), for module- and function-level imports."""
+    run), for module- and function-level imports; a module's layer is its subpackage."""
     graph, table = _graph(), _layer_table()
-    assert _upward(graph, table) == []
+    assert _upward(graph) == []
     # the check reads the real table: these three layers are as the document says
-    assert (_layer_of("neuroevo.controller", table), _layer_of("neuroevo.backends.cmujoco", table),
-            _layer_of("neuroevo.cli.walk", table)) == ("core", "simulation", "run")
+    assert ([table[_table_entry(m, table)] for m in (
+        "neuroevo.core.controller", "neuroevo.simulation.backends.cmujoco",
+        "neuroevo.run.cli.walk")] == ["core", "simulation", "run"])
 
 
 def test_the_layer_check_sees_an_upward_import():
-    table = {"neuroevo.a": "core", "neuroevo.b": "run", "neuroevo.c": "simulation"}
-    graph = {"neuroevo.a": {"neuroevo.c"}, "neuroevo.b": {"neuroevo.a"},
-             "neuroevo.c.x": {"neuroevo.a", "neuroevo.b"}}
-    assert _upward(graph, table) == ["neuroevo.a (core) imports neuroevo.c (simulation)",
-                                     "neuroevo.c.x (simulation) imports neuroevo.b (run)"]
+    graph = {"neuroevo.core.a": {"neuroevo.simulation.c"}, "neuroevo.run.b": {"neuroevo.core.a"},
+             "neuroevo.simulation.c.x": {"neuroevo.core.a", "neuroevo.run.b", "neuroevo"}}
+    assert _upward(graph) == [
+        "neuroevo.core.a (core) imports neuroevo.simulation.c (simulation)",
+        "neuroevo.simulation.c.x (simulation) imports neuroevo.run.b (run)"]
 
 
 # ------------------------------------------------------------------ sizes

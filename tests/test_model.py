@@ -11,8 +11,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from neuroevo.envs import ers7
-from neuroevo.envs.ers7 import HOME, JOINT_NAMES, LEGS, MODELS_DIR, SENSOR_NAMES
+from neuroevo.simulation.envs import ers7
+from neuroevo.simulation.envs.ers7 import HOME, JOINT_NAMES, LEGS, MODELS_DIR, SENSOR_NAMES
 
 TMAX = 0.43      # N*m, paper's maximal torque
 VMAX = 4.99      # rad/s = 286 deg/s, paper's maximal angular velocity
@@ -378,7 +378,8 @@ def test_servo_speed_beyond_vmax_follows_dc_line():
 def test_tuned_gait_peak_joint_speed(scene):
     """Committed tuned gait, flat scene, 4 s: J1 is back-driven past VMAX by at most 20 %
     (measured 14-17 %), with the motor braking (net torque against the motion); J2, J3 stay within 2 % of VMAX."""
-    from neuroevo import controller, episode, export
+    from neuroevo.core import controller, export
+    from neuroevo.simulation import episode
     c = export.as_controller(ers7.MODELS_DIR.parents[1] / "experiments/results/ers7_tuned.json")
     b = episode.bind_controller(c)
     m = b.model

@@ -4,9 +4,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import controller, cpg, modules, network
-from neuroevo.modules import CPG_LEG_ORDER, LEGS
-from neuroevo.network import CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, STATIC
+from neuroevo.core import controller, cpg, network
+from neuroevo.core.network import CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, STATIC
+from neuroevo.simulation import modules
+from neuroevo.simulation.modules import CPG_LEG_ORDER, LEGS
 
 LAYOUT = modules.LegLayout(max_hidden=3)
 ROBOT = modules.RobotLayout(LAYOUT)

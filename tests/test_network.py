@@ -4,8 +4,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import controller, network
-from neuroevo.network import HIDDEN, INPUT, OUTPUT
+from neuroevo.core import controller, network
+from neuroevo.core.network import HIDDEN, INPUT, OUTPUT
 
 
 def step(g, a):

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from neuroevo import files
-from neuroevo.envs import ers7
+from neuroevo.core import files
+from neuroevo.simulation.envs import ers7
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,7 +36,7 @@ def test_atomic_write_keeps_normal_modes(tmp_path, umask, mode):
 
 
 def test_models_are_package_data_found_by_name(tmp_path, monkeypatch):
-    pkg = Path(files.__file__).parent
+    pkg = Path(files.__file__).parents[1]   # neuroevo/ (files is neuroevo/core/files.py)
     assert files.MODELS_DIR == ers7.MODELS_DIR == pkg / "models"
     scene = files.MODELS_DIR / "ers7_scene.xml"
     # a name, the form written into controller files, and the env's resolver
@@ -103,7 +103,7 @@ def test_wheel_in_a_fresh_venv_runs_the_tiny_preset(tmp_path):
     env = _clean_env()
     env["PATH"] = f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"
     where = subprocess.run([str(venv / "bin" / "python"), "-c", "import neuroevo, neuroevo."
-                            "files as f; print(neuroevo.__file__); print(f.MODELS_DIR)"],
+                            "core.files as f; print(neuroevo.__file__); print(f.MODELS_DIR)"],
                            cwd=work, env=env, capture_output=True, text=True)
     assert where.returncode == 0, where.stderr[-2000:]
     pkg, models = where.stdout.split()

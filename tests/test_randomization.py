@@ -1,4 +1,4 @@
-"""neuroevo.randomization: latency and domain randomisation in both backends.
+"""neuroevo.simulation.randomization: latency and domain randomisation in both backends.
 
 Population and tolerances: tests/test_backends.py (8 networks, flat scene, 150 ticks).
 Measured MJX vs C under randomisation (jax 0.10.2 CPU, C MuJoCo 4.0.1): with the fixed
@@ -19,11 +19,11 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_backends import ALPHA, P, T, _assert_close, _equal, _population  # noqa: E402
 
-from neuroevo import (config, controller, dr_latency, dr_model, network,  # noqa: E402
-                      randomization as R, rollout)
-from neuroevo.backends import cmujoco, cmujoco_parts  # noqa: E402
-from neuroevo.envs import ers7  # noqa: E402
-from neuroevo.network import INPUT, OUTPUT  # noqa: E402
+from neuroevo.core import config, controller, network  # noqa: E402
+from neuroevo.core.network import INPUT, OUTPUT  # noqa: E402
+from neuroevo.simulation import dr_latency, dr_model, randomization as R, rollout  # noqa: E402
+from neuroevo.simulation.backends import cmujoco, cmujoco_parts  # noqa: E402
+from neuroevo.simulation.envs import ers7  # noqa: E402
 
 #: A fixed, non-trivial draw: every physical parameter off nominal, both delays set.
 FIXED = dict(torque=0.85, speed=0.95, kp=0.8, armature=1.2, friction=0.7, payload=0.08,

@@ -171,7 +171,7 @@ def test_cli_reference_is_current():
 def test_results_section_matches_the_result_files():
     """README.md's results table is exactly what the committed result files give: one row
     per result, each with a short command."""
-    from neuroevo import report
+    from neuroevo.run import report
     assert TEXT.count(report.README_BEGIN) == 1 and TEXT.count(report.README_END) == 1
     want = report.readme_results(ROOT)
     assert want in TEXT, ("README.md's results section is stale: run "
@@ -189,7 +189,7 @@ def test_results_section_matches_the_result_files():
 
 
 def test_short_command():
-    from neuroevo import report
+    from neuroevo.run import report
     assert report._short_command("python experiments/aibo_walk.py") == \
         "python experiments/aibo_walk.py"
     long = "python experiments/tune.py a.json --out b.json " + "--sigma 0.04 " * 10
@@ -212,7 +212,7 @@ def test_results_section_lists_what_exists(tmp_path):
     same network share a row; update_readme rewrites only the marked section."""
     import json
     import shutil
-    from neuroevo import report
+    from neuroevo.run import report
     res = tmp_path / "experiments" / "results"
     (res / "run").mkdir(parents=True)
     src = ROOT / "experiments" / "results"

@@ -1,4 +1,4 @@
-"""neuroevo.render / experiments/replay.py: videos of a controller walking (headless).
+"""neuroevo.analysis.render / experiments/replay.py: videos of a controller walking (headless).
 
 The tests that render skip, with the renderer's own reason, where no OpenGL backend works
 (`apt-get install libosmesa6` or `libegl1` provides one); the others need no GL.
@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from neuroevo import render, report
-from neuroevo.cli import replay
+from neuroevo.analysis import render
+from neuroevo.run import report
+from neuroevo.run.cli import replay
 
 ROOT = Path(__file__).resolve().parents[1]
 TUNED = ROOT / "experiments" / "results" / "ers7_tuned.json"
@@ -65,9 +66,10 @@ def test_replay_writes_a_readable_mp4(replay_video):
 
 def test_render_video_in_a_process_that_imported_mujoco_first(tmp_path):
     """The library call works where mujoco was imported (with no GL backend chosen)
-    before neuroevo.render: the chosen backend is bound to mujoco's renderer then."""
+    before neuroevo.analysis.render: the chosen backend is bound to mujoco's renderer then."""
     code = ("import sys, mujoco\n"
-            "from neuroevo import evaluate, render\n"
+            "from neuroevo.simulation import evaluate\n"
+            "from neuroevo.analysis import render\n"
             "try:\n"
             "    r = render.render_video(sys.argv[1], sys.argv[2], seconds=0.2, fps=20,\n"
             "                            width=96, height=64, progress=False)\n"

@@ -6,8 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import controller, network, rollout
-from neuroevo.network import HIDDEN, INPUT, OUTPUT
+from neuroevo.core import controller, network
+from neuroevo.core.network import HIDDEN, INPUT, OUTPUT
+from neuroevo.simulation import rollout
 
 
 class ToyState(NamedTuple):

@@ -8,10 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import network
-from neuroevo import selection as S
-from neuroevo import variation as V
-from neuroevo.network import HIDDEN, INPUT, OUTPUT
+from neuroevo.core import network
+from neuroevo.core.network import HIDDEN, INPUT, OUTPUT
+from neuroevo.evolution import selection as S
+from neuroevo.evolution import variation as V
 
 # Compilation dominates on CPU: every select call below uses P = 96 slots and a batch of
 # either K or KS keys, so the whole file compiles select only a handful of times.

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 SCRIPT = textwrap.dedent("""
     import json, jax, numpy as np
-    from neuroevo import rollout
+    from neuroevo.simulation import rollout
     from sharded_population import population
     assert len(jax.devices()) == 2, jax.devices()
     env, spec, pop = population()

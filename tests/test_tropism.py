@@ -1,4 +1,4 @@
-"""The tropism sensor (neuroevo/tropism.py) against hand-computed camera geometry."""
+"""The tropism sensor (neuroevo/simulation/tropism.py) against hand-computed camera geometry."""
 import math
 
 import jax
@@ -7,8 +7,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from neuroevo import tropism as tr
-from neuroevo.envs import ers7
+from neuroevo.simulation import tropism as tr
+from neuroevo.simulation.envs import ers7
 
 BALL_SCENE = ers7.MODELS_DIR / "ers7_ball.xml"
 LEVEL = np.array([1.0, 0.0, 0.0, 0.0])

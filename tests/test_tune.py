@@ -1,4 +1,4 @@
-"""Tests of neuroevo.tune: controller <-> genome, parameter space, OpenAI-ES + Adam
+"""Tests of neuroevo.analysis.tune: controller <-> genome, parameter space, OpenAI-ES + Adam
 (on a synthetic objective, no physics), and a tiny physics tuning run."""
 from __future__ import annotations
 
@@ -8,9 +8,11 @@ import json
 import numpy as np
 import pytest
 
-from neuroevo import controller as C
-from neuroevo import cpg, cpp, export, modules, network, rollout, tune
-from neuroevo.envs import ers7
+from neuroevo.analysis import tune
+from neuroevo.core import controller as C
+from neuroevo.core import cpg, cpp, export, network
+from neuroevo.simulation import modules, rollout
+from neuroevo.simulation.envs import ers7
 
 
 @pytest.fixture(scope="module")
@@ -184,7 +186,7 @@ def test_objective_randomization(seed_ctrl):
     """Domain randomisation reaches the backend: a fixed weak-motor 'draw' changes the
     speeds, random ranges give every candidate of a call the same robot (common random
     numbers), and tune() records the ranges."""
-    from neuroevo import randomization as R
+    from neuroevo.simulation import randomization as R
     sp = tune.ParamSpace(seed_ctrl, groups=("posture",), tie="pairs")
     th = np.random.default_rng(0).normal(0, 0.5, (3, sp.dim))
     kw = dict(backend="cmujoco", episode_s=0.4, runup_s=0.16)

@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from neuroevo import network
-from neuroevo.network import CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, STATIC
-from neuroevo import variation as V
+from neuroevo.core import network
+from neuroevo.core.network import CONSISTENT, DYNAMIC, HIDDEN, INPUT, OUTPUT, STATIC
+from neuroevo.evolution import variation as V
 
 L_W, L_B = 2.0, 1.5
 MAX_HIDDEN = 8

@@ -11,7 +11,7 @@ import jax
 import numpy as np
 import pytest
 
-from neuroevo import physics
+from neuroevo.core import physics
 
 if not physics.warp_available():
     pytest.skip("warp-lang (MuJoCo Warp) is not installed", allow_module_level=True)
@@ -19,8 +19,9 @@ if not physics.warp_available():
 import mujoco  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
-from neuroevo import config, randomization, rollout  # noqa: E402
-from neuroevo.envs import ers7  # noqa: E402
+from neuroevo.core import config  # noqa: E402
+from neuroevo.simulation import randomization, rollout  # noqa: E402
+from neuroevo.simulation.envs import ers7  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_backends import _population  # noqa: E402
@@ -147,7 +148,7 @@ def test_tiny_preset_evolves_with_warp(tmp_path, capsys):
     generations on MJX with Warp physics, and says so."""
     import json
 
-    from neuroevo import engine
+    from neuroevo.run import engine
 
     cfg = config.from_preset("tiny", run_dir=str(tmp_path / "run"), backend="mjx",
                              physics="warp", generations=2, episode_s=0.4, progress=False)

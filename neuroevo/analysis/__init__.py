@@ -1,13 +1,21 @@
-"""The paper's analysis of the evolved controller (section 3), on exported controllers.
+"""The analysis layer: the paper's analysis of the evolved controller (section 3, the six
+modules below), the tuning stage (:mod:`~neuroevo.analysis.tune` and its parts in
+:mod:`~neuroevo.analysis.tuning`), the figures (:mod:`~neuroevo.analysis.plots`), the
+viewer and videos (:mod:`~neuroevo.analysis.render`) and the follow-ball protocol
+(:mod:`~neuroevo.analysis.ball_protocol`), on exported controllers. Imports only the
+core, simulation and evolution layers; see docs/ARCHITECTURE.md.
 
-Every function takes a controller (:class:`neuroevo.controller.Controller`, a controller
+Every function takes a controller (:class:`neuroevo.core.controller.Controller`, a controller
 dict or a JSON path); every speed is the project's speed protocol
-(:func:`neuroevo.evaluate.speed_protocol`: C MuJoCo, flat scene, flying start of 3 s,
+(:func:`neuroevo.simulation.evaluate.speed_protocol`: C MuJoCo, flat scene, flying start of 3 s,
 time for one metre, ``trials`` runs with U(-0.05, 0.05) rad joint noise), summarised by
 :func:`speed_summary`. Controller transforms return new controller dicts (valid
 ``neuroevo-controller/1``) and never modify their input.
 
-One module per job (every name is importable from here, ``analysis.X``):
+The paper's analysis, one module per job (every name below is importable from here,
+``analysis.X``; imported on first use, so that importing another module of this layer,
+e.g. :mod:`~neuroevo.analysis.render`, which must not import mujoco before the GL backend
+is chosen, does not import the analysis):
 
 * :mod:`~neuroevo.analysis.transforms` -- controller transforms, no simulation:
   :func:`with_lesion` (outputs held at their resting set point),
@@ -29,7 +37,7 @@ One module per job (every name is importable from here, ``analysis.X``):
 * :mod:`~neuroevo.analysis.paper` -- :func:`analyze`: all of the above, figures and a
   JSON-ready dict (``experiments/analyze.py``); :data:`PAPER`.
 
-The figures themselves are drawn by :mod:`neuroevo.plots` (matplotlib, imported only
+The figures themselves are drawn by :mod:`neuroevo.analysis.plots` (matplotlib, imported only
 when a figure is asked for).
 
 Neuron names follow ``modules.RobotLayout.names``: ``{leg}_S1..S3`` inputs,
@@ -37,16 +45,24 @@ Neuron names follow ``modules.RobotLayout.names``: ``{leg}_S1..S3`` inputs,
 """
 from __future__ import annotations
 
-# Re-exports: the public names of the submodules.
-from neuroevo.analysis.gait import duty_factor, heading_drift
-from neuroevo.analysis.paper import PAPER, analyze
-from neuroevo.analysis.robustness import (PLAUSIBLE, format_robustness, robustness,
-                                          robustness_grid, variant_model, worst_case)
-from neuroevo.analysis.speed import speed_summary
-from neuroevo.analysis.sweeps import frequency_sweep, input_lesions, lesion_study, posture_sweep
-from neuroevo.analysis.transforms import (DEFAULT_LESIONS, OUTPUT_GROUPS, resolve_outputs,
-                                          with_cpg_frequency, with_input_lesion, with_lesion,
-                                          with_posture)
+import importlib
+import sys
+import types
+
+#: Re-exports: each public name of the paper's analysis -> the submodule defining it.
+_EXPORTS = {
+    **dict.fromkeys(("duty_factor", "heading_drift"), "gait"),
+    **dict.fromkeys(("PAPER", "analyze"), "paper"),
+    **dict.fromkeys(("PLAUSIBLE", "format_robustness", "robustness", "robustness_grid",
+                     "variant_model", "worst_case"), "robustness"),
+    **dict.fromkeys(("speed_summary",), "speed"),
+    **dict.fromkeys(("frequency_sweep", "input_lesions", "lesion_study", "posture_sweep"),
+                    "sweeps"),
+    **dict.fromkeys(("DEFAULT_LESIONS", "OUTPUT_GROUPS", "resolve_outputs",
+                     "with_cpg_frequency", "with_input_lesion", "with_lesion", "with_posture"),
+                    "transforms"),
+}
+_PAPER_MODULES = ("gait", "paper", "robustness", "speed", "sweeps", "transforms")
 
 __all__ = [
     "OUTPUT_GROUPS", "speed_summary", "resolve_outputs", "duty_factor", "with_lesion",
@@ -56,3 +72,36 @@ __all__ = [
     "worst_case",
     "PAPER", "DEFAULT_LESIONS",
 ]
+
+
+def _load() -> None:
+    """Import the paper's six modules and bind every re-exported name here, as eager
+    ``from neuroevo.analysis.X import ...`` lines would."""
+    modules = {m: importlib.import_module(f"{__name__}.{m}") for m in _PAPER_MODULES}
+    for name, m in _EXPORTS.items():
+        globals()[name] = getattr(modules[m], name)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS or name in _PAPER_MODULES:
+        _load()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__) | set(_PAPER_MODULES))
+
+
+class _Package(types.ModuleType):
+    """This package's module: the import system binds every submodule to an attribute of
+    its package, and the submodule ``robustness`` must not hide the re-exported function
+    ``robustness`` (``analysis.robustness(...)``), whatever is imported first."""
+
+    def __setattr__(self, name, value):
+        if name in _EXPORTS and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

@@ -1,4 +1,5 @@
-"""Gait measures of the analysis, from recorded runs (:func:`neuroevo.evaluate.run_controller`):
+"""Gait measures of the analysis, from recorded runs
+(:func:`neuroevo.simulation.evaluate.run_controller`):
 
 * :func:`duty_factor` -- per-leg fraction of each stride with ground contact (paper:
   beta = 0.58 +- 0.2 for all legs), touchdown phases and a gait diagram.
@@ -12,9 +13,10 @@ from typing import Mapping
 
 import numpy as np
 
-from neuroevo import episode, evaluate, export
 from neuroevo.analysis.speed import speed_summary
 from neuroevo.analysis.transforms import LEGS
+from neuroevo.core import export
+from neuroevo.simulation import episode, evaluate
 
 
 def _close_gaps(on: np.ndarray, max_gap: int) -> np.ndarray:
@@ -140,7 +142,7 @@ def _touchdown_phase(phases) -> dict:
 
 def _gait_plot(first, out, plot_path, plot_window_s) -> str:
     """The gait diagram of the first trial's first ``plot_window_s`` s."""
-    from neuroevo import plots
+    from neuroevo.analysis import plots
 
     res, con, skip = first
     n = min(len(con), int(round(plot_window_s / res.control_dt)))

@@ -9,12 +9,13 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from neuroevo import controller, evaluate, export
 from neuroevo.analysis.gait import duty_factor, heading_drift
 from neuroevo.analysis.speed import speed_summary
 from neuroevo.analysis.sweeps import frequency_sweep, input_lesions, lesion_study, posture_sweep
 from neuroevo.analysis.transforms import DEFAULT_LESIONS, cpg_ring
-from neuroevo.files import jsonable, repo_relative
+from neuroevo.core import controller, export
+from neuroevo.core.files import jsonable, repo_relative
+from neuroevo.simulation import evaluate
 
 
 #: Paper section 3, the numbers reproduced (docs/reproduction.md).
@@ -26,7 +27,7 @@ PAPER = {"speed_after_evolution_cm_s": 39.56, "speed_after_tuning_cm_s": 45.95,
 
 def _fig_signals(c, out_dir: Path, seconds=6.0, seed=0):
     """Paper Fig. 2 bottom (connector outputs) and Fig. 3 (RF M1 set point vs S1)."""
-    from neuroevo import plots
+    from neuroevo.analysis import plots
 
     r = evaluate.run_controller(c, seconds=seconds, record=True, seed=seed)
     names = list(c.names)

@@ -12,12 +12,12 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from neuroevo import export
 from neuroevo.analysis.speed import _pct, speed_summary
 from neuroevo.analysis.sweeps import frequency_sweep
 from neuroevo.analysis.transforms import cpg_ring, with_cpg_frequency
-from neuroevo.envs import ers7
-from neuroevo.files import jsonable, repo_relative
+from neuroevo.core import export
+from neuroevo.core.files import jsonable, repo_relative
+from neuroevo.simulation.envs import ers7
 
 
 #: Single changes that experiments/tune.py measures after a randomised tuning (a quick
@@ -40,12 +40,12 @@ def _variant(name, params=None, command_delay_ticks=0, sensor_delay_ticks=0) -> 
 
 def robustness_grid() -> list[dict]:
     """The single-parameter changes of :func:`robustness`, each a dict: ``name``,
-    ``params`` (:class:`neuroevo.randomization.Params` fields, for ``apply_mjmodel``),
+    ``params`` (:class:`neuroevo.simulation.randomization.Params` fields, for ``apply_mjmodel``),
     ``command_delay_ticks``, ``sensor_delay_ticks``, ``plausible``. Factors x nominal;
     "motor torque" scales the torque limit at the same no-load speed, "no-load speed"
     the speed at the same torque (both through the back-EMF damping d = TMAX / VMAX, so
     "no-load speed -20 %" is also "joint damping x1.25"); "battery sag" both."""
-    from neuroevo import randomization as R
+    from neuroevo.simulation import randomization as R
     cmd, sens = R.LATENCY_PRESETS["openr"]
     two = math.radians(2.0)
     g = [("motor torque -20 %", {"torque": 0.8}), ("motor torque -10 %", {"torque": 0.9}),
@@ -69,12 +69,13 @@ def robustness_grid() -> list[dict]:
 
 def variant_model(params: Mapping, scene="ers7_scene.xml"):
     """A freshly compiled scene with ``params`` (:class:`randomization.Params` fields)
-    applied by :func:`neuroevo.randomization.apply_mjmodel` (empty: the nominal model)."""
+    applied by :func:`neuroevo.simulation.randomization.apply_mjmodel` (empty: the nominal
+    model)."""
     import mujoco
     m = mujoco.MjModel.from_xml_path(str(ers7.resolve_model_path(scene)))
     phys = {k: v for k, v in dict(params or {}).items() if not k.startswith("latency")}
     if phys:
-        from neuroevo import randomization as R
+        from neuroevo.simulation import randomization as R
         m = R.apply_mjmodel(m, R.Params(**{k: np.asarray(v, np.float64)
                                            for k, v in phys.items()}))
     return m
@@ -97,7 +98,7 @@ def _random_variants(n, seed, ranges) -> list[dict]:
     device, so that a report is the same on every machine (a GPU's float32 draws can differ
     in the last bit, and a gait can be sensitive to that)."""
     import jax
-    from neuroevo import randomization as R
+    from neuroevo.simulation import randomization as R
     with jax.default_device(jax.devices("cpu")[0]):
         r = R.as_arrays(R.Ranges(**dict(R.DEFAULT_RANGES if ranges is None else ranges)))
         keys = [jax.random.fold_in(jax.random.PRNGKey(int(seed)), i) for i in range(int(n))]
@@ -166,7 +167,7 @@ def robustness(ctrl, trials: int = 10, n_random: int = 8, seed: int = 0, ranges=
            "frequency": freq, "trials": int(trials), "seed": int(seed),
            "protocol": protocol}
     if plot_path is not None:
-        from neuroevo import plots
+        from neuroevo.analysis import plots
         res["plot"] = str(plots.robustness_figure(res, plot_path))
     res["wall_s"] = time.perf_counter() - t0
     return jsonable(res)
@@ -188,7 +189,7 @@ def _random_summary(rand, rv, ranges) -> dict:
     """The ``random_summary`` of :func:`robustness`: the random models' rows ``rand``,
     their speeds ``rv`` (``mean_speed_all_cm_s``) and the ``ranges`` they were drawn
     from."""
-    from neuroevo import randomization as R
+    from neuroevo.simulation import randomization as R
     return {"n": len(rand),
             "mean_speed_cm_s": float(rv.mean()) if rand else None,
             "min_speed_cm_s": float(rv.min()) if rand else None,

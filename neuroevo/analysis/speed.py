@@ -1,5 +1,5 @@
 """The speed measure of every study: :func:`speed_summary`, the project's speed protocol
-(:func:`neuroevo.evaluate.speed_protocol`: C MuJoCo, flat scene, flying start of 3 s,
+(:func:`neuroevo.simulation.evaluate.speed_protocol`: C MuJoCo, flat scene, flying start of 3 s,
 time for one metre, ``trials`` runs with U(-0.05, 0.05) rad joint noise) without the
 per-trial detail, and :func:`_pct` (the relative change of a speed)."""
 from __future__ import annotations
@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from neuroevo import evaluate
+from neuroevo.simulation import evaluate
 
 
 def speed_summary(ctrl, trials: int = 10, seed: int = 0, **protocol) -> dict:

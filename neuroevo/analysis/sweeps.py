@@ -99,7 +99,7 @@ def frequency_sweep(ctrl, freqs: Iterable[float] | None = None, trials: int = 10
     ``stride_cm`` (mean speed / CPG frequency: body travel per cycle, cm),
     ``best_freq_hz`` and ``speed_1.8_cm_s`` / ``speed_2.2_cm_s`` where on the grid.
     """
-    from neuroevo import plots
+    from neuroevo.analysis import plots
 
     ring = cpg_ring(ctrl)
     if freqs is None:
@@ -159,7 +159,7 @@ def posture_sweep(ctrl, groups: Sequence[str] = ("fore_J1", "fore_J3", "hind_J1"
                             "best_delta": deltas[int(np.argmax(v))],
                             "best_speed_cm_s": float(max(v))}
     if plot_path is not None:
-        from neuroevo import plots
+        from neuroevo.analysis import plots
         plots.speed_curves(deltas, {g: out["sweeps"][g]["mean_speed_cm_s"] for g in groups},
                     plot_path, "output bias shift (activation units)",
                     "speed vs posture (speed protocol)")

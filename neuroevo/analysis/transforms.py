@@ -8,16 +8,16 @@ names they take.
 * :func:`cpg_ring`, :func:`with_cpg_frequency` -- the CPG ring rebuilt at a frequency.
 * :func:`with_posture` -- output biases shifted.
 
-No simulation here (numpy only, and :mod:`neuroevo.tune` for the ring).
+No simulation here (numpy only, and :mod:`neuroevo.analysis.tune` for the ring).
 """
 from __future__ import annotations
 
 import re
 from typing import Mapping
 
-from neuroevo import cpg, export
-from neuroevo.envs import ers7
-from neuroevo.files import jsonable
+from neuroevo.core import cpg, export
+from neuroevo.core.files import jsonable
+from neuroevo.simulation.envs import ers7
 
 LEGS = ers7.LEGS
 FORE, HIND = ("LF", "RF"), ("LH", "RH")
@@ -157,7 +157,7 @@ def with_input_lesion(ctrl, sensors) -> dict:
 
 def cpg_ring(ctrl):
     """(neuron ids of CPG5..CPG8, alpha, phi, freq_hz) of a controller's ring, or None."""
-    from neuroevo import tune
+    from neuroevo.analysis import tune
     info = tune.ring_info(ctrl)
     if info is None:
         return None

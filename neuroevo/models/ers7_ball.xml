@@ -2,7 +2,7 @@
   ERS-7 on the flat floor of ers7_scene.xml with a ball (neuroevo, the follow-ball task).
 
   The ball: 8 cm across (the four-legged league's size), orange. A mocap body: the task
-  moves it (the tropism sensor sees it by geometry, neuroevo/tropism.py), the physics
+  moves it (the tropism sensor sees it by geometry, neuroevo/simulation/tropism.py), the physics
   does not (contype = conaffinity = 0: nothing touches it), so the robot's dynamics are
   those of ers7_scene.xml. Its start position (1.5 m ahead) is for the viewer; tasks and
   protocols set ``mocap_pos``.

@@ -1,0 +1,182 @@
+"""Machine tuning of an evolved controller's continuous parameters (paper section 3).
+
+The paper tuned the CPG frequency (2.2 Hz -> 1.8 Hz) and the leg posture (output biases)
+by hand after evolution, and equalised the legs' signals so that the robot walked
+straight; it noted that "this was done manually, but could have been done using
+evolution". This stage does it with an evolution strategy: its defaults (150 x 32, sigma
+0.2, lr 0.1 -> 0.02) took the seed controller from 0 to 38 cm/s (speed protocol) in ~5 min
+on 2 CPU cores (C MuJoCo). This module is the driver (:func:`tune`) and the public facade
+of the pieces, one job per module:
+
+* :mod:`neuroevo.analysis.tuning.ring`: the CPG ring (:func:`ring_of` of weights + roles,
+  :func:`ring_info`, ring weights for a batch of frequencies).
+* :mod:`neuroevo.analysis.tuning.space`: :class:`ParamSpace`, continuous parameters theta in
+  named groups (:data:`GROUPS`), ``value = base + scale[group] * theta`` (theta = 0 is
+  the original controller), a batch of theta -> a batch of genomes.
+* :mod:`neuroevo.analysis.tuning.es`: :func:`es_optimize`, OpenAI-ES (antithetic samples,
+  centred ranks) + ``optax.adam``, any objective ``f(thetas (P, D), key) -> scores``.
+* :mod:`neuroevo.analysis.tuning.objective`: :class:`SpeedObjective` /
+  :func:`make_speed_objective`, the physics objective (flying-start speed, drift
+  penalty, falls, domain randomisation; the score is defined in its docstring).
+
+Every name below stays importable from here (``from neuroevo.analysis import tune;
+tune.ParamSpace``).
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+
+from neuroevo.analysis.tuning.es import centered_ranks, es_optimize
+from neuroevo.analysis.tuning.objective import (FALL_SCORE, WORST_SCORE, SpeedObjective,
+                                       make_speed_objective, ranges_dict)
+from neuroevo.analysis.tuning.ring import ring_info, ring_of
+from neuroevo.analysis.tuning.space import (DEFAULT_GROUPS, DEFAULT_SCALES, FREQ_BOUNDS, GROUPS,
+                                   ParamSpace)
+from neuroevo.core import export
+from neuroevo.core.config import RunConfig
+from neuroevo.core.files import repo_relative
+from neuroevo.simulation import episode
+from neuroevo.simulation.backends import device_description
+from neuroevo.simulation.envs import ers7
+
+__all__ = [
+    "GROUPS", "DEFAULT_GROUPS", "DEFAULT_SCALES", "FALL_SCORE", "WORST_SCORE",
+    "ring_info", "ParamSpace",
+    "centered_ranks", "es_optimize", "make_speed_objective", "tune",
+    # also re-exported (used by name elsewhere): the other pieces' public names
+    "FREQ_BOUNDS", "ring_of", "SpeedObjective", "ranges_dict",
+]
+
+
+def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the run config's
+         pop_size: int = RunConfig.tune_pop, sigma: float = RunConfig.tune_sigma,
+         lr: float = RunConfig.tune_lr, seed: int = 0, backend: str = "auto",
+         episode_s: float = RunConfig.tune_episode_s,
+         runup_s: float = 1.5, *, groups: Sequence[str] = DEFAULT_GROUPS,
+         scales: Mapping[str, float] | None = None, tie: str = "pairs",
+         drift_weight: float = 0.5, init_noise: float = 0.05, episodes: int = 1,
+         weight_decay: float = 0.0, select: str = "final",
+         lr_final: float | None = 0.02, sigma_final: float | None = None,
+         objective: Callable | None = None, nthread: int | None = None,
+         callback: Callable | None = None, verbose: bool = False, randomization=None,
+         dr_nominal: bool = False, scene=None, physics: str = "auto", score_k: float = 0.0):
+    """Tune a controller's continuous parameters with OpenAI-ES + Adam.
+
+    ctrl: Controller / dict / JSON path (a controller of the ERS-7).
+    scene: the MJCF the objective simulates (a name in ``models/`` or a path); None = the
+      controller's own ``model``, the scene its speed protocol measures on (the flat
+      scene for every controller the main job exports).
+    iterations, pop_size (even), sigma (normalised units), lr (Adam), seed: the ES
+      (:func:`es_optimize`). backend: ``"auto"``, ``"mjx"`` or ``"cmujoco"``; physics:
+      MJX's implementation (``"jax"``, ``"warp"``, ``"auto"``; MJX backend only).
+    episode_s, runup_s: episode length and flying-start run-up (s); init_noise: rad,
+      joint-angle reset noise (the speed protocol's 0.05); episodes: episodes per
+      candidate per iteration (different keys, averaged); drift_weight: score penalty
+      per cm/s of sideways (world y) speed, i.e. ``speed * drift_cm_per_m / 100`` (C MuJoCo
+      backend only).
+    groups, scales, tie: the :class:`ParamSpace` (default ``tie="pairs"``: left and right
+      legs of a pair share their parameters, like the paper's modules; the connector ->
+      CPG feedback weights stay per leg, so the tuner can still straighten the walk).
+    objective: replaces the physics objective, ``f(thetas (M, D), key) -> scores``
+      (for tests / other criteria); theta is still the ParamSpace's.
+    weight_decay, select, lr_final, sigma_final: see :func:`es_optimize`.
+    randomization: domain randomisation of the objective (:mod:`neuroevo.analysis.tuning.objective`;
+      Ranges or a dict like ``randomization.DEFAULT_RANGES``; None = the nominal robot);
+      use ``episodes`` > 1 to average over several robots per iteration (less ``score_k``
+      times their standard deviation); ``dr_nominal``: the first is the nominal robot.
+
+    Returns (tuned controller dict, history dict with "rows" per iteration, "theta",
+    "params" (raw values), "param_names", "config", "wall_s", "freq_hz_before/after").
+    """
+    t0 = time.perf_counter()
+    c = export.as_controller(ctrl)
+    space = ParamSpace(c, groups=groups, scales=scales, tie=tie)
+    scene = episode.resolve_model_path(c) if scene is None else ers7.resolve_model_path(scene)
+    settings = dict(episode_s=episode_s, runup_s=runup_s, drift_weight=drift_weight,
+                    init_noise=init_noise, episodes=episodes, randomization=randomization,
+                    dr_nominal=dr_nominal, score_k=score_k)   # recorded in config
+    objective, used_backend = _objective(objective, space, backend=backend, nthread=nthread,
+                                         scene=scene, physics=physics, **settings)
+    theta, rows = es_optimize(objective, np.zeros(space.dim), iterations, pop_size, sigma, lr,
+                              seed, weight_decay=weight_decay, select=select,
+                              callback=_progress(verbose, callback), lr_final=lr_final,
+                              sigma_final=sigma_final)
+    wall = time.perf_counter() - t0
+    config = _stage_config(space, iterations=iterations, pop_size=pop_size, sigma=sigma, lr=lr,
+                           seed=seed, backend=used_backend, groups=groups, tie=tie,
+                           weight_decay=weight_decay, select=select, lr_final=lr_final,
+                           sigma_final=sigma_final, scene=scene, **settings)
+    tuned = space.controller(theta, metadata=_tuned_metadata(c, space, theta, rows, wall, config))
+    return tuned, _history(space, theta, rows, config, wall, objective)
+
+
+def _objective(objective, space, **kw):
+    """``(objective, "custom objective")`` for a given objective, else the physics objective
+    (:func:`make_speed_objective` with ``kw``) and its backend."""
+    if objective is not None:
+        return objective, "custom objective"
+    objective = make_speed_objective(space, **kw)
+    return objective, objective.backend
+
+
+def _progress(verbose, callback):
+    """The ES's per-iteration callback: a progress line if ``verbose``, then ``callback``."""
+    def cb(row):
+        if verbose:
+            print(f"it {row['iteration']:3d}  centre {row['center_score']:8.2f}  "
+                  f"mean {row['mean_score']:8.2f}  max {row['max_score']:8.2f}  "
+                  f"|theta| {row['theta_norm']:.2f}  {row['wall_s']:.1f}s", flush=True)
+        if callback is not None:
+            callback(row)
+    return cb
+
+
+def _stage_config(space, *, iterations, pop_size, sigma, lr, seed, backend, episode_s,
+                  runup_s, groups, tie, drift_weight, init_noise, episodes, weight_decay,
+                  select, lr_final, sigma_final, scene, randomization, dr_nominal,
+                  score_k=0.0) -> dict:
+    """The tuning stage's settings as recorded in the history and the tuned controller's
+    metadata (``backend``: the objective's, or ``"custom objective"``)."""
+    return {"iterations": int(iterations), "pop_size": int(pop_size),
+            "sigma": float(sigma), "lr": float(lr), "seed": int(seed),
+            "backend": backend, "episode_s": float(episode_s),
+            "runup_s": float(runup_s), "groups": list(groups),
+            "scales": {g: space.scales[g] for g in groups}, "tie": tie,
+            "drift_weight": float(drift_weight), "init_noise": float(init_noise),
+            "episodes": int(episodes), "weight_decay": float(weight_decay),
+            "select": select, "lr_final": lr_final, "sigma_final": sigma_final,
+            "scene": repo_relative(scene),
+            "randomization": ranges_dict(randomization),
+            "dr_nominal": bool(dr_nominal), "score_k": float(score_k),
+            "optimizer": "OpenAI-ES (antithetic, centred ranks) + optax.adam",
+            "device": device_description(backend)}
+
+
+def _tuned_metadata(c, space, theta, rows, wall, config) -> dict:
+    """The tuned controller's metadata: the source's, plus ``tuned`` (this stage's
+    config and result); an earlier ``tuned`` moves to the list ``tuning_stages``."""
+    meta = dict(c.metadata)
+    if "tuned" in meta:  # tuning an already tuned controller: keep the earlier stages
+        meta["tuning_stages"] = list(meta.get("tuning_stages", [])) + [meta.pop("tuned")]
+    meta["tuned"] = {"from": repo_relative(c.source), "freq_hz": space.frequency(theta),
+                     "freq_hz_before": space.frequency(np.zeros(space.dim)),
+                     "final_center_score": rows[-1]["center_score"] if rows else None,
+                     "wall_s": wall, **{k: v for k, v in config.items()
+                                        if k not in ("scales",)}}
+    return meta
+
+
+def _history(space, theta, rows, config, wall, objective) -> dict:
+    """The history dict of :func:`tune` (see its docstring)."""
+    return {"rows": rows, "theta": theta.tolist(), "param_names": list(space.names),
+            "param_groups": list(space.group_of),
+            "params": space.describe(theta), "params_before": space.describe(
+                np.zeros(space.dim)),
+            "freq_hz_before": space.frequency(np.zeros(space.dim)),
+            "freq_hz_after": space.frequency(theta), "config": config, "wall_s": wall,
+            "evaluations": int(getattr(objective, "evaluations", 0))}
+
+

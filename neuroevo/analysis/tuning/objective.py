@@ -1,0 +1,154 @@
+"""The tuning stage's physics objective: a batch of perturbed controllers (theta of a
+:class:`neuroevo.analysis.tuning.space.ParamSpace`) run through
+:func:`neuroevo.simulation.backends.make_population_rollout` (``backend="auto"``: batched MJX on an
+accelerator, C MuJoCo on a CPU) on one scene (``scene``; :func:`neuroevo.analysis.tune.tune` passes
+the controller's own ``model``, the flat scene for the main job's exports); common random
+numbers (one reset key per iteration for the whole population).
+
+Objective (per candidate, one episode of ``episode_s`` s, or the mean of ``episodes``)::
+
+    speed = (x(T) - x(T_runup)) / (T - T_runup)           flying start, cm/s
+    score = speed - drift_weight * drift                   walking
+    score = FALL_SCORE + 10 * ticks_alive / T              fallen (below every walker)
+    score = WORST_SCORE                                    simulation diverged
+
+One rollout per episode, built with ``mark_tick = T_runup``: its ``RolloutResult``
+carries the run-up distance (``mark_distance``) and the trunk pose (x, y, heading) at
+the end of the run-up (``mark_pose``) and at the end (``end_pose``), so no second
+rollout and no reading of a backend's worlds. ``drift`` = ``100 * |y(T) - y(T_runup)|
+/ (x(T) - x(T_runup))`` cm of sideways (world y) displacement per metre walked,
+penalised through the lateral speed ``100 |y(T) - y(T_runup)| / (T - T_runup)`` cm/s
+(= speed * drift / 100, well behaved for slow candidates); both backends report it
+(C MuJoCo's poses are float64, MJX's float32).
+
+Domain randomisation (``randomization``: a :class:`neuroevo.simulation.randomization.Ranges`
+or a dict like ``randomization.DEFAULT_RANGES``): every rollout call passes the ranges
+to the backend, which draws one robot per reset key (``randomization.sample``); the ES
+keeps common random numbers, so within an iteration every candidate meets the same
+``episodes`` robots (keys split from the iteration key; the run-up rollout reuses the
+episode's key, hence its robot), and each iteration meets new ones. The score is the
+mean over those robots (a fall on any of them costs ``FALL_SCORE / episodes``), less
+``score_k`` times their standard deviation (``score_k`` 0: the plain mean). With
+``dr_nominal`` the first of the ``episodes`` robots is the nominal one (the score then
+weighs the nominal robot 1 / episodes, the random ones the rest).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from neuroevo.analysis.tuning.space import ParamSpace
+
+__all__ = ["FALL_SCORE", "WORST_SCORE", "SpeedObjective", "make_speed_objective",
+           "ranges_dict"]
+
+#: Score of a fallen individual (plus up to 10 for the time it stayed up).
+FALL_SCORE = -1000.0
+#: Score of a diverged simulation.
+WORST_SCORE = -1.0e6
+
+
+class SpeedObjective:
+    """``f(thetas, key) -> {"score", "speed_cm_s", "fallen", "drift_cm_per_m", ...}``.
+
+    See the module docstring for the score. Built by :func:`make_speed_objective`.
+    """
+
+    def __init__(self, space: ParamSpace, backend="auto", episode_s=5.0, runup_s=1.5,
+                 drift_weight=0.0, init_noise=0.05, episodes=1, scene="ers7_scene.xml",
+                 nthread=None, env=None, randomization=None, dr_nominal=False,
+                 physics="auto", score_k=0.0):
+        from neuroevo.simulation import backends
+        from neuroevo.simulation.envs import ers7
+
+        if not 0 <= runup_s < episode_s:
+            raise ValueError(f"need 0 <= runup_s < episode_s, got {runup_s}, {episode_s}")
+        self.space = space
+        self.backend = backends.resolve_backend(backend)
+        if env is None:   # MJX physics: jax or MuJoCo Warp (the C backend: C MuJoCo)
+            from neuroevo.core import physics as physics_lib
+            impl = physics_lib.resolve(physics) if self.backend == "mjx" else "jax"
+            if self.backend == "mjx":
+                physics_lib.announce(impl)
+            env = ers7.ERS7Env(scene=scene, init_noise=float(init_noise), physics=impl)
+        self.env = env
+        dt = self.env.dt
+        self.n_ticks = int(round(episode_s / dt))
+        self.n_runup = int(round(runup_s / dt))
+        self.measure_s = (self.n_ticks - self.n_runup) * dt
+        self.drift_weight = float(drift_weight)
+        self.episodes = int(episodes)
+        kw = {"nthread": nthread} if (self.backend == "cmujoco" and nthread) else {}
+        self.full = backends.make_population_rollout(self.backend, self.env, space.spec,
+                                                     self.n_ticks, mark_tick=self.n_runup,
+                                                     **kw)
+        self.evaluations = 0
+        self.randomization = _as_ranges(randomization)
+        self._rkw = {} if self.randomization is None else {
+            "randomization": self.randomization}
+        self.dr_nominal = bool(dr_nominal)
+        self.score_k = float(score_k)
+
+    def episode(self, genomes, key, randomize=True):
+        import jax
+        g = jax.tree.map(np.ascontiguousarray, genomes)
+        full = self.full(g, key, 0.0, **(self._rkw if randomize else {}))
+        x1, y1, yaw1 = np.asarray(full.end_pose, np.float64).T
+        x0, y0, yaw0 = np.asarray(full.mark_pose, np.float64).T
+        fallen = np.asarray(full.fallen, bool)
+        valid = np.asarray(full.valid, bool)
+        bad = fallen | ~valid
+        d0 = np.asarray(full.mark_distance, np.float64)
+        d1 = np.asarray(full.distance, np.float64)
+        speed = 100.0 * (d1 - d0) / self.measure_s
+        dx = np.maximum(x1 - x0, 0.05)
+        turn = np.degrees(np.angle(np.exp(1j * (yaw1 - yaw0)))) / dx
+        out = {"speed_cm_s": np.where(bad, np.nan, speed), "fallen": fallen.astype(np.float64),
+               "drift_cm_per_m": np.where(bad, np.nan, 100.0 * np.abs(y1 - y0) / dx),
+               "turn_deg_per_m": np.where(bad, np.nan, turn)}
+        score = speed
+        if self.drift_weight:  # lateral speed, cm/s: drift_weight * speed * drift/100
+            score = score - self.drift_weight * 100.0 * np.abs(y1 - y0) / self.measure_s
+        ticks = np.asarray(full.ticks, np.float64)
+        score = np.where(fallen, FALL_SCORE + 10.0 * ticks / self.n_ticks, score)
+        out["score"] = np.where(valid, score, WORST_SCORE)
+        self.evaluations += len(speed)
+        return out
+
+    def __call__(self, thetas, key):
+        import jax
+        genomes = self.space.genomes(thetas)
+        if self.episodes == 1:
+            return self.episode(genomes, key)
+        outs = [self.episode(genomes, k, randomize=not (i == 0 and self.dr_nominal))
+                for i, k in enumerate(jax.random.split(key, self.episodes))]
+        res = {}
+        for k in outs[0]:
+            v = np.stack([o[k] for o in outs])
+            if k == "score":   # the mean over the robots, less score_k x their spread
+                res[k] = v.mean(0) - self.score_k * v.std(0) if self.score_k else v.mean(0)
+            elif k == "fallen":
+                res[k] = v.max(0)
+            else:
+                with np.errstate(all="ignore"):
+                    res[k] = np.nanmean(v, 0) if np.isfinite(v).any() else v[0]
+        return res
+
+
+def _as_ranges(r):
+    """None, a randomization.Ranges or a dict of (lo, hi) -> Ranges of arrays or None."""
+    if r is None:
+        return None
+    from neuroevo.simulation import randomization as R
+    return R.as_arrays(r if isinstance(r, R.Ranges) else R.Ranges(**dict(r)))
+
+
+def ranges_dict(r) -> dict | None:
+    """JSON-ready ``{field: [lo, hi]}`` of Ranges / dict (None stays None)."""
+    r = _as_ranges(r)
+    return None if r is None else {k: np.asarray(v).tolist()
+                                   for k, v in r._asdict().items() if v is not None}
+
+
+def make_speed_objective(space: ParamSpace, **kw) -> SpeedObjective:
+    """The physics objective of :func:`tune` (keyword arguments: see SpeedObjective)."""
+    return SpeedObjective(space, **kw)

@@ -1,0 +1,5 @@
+"""The run layer, the top: the host loop of a run (``engine``), its orbax checkpoints
+(``checkpoint``), the main job and the end of a run (``report``) and the command lines
+(``cli``). It imports the layers below; nothing below imports it; see
+docs/ARCHITECTURE.md.
+"""

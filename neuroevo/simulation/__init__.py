@@ -1,0 +1,7 @@
+"""The simulation layer: the ERS-7 world (``envs``), the assembled robot network
+(``modules``), population rollouts and eq. 2 (``rollout``) behind the MJX and C MuJoCo
+backends (``backends``), latency and domain randomisation (``randomization``,
+``dr_model``, ``dr_latency``), the follow-ball task (``tropism``, ``ball``) and one
+controller in C MuJoCo with the speed protocol (``episode``, ``evaluate``). Imports only
+the core layer below it; see docs/ARCHITECTURE.md.
+"""
