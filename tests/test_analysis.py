@@ -254,7 +254,7 @@ def test_random_models_are_drawn_on_the_cpu(monkeypatch):
     import jax
     from neuroevo.simulation import randomization as R
     import importlib
-    rob = importlib.import_module("neuroevo.analysis.robustness")
+    rob = importlib.import_module("neuroevo.analysis.model_changes")
 
     devices, real = [], R.sample
 

@@ -30,7 +30,7 @@ is chosen, does not import the analysis):
   (paper: the hind legs' sideways M2 movement adds 11.8 % speed), :func:`input_lesions`
   (paper: only one sensor input mattered), :func:`frequency_sweep` (paper: 1.8 Hz beat
   the initial 2.2 Hz), :func:`posture_sweep`.
-* :mod:`~neuroevo.analysis.robustness` -- :func:`robustness`: speed under
+* :mod:`~neuroevo.analysis.model_changes` -- :func:`robustness`: speed under
   single-parameter model changes, latency and random models of the
   domain-randomisation distribution; speed and stride vs CPG frequency on the nominal
   and the random models (``experiments/analyze.py --robustness``).
@@ -46,15 +46,13 @@ Neuron names follow ``modules.RobotLayout.names``: ``{leg}_S1..S3`` inputs,
 from __future__ import annotations
 
 import importlib
-import sys
-import types
 
 #: Re-exports: each public name of the paper's analysis -> the submodule defining it.
 _EXPORTS = {
     **dict.fromkeys(("duty_factor", "heading_drift"), "gait"),
     **dict.fromkeys(("PAPER", "analyze"), "paper"),
     **dict.fromkeys(("PLAUSIBLE", "format_robustness", "robustness", "robustness_grid",
-                     "variant_model", "worst_case"), "robustness"),
+                     "variant_model", "worst_case"), "model_changes"),
     **dict.fromkeys(("speed_summary",), "speed"),
     **dict.fromkeys(("frequency_sweep", "input_lesions", "lesion_study", "posture_sweep"),
                     "sweeps"),
@@ -62,7 +60,7 @@ _EXPORTS = {
                      "with_cpg_frequency", "with_input_lesion", "with_lesion", "with_posture"),
                     "transforms"),
 }
-_PAPER_MODULES = ("gait", "paper", "robustness", "speed", "sweeps", "transforms")
+_PAPER_MODULES = ("gait", "model_changes", "paper", "speed", "sweeps", "transforms")
 
 __all__ = [
     "OUTPUT_GROUPS", "speed_summary", "resolve_outputs", "duty_factor", "with_lesion",
@@ -91,17 +89,3 @@ def __getattr__(name: str):
 
 def __dir__():
     return sorted(set(globals()) | set(__all__) | set(_PAPER_MODULES))
-
-
-class _Package(types.ModuleType):
-    """This package's module: the import system binds every submodule to an attribute of
-    its package, and the submodule ``robustness`` must not hide the re-exported function
-    ``robustness`` (``analysis.robustness(...)``), whatever is imported first."""
-
-    def __setattr__(self, name, value):
-        if name in _EXPORTS and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

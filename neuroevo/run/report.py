@@ -267,7 +267,7 @@ def _worst_of(ctrl_path: Path, root: Path) -> str:
     ``experiments/results/robustness/<X>.json`` or ``<folder>_<X>.json``
     (experiments/analyze.py) of that file;
     "—" if there is none."""
-    from neuroevo.analysis.robustness import worst_case
+    from neuroevo.analysis.model_changes import worst_case
 
     rel = ctrl_path.relative_to(root).as_posix()
     cands = [(ctrl_path.with_suffix(".robustness.json"), None)]
