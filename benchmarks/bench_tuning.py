@@ -35,6 +35,7 @@ VARIANTS: dict[str, dict] = {
     "episodes4": dict(tune_episodes=4),
     "k1": dict(tune_score_k=1.0),
     "episodes4-k1": dict(tune_episodes=4, tune_score_k=1.0),
+    "episodes4-iterations200": dict(tune_episodes=4, tune_iterations=200),
     "iterations200": dict(tune_iterations=200),
     "iterations240": dict(tune_iterations=240),
     "pop64": dict(tune_pop=64),
@@ -81,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS),
                     help="tuning settings compared: main-job (the cpu preset's), episodes4 "
                          "(4 robots a candidate), k1 (mean - 1 std over them), episodes4-k1, "
+                         "episodes4-iterations200, "
                          "iterations200, iterations240, pop64 (64 samples an iteration), random-only (no "
                          "nominal robot among them) (default: all)")
     ap.add_argument("--controller", default="experiments/results/ers7_cpu.json",
