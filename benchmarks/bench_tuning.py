@@ -67,7 +67,8 @@ def _one(args):
             "nominal_cm_s": rob["nominal"]["mean_speed_all_cm_s"],
             "worst_cm_s": sm["worst_speed_cm_s"], "worst_row": sm["worst_row"],
             "min_kept": sm["min_kept"], "random_min_cm_s": rob["random_summary"]["min_speed_cm_s"],
-            "rows_below_40": sum(r["mean_speed_all_cm_s"] < 40 for r in [rob["nominal"]] + rob["grid"]),
+            "rows_below_40": sum(r["mean_speed_all_cm_s"] < sm["row_floor_cm_s"]
+                                 for r in [rob["nominal"]] + rob["grid"]),
             "falls": sm["falls"], "all_ok": sm["all_ok"]}
 
 

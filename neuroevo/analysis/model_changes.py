@@ -104,8 +104,7 @@ def _random_variants(n, seed, ranges) -> list[dict]:
         keys = [jax.random.fold_in(jax.random.PRNGKey(int(seed)), i) for i in range(int(n))]
         draws = [R.sample(k, r) for k in keys]
     out = []
-    for p in draws:
-        i = len(out)
+    for i, p in enumerate(draws):
         # (the speed protocol reads noise-free sensors: a sensor_noise draw is dropped, so
         # every row's variant is exactly what it simulated)
         d = {k: np.asarray(x).tolist() for k, x in p._asdict().items()

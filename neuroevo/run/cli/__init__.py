@@ -16,6 +16,7 @@ package and a script of the checkout (``experiments/*.py`` call the same ``main`
 
 This is the top layer: it imports the others, nothing imports it.
 """
+import argparse
 import os
 import sys
 from pathlib import Path
@@ -44,7 +45,6 @@ def add_number_flags(parser, rows) -> None:
 def controller_parser(doc: str, controller_help: str):
     """The parser of a command on one controller file: ``doc`` as its description (kept
     as written), the positional ``controller`` path."""
-    import argparse
     p = argparse.ArgumentParser(description=doc,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("controller", type=Path, help=controller_help)
