@@ -15,7 +15,7 @@ from pathlib import Path
 from neuroevo.core.export import FORMAT, ControllerFormatError, controller_from_dict
 from neuroevo.core.files import MODELS_DIR, REPO_ROOT
 from neuroevo.simulation.envs import ers7
-from neuroevo.simulation.episode import Episode, bind_controller
+from neuroevo.simulation.episode import Trials, bind_controller
 from neuroevo.simulation.evaluate import format_speed_table, run_controller, speed_protocol
 
 SCENE = "models/ers7_scene.xml"
@@ -133,7 +133,7 @@ def test_foot_contacts_match_contact_list():
     feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot") for leg in ers7.LEGS]
     trunk_root = m.body_rootid[b.trunk_body]
     off_robot = m.body_rootid[m.geom_bodyid] != trunk_root
-    ep = Episode(b, c, 0.0, np.random.default_rng(0))
+    ep = Trials(b, c, 0.0, [np.random.default_rng(0)], view=True)
     seen = []
     for _ in range(375):
         ep.tick()
@@ -213,16 +213,54 @@ def test_binding_shared():
     np.testing.assert_array_equal(r1.xy, r2.xy)
 
 
+def test_runs_match_a_plain_mujoco_loop():
+    """The C backend's worlds (``Trials``, one ``mujoco.batch`` call per tick, the runs in
+    lockstep) against a hand-written loop over one ``MjData`` per run (keyframe, joint
+    noise, ``mj_forward``; then per tick the sensors, the float64 tick, ``mj_step``):
+    the same trunk trajectory and set points bit for bit, whether the runs are ticked
+    together or one of them stops early."""
+    from neuroevo.core import controller
+
+    c = controller_from_dict(cpg_controller(drive=1.0, lift=1.0))
+    b = bind_controller(c)
+    m, w = b.model, b.world
+    ep = Trials(b, c, 0.05, [np.random.default_rng(s) for s in (4, 5, 6)], nthread=2)
+    ref = []
+    for s in (4, 5, 6):
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, w.home_key)
+        d.qpos[w.qpos_adr] = np.clip(d.qpos[w.qpos_adr] + np.random.default_rng(s).uniform(
+            -0.05, 0.05, 12), w.jnt_range[:, 0], w.jnt_range[:, 1])
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        ref.append([d, c.initial_activation.copy()])
+    for t in range(150):
+        ids = [0, 1, 2] if t < 100 else [0, 2]      # run 1 stops after 100 ticks
+        ep.tick(ids)
+        for i in ids:
+            d, a = ref[i]
+            ref[i][1], u = controller.tick(c, a, d.sensordata[b.sensor_adr])
+            d.ctrl[b.actuator_id] = u
+            mujoco.mj_step(m, d, b.n_substeps)
+            np.testing.assert_array_equal(ep.u[i], u)
+    for i, (d, _) in enumerate(ref):
+        np.testing.assert_array_equal(ep.w.qpos[i], d.qpos)
+        assert ep.pose(i)[:2] == (d.qpos[0], d.qpos[1])
+    assert ep.k.tolist() == [150, 100, 150] and not ep.diverged.any()
+    with pytest.raises(ValueError, match="different ticks"):
+        ep.tick()
+
+
 def test_divergence_is_detected(tmp_path, monkeypatch):
     """A NaN in the physics state (MuJoCo warns and resets the data) is flagged."""
     monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the cwd
     c = controller_from_dict(hold_controller())
-    ep = Episode(bind_controller(c), c, 0.0, np.random.default_rng(0))
+    ep = Trials(bind_controller(c), c, 0.0, [np.random.default_rng(0)] * 2)
     ep.tick()
-    assert not ep.diverged
-    ep.d.qvel[0] = np.nan
+    assert not ep.diverged.any()
+    ep.w.qvel[1, 0] = np.nan
     ep.tick()
-    assert ep.diverged
+    assert ep.diverged.tolist() == [False, True]
 
 
 # ------------------------------------------------------------ latency, modified model
@@ -233,15 +271,15 @@ def test_command_delay_shifts_set_points():
     shifted by k ticks of held home."""
     ctrl = controller_from_dict(cpg_controller(drive=1.0))
     b = bind_controller(ctrl)
-    ep = Episode(b, ctrl, 0.0, np.random.default_rng(0), command_delay=3)
-    home = ep.d.ctrl.copy()
-    rec = {"sensors": [], "ctrl": [], "activation": [], "contact": []}
+    ep = Trials(b, ctrl, 0.0, [np.random.default_rng(0)], command_delay=3)
+    home = ep.w.ctrl[0].copy()
+    rec = [{"sensors": [], "ctrl": [], "activation": [], "contact": []}]
     applied = []
     for _ in range(10):
-        ep.tick(rec)
-        applied.append(ep.d.ctrl[b.actuator_id].copy())
+        ep.tick(record=rec)
+        applied.append(ep.w.ctrl[0, b.actuator_id].copy())
     for t in range(10):
-        want = home[b.actuator_id] if t < 3 else rec["ctrl"][t - 3]
+        want = home[b.actuator_id] if t < 3 else rec[0]["ctrl"][t - 3]
         np.testing.assert_array_equal(applied[t], want)
     with pytest.raises(ValueError, match="whole number of ticks"):
         run_controller(ctrl, seconds=0.1, command_delay_ticks=1.5)

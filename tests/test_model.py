@@ -383,7 +383,8 @@ def test_tuned_gait_peak_joint_speed(scene):
     c = export.as_controller(ers7.MODELS_DIR.parents[1] / "experiments/results/ers7_tuned.json")
     b = episode.bind_controller(c)
     m = b.model
-    ep = episode.Episode(b, c, 0.05, np.random.default_rng(0))
+    ep = episode.Trials(b, c, 0.05, [np.random.default_rng(0)], view=True)
+    ep.a = ep.a[0]
     dof = m.jnt_dofadr[m.actuator_trnid[:12, 0]]
     peak = np.zeros(12)
     brake = []   # net motor torque along the motion while overspeeding
@@ -399,7 +400,7 @@ def test_tuned_gait_peak_joint_speed(scene):
                 over = np.abs(v) > 1.01 * VMAX
                 net = ep.d.actuator_force[:12] + ep.d.qfrc_passive[dof]
                 brake.extend(net[over] * np.sign(v[over]))
-    assert not ep.pose()[5]
+    assert not ers7.observe(b.world, ep.d.qpos, ep.d.sensordata).fallen
     assert np.mean(brake) < -0.03                 # the load drives, the motor brakes
     j1 = np.arange(0, 12, 3)
     assert peak[j1].max() <= 1.2 * VMAX, peak

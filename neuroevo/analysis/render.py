@@ -1,8 +1,9 @@
 """See a controller walk: the interactive MuJoCo viewer and offscreen MP4 videos (host).
 
 Both run the controller in C MuJoCo through :mod:`neuroevo.simulation.episode` -- the same binding
-(:func:`episode.bind_controller`), reset and control tick (``episode.Episode``) as the
-speed protocol, at the controller's ``update_hz`` (125 Hz) -- and only add the pictures.
+(:func:`episode.bind_controller`), reset and control tick (a one-run ``episode.Trials``
+in the C backend's worlds) as the speed protocol, at the controller's ``update_hz``
+(125 Hz) -- and only add the pictures.
 
 * :func:`replay_viewer`: ``mujoco.viewer.launch_passive``, real time, a camera that
   tracks the trunk; needs a display.
@@ -142,7 +143,7 @@ def _check_mujoco_import(backend: str) -> None:
 
 
 # ======================================================================================
-# The simulation (neuroevo.simulation.episode's episode) and the camera
+# The simulation (a run of neuroevo.simulation.episode) and the camera
 # ======================================================================================
 
 def resolve_scene(scene) -> Path | None:
@@ -157,17 +158,19 @@ def resolve_scene(scene) -> Path | None:
 
 
 def _episode(controller, scene, seed: int, noise: float):
-    from neuroevo.core import export
-    from neuroevo.simulation import episode
-
+    """``(controller, binding, run)``: a one-run ``episode.Trials`` with its view ``d``
+    (a ``ball.BallEpisode`` for a follow-ball controller)."""
     import numpy as np
+
+    from neuroevo.core import export
+    from neuroevo.simulation import ball, episode
+
     ctrl = export.as_controller(controller)
-    from neuroevo.simulation import ball
     if ball.is_ball_controller(ctrl):   # tropism inputs: balls to follow, shown in the scene
         ep = ball.BallEpisode(ctrl, resolve_scene(scene), seed, float(noise))
         return ctrl, ep.b, ep
     b = episode.bind_controller(ctrl, resolve_scene(scene))
-    ep = episode.Episode(b, ctrl, float(noise), np.random.default_rng(seed))
+    ep = episode.Trials(b, ctrl, float(noise), [np.random.default_rng(seed)], view=True)
     return ctrl, b, ep
 
 
@@ -269,14 +272,14 @@ def render_video(controller, path, seconds: float = 10.0, scene=None, fps: int =
     try:
         for k in range(n_frames):
             target = int(math.floor(k * hz / fps + 1e-9))  # ticks done at frame k
-            while ep.k < target and not ep.diverged:
+            while ep.k[0] < target and not ep.diverged[0]:
                 ep.tick()
                 x, y, _, yaw, _, fallen = ep.pose()
                 fell = fell or fallen
                 v = speed.update(x, y, yaw)
             frame = _render_frame(renderer, ep.d, cam, pretty)
             writer.append_data(draw_overlay(frame, _status_lines(label, ep, hz, v, fell), font,
-                                            warn=fell or ep.diverged))
+                                            warn=fell or ep.diverged[0]))
             bar.update(1)
     finally:
         writer.close()
@@ -336,9 +339,9 @@ def _render_frame(renderer, d, cam, pretty: bool):
 def _status_lines(label, ep, hz, v, fell) -> list[str]:
     """The overlay's lines: the label, the time, the forward speed ``v`` (m/s) and, after a
     fall or a physics divergence, which."""
-    lines = [label, f"t = {ep.k / hz:5.2f} s", f"forward {100 * v:5.1f} cm/s"]
-    if fell or ep.diverged:
-        lines.append("fallen" if not ep.diverged else "physics diverged")
+    lines = [label, f"t = {ep.k[0] / hz:5.2f} s", f"forward {100 * v:5.1f} cm/s"]
+    if fell or ep.diverged[0]:
+        lines.append("fallen" if not ep.diverged[0] else "physics diverged")
     return lines
 
 
@@ -425,17 +428,17 @@ def replay_viewer(controller, scene=None, seconds: float | None = None, seed: in
         with viewer.lock():
             _tracking_camera(b, camera_distance, azimuth, elevation, viewer.cam)
         t0 = time.perf_counter()
-        k0 = ep.k
+        k0 = int(ep.k[0])
         while viewer.is_running():
-            if (n_ticks is None or ep.k < n_ticks) and not ep.diverged:
+            if (n_ticks is None or ep.k[0] < n_ticks) and not ep.diverged[0]:
                 with viewer.lock():
                     ep.tick()
                 viewer.sync()
-                lag = t0 + (ep.k - k0) * dt - time.perf_counter()
+                lag = t0 + (int(ep.k[0]) - k0) * dt - time.perf_counter()
                 if lag > 0:
                     time.sleep(lag)
                 elif lag < -0.25:  # far behind (slow machine): do not try to catch up
-                    t0, k0 = time.perf_counter(), ep.k
+                    t0, k0 = time.perf_counter(), int(ep.k[0])
             else:
                 viewer.sync()
                 time.sleep(0.02)

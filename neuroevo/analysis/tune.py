@@ -94,7 +94,7 @@ def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the ru
     t0 = time.perf_counter()
     c = export.as_controller(ctrl)
     space = ParamSpace(c, groups=groups, scales=scales, tie=tie)
-    scene = episode.resolve_model_path(c) if scene is None else ers7.resolve_model_path(scene)
+    scene = episode.controller_model_path(c) if scene is None else ers7.resolve_model_path(scene)
     settings = dict(episode_s=episode_s, runup_s=runup_s, drift_weight=drift_weight,
                     init_noise=init_noise, episodes=episodes, randomization=randomization,
                     dr_nominal=dr_nominal, score_k=score_k)   # recorded in config

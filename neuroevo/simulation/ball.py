@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo.simulation import tropism
+from neuroevo.simulation import episode, tropism
 from neuroevo.simulation.envs import ers7
 
 __all__ = ["TASKS", "TROPISM_INPUT_SCALE", "REACH_RADIUS", "SENSOR_NAMES", "io_map",
@@ -251,61 +251,40 @@ def controller_to_genome(ctrl, capacity: int | None = None):
     return network.from_controller(c), c
 
 
-class BallEpisode:
+class BallEpisode(episode.Trials):
     """One C MuJoCo run of a follow-ball controller with balls to follow (the viewer and
-    videos of ``experiments/replay.py``): ``episode.Episode`` of its joint inputs, the
-    tropism inputs from a one-world :class:`BallTask` (random balls from ``seed``, a new
-    one when reached), the scene's ``ball`` mocap body moved to the current ball.
-    Attributes as ``episode.Episode``: ``d``, ``k``, ``diverged``, ``pose()``,
-    ``tick()``; ``b`` the binding; ``reached`` the balls reached so far."""
+    videos of ``experiments/replay.py``): a one-run :class:`episode.Trials` (``view``
+    on) whose task is a one-world :class:`BallTask` (the tropism inputs; random balls
+    from ``seed``, a new one when reached), the scene's ``ball`` mocap body moved to the
+    current ball after every tick. ``b`` the binding of the joint inputs; ``reached``
+    the balls reached so far."""
 
     def __init__(self, ctrl, scene=None, seed: int = 0, noise: float = 0.0, **task_kw):
         import mujoco
 
-        from neuroevo.simulation import episode
-
-        self.ctrl = _in_task_order(ctrl)
+        c = _in_task_order(ctrl)
         n = len(ers7.SENSOR_NAMES)
-        c = self.ctrl
         joints = c._replace(input_index=np.asarray(c.input_index)[:n],
                             input_scale=np.asarray(c.input_scale)[:n],
                             input_offset=np.asarray(c.input_offset)[:n],
                             info=c.info.replace(sensors=tuple(c.sensors[:n])))
-        self.b = episode.bind_controller(joints, scene)
-        self._ep = episode.Episode(self.b, joints, float(noise), np.random.default_rng(seed))
-        self.d = self._ep.d
-        m = self.b.model
-        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ball")
-        self._mocap = int(m.body_mocapid[bid]) if bid >= 0 else -1
-        self.task = BallTask(m, **task_kw)
-        r = self.b.world.root_qpos_adr
-        self._root = slice(r, r + 7)
-        self.task.reset(np.asarray(jax.random.PRNGKey(seed))[None], self.d.qpos[None, self._root])
-        self.a = np.array(self.ctrl.initial_activation, np.float64)
-        self.k, self.diverged, self.reached = 0, False, 0
+        b = episode.bind_controller(joints, scene)
+        super().__init__(b, c, float(noise), [np.random.default_rng(seed)],
+                         task=BallTask(b.model, **task_kw), view=True)
+        bid = mujoco.mj_name2id(b.model, mujoco.mjtObj.mjOBJ_BODY, "ball")
+        self._mocap = int(b.model.body_mocapid[bid]) if bid >= 0 else -1
+        r = b.world.root_qpos_adr
+        self.task.reset(np.asarray(jax.random.PRNGKey(seed))[None], self.w.qpos[:, r:r + 7])
+        self.reached = 0
         self._show()
 
     def _show(self):
         if self._mocap >= 0:
-            self.d.mocap_pos[self._mocap] = [*self.task.ball[0], tropism.BALL_RADIUS]
+            self.w.batch.bind("mocap_pos")[0, self._mocap] = [*self.task.ball[0],
+                                                              tropism.BALL_RADIUS]
+            self._sync()
 
-    def pose(self):
-        return self._ep.pose()
-
-    def tick(self):
-        import mujoco
-
-        from neuroevo.core import controller
-
-        q = self.d.sensordata[self.b.sensor_adr][None]
-        self.a, u = controller.tick(self.ctrl, self.a, self.task.inputs(self.k, q)[0])
-        self.d.ctrl[self.b.actuator_id] = u
-        mujoco.mj_step(self.b.model, self.d, self.b.n_substeps)
-        self.task.update(self.k, self.d.qpos[None, self._root], np.array([True]))
-        self.k += 1
-        self._ep.k = self.k
+    def tick(self, ids=None, record=None):
+        super().tick(ids, record)
         self.reached = int(self.task.k[0])
-        self.diverged = self.diverged or any(
-            self.d.warning[w].number for w in (mujoco.mjtWarning.mjWARN_BADQPOS,
-                                               mujoco.mjtWarning.mjWARN_BADQVEL))
         self._show()

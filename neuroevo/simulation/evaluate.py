@@ -7,9 +7,10 @@ Sections
 2. The SPEED PROTOCOL (the speed the project reports everywhere): :func:`speed_protocol`.
    It mirrors the paper's hardware test: flying start, time to cover one metre, 10 trials.
 
-Both run the binding and episode of :mod:`neuroevo.simulation.episode` (:func:`bind_controller`
-compiles the MJCF once and resolves all names -> :class:`SimBinding`; ``Episode``: the
-reset and one control tick, the latency, the fall criterion of training; see there).
+Both run the binding and runs of :mod:`neuroevo.simulation.episode` (:func:`bind_controller`
+compiles the MJCF once and resolves all names -> :class:`SimBinding`; :class:`Trials`: P
+runs in the C backend's worlds, the reset and one control tick, the latency, the world
+contract's pose, fall and validity rules; see there).
 ``mj_model``: run on a modified compiled model (e.g. ``randomization.apply_mjmodel``)
 instead of compiling the MJCF.
 
@@ -20,8 +21,6 @@ child ``i``, independent of the number of trials and of threading).
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +29,7 @@ from neuroevo.core.controller import Controller
 from neuroevo.core.export import as_controller
 from neuroevo.core.files import repo_relative
 from neuroevo.simulation.envs import ers7
-from neuroevo.simulation.episode import Episode, SimBinding, bind_controller, check_delay
+from neuroevo.simulation.episode import SimBinding, Trials, bind_controller, check_delay
 
 # ======================================================================================
 # 1. One run
@@ -85,16 +84,16 @@ def run_controller(ctrl, model_path=None, seconds: float = 10.0,
         raise ValueError(f"seconds must be a finite number >= 0, got {seconds!r}")
     b = binding if binding is not None else bind_controller(ctrl, model_path, mj_model)
     n_ticks = int(round(seconds * ctrl.update_hz))
-    ep = Episode(b, ctrl, float(init_qpos_noise),
-                  rng if rng is not None else np.random.default_rng(seed),
-                  command_delay_ticks, sensor_delay_ticks)
-    rec = {"sensors": [], "contact": [], "ctrl": [], "activation": []} if record else None
+    ep = Trials(b, ctrl, float(init_qpos_noise),
+                [rng if rng is not None else np.random.default_rng(seed)],
+                command_delay_ticks, sensor_delay_ticks)
+    rec = [{"sensors": [], "contact": [], "ctrl": [], "activation": []}] if record else None
     poses = [ep.pose()]
-    while ep.k < n_ticks and not (stop_on_fall and poses[-1][5]):
-        ep.tick(rec)
-        if ep.diverged:  # MuJoCo reset the state: drop this tick and stop
+    while ep.k[0] < n_ticks and not (stop_on_fall and poses[-1][5]):
+        ep.tick(record=rec)
+        if ep.diverged[0]:  # MuJoCo reset the state: drop this tick and stop
             if record:
-                for v in rec.values():
+                for v in rec[0].values():
                     v.pop()
             break
         poses.append(ep.pose())
@@ -104,11 +103,12 @@ def run_controller(ctrl, model_path=None, seconds: float = 10.0,
     k_fall = int(np.argmax(fallen)) if fallen.any() else None
     res = RunResult(t=np.arange(T + 1) * b.control_dt, xy=P[:, :2].copy(),
                     height=P[:, 2].copy(), yaw=P[:, 3].copy(), up_z=P[:, 4].copy(),
-                    fallen=fallen, fell=k_fall is not None, diverged=ep.diverged,
+                    fallen=fallen, fell=k_fall is not None, diverged=bool(ep.diverged[0]),
                     fall_time_s=None if k_fall is None else k_fall * b.control_dt,
                     control_dt=b.control_dt, n_substeps=b.n_substeps,
                     model_path=str(b.model_path))
     if record:
+        rec = rec[0]
         res.sensors = np.array(rec["sensors"], np.float64).reshape(T, len(b.sensor_adr))
         res.ctrl = np.array(rec["ctrl"], np.float64).reshape(T, len(b.actuator_id))
         res.activation = np.array(rec["activation"], np.float64).reshape(T, ctrl.n)
@@ -125,68 +125,82 @@ def _circular_mean(angles) -> float:
     return float(math.atan2(np.sin(a).mean(), np.cos(a).mean()))
 
 
-def _speed_trial(b: SimBinding, ctrl: Controller, index: int, seq: np.random.SeedSequence,
-                 runup_s, distance_m, noise_rad, timeout_s, heading_window_s,
-                 command_delay=0, sensor_delay=0) -> dict:
-    """One trial of :func:`speed_protocol` (see there)."""
-    rng = np.random.default_rng(seq)
-    ep = Episode(b, ctrl, noise_rad, rng, command_delay, sensor_delay)
-    hz = ctrl.update_hz
-    n_runup = int(round(runup_s * hz))
-    n_window = max(1, int(round(heading_window_s * hz)))
-    n_max = n_runup + int(math.ceil(timeout_s * hz - 1e-9))
-    x, y, _, yaw, _, fell = ep.pose()
-    yaws = [yaw]          # yaw samples of the heading window
-    fall_time = 0.0 if fell else None
-    p0 = h = None
-    start_xy = (x, y)
-    prev = None           # (progress, lateral) at the previous sample
-    cross = None          # (time_s from end of run-up, lateral_m)
-    max_prog = max_dist = 0.0
-    heading = math.nan
-    if n_runup == 0:
-        p0, heading = np.array([x, y]), yaw
-        h = np.array([math.cos(yaw), math.sin(yaw)])
-        prev = (0.0, 0.0)
-    while not fell and cross is None and ep.k < n_max:
-        ep.tick()
-        x, y, _, yaw, _, fallen = ep.pose()
-        if fallen or ep.diverged:
-            fell, fall_time = True, ep.k / hz
-            break
-        if ep.k <= n_runup:
-            if ep.k > n_runup - n_window:
-                yaws.append(yaw)
-            if ep.k == n_runup:
-                p0 = np.array([x, y])
-                heading = _circular_mean(yaws[-n_window:])
-                h = np.array([math.cos(heading), math.sin(heading)])
-                prev = (0.0, 0.0)
-            continue
-        dp = np.array([x, y]) - p0
-        prog = float(dp @ h)
-        lat = float(h[0] * dp[1] - h[1] * dp[0])  # left of the heading: positive
-        max_prog = max(max_prog, prog)
-        max_dist = max(max_dist, float(np.hypot(dp[0], dp[1])))
-        if prog >= distance_m:
-            f = (distance_m - prev[0]) / (prog - prev[0])  # linear in-tick interpolation
-            t_cross = (ep.k - n_runup - 1 + f) / hz
-            cross = (t_cross, prev[1] + f * (lat - prev[1]))
-        prev = (prog, lat)
-    runup_disp = (float(np.hypot(*(p0 - np.array(start_xy)))) if p0 is not None
-                  else float(np.hypot(x - start_xy[0], y - start_xy[1])))
-    return _trial_record(index, ep, hz, distance_m, fell, fall_time, cross, max_prog,
-                         max_dist, runup_disp, heading)
+class _SpeedTrial:
+    """The measurement of one trial of :func:`speed_protocol` (see there), fed its run's
+    pose after every tick (:meth:`after_tick`) while :meth:`running`."""
+
+    def __init__(self, index: int, pose0, hz, runup_s, distance_m, timeout_s,
+                 heading_window_s):
+        self.index, self.hz, self.distance_m = index, hz, distance_m
+        self.n_runup = int(round(runup_s * hz))
+        self.n_window = max(1, int(round(heading_window_s * hz)))
+        self.n_max = self.n_runup + int(math.ceil(timeout_s * hz - 1e-9))
+        x, y, _, yaw, _, self.fell = pose0
+        self.xy = (x, y)
+        self.yaws = [yaw]          # yaw samples of the heading window
+        self.fall_time = 0.0 if self.fell else None
+        self.p0 = self.h = None
+        self.start_xy = (x, y)
+        self.prev = None           # (progress, lateral) at the previous sample
+        self.cross = None          # (time_s from end of run-up, lateral_m)
+        self.max_prog = self.max_dist = 0.0
+        self.heading = math.nan
+        if self.n_runup == 0:
+            self._start(x, y, yaw)
+
+    def _start(self, x, y, heading):
+        """The end of the run-up: position p0, heading h."""
+        self.p0, self.heading = np.array([x, y]), heading
+        self.h = np.array([math.cos(heading), math.sin(heading)])
+        self.prev = (0.0, 0.0)
+
+    def running(self, k: int) -> bool:
+        return not self.fell and self.cross is None and k < self.n_max
+
+    def after_tick(self, k: int, pose, diverged: bool):
+        """Tick k's end: run-up heading samples, then progress and the crossing."""
+        x, y, _, yaw, _, fallen = pose
+        self.xy = (x, y)
+        if fallen or diverged:
+            self.fell, self.fall_time = True, k / self.hz
+            return
+        if k <= self.n_runup:
+            if k > self.n_runup - self.n_window:
+                self.yaws.append(yaw)
+            if k == self.n_runup:
+                self._start(x, y, _circular_mean(self.yaws[-self.n_window:]))
+            return
+        dp = np.array([x, y]) - self.p0
+        prog = float(dp @ self.h)
+        lat = float(self.h[0] * dp[1] - self.h[1] * dp[0])  # left of the heading: positive
+        self.max_prog = max(self.max_prog, prog)
+        self.max_dist = max(self.max_dist, float(np.hypot(dp[0], dp[1])))
+        if prog >= self.distance_m:
+            prev = self.prev
+            f = (self.distance_m - prev[0]) / (prog - prev[0])  # linear in-tick interpolation
+            t_cross = (k - self.n_runup - 1 + f) / self.hz
+            self.cross = (t_cross, prev[1] + f * (lat - prev[1]))
+        self.prev = (prog, lat)
+
+    def result(self, k: int, diverged: bool) -> dict:
+        """One row of :func:`speed_protocol`'s ``trials`` after ``k`` ticks."""
+        x, y = self.xy
+        start = np.array(self.start_xy)
+        runup_disp = (float(np.hypot(*(self.p0 - start))) if self.p0 is not None
+                      else float(np.hypot(x - start[0], y - start[1])))
+        return _trial_record(self.index, k, diverged, self.hz, self.distance_m, self.fell,
+                             self.fall_time, self.cross, self.max_prog, self.max_dist,
+                             runup_disp, self.heading)
 
 
-def _trial_record(index, ep, hz, distance_m, fell, fall_time, cross, max_prog, max_dist,
-                  runup_disp, heading) -> dict:
-    """The result of one :func:`_speed_trial` (``cross``: (time_s, lateral_m) of the
+def _trial_record(index, k, diverged, hz, distance_m, fell, fall_time, cross, max_prog,
+                  max_dist, runup_disp, heading) -> dict:
+    """The result of one :class:`_SpeedTrial` (``cross``: (time_s, lateral_m) of the
     crossing, None if none), one row of :func:`speed_protocol`'s ``trials``."""
     success = cross is not None
     return {
         "index": index, "success": success, "fell": fell, "fall_time_s": fall_time,
-        "diverged": ep.diverged,
+        "diverged": bool(diverged),
         "timed_out": not success and not fell,
         "time_s": cross[0] if success else None,
         "speed_cm_s": 100.0 * distance_m / cross[0] if success else 0.0,
@@ -195,8 +209,27 @@ def _trial_record(index, ep, hz, distance_m, fell, fall_time, cross, max_prog, m
         "max_distance_m": max_dist,          # Euclidean from p0 (diagnostic)
         "runup_displacement_m": runup_disp,
         "heading_rad": None if math.isnan(heading) else heading,
-        "sim_time_s": ep.k / hz,
+        "sim_time_s": int(k) / hz,
     }
+
+
+def _speed_trials(b: SimBinding, ctrl: Controller, seqs, noise_rad, runup_s, distance_m,
+                  timeout_s, heading_window_s, command_delay, sensor_delay,
+                  workers: int) -> list:
+    """Every trial of :func:`speed_protocol`, one run each of one :class:`Trials` (trial
+    i's reset noise from ``default_rng(seqs[i])``), ticked together until each has
+    crossed, fallen or timed out."""
+    ep = Trials(b, ctrl, noise_rad, [np.random.default_rng(q) for q in seqs],
+                command_delay, sensor_delay, nthread=workers)
+    trials = [_SpeedTrial(i, ep.pose(i), ctrl.update_hz, runup_s, distance_m, timeout_s,
+                          heading_window_s) for i in range(len(seqs))]
+    run = [i for i, t in enumerate(trials) if t.running(0)]
+    while run:
+        ep.tick(run)
+        for i in run:
+            trials[i].after_tick(int(ep.k[i]), ep.pose(i), bool(ep.diverged[i]))
+        run = [i for i in run if trials[i].running(int(ep.k[i]))]
+    return [t.result(ep.k[i], ep.diverged[i]) for i, t in enumerate(trials)]
 
 
 def speed_protocol(ctrl_or_path, trials: int = 10, seed: int = 0, runup_s: float = 3.0,
@@ -233,20 +266,17 @@ def speed_protocol(ctrl_or_path, trials: int = 10, seed: int = 0, runup_s: float
     (a modified compiled model, e.g. ``randomization.apply_mjmodel``'s): see the module
     docstring of :mod:`neuroevo.simulation.episode`; the defaults are the nominal protocol.
 
-    ``workers`` threads run trials in parallel (MuJoCo releases the GIL in ``mj_step``);
-    results do not depend on it.
+    The trials run together, one world each of one :class:`Trials` (one C call steps
+    every running trial of a tick, on ``workers`` C threads); results do not depend on
+    ``workers``.
     """
     ctrl = as_controller(ctrl_or_path)
     _check_settings(trials, runup_s, noise_rad, heading_window_s, distance_m, timeout_s)
     b = bind_controller(ctrl, model_path, mj_model)
     seqs = np.random.SeedSequence(int(seed)).spawn(int(trials))
-    args = (runup_s, distance_m, noise_rad, timeout_s, heading_window_s,
-            check_delay(command_delay_ticks), check_delay(sensor_delay_ticks))
-
-    def one(i):
-        return _speed_trial(b, ctrl, i, seqs[i], *args)
-
-    detail = _run_trials(one, trials, workers)
+    detail = _speed_trials(b, ctrl, seqs, noise_rad, runup_s, distance_m, timeout_s,
+                           heading_window_s, check_delay(command_delay_ticks),
+                           check_delay(sensor_delay_ticks), workers)
     settings = {"trials": int(trials), "seed": int(seed), "runup_s": runup_s,
                 "distance_m": distance_m, "noise_rad": noise_rad,
                 "timeout_s": timeout_s, "heading_window_s": heading_window_s}
@@ -269,15 +299,6 @@ def _check_settings(trials, runup_s, noise_rad, heading_window_s, distance_m, ti
     for name, v in (("distance_m", distance_m), ("timeout_s", timeout_s)):
         if not (v > 0 and math.isfinite(v)):
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-
-
-def _run_trials(one, trials: int, workers: int) -> list:
-    """``one(i)`` of every trial ``i``, in trial order, on up to ``workers`` threads."""
-    n_workers = max(1, min(int(workers), int(trials), os.cpu_count() or 1))
-    if n_workers == 1:
-        return [one(i) for i in range(trials)]
-    with ThreadPoolExecutor(n_workers) as ex:
-        return list(ex.map(one, range(trials)))
 
 
 def _settings_record(ctrl, b, settings: dict, command_delay_ticks, sensor_delay_ticks,

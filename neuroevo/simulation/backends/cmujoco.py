@@ -94,7 +94,6 @@ from typing import NamedTuple, Optional
 import jax
 import jax.numpy as jnp
 import mujoco
-import mujoco.batch
 import numpy as np
 
 from neuroevo.core import controller as _ctl  # (`controller` is an argument below)
@@ -102,7 +101,8 @@ from neuroevo.core import network
 from neuroevo.core.network import Genome
 from neuroevo.simulation import dr_latency, dr_model, rollout
 from neuroevo.simulation import randomization as _rnd
-from neuroevo.simulation.backends.cmujoco_parts import Worlds, as_env, fitness_fn, initial_joints_fn
+from neuroevo.simulation.backends.cmujoco_parts import (INSTABILITY_WARNINGS, Worlds, as_env,
+                                                       fitness_fn, initial_joints_fn)
 from neuroevo.simulation.envs import ers7
 
 __all__ = ["make_rollout_cmujoco", "CMujocoRollout", "CONTROLLERS", "INSTABILITY_WARNINGS",
@@ -111,13 +111,6 @@ __all__ = ["make_rollout_cmujoco", "CMujocoRollout", "CONTROLLERS", "INSTABILITY
 #: Implementations of the network tick between control steps (see make_rollout_cmujoco).
 CONTROLLERS = ("jax", "numpy")
 
-#: C MuJoCo warnings that mean "this world diverged" (C MuJoCo then silently resets it).
-INSTABILITY_WARNINGS = (
-    int(mujoco.mjtWarning.mjWARN_BADQPOS),
-    int(mujoco.mjtWarning.mjWARN_BADQVEL),
-    int(mujoco.mjtWarning.mjWARN_BADQACC),
-    int(mujoco.mjtWarning.mjWARN_BADCTRL),
-)
 #: |qvel| bound of the world contract's validity rule (``ers7.valid_state``).
 MAX_QVEL = ers7.MAX_QVEL
 
@@ -233,8 +226,7 @@ class CMujocoRollout:
 
     def _finite(self, w: Worlds) -> np.ndarray:
         """(P,) bool: the contract's validity rule plus C MuJoCo's instability warnings."""
-        return (ers7.valid_state(w.qpos, w.qvel, w.sensordata)
-                & ~w.warning[:, INSTABILITY_WARNINGS, 1].any(axis=1))
+        return w.valid()
 
     def _pose(self, w: Worlds) -> np.ndarray:
         """(P, 3) float64 trunk x, y and heading (C MuJoCo's precision)."""
@@ -243,11 +235,7 @@ class CMujocoRollout:
 
     def _step(self, w: Worlds, ids: Optional[np.ndarray]) -> np.ndarray:
         """One control tick of physics for ``ids`` (None: all); returns ids that raised."""
-        try:
-            w.batch.step(ids, nstep=self.substeps)
-        except mujoco.batch.SimulationError as e:   # the others ran to completion
-            return np.asarray(e.ids)
-        return np.zeros(0, np.intp)
+        return w.step(ids, self.substeps)
 
     # ------------------------------------------------------------ steps of a call
     def _reset(self, w: Worlds, key, ranges, slot_mask):

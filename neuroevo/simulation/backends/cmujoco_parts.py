@@ -22,7 +22,15 @@ from neuroevo.simulation import randomization as _rnd
 from neuroevo.simulation import rollout
 from neuroevo.simulation.envs import ers7
 
-__all__ = ["as_env", "Worlds", "initial_joints_fn", "fitness_fn"]
+__all__ = ["as_env", "Worlds", "INSTABILITY_WARNINGS", "initial_joints_fn", "fitness_fn"]
+
+#: C MuJoCo warnings that mean "this world diverged" (C MuJoCo then silently resets it).
+INSTABILITY_WARNINGS = (
+    int(mujoco.mjtWarning.mjWARN_BADQPOS),
+    int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    int(mujoco.mjtWarning.mjWARN_BADQACC),
+    int(mujoco.mjtWarning.mjWARN_BADCTRL),
+)
 
 
 def as_env(env_or_scene):
@@ -40,17 +48,35 @@ def as_env(env_or_scene):
 
 
 class Worlds:
-    """P C-MuJoCo worlds in one ``mujoco.batch.Batch`` plus the views the loop reads."""
+    """P C-MuJoCo worlds in one ``mujoco.batch.Batch`` plus the views the loops read
+    (the population rollout's and :class:`neuroevo.simulation.episode.Trials`').
+    ``persistent``: keep one ``MjData`` per world, so that :meth:`data` also gives the
+    derived fields (contacts, body poses for rendering) of its last call."""
 
-    def __init__(self, model: mujoco.MjModel, n: int, nthread: int):
+    def __init__(self, model: mujoco.MjModel, n: int, nthread: int, persistent: bool = False):
         self.n = n
-        self.batch = b = mujoco.batch.Batch(model, n, nthread=nthread)
+        self.batch = b = mujoco.batch.Batch(model, n, nthread=nthread, persistent=persistent)
         self.qpos = b.bind("qpos")          # (P, nq) live views of the state rows
         self.qvel = b.bind("qvel")
         self.ctrl = b.bind("ctrl")
         self.sensordata = b.bind("sensordata")   # (P, nsensordata), refreshed per call
         self.warning = b.warning            # (P, mjNWARNING, 2) int32, [..., 1] = count
         self.expanded: dict = {}            # model field -> live (P, ...) per-world values
+
+    def valid(self) -> np.ndarray:
+        """(P,) bool: the world contract's validity rule (``ers7.valid_state``) and no C
+        MuJoCo instability warning."""
+        return (ers7.valid_state(self.qpos, self.qvel, self.sensordata)
+                & ~self.warning[:, INSTABILITY_WARNINGS, 1].any(axis=1))
+
+    def step(self, ids, nstep: int) -> np.ndarray:
+        """``nstep`` physics steps of worlds ``ids`` (None: all) in one C call; returns
+        the ids of worlds that raised a MuJoCo error (the others ran to completion)."""
+        try:
+            self.batch.step(ids, nstep=nstep)
+        except mujoco.batch.SimulationError as e:
+            return np.asarray(e.ids)
+        return np.zeros(0, np.intp)
 
     def set_params(self, model: mujoco.MjModel, params, idx):
         """Per-world physical parameters (randomization.Params with a leading axis P, or
