@@ -245,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default: %(default)s)")
     ap.add_argument("--physics", action="store_true",
                     help="also (b), the tuning stage's speed objective (default: off)")
-    ap.add_argument("--controller", default="experiments/results/default_cpu_run/best.json",
+    ap.add_argument("--controller", default="experiments/results/ers7_cpu.json",
                     help="neuroevo-controller/1 JSON that (b) tunes, read only "
                          "(default: %(default)s)")
     ap.add_argument("--phys-iterations", type=int, default=30,

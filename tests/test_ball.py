@@ -118,7 +118,7 @@ int main(void) {
 def test_c_abi_takes_tropism_after_joints(tmp_path):
     c = export.controller_from_dict(_controller(ball_network(2)))
     src = cpp.save_cpp(c, tmp_path / "ctrl.cpp")
-    assert "then the ball in the nose camera" in src.read_text()
+    assert "then the ball in the nose camera" in " ".join(src.read_text().replace("//", " ").split())
     (tmp_path / "main.c").write_text(C_MAIN)
     for cmd in (["gcc", "-std=c99", "-O2", "-c", "main.c", "-o", "main.o"],
                 ["g++", "-std=c++11", "-O2", "-c", "ctrl.cpp", "-o", "ctrl.o"],

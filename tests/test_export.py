@@ -15,7 +15,7 @@ import pytest
 
 from neuroevo.core import controller as C
 from neuroevo.core import network as nw
-from neuroevo.core.cpp import controller_to_cpp, save_cpp
+from neuroevo.core.cpp import HEADER_NAME, controller_to_cpp, runtime_header, save_cpp
 from neuroevo.core.export import (FORMAT, ControllerFormatError, controller_from_dict,
                              load_controller, save_controller, to_dict)
 
@@ -299,6 +299,7 @@ CPP_TOL_FLOAT = 1e-4    # float I/O, double state; measured ~1e-6
 def test_cpp_matches_numpy(tmp_path, seed):
     c = controller_from_dict(make_dict(seed, metadata={"note": "*/ tricky comment"}))
     save_cpp(c, tmp_path / "controller.h", class_name="TestController")
+    assert (tmp_path / HEADER_NAME).read_bytes() == runtime_header().encode()
     (tmp_path / "main.cpp").write_text(CPP_MAIN)
     exe = tmp_path / "ctrl"
     r = subprocess.run(["g++", "-std=c++11", "-O2", "-Wall", "-Wextra", "-Werror",
@@ -328,12 +329,21 @@ def test_cpp_matches_numpy(tmp_path, seed):
 
 
 def test_cpp_text_names_sensors_and_actuators():
+    """The .cpp names its class, includes the runtime header (which has the class API) and
+    lists every sensor and actuator with its index."""
     c = controller_from_dict(make_dict(0))
     src = controller_to_cpp(c)
-    assert "class Ers7Controller" in src
-    assert "void reset()" in src and "void tick(const float* sensors, float* ctrl)" in src
-    for name in SENSORS + JOINTS:
-        assert name in src
+    assert f'#include "{HEADER_NAME}"' in src
+    assert "class Ers7Controller : public neuroevo::Controller<" in src
+    assert "NEUROEVO_C_ABI(Ers7Controller)" in src
+    h = runtime_header()
+    assert "void reset()" in h and "void tick(const float* sensors, float* ctrl)" in h
+    assert "void tick(const double* sensors, double* ctrl)" in h
+    assert "const double* activation() const" in h
+    for k, name in enumerate(SENSORS):
+        assert f"{k}: {name} -> " in src
+    for k, name in enumerate(JOINTS):
+        assert f"{k}: {name} <- " in src
     with pytest.raises(ValueError, match="identifier"):
         controller_to_cpp(c, class_name="9bad name")
 
@@ -440,8 +450,10 @@ def test_c_abi_can_be_left_out(tmp_path):
 def test_c_abi_text_and_relative_source(tmp_path):
     c = load_controller(_ROOT / "experiments" / "results" / "ers7_tuned.json")
     src = controller_to_cpp(c)
-    assert 'extern "C" void neuroevo_reset(void)' in src
-    assert 'extern "C" void neuroevo_step(const double* inputs, double* outputs)' in src
+    assert "NEUROEVO_C_ABI(Ers7Controller)" in src
+    assert 'extern "C" void neuroevo_reset(void)' in runtime_header()
+    assert 'extern "C" void neuroevo_step(const double* inputs, double* outputs)' in \
+        runtime_header()
     assert "// Source: experiments/results/ers7_tuned.json;" in src  # repo-relative
     outside = tmp_path / "elsewhere" / "ctrl.json"
     save_controller(c, outside)
@@ -461,18 +473,24 @@ def _without_source_line(src: str) -> str:
     return "\n".join(x for x in src.splitlines() if not x.startswith("// Source: "))
 
 
-def test_committed_cpp_files_are_regenerated():
-    """Every committed experiments/results/**/*.cpp is save_cpp of its .json (so each has
-    the C ABI), up to the "// Source:" line (a copied pair, e.g. a run folder's best.json
-    and best.cpp committed as ers7_cpu.json/.cpp, names where it was generated), which
-    must hold no absolute path."""
+def _committed(suffix: str) -> list:
+    """The committed files under experiments/results/ whose name ends with ``suffix``."""
     r = subprocess.run(["git", "ls-files", "experiments/results"], cwd=_ROOT,
                        capture_output=True, text=True)
     if r.returncode:
         pytest.skip("not a git checkout")
-    cpps = [p for p in r.stdout.split() if p.endswith(".cpp")]
+    return [p for p in r.stdout.split() if p.endswith(suffix)]
+
+
+def test_committed_cpp_files_are_regenerated():
+    """Every committed experiments/results/**/*.cpp is save_cpp of its .json (so each has
+    the C ABI), up to the "// Source:" line (a copied pair, e.g. a run folder's best.json
+    and best.cpp committed as ers7_cpu.json/.cpp, names where it was generated), which
+    must hold no absolute path; the runtime header beside each is the committed one."""
+    cpps = _committed(".cpp")
     assert cpps
     for rel in cpps:
+        assert (_ROOT / rel).with_name(HEADER_NAME).is_file(), f"{rel}: no {HEADER_NAME}"
         j = (_ROOT / rel).with_suffix(".json")
         assert j.is_file(), f"{rel} has no {j.name} beside it"
         want = controller_to_cpp(load_controller(j))
@@ -494,3 +512,50 @@ def test_committed_controllers_round_trip_exactly():
             assert to_dict(load_controller(p)) == d, p
             n += 1
     assert n >= 10
+
+
+def test_committed_runtime_header_is_the_one_save_cpp_writes(tmp_path):
+    """One committed neuroevo_controller.h (experiments/results/), byte-identical to the one
+    save_cpp writes beside any .cpp, whatever the controller or the folder."""
+    assert _committed(HEADER_NAME) == [f"experiments/results/{HEADER_NAME}"]
+    committed = (_ROOT / "experiments" / "results" / HEADER_NAME).read_bytes()
+    for k, (d, c) in enumerate([
+            ("a", load_controller(_ROOT / "experiments" / "results" / "ers7_tuned.json")),
+            ("b", controller_from_dict(make_dict(3)))]):
+        cpp = save_cpp(c, tmp_path / d / "ctrl.cpp", class_name=f"C{k}")
+        assert cpp.with_name(HEADER_NAME).read_bytes() == committed
+    save_cpp(c, tmp_path / "b" / "ctrl.cpp")   # again: the header stays the same
+    assert (tmp_path / "b" / HEADER_NAME).read_bytes() == committed
+
+
+@pytest.mark.skipif(not _HAVE_C, reason="gcc/g++ not installed")
+def test_committed_cpp_compiles_with_only_its_folders_header(tmp_path):
+    """A committed .cpp copied with nothing but the header of its folder compiles alone
+    (the C caller links, from another working directory, no -I), matches the reference
+    tick, and two controllers share one program under NEUROEVO_NO_C_ABI."""
+    res = _ROOT / "experiments" / "results"
+    ship = tmp_path / "robot"
+    ship.mkdir()
+    for name in ("ers7_cpu.cpp", HEADER_NAME):
+        shutil.copy(res / name, ship / name)
+    build = tmp_path / "build"
+    build.mkdir()
+    rc, exe, log = _build_c_caller(build, ship / "ers7_cpu.cpp")
+    assert rc == 0, log
+    c = load_controller(res / "ers7_cpu.json")
+    S = c.output_offset[None, :] + np.random.default_rng(1).normal(0, 0.3, (50, 12))
+    stdin = f"{len(S)} 12 12\n" + "\n".join(" ".join(repr(float(x)) for x in r) for r in S)
+    r = subprocess.run([str(exe)], input=stdin, capture_output=True, text=True)
+    out = np.array([[float(x) for x in line.split()] for line in r.stdout.strip().splitlines()])
+    assert np.abs(out - _reference(c, S)).max() < C_ABI_TOL
+    save_cpp(c, ship / "other.cpp", class_name="Other")
+    (build / "two.cpp").write_text(
+        '#define NEUROEVO_NO_C_ABI\n#include "../robot/ers7_cpu.cpp"\n'
+        '#include "../robot/other.cpp"\n'
+        "int main() { Ers7Controller a; Other b; double s[12] = {0}, u[12], v[12];\n"
+        "  a.tick(s, u); b.tick(s, v);\n"
+        "  return (u[0] == v[0] && b.update_hz() == 125.0) ? 0 : 1; }\n")
+    r = subprocess.run(["g++", "-std=c++11", "-Wall", "-Wextra", "-Werror", "two.cpp", "-o",
+                        "two"], cwd=build, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert subprocess.run([str(build / "two")]).returncode == 0

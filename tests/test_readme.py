@@ -176,7 +176,7 @@ def test_results_section_matches_the_result_files():
     want = report.readme_results(ROOT)
     assert want in TEXT, ("README.md's results section is stale: run "
                           "`python experiments/make_report.py --readme-only`\n" + want)
-    for name in ("ers7_tuned.json", "default_cpu_run/best.json", "ers7_cpu.json",
+    for name in ("ers7_tuned.json", "ers7_ball.json", "ers7_cpu.json",
                  "ers7_cpu_tuned.json", "ers7_gpu.json"):
         assert f"(experiments/results/{name})" in want, name
     rows = [r for r in want.splitlines() if r.startswith("| [")]
@@ -216,32 +216,32 @@ def test_results_section_lists_what_exists(tmp_path):
     res = tmp_path / "experiments" / "results"
     (res / "run").mkdir(parents=True)
     src = ROOT / "experiments" / "results"
-    shutil.copy(src / "default_cpu_run" / "best.json", res / "run" / "best.json")
-    shutil.copy(src / "default_cpu_run" / "speed.json", res / "run" / "speed.json")
+    shutil.copy(src / "ers7_cpu.json", res / "run" / "best.json")
+    shutil.copy(src / "ers7_cpu.speed.json", res / "run" / "speed.json")
     t0 = report.readme_results(tmp_path)
     row0 = next(x for x in t0.splitlines() if "run/best.json" in x)
-    assert "ers7_cpu" not in t0 and "| 23.78 / 24.67 | not measured | 0 |" in row0
+    assert "ers7_gpu" not in t0 and "| 22.86 / 23.49 | not measured | 0 |" in row0
     assert "| `python experiments/aibo_walk.py` |" in row0 and "| not recorded |" in row0
-    shutil.copy(src / "ers7_cpu.json", res / "ers7_cpu.json")       # another network
+    shutil.copy(src / "ers7_gpu.json", res / "ers7_gpu.json")       # another network
     t1 = report.readme_results(tmp_path)
-    row = next(x for x in t1.splitlines() if "ers7_cpu.json" in x)
-    assert "(experiments/results/ers7_cpu.json)" in row and "| not measured | not measured |" in row
-    sp = json.loads((src / "default_cpu_run" / "speed.json").read_text())
+    row = next(x for x in t1.splitlines() if "ers7_gpu.json" in x)
+    assert "(experiments/results/ers7_gpu.json)" in row and "| not measured | not measured |" in row
+    sp = json.loads((src / "ers7_cpu.speed.json").read_text())
     sp["mean_speed_cm_s"], sp["n_success"], sp["falls"] = 12.345, 7, 3
-    (res / "ers7_cpu.speed.json").write_text(json.dumps(sp))
+    (res / "ers7_gpu.speed.json").write_text(json.dumps(sp))
     (res / "robustness").mkdir()
-    (res / "robustness" / "ers7_cpu.json").write_text(json.dumps(
-        {"controller": {"source": "experiments/results/ers7_cpu.json"}, "trials": 4,
+    (res / "robustness" / "ers7_gpu.json").write_text(json.dumps(
+        {"controller": {"source": "experiments/results/ers7_gpu.json"}, "trials": 4,
          "nominal": {"name": "nominal", "mean_speed_all_cm_s": 12.3, "falls": 0},
          "grid": [{"name": "foot friction x0.5", "mean_speed_all_cm_s": 9.876, "falls": 2},
                   {"name": "payload +10 %", "mean_speed_all_cm_s": 11.0, "falls": 0}]}))
     t2 = report.readme_results(tmp_path)
-    row = next(x for x in t2.splitlines() if "ers7_cpu.json" in x)
+    row = next(x for x in t2.splitlines() if "ers7_gpu.json" in x)
     # the worst case is the lowest row of the whole report
-    assert ("| 12.35 / 24.67 (7/10 trials, 3 falls) | 9.88 (foot friction x0.5; 4 trials a "
+    assert ("| 12.35 / 23.49 (7/10 trials, 3 falls) | 9.88 (foot friction x0.5; 4 trials a "
             "row) |") in row
     assert "python experiments/aibo_walk.py" in row
-    assert t2.index("ers7_cpu.json") < t2.index("run/best.json")  # top level first
+    assert t2.index("ers7_gpu.json") < t2.index("run/best.json")  # top level first
     # the same network under a second name, its metadata changed: one row, both names,
     # the speed found through either file
     d = json.loads((res / "run" / "best.json").read_text())
@@ -251,7 +251,7 @@ def test_results_section_lists_what_exists(tmp_path):
     rows = [x for x in t3.splitlines() if x.startswith("| [")]
     assert len(rows) == 2
     assert ("[`ers7_same.json`](experiments/results/ers7_same.json) = "
-            "[`run/best.json`](experiments/results/run/best.json) | 23.78 / 24.67 |") in rows[1]
+            "[`run/best.json`](experiments/results/run/best.json) | 22.86 / 23.49 |") in rows[1]
     assert "| `abc1234` |" in rows[1]
     readme = tmp_path / "README.md"
     readme.write_text(f"intro\n{report.README_BEGIN}\nold table\n{report.README_END}\noutro\n")

@@ -154,6 +154,7 @@ def test_tune_physics_tiny_deterministic(seed_ctrl, tmp_path):
     json.dumps(h1)  # JSON-ready
     cpp.save_cpp(c, tmp_path / "t.cpp")
     assert "class Ers7Controller" in (tmp_path / "t.cpp").read_text()
+    assert (tmp_path / cpp.HEADER_NAME).read_text() == cpp.runtime_header()
 
 
 def test_tune_simulates_the_controllers_own_scene(seed_ctrl, monkeypatch):

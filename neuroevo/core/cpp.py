@@ -1,11 +1,14 @@
-"""C++ port of a controller: a self-contained C++11 header (a class and the fixed C ABI
-``neuroevo_reset`` / ``neuroevo_step`` of every exported controller) for a
+"""C++ port of a controller: the controller's data as a ``.cpp`` file over the fixed
+runtime header ``neuroevo_controller.h`` (the tick, the class template and the fixed C ABI
+``neuroevo_reset`` / ``neuroevo_step`` of every exported controller), for a
 ``neuroevo-controller/1`` controller (:mod:`neuroevo.core.export`).
 
-* :func:`controller_to_cpp` (controller -> header text), :func:`save_cpp` (-> file)
+* :func:`controller_to_cpp` (controller -> .cpp text), :func:`runtime_header` (the
+  header's text, the same for every controller), :func:`save_cpp` (-> the .cpp file and
+  the header beside it)
 
 The generated text is a function of the controller alone (and its source path, named
-repository-relative in the header comment); ``tests/test_export.py`` compiles it with
+repository-relative in the file's comment); ``tests/test_export.py`` compiles it with
 gcc and compares it with the reference tick :func:`neuroevo.core.controller.tick` (float64).
 """
 from __future__ import annotations
@@ -14,11 +17,22 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
+
 from neuroevo.core.controller import Controller, synapses
 from neuroevo.core.export import FORMAT, as_controller
 from neuroevo.core.files import atomic_write_text, repo_relative
 
+HEADER_NAME = "neuroevo_controller.h"   # the runtime header, beside every .cpp
+HEADER_PATH = Path(__file__).resolve().parent / HEADER_NAME   # its package copy
+
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_WIDTH = 96   # columns of the wrapped comment listings
+
+
+def runtime_header() -> str:
+    """The text of ``neuroevo_controller.h`` (package data; the same for every controller)."""
+    return HEADER_PATH.read_text()
 
 
 def _cnum(x: float) -> str:
@@ -26,202 +40,158 @@ def _cnum(x: float) -> str:
     return r if ("." in r or "e" in r or "n" in r) else r + ".0"
 
 
-def _carray(ctype: str, name: str, values, fmt, per_line: int = 6) -> str:
-    vals = [fmt(v) for v in values]
-    if not vals:  # zero-length arrays are not C++; pad, the count constant stays 0
-        vals = [fmt(0)]
-    lines = [", ".join(vals[i:i + per_line]) for i in range(0, len(vals), per_line)]
-    body = ",\n    ".join(lines)
-    return f"static const {ctype} {name}[{len(vals)}] = {{\n    {body}}};\n"
-
-
 def _ccomment(s: str) -> str:
     return s.replace("*/", "* /").replace("\n", " ")
 
 
+def _wrapped(head: str, items, sep: str = "; ") -> str:
+    """``// head`` and then ``items`` joined by ``sep``, whole items packed into
+    ``//   `` lines of at most :data:`_WIDTH` columns."""
+    lines = [""]
+    for i, item in enumerate(items):
+        piece = item + (sep.rstrip() if i < len(items) - 1 else "")
+        if lines[-1] and len(lines[-1]) + 1 + len(piece) > _WIDTH - 5:
+            lines.append("")
+        lines[-1] += (" " if lines[-1] else "") + piece
+    return f"// {head}\n" + "".join(f"//   {x}\n" for x in lines if x)
+
+
+def _ranges(ids) -> str:
+    """``0-2 8-10 36``: sorted ids as runs."""
+    out, ids = [], sorted(int(i) for i in ids)
+    for i in ids:
+        if out and i == out[-1][1] + 1:
+            out[-1][1] = i
+        else:
+            out.append([i, i])
+    return " ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in out) or "none"
+
+
 def controller_to_cpp(ctrl: Controller, class_name: str = "Ers7Controller") -> str:
-    """A self-contained C++11 header (no dependencies beyond <cmath>) for ``ctrl``.
+    """The ``.cpp`` of ``ctrl``: a comment (source, model, metadata, sizes, the input and
+    output maps, the neurons), ``#include "neuroevo_controller.h"`` (:func:`runtime_header`,
+    which must lie beside it), the two data arrays ``<class_name>_int`` /
+    ``<class_name>_real`` (one line each, their sections marked), ``class <class_name>``
+    (a ``neuroevo::Controller`` on them) and ``NEUROEVO_C_ABI(<class_name>)``.
 
     The class has ``void reset();`` and ``void tick(const float* sensors, float* ctrl);``
     (sensors in ``inputs`` order, ctrl in ``outputs`` order; also a ``double`` overload,
-    which is what the tests compare with :func:`neuroevo.core.controller.tick`).
-    Internal state is double precision; weights are a sparse synapse list in static
-    arrays.
-
-    The file also defines the fixed C ABI of every exported controller, backed by one
-    static instance of the class: ``extern "C" void neuroevo_reset(void);`` and
-    ``extern "C" void neuroevo_step(const double* inputs, double* outputs);`` -- inputs:
-    the sensor values in ``inputs`` order (ERS-7: the 12 joint angles in rad, joint order
-    LF_j1 .. RH_j3; a follow-ball controller then gets the four tropism values,
-    ``tropism.INPUT_NAMES`` order), outputs: the set points in ``outputs`` order (the 12 servo set points
-    in rad). ``#define NEUROEVO_NO_C_ABI`` before including the file leaves them out.
-    The header comment names the source file by its repository-relative path (or just
-    its file name when it lies outside the repository).
-
-    The text, in order: :func:`_header_comment`, the include guard, :func:`_data_namespace`,
-    :func:`_class_text`, :func:`_c_abi_text`.
+    which is what the tests compare with :func:`neuroevo.core.controller.tick`); internal
+    state is double precision. ``NEUROEVO_C_ABI`` defines the fixed C ABI of every
+    exported controller, backed by one static instance of the class: ``extern "C" void
+    neuroevo_reset(void);`` and ``extern "C" void neuroevo_step(const double* inputs,
+    double* outputs);`` -- inputs: the sensor values in ``inputs`` order (ERS-7: the 12
+    joint angles in rad, joint order LF_j1 .. RH_j3; a follow-ball controller then gets
+    the four tropism values, ``tropism.INPUT_NAMES`` order), outputs: the set points in
+    ``outputs`` order (the 12 servo set points in rad). ``#define NEUROEVO_NO_C_ABI``
+    before including the file leaves them out. The comment names the source file by its
+    repository-relative path (or just its file name when it lies outside the repository).
     """
     ctrl = as_controller(ctrl)
     if not _IDENT.match(class_name):
         raise ValueError(f"controller_to_cpp: class_name {class_name!r} is not a valid "
                          f"C++ identifier")
-    ns = f"{class_name}_data"
-    guard = re.sub(r"[^A-Z0-9]", "_", class_name.upper()) + "_H_"
-    return "".join([_header_comment(ctrl, class_name),
-                    f"#ifndef {guard}\n#define {guard}\n\n#include <cmath>\n\n",
-                    _data_namespace(ctrl, ns), _class_text(ctrl, class_name, ns),
-                    _c_abi_text(ctrl, class_name), f"#endif  // {guard}\n"])
+    return _header_comment(ctrl, class_name) + _code(ctrl, class_name)
 
 
 def _header_comment(ctrl: Controller, class_name: str) -> str:
-    """The leading ``//`` comment: source, model, metadata, sizes, the tick, the sensor
-    and actuator maps and the neuron list."""
+    """The leading ``//`` comment: source, model, metadata, sizes, the input and output
+    maps (index, sensor / actuator, neuron, scale, offset), the neurons, the C ABI's I/O."""
     n, n_in, n_out = ctrl.n, len(ctrl.input_index), len(ctrl.output_index)
     meta = ctrl.metadata
-    L = []
-    L.append(f"// {class_name}: neurocontroller generated by neuroevo.export "
-             f"(format {FORMAT}).\n")
-    L.append(f"// Source: {_ccomment(repo_relative(ctrl.source))}; MJCF model: "
-             f"{_ccomment(ctrl.model)}\n")
+    L = [f"// {class_name}: neurocontroller generated by neuroevo.export (format {FORMAT});\n"
+         f"// the tick, the class template and the C ABI are in {HEADER_NAME} (beside "
+         f"this file).\n",
+         f"// Source: {_ccomment(repo_relative(ctrl.source))}; MJCF model: "
+         f"{_ccomment(ctrl.model)}\n"]
     if meta:
         L.append(f"// Metadata: {_ccomment(json.dumps(meta, sort_keys=True))[:400]}\n")
-    L.append(f"// {n} neurons, {ctrl.n_synapses} synapses, {n_in} sensors, "
-             f"{n_out} actuators; call tick() at {ctrl.update_hz:g} Hz.\n")
-    L.append("//\n// One tick: (1) a[input] = scale*sensor + offset; (2) o = a (inputs), "
-             "tanh(a) (others);\n// (3) a[i] = bias[i] + sum_j w_ij o[j] for non-inputs "
-             "(synchronous); (4) ctrl = offset + scale*tanh(a[out]).\n//\n")
+    L.append(f"// {n} neurons, {ctrl.n_synapses} synapses, {n_in} sensors, {n_out} "
+             f"actuators; call tick() / neuroevo_step() at {ctrl.update_hz:g} Hz.\n")
     for head, arrow, nids, labels, scale, offset in (
-            ("sensors[k] (tick input), k: sensor", "->", ctrl.input_index, ctrl.sensors,
-             ctrl.input_scale, ctrl.input_offset),
-            ("ctrl[k] (tick output), k: actuator", "<-", ctrl.output_index,
-             ctrl.actuators, ctrl.output_scale, ctrl.output_offset)):
-        L.append(f"// {head} {arrow} neuron, scale, offset\n")
-        for k, nid in enumerate(nids):
-            L.append(f"//   {k:3d}: {_ccomment(labels[k])} {arrow} neuron {nid} "
-                     f"({_ccomment(ctrl.names[nid])}), {scale[k]:.6g}, {offset[k]:.6g}\n")
-    L.append("// Neurons: id kind name\n")
-    for i in range(n):
-        L.append(f"//   {i:3d} {ctrl.kinds[i]:6s} {_ccomment(ctrl.names[i])}\n")
+            ("Inputs, k: sensor -> neuron, scale, offset (a = scale * sensor + offset):",
+             "->", ctrl.input_index, ctrl.sensors, ctrl.input_scale, ctrl.input_offset),
+            ("Outputs, k: actuator <- neuron, scale, offset (ctrl = offset + scale * "
+             "tanh(a)):", "<-", ctrl.output_index, ctrl.actuators, ctrl.output_scale,
+             ctrl.output_offset)):
+        L.append(_wrapped(head, [
+            f"{k}: {_ccomment(labels[k])} {arrow} {nid} {_ccomment(ctrl.names[nid])}, "
+            f"{scale[k]:.6g}, {offset[k]:.6g}" for k, nid in enumerate(nids)]))
+    kinds = np.asarray(ctrl.kinds)
+    L.append(_wrapped("Neurons, id name:", [f"{i} {_ccomment(ctrl.names[i])}"
+                                           for i in range(n)]))
+    L.append("//   kinds: " + ", ".join(f"{k} {_ranges(np.flatnonzero(kinds == k))}"
+                                       for k in ("input", "output", "hidden")) + "\n")
+    in_desc, out_desc = _io_text(ctrl)
+    L.append(_wrapped(f"C ABI (neuroevo_step): inputs, {n_in} doubles, then outputs, {n_out} "
+                      f"doubles:", _ccomment(f"{in_desc}; {out_desc}.").split(),
+                      sep=" "))
     return "".join(L)
 
 
-def _data_namespace(ctrl: Controller, ns: str) -> str:
-    """``namespace {ns}``: the sizes and the static arrays (biases, initial activation,
-    the synapse list, the sensor and actuator maps)."""
-    syn = synapses(ctrl)
-    L = [f"namespace {ns} {{\n"]
-    L.append(f"static const int kNumNeurons = {ctrl.n};\nstatic const int kNumSynapses = "
-             f"{len(syn)};\nstatic const int kNumSensors = {len(ctrl.input_index)};\n"
-             f"static const int kNumActuators = {len(ctrl.output_index)};\n"
-             f"static const double kUpdateHz = {_cnum(ctrl.update_hz)};\n")
-    L.append(_carray("double", "kBias", ctrl.bias, _cnum))
-    L.append(_carray("double", "kInitialActivation", ctrl.initial_activation, _cnum))
-    L.append(_carray("unsigned char", "kIsInput", ctrl.is_input.astype(int), str, 24))
-    L.append(_carray("int", "kSynFrom", [f for f, _, _ in syn], str, 16))
-    L.append(_carray("int", "kSynTo", [t for _, t, _ in syn], str, 16))
-    L.append(_carray("double", "kSynWeight", [w for _, _, w in syn], _cnum))
-    L.append(_carray("int", "kInputNeuron", ctrl.input_index, str, 16))
-    L.append(_carray("double", "kInputScale", ctrl.input_scale, _cnum))
-    L.append(_carray("double", "kInputOffset", ctrl.input_offset, _cnum))
-    L.append(_carray("int", "kOutputNeuron", ctrl.output_index, str, 16))
-    L.append(_carray("double", "kOutputScale", ctrl.output_scale, _cnum))
-    L.append(_carray("double", "kOutputOffset", ctrl.output_offset, _cnum))
-    L.append(f"}}  // namespace {ns}\n\n")
-    return "".join(L)
-
-
-def _class_text(ctrl: Controller, class_name: str, ns: str) -> str:
-    """The controller class (``reset``, the double and float ``tick``, ``activation``)."""
-    n, n_in, n_out = ctrl.n, len(ctrl.input_index), len(ctrl.output_index)
-    return f"""class {class_name} {{
- public:
-  static const int kNumNeurons = {n};
-  static const int kNumSensors = {n_in};
-  static const int kNumActuators = {n_out};
-
-  {class_name}() {{ reset(); }}
-
-  // Activations back to the initial activation.
-  void reset() {{
-    for (int i = 0; i < kNumNeurons; ++i) a_[i] = {ns}::kInitialActivation[i];
-  }}
-
-  // One control tick. sensors: kNumSensors joint angles (rad) in the order listed
-  // above; ctrl: receives kNumActuators servo set points (rad) in the order above.
-  void tick(const double* sensors, double* ctrl) {{
-    using namespace {ns};
-    for (int k = 0; k < kNumSensors; ++k)
-      a_[kInputNeuron[k]] = kInputScale[k] * sensors[k] + kInputOffset[k];
-    for (int i = 0; i < kNumNeurons; ++i) o_[i] = kIsInput[i] ? a_[i] : std::tanh(a_[i]);
-    for (int i = 0; i < kNumNeurons; ++i) if (!kIsInput[i]) a_[i] = kBias[i];
-    for (int s = 0; s < kNumSynapses; ++s) a_[kSynTo[s]] += kSynWeight[s] * o_[kSynFrom[s]];
-    for (int k = 0; k < kNumActuators; ++k)
-      ctrl[k] = kOutputOffset[k] + kOutputScale[k] * std::tanh(a_[kOutputNeuron[k]]);
-  }}
-
-  void tick(const float* sensors, float* ctrl) {{
-    double s[kNumSensors + 1], c[kNumActuators + 1];
-    for (int k = 0; k < kNumSensors; ++k) s[k] = sensors[k];
-    tick(s, c);
-    for (int k = 0; k < kNumActuators; ++k) ctrl[k] = static_cast<float>(c[k]);
-  }}
-
-  // Current activations (kNumNeurons values, after the last tick).
-  const double* activation() const {{ return a_; }}
-
- private:
-  double a_[kNumNeurons + 1];
-  double o_[kNumNeurons + 1];
-}};
-
-"""
-
-
-def _c_abi_text(ctrl: Controller, class_name: str) -> str:
-    """The C ABI ``neuroevo_reset`` / ``neuroevo_step`` on one static instance of the class
-    (left out under ``NEUROEVO_NO_C_ABI``)."""
-    n_in, n_out = len(ctrl.input_index), len(ctrl.output_index)
+def _io_text(ctrl: Controller) -> tuple[str, str]:
+    """What the C ABI's inputs and outputs are, in words."""
     joint_in = [x[:-4] if x.endswith("_pos") else x for x in ctrl.sensors]
-    in_desc = (f"joint angles in rad: {', '.join(joint_in)}" if all(
+    in_desc = (f"joint angles in rad, {', '.join(joint_in)}" if all(
         x.endswith("_pos") for x in ctrl.sensors) else ", ".join(ctrl.sensors))
     n_joint = next((k for k, x in enumerate(ctrl.sensors) if not x.endswith("_pos")), 0)
     if n_joint and not any(x.endswith("_pos") for x in ctrl.sensors[n_joint:]):
         # a follow-ball controller: the joint angles, then the tropism sensor's values
-        in_desc = (f"joint angles in rad: {', '.join(joint_in[:n_joint])}; then the ball "
+        in_desc = (f"joint angles in rad, {', '.join(joint_in[:n_joint])}; then the ball "
                    f"in the nose camera (neuroevo/tropism.py, bearing and elevation in "
-                   f"[-1, 1], size in [0, 1], seen 0/1): "
+                   f"[-1, 1], size in [0, 1], seen 0/1), "
                    f"{', '.join(ctrl.sensors[n_joint:])}")
-    out_desc = f"set points in rad: {', '.join(ctrl.actuators)}"
-    return f"""// ---- C ABI ---------------------------------------------------------------------------
-// For callers in C (or any language with a C FFI), backed by ONE static instance of
-// {class_name}; declare them on the calling side as
-//   void neuroevo_reset(void);
-//   void neuroevo_step(const double* inputs, double* outputs);
-// neuroevo_reset(): activations back to the initial activation (call before the first
-//   step; the instance also starts there).
-// neuroevo_step(inputs, outputs): one control tick, to be called at {ctrl.update_hz:g} Hz.
-//   inputs:  {n_in} doubles, the sensor values in the order listed above
-//            ({_ccomment(in_desc)});
-//   outputs: {n_out} doubles written, the servo set points in the order listed above
-//            ({_ccomment(out_desc)}).
-// Define NEUROEVO_NO_C_ABI before including this file to leave these two out (e.g. when
-// it is included in several translation units or two controllers share one program).
-#ifndef NEUROEVO_NO_C_ABI
-namespace {{
-{class_name} neuroevo_c_abi_instance_;
-}}  // namespace
-extern "C" void neuroevo_reset(void) {{ neuroevo_c_abi_instance_.reset(); }}
-extern "C" void neuroevo_step(const double* inputs, double* outputs) {{
-  neuroevo_c_abi_instance_.tick(inputs, outputs);
-}}
-#endif  // NEUROEVO_NO_C_ABI
+    return in_desc, f"servo set points in rad, {', '.join(ctrl.actuators)}"
 
-"""
+
+def _array(ctype: str, name: str, sections) -> str:
+    """``static const <ctype> <name>[n] = {...};`` on one line, each section of
+    ``(label, values)`` marked by a ``/* label */`` comment."""
+    parts = [f"/* {label} */ " + ", ".join(vals) for label, vals in sections if vals]
+    n = sum(len(vals) for _, vals in sections)
+    return f"static const {ctype} {name}[{n}] = {{{', '.join(parts)}}};\n"
+
+
+def _code(ctrl: Controller, class_name: str) -> str:
+    """The include, the two data arrays (the layout ``neuroevo_controller.h`` reads), the
+    class and the C ABI."""
+    syn = synapses(ctrl)
+    n, s, n_in, n_out = ctrl.n, len(syn), len(ctrl.input_index), len(ctrl.output_index)
+
+    def ints(v):
+        return [str(int(x)) for x in v]
+
+    def reals(v):
+        return [_cnum(x) for x in v]
+
+    int_name, real_name = f"{class_name}_int", f"{class_name}_real"
+    return "".join([
+        f'#include "{HEADER_NAME}"\n',
+        _array("int", int_name, [
+            ("is_input", ints(ctrl.is_input.astype(int))),
+            ("syn_from", ints(f for f, _, _ in syn)), ("syn_to", ints(t for _, t, _ in syn)),
+            ("input_neuron", ints(ctrl.input_index)),
+            ("output_neuron", ints(ctrl.output_index))]),
+        _array("double", real_name, [
+            ("update_hz", reals([ctrl.update_hz])), ("bias", reals(ctrl.bias)),
+            ("initial_activation", reals(ctrl.initial_activation)),
+            ("syn_weight", reals(w for _, _, w in syn)),
+            ("input_scale", reals(ctrl.input_scale)),
+            ("input_offset", reals(ctrl.input_offset)),
+            ("output_scale", reals(ctrl.output_scale)),
+            ("output_offset", reals(ctrl.output_offset))]),
+        f"class {class_name} : public neuroevo::Controller<{n}, {s}, {n_in}, {n_out}> {{ "
+        f"public: {class_name}() : Controller({int_name}, {real_name}) {{}} }};\n",
+        f"NEUROEVO_C_ABI({class_name})\n"])
 
 
 def save_cpp(ctrl, path, class_name: str = "Ers7Controller") -> Path:
-    """Write :func:`controller_to_cpp` of ``ctrl`` (Controller/dict/path) to ``path``
-    (atomic). Returns the path."""
+    """Write :func:`controller_to_cpp` of ``ctrl`` (Controller/dict/path) to ``path`` and
+    :func:`runtime_header` to ``neuroevo_controller.h`` beside it (both atomic; the
+    header's bytes are the same for every controller). Returns the .cpp's path."""
     path = Path(path)
     atomic_write_text(path, controller_to_cpp(as_controller(ctrl), class_name))
+    header = path.with_name(HEADER_NAME)
+    if not header.is_file() or header.read_text() != runtime_header():
+        atomic_write_text(header, runtime_header())
     return path

@@ -4,7 +4,8 @@ the step the paper did by hand (section 3).
     neuroevo-tune runs/aibo_walk/best.json --out tuned.json
     neuroevo-tune ctrl.json --out OUT.json --tune-iterations 150 --tune-pop 32 --seed 0
 
-Writes OUT.json (neuroevo-controller/1), OUT.cpp (C++ port), OUT.history.json (per
+Writes OUT.json (neuroevo-controller/1), OUT.cpp (C++ port, with the runtime header
+neuroevo_controller.h beside it), OUT.history.json (per
 iteration scores, final parameters, config, speed protocol before / after) and
 OUT.history.png. The speed protocol (neuroevo.simulation.evaluate.speed_protocol, 10 trials) is
 measured before and after and printed. Population rollouts: neuroevo.simulation.backends
