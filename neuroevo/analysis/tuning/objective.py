@@ -119,8 +119,10 @@ class SpeedObjective:
         genomes = self.space.genomes(thetas)
         if self.episodes == 1:
             return self.episode(genomes, key)
-        outs = [self.episode(genomes, k, randomize=not (i == 0 and self.dr_nominal))
-                for i, k in enumerate(jax.random.split(key, self.episodes))]
+        keys = jax.random.split(key, self.episodes)
+        first = 1 if self.dr_nominal else 0       # episode 0: the nominal robot
+        outs = [self.episode(genomes, keys[0], randomize=False)] if first else []
+        outs += self._together(genomes, keys[first:])
         res = {}
         for k in outs[0]:
             v = np.stack([o[k] for o in outs])
@@ -132,6 +134,23 @@ class SpeedObjective:
                 with np.errstate(all="ignore"):
                     res[k] = np.nanmean(v, 0) if np.isfinite(v).any() else v[0]
         return res
+
+
+    def _together(self, genomes, keys) -> list:
+        """The episodes of ``keys`` (one each) in ONE population rollout: the candidates
+        repeated once per episode, row keys ``keys[i]`` for episode i's block (the draws
+        of a rollout called with ``keys[i]`` alone: common random numbers broadcast one
+        key to every row). Returns one output dict per episode."""
+        import jax
+
+        e = len(keys)
+        p = int(np.shape(genomes.bias)[0])
+        if e == 1:
+            return [self.episode(genomes, keys[0])]
+        tiled = jax.tree.map(lambda x: np.concatenate([np.asarray(x)] * e), genomes)
+        rows = np.repeat(np.asarray(keys), p, axis=0)
+        out = self.episode(tiled, rows)
+        return [{k: v[i * p:(i + 1) * p] for k, v in out.items()} for i in range(e)]
 
 
 def _as_ranges(r):
