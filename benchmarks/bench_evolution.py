@@ -30,7 +30,7 @@ import time
 
 from common import (add_name_flag, device_info, peak_memory_bytes, save, table,
                     timed)
-from neuroevo.core import config  # common puts the repository on sys.path
+from neuroevo.evolution.config import PAIRINGS  # common puts the repository on sys.path
 
 
 def compiled(fn, *args):
@@ -133,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default: %(default)s)")
     ap.add_argument("--ticks", type=int, default=125,
                     help="network ticks per scan, 8 ms each (default: %(default)s = 1 s)")
-    ap.add_argument("--scheme", default="best", choices=config.PAIRINGS,
+    ap.add_argument("--scheme", default="best", choices=PAIRINGS,
                     help="pairing scheme, as the main job's pairing field (default: "
                          "%(default)s, the engine's)")
     ap.add_argument("--repeats", type=int, default=3,

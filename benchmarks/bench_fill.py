@@ -31,7 +31,7 @@ from common import device_info, save, static_rows, table
 
 def fill(overrides: dict, generations: int, episode_s: float = 0.2) -> dict:
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    from neuroevo.core import config
+    from neuroevo.run import config
     from neuroevo.run import engine
 
     with tempfile.TemporaryDirectory() as d:

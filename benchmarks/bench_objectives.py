@@ -44,7 +44,7 @@ REFERENCE = {"nominal": "NOMINAL"}
 
 
 def _overrides(name):
-    from neuroevo.core import config
+    from neuroevo.run import config
     return dict(config.NOMINAL) if name in REFERENCE else dict(VARIANTS[name])
 
 
@@ -52,7 +52,7 @@ def _main_job(name, seed, runs_dir):
     """The whole main job (``experiments/aibo_walk.py`` with the variant's flags: evolution,
     tuning, both robustness reports), resumed from its checkpoints if a run folder holds
     them; scored from its summary and robustness.json."""
-    from neuroevo.core import config
+    from neuroevo.run import config
     from neuroevo.run import report
     overrides = _overrides(name)
     run_dir = Path(runs_dir) / f"{name}_s{seed}"
@@ -81,7 +81,7 @@ def _one(args):
     if overrides is None:
         return _main_job(name, seed, runs_dir)
     from neuroevo import analysis
-    from neuroevo.core import config
+    from neuroevo.run import config
     from neuroevo.run import engine
 
     base = dict(run_dir=str(Path(runs_dir) / f"{name}_s{seed}"), seed=seed, progress=False,

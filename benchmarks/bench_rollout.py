@@ -86,8 +86,9 @@ def main(argv=None):
     import jax.numpy as jnp
     import numpy as np
 
-    from neuroevo.core import config, controller, network, physics
+    from neuroevo.core import controller, network, physics
     from neuroevo.evolution import coevolution
+    from neuroevo.run import config
     from neuroevo.simulation import modules, randomization, rollout
     from neuroevo.simulation.envs import ers7
 

@@ -46,7 +46,7 @@ VARIANTS: dict[str, dict] = {
 def _one(args):
     name, controller, runs_dir, smoke = args
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    from neuroevo.core import config
+    from neuroevo.run import config
     from neuroevo.run import report
 
     run_dir = Path(runs_dir) / name

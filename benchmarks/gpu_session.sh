@@ -56,7 +56,7 @@ pack() {  # RUN -> OUT/gpu_run.tgz (atomic rename), without all but the newest c
 # BENCH_POPS=0 skips the benches (tests/test_benchmarks.py runs this script on a CPU)
 BENCH_POPS=${BENCH_POPS:-16136}
 # the physics step the gpu preset evolves at (its timestep field; empty: the model's own)
-BENCH_DT=$(python3 -c "from neuroevo.core import config; print(config.from_preset('gpu').timestep or '')")
+BENCH_DT=$(python3 -c "from neuroevo.run import config; print(config.from_preset('gpu').timestep or '')")
 bench() {  # MODE NAME: bench_rollout at the run's batch and episode, appended to bench.txt
   [ "$BENCH_POPS" != 0 ] || return 0
   taskset -c 0-1 python3 benchmarks/bench_rollout.py --pops "$BENCH_POPS" --ticks 500 \

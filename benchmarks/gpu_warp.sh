@@ -36,7 +36,7 @@ nvidia-smi --query-gpu=name,memory.total --format=csv >> "$OUT/versions.txt" 2>&
 read -r POP TICKS DT < <(python3 -c "
 import sys; sys.path.insert(0, 'benchmarks')
 from common import static_rows
-from neuroevo.core import config
+from neuroevo.run import config
 c = config.from_preset('gpu'); print(static_rows(c), c.n_ticks, c.timestep or 0.002)")
 case "$MODE" in
   bench)

@@ -67,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    from neuroevo.core import config
+    from neuroevo.run import config
 
     cfg = config.load_config(args.run_dir / "config.yaml")
     dt = cfg.timestep or model_timestep(cfg.scene)

@@ -205,7 +205,7 @@ def _one(args):
     overrides = dict(overrides)
     preset = overrides.pop("preset", "cpu")
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    from neuroevo.core import config
+    from neuroevo.run import config
     from neuroevo.run import report
     from neuroevo.simulation import evaluate
     from neuroevo.simulation.envs import ers7

@@ -213,7 +213,7 @@ def test_replay_episode_moves_the_ball(env):
 
 
 def test_task_config():
-    from neuroevo.core import config
+    from neuroevo.run import config
 
     assert config.RunConfig().task == "walk"
     with pytest.raises(ValueError, match="'task'"):

@@ -143,7 +143,7 @@ def test_sweep_preset_is_the_cpu_preset():
     gives the same RunConfig as ``from_preset("cpu")`` with them, and "p200" the preset as
     it was before the obstacle heights were drawn (fixed 16 mm)."""
     sweep_evolution = _sweep_module()
-    from neuroevo.core import config
+    from neuroevo.run import config
     pre = {**sweep_evolution.PRE_ROBUST, "generations": 200}
     assert sweep_evolution.PRESET["generations"] == 200
     assert (config.from_preset("cpu", **sweep_evolution.VARIANTS["obs0_s0"])
@@ -159,7 +159,7 @@ def test_sweep_gpu_forecast_is_the_gpu_preset():
     model's 2 ms step (the preset's 4 ms since "gpu2dt4"); every other field is the gpu
     preset's."""
     sweep_evolution = _sweep_module()
-    from neuroevo.core import config
+    from neuroevo.run import config
     v = dict(sweep_evolution.VARIANTS["gpu2_nodr_s3"])
     assert v.pop("preset") == "gpu"
     pre = {**sweep_evolution.PRE_ROBUST, "dr": False}

@@ -2,6 +2,7 @@
 lists its choices, the main job's help shows the chosen preset's defaults, one name per
 concept across the scripts, and no default writes into ``experiments/results/``."""
 import argparse
+import dataclasses
 import functools
 import importlib.util
 import re
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from neuroevo.core import config
+from neuroevo.run import config
 from neuroevo.run.cli import analyze, ball_protocol, replay, speed, tune, walk
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -118,7 +119,7 @@ def test_help_shows_the_chosen_presets_defaults():
     for preset in config.PRESETS:
         cfg = config.from_preset(preset)
         shown = _defaults(walk.build_parser(preset))
-        for f in config.fields(config.RunConfig):
+        for f in dataclasses.fields(config.RunConfig):
             flag = "--" + f.name.replace("_", "-")
             v = getattr(cfg, f.name)
             want = "unset" if v is None else str(v)

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from neuroevo.core import config, config_flags, export
+from neuroevo.core import export
+from neuroevo.run import config, config_flags
 from neuroevo.run import engine, report
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -140,15 +141,30 @@ def test_settings_unknown_key_names_file_and_key(tmp_path):
         settings.parse_settings(p, engine.POPULATIONS)
 
 
+#: the module that defines each config section: the config module of the layer whose
+#: modules read its settings
+SECTION_OWNERS = {"run": "neuroevo.run.config", "task": "neuroevo.simulation.config",
+                  "robustness": "neuroevo.simulation.config", "network": "neuroevo.core.config",
+                  "evolution": "neuroevo.evolution.config", "tuning": "neuroevo.analysis.config",
+                  "protocol": "neuroevo.run.config", "checkpoints": "neuroevo.run.config"}
+
+
 def test_config_sections(tmp_path):
-    """Every field is in exactly one section; config.yaml is grouped; flat (older run
-    folders) and grouped files load to the same config; a misplaced field is named."""
+    """Each section is defined in its owning module and RunConfig is made of them; every
+    field is in exactly one section; config.yaml is grouped; flat (older run folders) and
+    grouped files load to the same config; a misplaced field is named."""
     import dataclasses
 
     import yaml
 
+    assert {s.SECTION: s.__module__ for s in config.SECTIONS} == SECTION_OWNERS
+    assert list(config.GROUPS) == list(SECTION_OWNERS)
+    assert all(issubclass(config.RunConfig, s) for s in config.SECTIONS)
+    for s in config.SECTIONS:
+        assert config.GROUPS[s.SECTION] == tuple(f.name for f in dataclasses.fields(s))
+        assert s().validate() == s()                     # a section checks its own fields
     names = [n for g in config.GROUPS.values() for n in g]
-    assert sorted(names) == sorted(f.name for f in dataclasses.fields(config.RunConfig))
+    assert names == [f.name for f in dataclasses.fields(config.RunConfig)]
     assert len(names) == len(set(names))
     cfg = config.from_preset("gpu", seed=3)
     p = tmp_path / "config.yaml"

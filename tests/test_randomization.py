@@ -19,11 +19,12 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_backends import ALPHA, P, T, _assert_close, _equal, _population  # noqa: E402
 
-from neuroevo.core import config, controller, network  # noqa: E402
+from neuroevo.core import controller, network  # noqa: E402
 from neuroevo.core.network import INPUT, OUTPUT  # noqa: E402
 from neuroevo.simulation import dr_latency, dr_model, randomization as R, rollout  # noqa: E402
 from neuroevo.simulation.backends import cmujoco, cmujoco_parts  # noqa: E402
 from neuroevo.simulation.envs import ers7  # noqa: E402
+from neuroevo.run import config  # noqa: E402
 
 #: A fixed, non-trivial draw: every physical parameter off nominal, both delays set.
 FIXED = dict(torque=0.85, speed=0.95, kp=0.8, armature=1.2, friction=0.7, payload=0.08,

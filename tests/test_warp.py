@@ -19,7 +19,7 @@ if not physics.warp_available():
 import mujoco  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
-from neuroevo.core import config  # noqa: E402
+from neuroevo.run import config  # noqa: E402
 from neuroevo.simulation import randomization, rollout  # noqa: E402
 from neuroevo.simulation.envs import ers7  # noqa: E402
 

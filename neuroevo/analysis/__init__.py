@@ -2,7 +2,8 @@
 modules below), the tuning stage (:mod:`~neuroevo.analysis.tune` and its parts in
 :mod:`~neuroevo.analysis.tuning`), the figures (:mod:`~neuroevo.analysis.plots`), the
 viewer and videos (:mod:`~neuroevo.analysis.render`) and the follow-ball protocol
-(:mod:`~neuroevo.analysis.ball_protocol`), on exported controllers. Imports only the
+(:mod:`~neuroevo.analysis.ball_protocol`), on exported controllers; the run config's tuning
+section (:mod:`~neuroevo.analysis.config`). Imports only the
 core, simulation and evolution layers; see docs/ARCHITECTURE.md.
 
 Every function takes a controller (:class:`neuroevo.core.controller.Controller`, a controller

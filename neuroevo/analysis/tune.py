@@ -29,6 +29,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from neuroevo.analysis.config import TuningSection
 from neuroevo.analysis.tuning.es import centered_ranks, es_optimize
 from neuroevo.analysis.tuning.objective import (FALL_SCORE, WORST_SCORE, SpeedObjective,
                                        make_speed_objective, ranges_dict)
@@ -36,7 +37,6 @@ from neuroevo.analysis.tuning.ring import ring_info, ring_of
 from neuroevo.analysis.tuning.space import (DEFAULT_GROUPS, DEFAULT_SCALES, FREQ_BOUNDS, GROUPS,
                                    ParamSpace)
 from neuroevo.core import export
-from neuroevo.core.config import RunConfig
 from neuroevo.core.files import repo_relative
 from neuroevo.simulation import episode
 from neuroevo.simulation.backends import device_description
@@ -51,10 +51,10 @@ __all__ = [
 ]
 
 
-def tune(ctrl, iterations: int = RunConfig.tune_iterations,   # defaults: the run config's
-         pop_size: int = RunConfig.tune_pop, sigma: float = RunConfig.tune_sigma,
-         lr: float = RunConfig.tune_lr, seed: int = 0, backend: str = "auto",
-         episode_s: float = RunConfig.tune_episode_s,
+def tune(ctrl, iterations: int = TuningSection.tune_iterations,   # the tuning section's
+         pop_size: int = TuningSection.tune_pop, sigma: float = TuningSection.tune_sigma,
+         lr: float = TuningSection.tune_lr, seed: int = 0, backend: str = "auto",
+         episode_s: float = TuningSection.tune_episode_s,
          runup_s: float = 1.5, *, groups: Sequence[str] = DEFAULT_GROUPS,
          scales: Mapping[str, float] | None = None, tie: str = "pairs",
          drift_weight: float = 0.5, init_noise: float = 0.05, episodes: int = 1,

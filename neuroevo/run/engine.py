@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo.core import config as config_lib
+from neuroevo.run import config as config_lib
 from neuroevo.core import network, physics
 from neuroevo.core.files import atomic_write_text
 from neuroevo.evolution import coevolution, generation

@@ -9,7 +9,7 @@ import numpy as np
 
 from neuroevo.analysis import plots
 from neuroevo.core import cpp, export
-from neuroevo.core.config import load_config, run_command
+from neuroevo.run.config import load_config, run_command
 from neuroevo.core.files import REPO_ROOT, atomic_write_text, repo_relative
 from neuroevo.simulation import backends, evaluate, randomization
 from neuroevo.simulation.envs import ers7

@@ -2,6 +2,7 @@
 (``modules``), population rollouts and eq. 2 (``rollout``) behind the MJX and C MuJoCo
 backends (``backends``), latency and domain randomisation (``randomization``,
 ``dr_model``, ``dr_latency``), the follow-ball task (``tropism``, ``ball``) and one
-controller in C MuJoCo with the speed protocol (``episode``, ``evaluate``). Imports only
+controller in C MuJoCo with the speed protocol (``episode``, ``evaluate``); the run
+config's task and robustness sections (``config``). Imports only
 the core layer below it; see docs/ARCHITECTURE.md.
 """

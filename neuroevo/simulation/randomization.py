@@ -394,7 +394,9 @@ def apply_mjmodel(mj_model, params: Params, idx: Optional[Indices] = None):
 
 # ------------------------------------------------------------------ configuration
 def from_config(cfg) -> Optional[Ranges]:
-    """Ranges of a ``config.RunConfig`` (traced arrays), or None = today's program.
+    """Ranges of the run config's robustness section (a
+    :class:`~neuroevo.simulation.config.RobustnessSection`, e.g. a ``RunConfig``; traced
+    arrays), or None = today's program.
 
     Latency: ``LATENCY_PRESETS[cfg.latency]`` plus ``cfg.latency_cmd_ticks`` /
     ``cfg.latency_sensor_ticks`` (fixed delays). ``cfg.obstacle_height_min`` < 1 gives

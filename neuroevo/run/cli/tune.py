@@ -25,11 +25,12 @@ import time
 from pathlib import Path
 
 from neuroevo.analysis import tune
-from neuroevo.core.config import BACKENDS, RunConfig
+from neuroevo.analysis.config import TuningSection
 from neuroevo.core.cpp import save_cpp
 from neuroevo.core.export import ControllerFormatError, load_controller, save_controller
 from neuroevo.core.files import atomic_write_text, repo_relative
 from neuroevo.run.cli import add_number_flags, command_line, controller_parser
+from neuroevo.run.config import BACKENDS
 from neuroevo.simulation.evaluate import format_speed_table
 
 
@@ -52,7 +53,7 @@ def _add_es_flags(p):
     """The ES flags: iterations, samples, noise, learning rate and episode length (the run
     config's ``tune_*`` names and defaults, the old names as hidden aliases), the two
     schedules and the seed."""
-    d = RunConfig    # the defaults and flag names: the run config's tune_* fields (one set)
+    d = TuningSection    # the defaults and flag names: the run config's tune_* fields
     hidden = argparse.SUPPRESS
 
     def tuned(flag, old, **kw):   # the main job's flag name, the old one as a hidden alias

@@ -9,13 +9,13 @@ skip; the paper tuned by hand); measure both by the C MuJoCo speed protocol.
     neuroevo-walk --run-dir runs/a --resume      # continue a killed run
 
 (in a checkout, ``python experiments/aibo_walk.py`` is the same command). Every field of
-neuroevo.core.config.RunConfig is a flag (``--episode-s 8``, ``--alpha 1``); edit
+neuroevo.run.config.RunConfig is a flag (``--episode-s 8``, ``--alpha 1``); edit
 ``<run-dir>/settings.yaml`` while it runs to change alpha, costs or mutation rates.
 """
 import argparse
 import sys
 
-from neuroevo.core import config_flags
+from neuroevo.run import config_flags
 
 
 def build_parser(preset: str = "cpu", prog: str | None = None) -> argparse.ArgumentParser:

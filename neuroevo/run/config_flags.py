@@ -1,30 +1,18 @@
 """The run config's command-line flags (argparse, standard library): ``--preset``,
-``--nominal`` and one flat ``--field-name`` per field of :class:`~neuroevo.core.config.RunConfig`,
+``--nominal`` and one flat ``--field-name`` per field of :class:`~neuroevo.run.config.RunConfig`,
 the names every committed command line uses, grouped by config section in ``--help``,
 which shows the chosen ``--preset``'s defaults. Each flag's help text and allowed values
-are the field's own (``config._opt``)."""
+are the field's own (:func:`neuroevo.core.config.opt`)."""
 from __future__ import annotations
 
 import argparse
 from dataclasses import fields
 
-from neuroevo.core.config import GROUPS, NOMINAL, PRESETS, RunConfig, from_preset
+from neuroevo.run.config import GROUPS, NOMINAL, PRESETS, SECTIONS, RunConfig, from_preset
 
 
-#: What each section configures and the module that reads it (the ``--help`` sections).
-SECTION_HELP: dict[str, str] = {
-    "run": "the run as a whole (neuroevo.run.engine, neuroevo.run.report)",
-    "task": "the evaluation episode and its fitness (neuroevo.simulation.envs.ers7, "
-            "neuroevo.simulation.rollout)",
-    "robustness": "latency and domain randomisation per evaluation "
-                  "(neuroevo.simulation.randomization)",
-    "network": "the leg modules and the CPG (neuroevo.simulation.modules, neuroevo.core.cpg)",
-    "evolution": "ENS3 co-evolution (neuroevo.evolution.generation, neuroevo.evolution.selection, "
-                 "neuroevo.evolution.variation, neuroevo.evolution.coevolution)",
-    "tuning": "the tuning stage after evolution, OpenAI-ES + Adam (neuroevo.analysis.tune)",
-    "protocol": "the speed protocol of the best controllers (neuroevo.simulation.evaluate)",
-    "checkpoints": "Orbax checkpoints of the run folder (neuroevo.run.checkpoint)",
-}
+#: What each section configures and the modules that read it (the ``--help`` sections).
+SECTION_HELP: dict[str, str] = {s.SECTION: s.ABOUT for s in SECTIONS}
 
 
 def add_arguments(parser: argparse.ArgumentParser, preset: str = "cpu") -> None:
