@@ -220,6 +220,34 @@ def test_objective_randomization(seed_ctrl):
     assert hist["config"]["dr_nominal"]
 
 
+
+def test_objective_runs_the_episodes_in_one_rollout(seed_ctrl):
+    """The randomised episodes of a call run in ONE population rollout (the candidates
+    repeated once per episode) and give exactly what one call per episode gives: each
+    episode's robot is drawn from its own key, the same for every candidate."""
+    import jax
+
+    from neuroevo.simulation import randomization as R
+    sp = tune.ParamSpace(seed_ctrl, groups=("posture",), tie="pairs")
+    th = np.random.default_rng(1).normal(0, 0.5, (4, sp.dim))
+    kw = dict(backend="cmujoco", episode_s=0.4, runup_s=0.16, randomization=R.DEFAULT_RANGES)
+    key = jax.random.PRNGKey(7)
+    obj = tune.SpeedObjective(sp, episodes=3, **kw)
+    calls = []
+    real = obj.full
+    obj.full = lambda g, k, a, **rkw: calls.append(np.shape(g.bias)[0]) or real(g, k, a, **rkw)
+    got = obj(th, key)
+    assert calls == [12]
+    one = tune.SpeedObjective(sp, **kw)
+    g = sp.genomes(th)
+    outs = [one.episode(g, k) for k in jax.random.split(key, 3)]
+    np.testing.assert_array_equal(got["score"], np.mean([o["score"] for o in outs], 0))
+    np.testing.assert_array_equal(got["speed_cm_s"],
+                                  np.nanmean([o["speed_cm_s"] for o in outs], 0))
+    torque = real.last_params.torque.reshape(3, 4)
+    assert (torque == torque[:, :1]).all() and len(set(torque[:, 0])) == 3
+
+
 @pytest.mark.parametrize("tie", ["none", "pairs"])
 def test_param_space_from_assembled_genome(tie):
     """ParamSpace.from_genome on an assembled network (padded, dead slots, a grown hidden
