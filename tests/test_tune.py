@@ -220,7 +220,6 @@ def test_objective_randomization(seed_ctrl):
     assert hist["config"]["dr_nominal"]
 
 
-
 def test_objective_runs_the_episodes_in_one_rollout(seed_ctrl):
     """The randomised episodes of a call run in ONE population rollout (the candidates
     repeated once per episode) and give exactly what one call per episode gives: each
