@@ -1,48 +1,34 @@
 #!/usr/bin/env bash
-# Robust tuning on one GPU (MJX rollouts, MuJoCo Warp physics), ready for the device tool.
-#   benchmarks/gpu_tune.sh OUT WAIT_S [VARIANT ...]
-# With VARIANTs: starts them one after another in the background (experiments/tune.py,
-# each into $WORK/NAME.*, its log $WORK/NAME.log). Without: the queue already started on
-# this machine goes on. Either way the call waits up to WAIT_S seconds for the queue,
-# then copies what is done (controllers, C++, histories, logs) to OUT: a device call is
-# at most 10 minutes, so a long queue spans calls made back to back on the warm machine.
+# Robust tuning on one GPU (MJX rollouts, MuJoCo Warp physics), ready for the device tool:
+#   benchmarks/gpu_tune.sh OUT VARIANT
+# runs experiments/tune.py for VARIANT into OUT/VARIANT.{json,cpp,history.json,history.png}
+# (log OUT/VARIANT.log) in the foreground: one variant takes about 7 minutes on one H200
+# (150 iterations of 2.4 s, the compilation, the speed protocol before / after and the
+# plausible changes), so one device call (at most 10 minutes) holds one variant; a
+# process left running in the background does not survive the end of a call.
 # Every variant: domain randomisation of every episode (DEFAULT_RANGES, the first robot
-# nominal), 16 robots per candidate (common random numbers), 256 candidates, 150 ES
-# iterations, sigma 0.04 -> lr 0.02 cosine to 0.005, drift weight 3 (the showcase's own
-# tuning settings, experiments/results/ers7_tuned.history.json), ES seed 0.
+# nominal), 16 robots per candidate (common random numbers, one rollout of 4,096 rows an
+# iteration), 256 candidates, 150 ES iterations, sigma 0.04, lr 0.02 cosine to 0.005,
+# drift weight 3 (the showcase's own tuning settings,
+# experiments/results/ers7_tuned.history.json), ES seed 0.
 #   tuned-k1   from experiments/results/ers7_tuned.json, score mean - 1 std
 #   cpu-k1     from experiments/results/ers7_cpu_tuned.json, score mean - 1 std
 #   tuned-k05  from experiments/results/ers7_tuned.json, score mean - 0.5 std
 # The wheels (mujoco, mujoco-mjx, warp-lang) must be installed first (device-wheels).
 set -u
-OUT=${1:?out dir}; WAIT=${2:?seconds to wait}; shift 2
-WORK=${WORK:-/tmp/gpu_tune}
-mkdir -p "$OUT" "$WORK"
-COMMON="--tune-pop 256 --episodes 16 --dr --dr-nominal --tune-iterations 150 --tune-sigma 0.04
-  --tune-lr 0.02 --lr-final 0.005 --drift-weight 3.0 --seed 0 --backend mjx --physics warp
-  --trials 10"
-args_of() {
-  case "$1" in
-    tuned-k1)  echo "experiments/results/ers7_tuned.json --score-k 1" ;;
-    cpu-k1)    echo "experiments/results/ers7_cpu_tuned.json --score-k 1" ;;
-    tuned-k05) echo "experiments/results/ers7_tuned.json --score-k 0.5" ;;
-    *) echo "unknown variant $1" >&2; return 1 ;;
-  esac
-}
-if [ $# -gt 0 ]; then
-  for v in "$@"; do args_of "$v" > /dev/null || exit 2; done
-  ( for v in "$@"; do
-      python3 experiments/tune.py $(args_of "$v") --out "$WORK/$v.json" $COMMON \
-        > "$WORK/$v.log" 2>&1
-      echo "$v rc=$? $(date +%T)" >> "$WORK/queue.txt"
-    done; echo "queue done $(date +%T)" >> "$WORK/queue.txt" ) &
-  disown
-fi
-t0=$(date +%s)
-while [ $(( $(date +%s) - t0 )) -lt "$WAIT" ] && ! grep -q "queue done" "$WORK/queue.txt" 2>/dev/null; do
-  sleep 5
-done
-nvidia-smi --query-gpu=name,memory.total,utilization.gpu --format=csv > "$OUT/gpu.csv" 2>&1
-cp "$WORK"/*.json "$WORK"/*.cpp "$WORK"/*.h "$WORK"/*.png "$WORK"/*.log "$WORK"/queue.txt "$OUT"/ 2>/dev/null
-tail -3 "$WORK"/*.log
-exit 0
+OUT=${1:?out dir}; V=${2:?variant}
+mkdir -p "$OUT"
+case "$V" in
+  tuned-k1)  ARGS="experiments/results/ers7_tuned.json --score-k 1" ;;
+  cpu-k1)    ARGS="experiments/results/ers7_cpu_tuned.json --score-k 1" ;;
+  tuned-k05) ARGS="experiments/results/ers7_tuned.json --score-k 0.5" ;;
+  *) echo "unknown variant $V (tuned-k1, cpu-k1, tuned-k05)" >&2; exit 2 ;;
+esac
+nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.csv" 2>&1
+python3 experiments/tune.py $ARGS --out "$OUT/$V.json" --tune-pop 256 --episodes 16 --dr \
+  --dr-nominal --tune-iterations 150 --tune-sigma 0.04 --tune-lr 0.02 --lr-final 0.005 \
+  --drift-weight 3.0 --seed 0 --backend mjx --physics warp --trials 10 2>&1 \
+  | grep -v "^Module " > "$OUT/$V.log"
+rc=${PIPESTATUS[0]}
+tail -3 "$OUT/$V.log"
+exit "$rc"
