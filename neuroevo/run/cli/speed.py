@@ -38,7 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "controller's model, the flat scene)")
     p.add_argument("--model", dest="scene", help=argparse.SUPPRESS)   # the old name
     p.add_argument("--workers", type=int, default=2,
-                   help="threads (results identical; default 2)")
+                   help="C threads stepping the trials, one world each (results identical; "
+                        "default 2)")
     p.add_argument("--json", type=Path, default=None,
                    help="output JSON (default: NAME.speed.json in the current directory, "
                         "NAME the controller's)")
