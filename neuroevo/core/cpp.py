@@ -191,7 +191,7 @@ def save_cpp(ctrl, path, class_name: str = "Ers7Controller") -> Path:
     header's bytes are the same for every controller). Returns the .cpp's path."""
     path = Path(path)
     atomic_write_text(path, controller_to_cpp(as_controller(ctrl), class_name))
-    header = path.with_name(HEADER_NAME)
-    if not header.is_file() or header.read_text() != runtime_header():
-        atomic_write_text(header, runtime_header())
+    header, text = path.with_name(HEADER_NAME), runtime_header()
+    if not header.is_file() or header.read_text() != text:
+        atomic_write_text(header, text)
     return path

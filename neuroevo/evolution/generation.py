@@ -45,6 +45,7 @@ from neuroevo.core import network
 from neuroevo.core.network import Genome
 from neuroevo.evolution import coevolution, migration
 from neuroevo.evolution.coevolution import POPULATIONS
+from neuroevo.evolution.config import OBJECTIVES
 from neuroevo.simulation import modules, rollout
 from neuroevo.simulation import randomization as randomization_lib
 
@@ -210,8 +211,6 @@ def prepare(state: RunState, gen, plan: Plan) -> Rows:
 
 
 # --------------------------------------------------------------------------- finish
-
-OBJECTIVES = ("mean", "mean-std", "quantile")
 
 
 def team_fitness(f, ok, objective: str = "mean", k: float = 1.0, q: float = 0.25):

@@ -25,12 +25,10 @@ import yaml
 from neuroevo.analysis.config import TuningSection
 from neuroevo.core.config import NetworkSection, Section, opt
 from neuroevo.core.files import repo_relative
+from neuroevo.core.physics import PHYSICS
 from neuroevo.evolution.config import EvolutionSection
-from neuroevo.simulation.config import RobustnessSection, TaskSection
+from neuroevo.simulation.config import BACKENDS, RobustnessSection, TaskSection
 
-BACKENDS = ("auto", "mjx", "cmujoco")
-#: MJX physics implementations (neuroevo/core/physics.py)
-PHYSICS = ("auto", "jax", "warp")
 #: the fields ``--nominal`` sets: the nominal robot, no delays, the plain mean over starts
 NOMINAL = dict(dr=False, latency="none", latency_cmd_ticks=0, latency_sensor_ticks=0,
                objective="mean", tune_episodes=1)

@@ -35,13 +35,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo.simulation import episode, tropism
+from neuroevo.simulation.config import TASKS
 from neuroevo.simulation.envs import ers7
 
 __all__ = ["TASKS", "TROPISM_INPUT_SCALE", "REACH_RADIUS", "SENSOR_NAMES", "io_map",
            "BallTask", "Trace", "controller_to_genome", "is_ball_controller"]
 
-#: Values of the config's ``task`` field.
-TASKS = ("walk", "follow-ball")
 #: a_in = TROPISM_INPUT_SCALE * sensor value for the tropism inputs.
 TROPISM_INPUT_SCALE = 10.0
 #: m, horizontal nose-ball distance at which a ball counts as reached.

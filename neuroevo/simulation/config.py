@@ -14,6 +14,8 @@ TIMESTEPS = (0.001, 0.002, 0.004, 0.008)
 #: walk: eq. 2 (walk straight ahead); follow-ball: walk to balls seen by the nose camera
 #: (neuroevo/simulation/ball.py; C MuJoCo backend, use a ball scene such as ers7_ball.xml)
 TASKS = ("walk", "follow-ball")
+#: population rollouts (simulation/backends): auto = MJX on an accelerator, else C MuJoCo
+BACKENDS = ("auto", "mjx", "cmujoco")
 
 
 @dataclass(frozen=True)

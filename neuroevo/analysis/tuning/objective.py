@@ -135,7 +135,6 @@ class SpeedObjective:
                     res[k] = np.nanmean(v, 0) if np.isfinite(v).any() else v[0]
         return res
 
-
     def _together(self, genomes, keys) -> list:
         """The episodes of ``keys`` (one each) in ONE population rollout: the candidates
         repeated once per episode, row keys ``keys[i]`` for episode i's block (the draws

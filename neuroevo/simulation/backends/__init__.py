@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import jax
 
-BACKENDS = ("auto", "mjx", "cmujoco")
+from neuroevo.simulation.config import BACKENDS
 
 __all__ = ["BACKENDS", "resolve_backend", "make_population_rollout"]
 

@@ -50,8 +50,8 @@ def as_env(env_or_scene):
 class Worlds:
     """P C-MuJoCo worlds in one ``mujoco.batch.Batch`` plus the views the loops read
     (the population rollout's and :class:`neuroevo.simulation.episode.Trials`').
-    ``persistent``: keep one ``MjData`` per world, so that :meth:`data` also gives the
-    derived fields (contacts, body poses for rendering) of its last call."""
+    ``persistent``: keep one ``MjData`` per world, so that ``batch.get_data`` also gives
+    the derived fields (contacts, body poses for rendering) of its last call."""
 
     def __init__(self, model: mujoco.MjModel, n: int, nthread: int, persistent: bool = False):
         self.n = n
