@@ -24,7 +24,8 @@ import numpy as np
 from mujoco import mjx
 
 from neuroevo.core import files
-from neuroevo.simulation.envs.mjx_env import MjxEnv, apply_overrides, substeps_per_tick
+from neuroevo.simulation.envs.mjx_env import (MjxEnv, apply_overrides, hold_last_finite,
+                                               substeps_per_tick)
 
 __all__ = [
     "LEGS", "JOINT_NAMES", "SENSOR_NAMES", "FOOT_GEOMS", "OBSTACLE_PREFIX", "HOME",
@@ -395,7 +396,8 @@ class ERS7Env(MjxEnv):
         model: optional ``mjx.Model`` replacing ``self.mjx_model`` (see :meth:`reset`).
         Raises ValueError at trace time for another action shape.
         Returns the new EnvState; ``fallen`` and ``~valid`` are sticky. If the physics goes
-        non-finite (or |qvel| > 1e4), the state stays at the last finite one, valid=False.
+        non-finite (or |qvel| > 1e4), its integration state and sensors stay at the last
+        finite ones (:func:`hold_last_finite`), valid=False.
         """
         action = jnp.asarray(action)
         if action.shape != (12,):
@@ -406,17 +408,11 @@ class ERS7Env(MjxEnv):
 
         m = self.mjx_model if model is None else model
         data, over = self._substeps(m, data)
+        valid = state.valid & valid_state(data.qpos, data.qvel, data.sensordata)
         if self.physics == "warp":
             # Warp clamps a NaN set point into ctrlrange (jax's physics goes NaN): a
             # non-finite action makes the world invalid here as it does with jax
-            valid = (state.valid & ~over & jnp.all(jnp.isfinite(action))
-                     & valid_state(data.qpos, data.qvel, data.sensordata))
-            # Keep the last finite physics state once invalid (Warp's contact buffer is
-            # shared by the batch: Data.where leaves it alone).
-            data = state.data.where(valid, data)
-        else:
-            valid = state.valid & valid_state(data.qpos, data.qvel, data.sensordata)
-            # Keep the last finite physics state once invalid (masks, no Python branching).
-            data = jax.tree_util.tree_map(lambda new, old: jnp.where(valid, new, old),
-                                          data, state.data)
+            valid = valid & ~over & jnp.all(jnp.isfinite(action))
+        # once invalid, the world restarts each step from its last finite state
+        data = hold_last_finite(valid, data, state.data)
         return self._state(data, state.t + 1, valid, state.fallen)

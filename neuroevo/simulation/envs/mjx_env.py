@@ -18,7 +18,40 @@ import jax.numpy as jnp
 import mujoco
 from mujoco import mjx
 
-__all__ = ["MjxEnv", "apply_overrides", "substeps_per_tick"]
+__all__ = ["MjxEnv", "apply_overrides", "hold_last_finite", "substeps_per_tick",
+           "INTEGRATION_STATE"]
+
+
+def _integration_state() -> tuple:
+    """The ``mjx.Data`` fields of MuJoCo's integration state (``mjSTATE_INTEGRATION``:
+    everything the next physics step reads)."""
+    names = {"WARMSTART": "qacc_warmstart", "PLUGIN": "plugin_state"}
+    every = int(mujoco.mjtState.mjSTATE_INTEGRATION)
+    out = []
+    for name, flag in mujoco.mjtState.__members__.items():
+        v = int(flag)
+        if v and v & (v - 1) == 0 and v & every:
+            part = name[len("mjSTATE_"):]
+            out.append(names.get(part, part.lower()))
+    return tuple(out)
+
+
+#: the integration state's fields in ``mjx.Data`` (time, qpos, qvel, act, warm start,
+#: ctrl, applied forces, mocap ...)
+INTEGRATION_STATE = _integration_state()
+
+
+def hold_last_finite(valid, new, old, also=("sensordata",)):
+    """``new`` where ``valid``, else ``old``'s integration state (and the fields in
+    ``also``, the ones an observation reads). Pure; a scalar ``valid`` under ``vmap``.
+
+    A world that went invalid restarts every step from its last finite state, so its
+    physics stays finite and its contacts stay those of that state (Warp's contact
+    buffer is shared by the batch). Its other fields (poses, contacts, constraint rows)
+    are that restarted step's and are not read: a world is frozen by ``valid`` and
+    ``fallen`` in the fitness, the poses and the observation."""
+    return new.replace(**{f: jnp.where(valid, getattr(new, f), getattr(old, f))
+                          for f in INTEGRATION_STATE + tuple(also)})
 
 
 def apply_overrides(m: mujoco.MjModel, timestep: Optional[float] = None,
@@ -78,6 +111,7 @@ class MjxEnv:
             self.mjx_model = mjx.put_model(m, device=device)
             self.contacts_per_world = self.constraints_per_world = None
         self.batch = 1
+        self.unroll = 1        # lax.scan's unroll of the substeps of a tick
         self._templates = {}
         # Template physics state (host, once): zeros with MJX's fixed contact layout
         # (Warp: buffers for a batch of ``self.batch`` worlds, :meth:`for_batch`).
@@ -135,8 +169,8 @@ class MjxEnv:
                 d = mjx.step(m, d)
                 return (d, over | self.overflowed(d)), None
             (data, over), _ = jax.lax.scan(sub, (data, jnp.zeros((), bool)), None,
-                                           length=self.substeps)
+                                           length=self.substeps, unroll=self.unroll)
             return data, over
         data, _ = jax.lax.scan(lambda d, _: (mjx.step(m, d), None), data, None,
-                               length=self.substeps)
+                               length=self.substeps, unroll=self.unroll)
         return data, None

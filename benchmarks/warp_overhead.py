@@ -1,0 +1,177 @@
+"""Where an MJX rollout's time goes, jax and Warp physics side by side in one process.
+
+At one batch, episode and physics step (default: the gpu preset's), for each physics:
+
+  rollout           bench_rollout's rollout: network in the loop, eq. 2, poses, validity
+                    (an invalid world keeps its integration state and sensors)
+  rollout-hold-all  the same, an invalid world keeping every field of its physics state
+                    (a select over the whole mjx.Data each tick)
+  rollout-unroll    the rollout with the substeps of a tick unrolled (no inner loop)
+  rollout-graph-jax Warp only: the rollout with JAX capturing Warp's CUDA graphs
+                    (GraphMode.JAX) instead of Warp (MJX's default on a GPU)
+  rollout-graph-jax-unroll  both
+  step              lax.scan of env.step (substeps, Warp's overflow check, validity and
+                    the hold) with a sine set point, no network
+  substeps          lax.scan of the physics substeps alone, same set points
+
+Robot-s/s per row, Warp over jax per row, saved to benchmarks/results/<name>.json (or
+$BENCH_OUT). The differences between rows are the costs of the parts a row adds.
+
+    python benchmarks/warp_overhead.py --physics jax,warp        # on a GPU
+    python benchmarks/warp_overhead.py --pops 8 --ticks 10       # CPU: seconds
+"""
+from __future__ import annotations
+
+import argparse
+
+from common import add_name_flag, device_info, save, static_rows, table, timed
+
+MODES = ("rollout", "rollout-hold-all", "rollout-unroll", "rollout-graph-jax",
+         "rollout-graph-jax-unroll", "step", "substeps")
+
+
+def hold_all(valid, new, old, also=()):
+    """Every field of ``old`` where a world is invalid (Warp: ``Data.where``, which leaves
+    the batch-shared buffers alone)."""
+    import jax
+    import jax.numpy as jnp
+
+    if getattr(new, "impl", None) is not None and str(new.impl).lower().endswith("warp"):
+        return old.where(valid, new)
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(valid, a, b), new, old)
+
+
+def main(argv=None):
+    from neuroevo.run import config
+
+    gpu = config.from_preset("gpu")
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--pops", type=int, default=None,
+                    help="worlds (default: the gpu preset's batch)")
+    ap.add_argument("--ticks", type=int, default=gpu.n_ticks,
+                    help="control ticks (default: the gpu preset's, %(default)s)")
+    ap.add_argument("--timestep", type=float, default=gpu.timestep or 0.002,
+                    help="physics step, s (default: the gpu preset's, %(default)s)")
+    ap.add_argument("--physics", default="jax,warp",
+                    help="comma-separated: jax, warp (default: %(default)s)")
+    ap.add_argument("--modes", default=",".join(MODES),
+                    help=f"comma-separated rows of {MODES} (default: all)")
+    add_name_flag(ap, default="warp_overhead")
+    args = ap.parse_args(argv)
+    pops = args.pops or static_rows(gpu)
+    modes = [m for m in args.modes.split(",") if m]
+    bad = [m for m in modes if m not in MODES]
+    if bad:
+        ap.error(f"--modes {bad}: allowed {MODES}")
+
+    import jax
+    import jax.numpy as jnp
+
+    from neuroevo.core import network, physics
+    from neuroevo.evolution import coevolution
+    from neuroevo.simulation import modules, rollout
+    from neuroevo.simulation.envs import ers7
+
+    layout = modules.RobotLayout(modules.LegLayout(max_hidden=gpu.max_hidden))
+    spec = rollout.make_spec(layout, ers7.default_io())
+    seeds = modules.seed_genomes(layout.leg)
+    info = device_info()
+    rows = []
+    for impl in [physics.resolve(x) for x in args.physics.split(",") if x]:
+        env = ers7.ERS7Env(init_noise=0.02, timestep=args.timestep, physics=impl)
+        physics.announce(impl)
+        params = coevolution.Params(
+            {n: coevolution.variation_params(n, gpu.max_hidden) for n in coevolution.POPULATIONS},
+            {n: coevolution.selection_params(n, mean_size=pops / 2) for n in coevolution.POPULATIONS})
+        batch = _batch(coevolution, network, seeds, pops, params)
+        model = env.mjx_model
+        for mode in modes:
+            if "graph-jax" in mode and impl != "warp":
+                continue
+            env.unroll = True if "unroll" in mode else 1
+            env.mjx_model = model
+            if "graph-jax" in mode:
+                import warp
+                env.mjx_model = physics.put_model_warp(
+                    env.mj_model, device=jax.local_devices()[0],
+                    graph_mode=warp.JaxCallableGraphMode.JAX)
+            saved = ers7.hold_last_finite      # the hold the env's step traces with
+            if mode == "rollout-hold-all":
+                ers7.hold_last_finite = hold_all
+            try:
+                fn, fn_args = _program(mode, env, spec, batch, pops, args.ticks, jax, jnp,
+                                       ers7, rollout)
+                compile_s, run_s, out = timed(fn, *fn_args)
+            finally:
+                ers7.hold_last_finite = saved
+            x = jax.tree_util.tree_leaves(out)[0]
+            robot_s = pops * args.ticks / ers7.CONTROL_HZ
+            rows.append(dict(physics=impl, mode=mode, pop=pops, ticks=args.ticks,
+                             timestep=args.timestep, compile_s=compile_s - run_s,
+                             run_s=run_s, robot_s_per_s=robot_s / run_s,
+                             finite=bool(jnp.all(jnp.isfinite(x)))))
+            print(table([rows[-1]], list(rows[-1])), flush=True)
+    ratios = []
+    for mode in modes:
+        by = {r["physics"]: r for r in rows if r["mode"] == mode}
+        if "jax" in by and "warp" in by:
+            ratios.append(dict(mode=mode, jax=by["jax"]["robot_s_per_s"],
+                               warp=by["warp"]["robot_s_per_s"],
+                               warp_over_jax=by["warp"]["robot_s_per_s"]
+                               / by["jax"]["robot_s_per_s"]))
+    print(table(rows, list(rows[0])))
+    if ratios:
+        print("\nwarp / jax robot-s/s (same process, same card):")
+        print(table(ratios, list(ratios[0])))
+    path = save(args.name, dict(device=info, rows=rows, ratios=ratios))
+    print(f"wrote {path}")
+
+
+def _batch(coevolution, network, seeds, pops, params):
+    """One generation's assembled robots (index pairing of fresh populations)."""
+    import jax
+
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    state = coevolution.init_state({
+        n: coevolution.init_population(k, network.as_jax(seeds[n]), pops, pops,
+                                       params.variation[n])
+        for k, n in zip(keys, coevolution.POPULATIONS)})
+    pr = coevolution.pairing(jax.random.PRNGKey(1), state, "index")
+    return jax.jit(coevolution.assemble_batch)(state, pr)
+
+
+def _program(mode, env, spec, batch, pops, ticks, jax, jnp, ers7, rollout):
+    """(jitted function, its arguments) of one row."""
+    key = jax.random.PRNGKey(1)
+    if mode.startswith("rollout"):
+        fn = rollout.make_rollout(env, spec, ticks)
+        return (lambda b, k: fn(b, k, jnp.float32(0.5)).fitness), (batch, key)
+    envb = env.for_batch(pops) if hasattr(env, "for_batch") else env
+    home = jnp.asarray(envb.home_ctrl, jnp.float32)
+    phase = jnp.linspace(0.0, 2 * jnp.pi, pops, dtype=jnp.float32)
+
+    def setpoint(t, ph):
+        return (home + 0.4 * jnp.sin(2 * jnp.pi * 2.2 * t / ers7.CONTROL_HZ + ph
+                                     + jnp.arange(12))).astype(jnp.float32)
+
+    def one(k, ph):
+        s = envb.reset(k)
+        if mode == "step":
+            def body(s, t):
+                return envb.step(s, setpoint(t, ph)), None
+            s, _ = jax.lax.scan(body, s, jnp.arange(ticks))
+            return s.data.qpos[0]
+
+        def body(d, t):
+            d, _ = envb._substeps(envb.mjx_model, d.replace(ctrl=setpoint(t, ph)))
+            return d, None
+        d, _ = jax.lax.scan(body, s.data, jnp.arange(ticks))
+        return d.qpos[0]
+
+    keys = jax.random.split(key, pops)
+    return jax.jit(jax.vmap(one)), (keys, phase)
+
+
+if __name__ == "__main__":
+    main()
