@@ -6,10 +6,8 @@ At one batch, episode and physics step (default: the gpu preset's), for each phy
                     (an invalid world keeps its integration state and sensors)
   rollout-hold-all  the same, an invalid world keeping every field of its physics state
                     (a select over the whole mjx.Data each tick)
-  rollout-unroll    the rollout with the substeps of a tick unrolled (no inner loop)
-  rollout-graph-jax Warp only: the rollout with JAX capturing Warp's CUDA graphs
-                    (GraphMode.JAX) instead of Warp (MJX's default on a GPU)
-  rollout-graph-jax-unroll  both
+  rollout-unroll    the rollout with the other choice of unrolling a tick's substeps
+                    than the env's default (Warp's are unrolled, jax's run as a loop)
   step              lax.scan of env.step (substeps, Warp's overflow check, validity and
                     the hold) with a sine set point, no network
   substeps          lax.scan of the physics substeps alone, same set points
@@ -26,8 +24,7 @@ import argparse
 
 from common import add_name_flag, device_info, save, static_rows, table, timed
 
-MODES = ("rollout", "rollout-hold-all", "rollout-unroll", "rollout-graph-jax",
-         "rollout-graph-jax-unroll", "step", "substeps")
+MODES = ("rollout", "rollout-hold-all", "rollout-unroll", "step", "substeps")
 
 
 def hold_all(valid, new, old, also=()):
@@ -85,17 +82,9 @@ def main(argv=None):
             {n: coevolution.variation_params(n, gpu.max_hidden) for n in coevolution.POPULATIONS},
             {n: coevolution.selection_params(n, mean_size=pops / 2) for n in coevolution.POPULATIONS})
         batch = _batch(coevolution, network, seeds, pops, params)
-        model = env.mjx_model
+        unroll = env.unroll
         for mode in modes:
-            if "graph-jax" in mode and impl != "warp":
-                continue
-            env.unroll = True if "unroll" in mode else 1
-            env.mjx_model = model
-            if "graph-jax" in mode:
-                import warp
-                env.mjx_model = physics.put_model_warp(
-                    env.mj_model, device=jax.local_devices()[0],
-                    graph_mode=warp.JaxCallableGraphMode.JAX)
+            env.unroll = (1 if unroll is True else True) if mode == "rollout-unroll" else unroll
             saved = ers7.hold_last_finite      # the hold the env's step traces with
             if mode == "rollout-hold-all":
                 ers7.hold_last_finite = hold_all
@@ -107,7 +96,7 @@ def main(argv=None):
                 ers7.hold_last_finite = saved
             x = jax.tree_util.tree_leaves(out)[0]
             robot_s = pops * args.ticks / ers7.CONTROL_HZ
-            rows.append(dict(physics=impl, mode=mode, pop=pops, ticks=args.ticks,
+            rows.append(dict(physics=impl, mode=mode, unroll=str(env.unroll), pop=pops, ticks=args.ticks,
                              timestep=args.timestep, compile_s=compile_s - run_s,
                              run_s=run_s, robot_s_per_s=robot_s / run_s,
                              finite=bool(jnp.all(jnp.isfinite(x)))))

@@ -80,18 +80,15 @@ def announce(impl: str, device=None, stream=None) -> None:
     print(notice(impl, device), file=sys.stderr if stream is None else stream, flush=True)
 
 
-def put_model_warp(mj_model, device=None, graph_mode=None):
+def put_model_warp(mj_model, device=None):
     """``mjx.put_model(mj_model, impl='warp')`` that runs without ``JAX_ENABLE_X64``
     (Python-int fields of the Warp model beyond int32 held as ``numpy.int64``, see the
-    module doc) and without the solver-iteration print. ``graph_mode``: who captures
-    the CUDA graph of a step (``warp.JaxCallableGraphMode``; None: MJX's default)."""
+    module doc) and without the solver-iteration print."""
     import dataclasses
 
     from mujoco import mjx
 
     kw = {} if device is None else {"device": device}
-    if graph_mode is not None:
-        kw["graph_mode"] = graph_mode
     mx = mjx.put_model(mj_model, impl="warp", **kw)
     impl = mx._impl
     big = {}
