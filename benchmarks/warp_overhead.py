@@ -96,8 +96,8 @@ def main(argv=None):
                 ers7.hold_last_finite = saved
             x = jax.tree_util.tree_leaves(out)[0]
             robot_s = pops * args.ticks / ers7.CONTROL_HZ
-            rows.append(dict(physics=impl, mode=mode, unroll=str(env.unroll), pop=pops, ticks=args.ticks,
-                             timestep=args.timestep, compile_s=compile_s - run_s,
+            rows.append(dict(physics=impl, mode=mode, unroll=str(env.unroll), pop=pops,
+                             ticks=args.ticks, timestep=args.timestep, compile_s=compile_s - run_s,
                              run_s=run_s, robot_s_per_s=robot_s / run_s,
                              finite=bool(jnp.all(jnp.isfinite(x)))))
             print(table([rows[-1]], list(rows[-1])), flush=True)
