@@ -38,7 +38,8 @@ def hold_all(valid, new, old, also=()):
     return jax.tree_util.tree_map(lambda a, b: jnp.where(valid, a, b), new, old)
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this benchmark (module docstring)."""
     from neuroevo.run import config
 
     gpu = config.from_preset("gpu")
@@ -53,8 +54,16 @@ def main(argv=None):
     ap.add_argument("--physics", default="jax,warp",
                     help="comma-separated: jax, warp (default: %(default)s)")
     ap.add_argument("--modes", default=",".join(MODES),
-                    help=f"comma-separated rows of {MODES} (default: all)")
+                    help=f"comma-separated rows of {', '.join(MODES)} (default: all)")
     add_name_flag(ap, default="warp_overhead")
+    return ap
+
+
+def main(argv=None):
+    from neuroevo.run import config
+
+    gpu = config.from_preset("gpu")
+    ap = build_parser()
     args = ap.parse_args(argv)
     pops = args.pops or static_rows(gpu)
     modes = [m for m in args.modes.split(",") if m]

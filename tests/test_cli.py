@@ -35,7 +35,8 @@ BENCH = ROOT / "benchmarks"
 #: the command-line scripts of benchmarks/ (each has a build_parser())
 BENCH_SCRIPTS = ("bench_backends", "bench_cpu_limit", "bench_es", "bench_evolution",
                  "bench_fill", "bench_objectives", "bench_randomization", "bench_rollout",
-                 "bench_timestep", "bench_tuning", "run_throughput", "sweep_evolution")
+                 "bench_timestep", "bench_tuning", "run_throughput", "sweep_evolution",
+                 "warp_overhead")
 
 
 @functools.lru_cache(maxsize=None)

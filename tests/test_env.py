@@ -250,3 +250,26 @@ def test_invalid_state_is_sticky_and_finite(fns):
     s2 = fns["step"](s1, jnp.asarray(HOME))
     assert not bool(s2.valid) and int(s2.t) == 2
     assert np.all(np.isfinite(np.asarray(s2.obs)))
+
+
+def test_hold_last_finite_keeps_the_integration_state(env):
+    """An invalid world keeps MuJoCo's integration state (C MuJoCo's mj_stateSize counts
+    the same numbers) and its sensors from the old data; a valid one takes the new data."""
+    from mujoco import mjx
+
+    from neuroevo.simulation.envs import mjx_env
+
+    m = env.mj_model
+    old = mjx.make_data(m)
+    sizes = sum(int(np.size(getattr(old, f))) for f in mjx_env.INTEGRATION_STATE)
+    assert sizes == mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION)
+    new = old.replace(qpos=old.qpos + 1, qvel=old.qvel + 2, ctrl=old.ctrl + 3,
+                      qacc_warmstart=old.qacc_warmstart + 4, time=old.time + 5,
+                      sensordata=old.sensordata + 6, xpos=old.xpos + 7)
+    held = mjx_env.hold_last_finite(jnp.asarray(False), new, old)
+    for f in ("qpos", "qvel", "ctrl", "qacc_warmstart", "time", "sensordata"):
+        np.testing.assert_array_equal(getattr(held, f), getattr(old, f), err_msg=f)
+    np.testing.assert_array_equal(held.xpos, new.xpos)      # not read once frozen
+    kept = mjx_env.hold_last_finite(jnp.asarray(True), new, old)
+    for a, b in zip(jax.tree_util.tree_leaves(kept), jax.tree_util.tree_leaves(new)):
+        np.testing.assert_array_equal(a, b)

@@ -99,8 +99,9 @@ class EnvState(NamedTuple):
     fallen: () bool, sticky: trunk below ``MIN_HEIGHT``, tilted beyond ``MAX_TILT_DEG`` or
         trunk capsule touching the floor.
     t: () int32, control ticks since reset.
-    valid: () bool, sticky: False once the physics state went non-finite; the numbers then
-        stay frozen at the last finite state.
+    valid: () bool, sticky: False once the physics state went non-finite; obs, x, height,
+        quat and contacts then stay at the last finite state (``data`` keeps its
+        integration state and sensors there, :func:`hold_last_finite`).
     contacts: (4,) bool, foot touching anything (floor or obstacle), LEGS order.
     """
 
