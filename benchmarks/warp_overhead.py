@@ -8,6 +8,8 @@ At one batch, episode and physics step (default: the gpu preset's), for each phy
                     (a select over the whole mjx.Data each tick)
   rollout-unroll    the rollout with the other choice of unrolling a tick's substeps
                     than the env's default (Warp's are unrolled, jax's run as a loop)
+  rollout-ticks4    the rollout with its loop over the ticks unrolled 4 times (one loop
+                    condition, read by the host, every 4 ticks)
   step              lax.scan of env.step (substeps, Warp's overflow check, validity and
                     the hold) with a sine set point, no network
   substeps          lax.scan of the physics substeps alone, same set points
@@ -24,7 +26,8 @@ import argparse
 
 from common import add_name_flag, device_info, save, static_rows, table, timed
 
-MODES = ("rollout", "rollout-hold-all", "rollout-unroll", "step", "substeps")
+MODES = ("rollout", "rollout-hold-all", "rollout-unroll", "rollout-ticks4", "step",
+         "substeps")
 
 
 def hold_all(valid, new, old, also=()):
@@ -94,6 +97,7 @@ def main(argv=None):
         unroll = env.unroll
         for mode in modes:
             env.unroll = (1 if unroll is True else True) if mode == "rollout-unroll" else unroll
+            env.tick_unroll = 4 if mode == "rollout-ticks4" else 1
             saved = ers7.hold_last_finite      # the hold the env's step traces with
             if mode == "rollout-hold-all":
                 ers7.hold_last_finite = hold_all
@@ -105,7 +109,8 @@ def main(argv=None):
                 ers7.hold_last_finite = saved
             x = jax.tree_util.tree_leaves(out)[0]
             robot_s = pops * args.ticks / ers7.CONTROL_HZ
-            rows.append(dict(physics=impl, mode=mode, unroll=str(env.unroll), pop=pops,
+            rows.append(dict(physics=impl, mode=mode, unroll=str(env.unroll),
+                             tick_unroll=env.tick_unroll, pop=pops,
                              ticks=args.ticks, timestep=args.timestep, compile_s=compile_s - run_s,
                              run_s=run_s, robot_s_per_s=robot_s / run_s,
                              finite=bool(jnp.all(jnp.isfinite(x)))))

@@ -329,7 +329,8 @@ def _rollout_one(env, spec: controller.Controller, n_ticks: int, signed: bool, m
         return (state, act, acc, q_obs, *bufs, pacc), None
 
     carry = (state, spec.initial_activation, acc, state.obs, *bufs, PoseAcc(end=p0, mark=p0))
-    (state, _, acc, *_, pacc), _ = jax.lax.scan(body, carry, ticks)
+    (state, _, acc, *_, pacc), _ = jax.lax.scan(body, carry, ticks,
+                                                unroll=getattr(env, "tick_unroll", 1))
     return with_pose(finish_fitness(acc, state.fallen, state.valid, alpha), acc.x0, pacc)
 
 

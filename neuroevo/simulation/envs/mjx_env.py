@@ -114,6 +114,7 @@ class MjxEnv:
         # lax.scan's unroll of a tick's substeps: Warp's are unrolled (one H200, gpu
         # preset batch: +3.9 % robot-s/s; jax's physics -1.3 %, so it keeps the loop)
         self.unroll = True if self.physics == "warp" else 1
+        self.tick_unroll = 1   # lax.scan's unroll of the rollout's ticks
         self._templates = {}
         # Template physics state (host, once): zeros with MJX's fixed contact layout
         # (Warp: buffers for a batch of ``self.batch`` worlds, :meth:`for_batch`).
