@@ -6,7 +6,8 @@
 #                (rows of both, "ratios": warp / jax robot-s/s; randomisation none and
 #                obstacle, the heights the preset draws per robot).
 #   evolve [MIN] the gpu preset's evolution with --physics warp, wall-clock budget MIN
-#                (default 9: compile included; the 10-minute target), no tuning stage,
+#                (default 7.5: compile included, within the 10-minute target; with the
+#                run's closing reports it fits one 10-minute device call), no tuning stage,
 #                then the C MuJoCo speed protocol (aibo_walk.py's own report), through
 #                benchmarks/gpu_session.sh (run folder packed to OUT/gpu_run.tgz); then
 #                run_throughput.py: the run's live robot-s/s against BENCH_JSON (the bench
@@ -17,7 +18,7 @@
 # the device-wheels tool prepares them; a machine that has them installed skips this.
 # Usage: benchmarks/gpu_warp.sh OUT_DIR bench|evolve [BUDGET_MIN]
 set -u
-OUT=${1:?out dir}; MODE=${2:?bench or evolve}; BUDGET=${3:-9}
+OUT=${1:?out dir}; MODE=${2:?bench or evolve}; BUDGET=${3:-7.5}
 mkdir -p "$OUT"
 SITE=${SITE:-${TMPDIR:-/var/tmp}/neuroevo-site}
 export BENCH_OUT="$OUT"
