@@ -28,7 +28,7 @@ import argparse
 import os
 import time
 
-from common import (add_name_flag, device_info, peak_memory_bytes, save, table,
+from common import (add_name_flag, coevo_state, device_info, peak_memory_bytes, save, table,
                     timed)
 from neuroevo.evolution.config import PAIRINGS  # common puts the repository on sys.path
 
@@ -40,27 +40,6 @@ def compiled(fn, *args):
     t0 = time.perf_counter()
     c = jax.jit(fn).lower(*args).compile()
     return c, time.perf_counter() - t0
-
-
-def coevo_state(p: int, max_hidden: int, seed: int = 0):
-    """Co-evolution state of three populations of p slots, all alive (mutated seeds)."""
-    import jax
-
-    from neuroevo.core import network
-    from neuroevo.evolution import coevolution
-    from neuroevo.simulation import modules
-
-    leg = modules.LegLayout(max_hidden=max_hidden)
-    seeds = modules.seed_genomes(leg)
-    keys = jax.random.split(jax.random.PRNGKey(seed), len(coevolution.POPULATIONS))
-    params = coevolution.Params(
-        {n: coevolution.variation_params(n, max_hidden) for n in coevolution.POPULATIONS},
-        {n: coevolution.selection_params(n, mean_size=max(1.0, p / 2))
-         for n in coevolution.POPULATIONS})
-    pops = {n: coevolution.init_population(
-                k, network.as_jax(seeds[n]), p, p, params.variation[n])
-            for k, n in zip(keys, coevolution.POPULATIONS)}
-    return coevolution.init_state(pops), modules.RobotLayout(leg), params
 
 
 def bench_one(p, max_hidden, ticks, scheme, repeats):

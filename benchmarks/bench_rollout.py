@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import argparse
 
-from common import (add_model_flags, add_name_flag, device_info, peak_memory_bytes, save,
-                    table, timed)
+from common import (add_model_flags, add_name_flag, coevo_state, device_info,
+                    peak_memory_bytes, save, table, timed)
 
 
 #: --randomization modes: the RunConfig fields whose randomization.from_config draws them
@@ -95,7 +95,6 @@ def main(argv=None):
     info = device_info()
     layout = modules.RobotLayout(modules.LegLayout(max_hidden=args.max_hidden))
     spec = rollout.make_spec(layout, ers7.default_io())
-    seeds = modules.seed_genomes(layout.leg)
     rows = []
     impls = list(dict.fromkeys(physics.resolve(x) for x in args.physics))
     for dt, impl in [(dt, impl) for dt in args.timestep for impl in impls]:
@@ -104,16 +103,7 @@ def main(argv=None):
         substeps = env.substeps
         for p in args.pops:
             # a real, varied population: co-evolution state of p slots, "index" pairing
-            keys = jax.random.split(jax.random.PRNGKey(0), 3)
-            params = coevolution.Params(
-                {n: coevolution.variation_params(n, args.max_hidden)
-                 for n in coevolution.POPULATIONS},
-                {n: coevolution.selection_params(n, mean_size=max(1.0, p / 2))
-                 for n in coevolution.POPULATIONS})
-            pops = {n: coevolution.init_population(
-                        k, network.as_jax(seeds[n]), p, p, params.variation[n])
-                    for k, n in zip(keys, coevolution.POPULATIONS)}
-            state = coevolution.init_state(pops)
+            state, _, params = coevo_state(p, args.max_hidden)
             pair = jax.jit(lambda k, s: coevolution.pairing(k, s, "index"))
             assemble = jax.jit(coevolution.assemble_batch)
             tell = jax.jit(coevolution.tell)

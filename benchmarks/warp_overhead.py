@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import argparse
 
-from common import add_name_flag, device_info, save, static_rows, table, timed
+from common import add_name_flag, coevo_state, device_info, save, static_rows, table, timed
 
 MODES = ("rollout", "rollout-hold-all", "rollout-unroll", "rollout-ticks4", "step",
          "substeps")
@@ -36,7 +36,9 @@ def hold_all(valid, new, old, also=()):
     import jax
     import jax.numpy as jnp
 
-    if getattr(new, "impl", None) is not None and str(new.impl).lower().endswith("warp"):
+    from mujoco import mjx
+
+    if new.impl == mjx.Impl.WARP:
         return old.where(valid, new)
     return jax.tree_util.tree_map(lambda a, b: jnp.where(valid, a, b), new, old)
 
@@ -77,23 +79,18 @@ def main(argv=None):
     import jax
     import jax.numpy as jnp
 
-    from neuroevo.core import network, physics
-    from neuroevo.evolution import coevolution
+    from neuroevo.core import physics
     from neuroevo.simulation import modules, rollout
     from neuroevo.simulation.envs import ers7
 
     layout = modules.RobotLayout(modules.LegLayout(max_hidden=gpu.max_hidden))
     spec = rollout.make_spec(layout, ers7.default_io())
-    seeds = modules.seed_genomes(layout.leg)
     info = device_info()
     rows = []
     for impl in [physics.resolve(x) for x in args.physics.split(",") if x]:
         env = ers7.ERS7Env(init_noise=0.02, timestep=args.timestep, physics=impl)
         physics.announce(impl)
-        params = coevolution.Params(
-            {n: coevolution.variation_params(n, gpu.max_hidden) for n in coevolution.POPULATIONS},
-            {n: coevolution.selection_params(n, mean_size=pops / 2) for n in coevolution.POPULATIONS})
-        batch = _batch(coevolution, network, seeds, pops, params)
+        batch = _batch(pops, gpu.max_hidden)
         unroll = env.unroll
         for mode in modes:
             env.unroll = (1 if unroll is True else True) if mode == "rollout-unroll" else unroll
@@ -131,15 +128,13 @@ def main(argv=None):
     print(f"wrote {path}")
 
 
-def _batch(coevolution, network, seeds, pops, params):
+def _batch(pops, max_hidden):
     """One generation's assembled robots (index pairing of fresh populations)."""
     import jax
 
-    keys = jax.random.split(jax.random.PRNGKey(0), 3)
-    state = coevolution.init_state({
-        n: coevolution.init_population(k, network.as_jax(seeds[n]), pops, pops,
-                                       params.variation[n])
-        for k, n in zip(keys, coevolution.POPULATIONS)})
+    from neuroevo.evolution import coevolution
+
+    state, _, _ = coevo_state(pops, max_hidden)
     pr = coevolution.pairing(jax.random.PRNGKey(1), state, "index")
     return jax.jit(coevolution.assemble_batch)(state, pr)
 
