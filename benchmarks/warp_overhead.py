@@ -10,6 +10,11 @@ At one batch, episode and physics step (default: the gpu preset's), for each phy
                     than the env's default (Warp's are unrolled, jax's run as a loop)
   rollout-ticks4    the rollout with its loop over the ticks unrolled 4 times (one loop
                     condition, read by the host, every 4 ticks)
+  rollout-staged    Warp on a GPU only: the rollout with Warp's CUDA graphs captured on staging
+                    buffers, the copies inside the graph (GraphMode.WARP_STAGED; the
+                    default, GraphMode.WARP, keeps a graph per set of buffer addresses)
+  rollout-staged-ex Warp on a GPU only: the same with the copies outside the graph
+                    (GraphMode.WARP_STAGED_EX)
   step              lax.scan of env.step (substeps, Warp's overflow check, validity and
                     the hold) with a sine set point, no network
   substeps          lax.scan of the physics substeps alone, same set points
@@ -26,8 +31,19 @@ import argparse
 
 from common import add_name_flag, coevo_state, device_info, save, static_rows, table, timed
 
-MODES = ("rollout", "rollout-hold-all", "rollout-unroll", "rollout-ticks4", "step",
-         "substeps")
+MODES = ("rollout", "rollout-hold-all", "rollout-unroll", "rollout-ticks4",
+         "rollout-staged", "rollout-staged-ex", "step", "substeps")
+
+#: rows that set Warp's graph capture mode (mujoco.mjx.warp.types.GraphMode member)
+GRAPH_MODES = {"rollout-staged": "WARP_STAGED", "rollout-staged-ex": "WARP_STAGED_EX"}
+
+
+def with_graph_mode(mx, name):
+    """The Warp ``mjx.Model`` ``mx`` with the graph capture mode ``name``."""
+    from mujoco.mjx.warp import types as warp_types
+
+    mode = getattr(warp_types.GraphMode, name)
+    return mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(graph_mode=mode)))
 
 
 def hold_all(valid, new, old, also=()):
@@ -92,7 +108,12 @@ def main(argv=None):
         physics.announce(impl)
         batch = _batch(pops, gpu.max_hidden)
         unroll = env.unroll
+        model = env.mjx_model
         for mode in modes:
+            if mode in GRAPH_MODES and (impl != "warp" or jax.devices()[0].platform != "gpu"):
+                continue       # Warp's graph capture: CUDA only
+            env.mjx_model = (with_graph_mode(model, GRAPH_MODES[mode]) if mode in GRAPH_MODES
+                             else model)
             env.unroll = (1 if unroll is True else True) if mode == "rollout-unroll" else unroll
             env.tick_unroll = 4 if mode == "rollout-ticks4" else 1
             saved = ers7.hold_last_finite      # the hold the env's step traces with
