@@ -14,6 +14,7 @@ from neuroevo.simulation.envs import ers7
 
 LEG = modules.LegLayout(max_hidden=2)
 LAY = modules.RobotLayout(LEG, tropism.N_INPUTS)
+LEG_WALK = modules.RobotLayout(LEG)
 
 
 def ball_network(seed=0, steer=0.08):
@@ -218,8 +219,7 @@ def test_task_config():
     assert config.RunConfig().task == "walk"
     with pytest.raises(ValueError, match="'task'"):
         config.from_preset("tiny", task="chase")
-    with pytest.raises(ValueError, match="backend"):
-        config.from_preset("tiny", task="follow-ball", backend="mjx")
+    config.from_preset("tiny", task="follow-ball", backend="mjx").validate()   # both backends
     assert "--task follow-ball" in config.run_command(config.from_preset("cpu", task="follow-ball"))
 
 
@@ -241,3 +241,85 @@ def test_protocol_reach_rule_and_turn_radius():
     pose = np.stack([0.4 * np.sin(psi), 0.4 * (1 - np.cos(psi)), psi], 1)
     radii = bp._turn_radii(pose, 250, 25)
     np.testing.assert_allclose(radii, 0.4, rtol=1e-4)
+
+
+# ------------------------------------------------------------------ the MJX rollout's task
+#: MJX (float32) vs C MuJoCo (float64), the same jitted network tick, 150 ticks, 4 walking
+#: networks with random tropism weights, balls reached 0 / 4 / 6 / 1 times. MEASURED:
+#: |dF| <= 2e-6, |d sum_x2| <= 2e-6 m^2, |d progress| <= 1e-6 m, direction changes equal.
+#: Tolerances: test_backends.py's (>= 20x what its walking population measured).
+BALL_FITNESS_ATOL = 5e-4
+BALL_DISTANCE_ATOL = 5e-5
+
+
+def test_mjx_task_matches_c(env):
+    """The MJX rollout's follow-ball task (ball_jax) runs the C backend's episode: the same
+    balls for the same row keys, reached by the same rule, the same camera frames (no
+    noise, 1 frame late), the same progress as eq. 2's x."""
+    from neuroevo.simulation import backends
+
+    spec = rollout.make_spec(LAY, ball.io_map())
+    nets = network.stack([ball_network(i, steer=0.08) for i in range(4)])
+    kw = dict(distance=(0.45, 0.6), bearing_deg=40.0, reach=0.3, n_balls=8)
+    host = ball.BallTask(env.mj_model, record=True, **kw)
+    c = backends.make_population_rollout("cmujoco", env, spec, 150, task=host,
+                                         common_random_numbers=False, controller="jax")
+    m = backends.make_population_rollout("mjx", env, spec, 150, task=ball.BallTask(
+        env.mj_model, **kw), common_random_numbers=False)
+    key = jax.random.PRNGKey(3)
+    rc, rm = c(nets, key, 0.05), m(nets, key, 0.05)
+    assert sorted(host.k) == [0, 1, 4, 6] and host.trace.seen.sum() > 100
+    np.testing.assert_array_equal(np.asarray(rc.direction_changes), np.asarray(rm.direction_changes))
+    np.testing.assert_array_equal(np.asarray(rc.fallen), np.asarray(rm.fallen))
+    np.testing.assert_allclose(np.asarray(rm.fitness), np.asarray(rc.fitness), rtol=0,
+                               atol=BALL_FITNESS_ATOL)
+    np.testing.assert_allclose(np.asarray(rm.sum_x2), np.asarray(rc.sum_x2), rtol=0,
+                               atol=BALL_FITNESS_ATOL)
+    np.testing.assert_allclose(np.asarray(rm.distance), np.asarray(rc.distance), rtol=0,
+                               atol=BALL_DISTANCE_ATOL)
+    # the progress is the task's, not the trunk's forward displacement
+    assert np.abs(np.asarray(rm.distance) - (np.asarray(rm.end_pose[:, 0])
+                                             - np.asarray(rm.mark_pose[:, 0]))).max() > 0.05
+
+
+def test_mjx_task_camera_draws_and_checks(env):
+    from neuroevo.simulation import ball_jax
+
+    keys = jax.random.split(jax.random.PRNGKey(0), 256)
+    root = jnp.asarray(env.home_qpos[:7], jnp.float32)
+    rng = tropism.CameraRanges()
+    t = ball_jax.JaxBallTask(ball.BallTask(env.mj_model, camera_ranges=rng))
+    s = jax.vmap(t.init, in_axes=(0, None))(keys, root)
+    fps, delay, noise = (np.asarray(x) for x in (s.fps, s.delay, np.degrees(s.noise)))
+    assert rng.fps_min <= fps.min() and fps.max() <= rng.fps_max and fps.std() > 1
+    assert set(delay.tolist()) == set(range(rng.delay_min, rng.delay_max + 1))
+    assert 0 <= noise.min() and noise.max() <= rng.noise_deg_max and noise.std() > 0.3
+    again = jax.vmap(t.init, in_axes=(0, None))(keys, root)
+    for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(again)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # the same balls as the host task's for the same keys and pose
+    host = ball.BallTask(env.mj_model)
+    host.reset(np.asarray(keys), np.tile(np.asarray(root, np.float64), (256, 1)))
+    np.testing.assert_allclose(np.asarray(s.ball), host.ball, atol=1e-5)
+    fixed = ball_jax.JaxBallTask(ball.BallTask(env.mj_model, camera=tropism.CameraOptions(
+        fps=25.0, delay_frames=2, noise_deg=1.0)))
+    s1 = fixed.init(keys[0], root)
+    assert (float(s1.fps), int(s1.delay)) == (25.0, 2)
+    assert float(s1.noise) == pytest.approx(np.radians(1.0))
+    with pytest.raises(ValueError, match="cmujoco"):
+        ball_jax.JaxBallTask(ball.BallTask(env.mj_model, balls=np.zeros((1, 2))))
+    with pytest.raises(ValueError, match="inputs"):
+        rollout.make_rollout(env, rollout.make_spec(LEG_WALK), 10,
+                             task=ball.BallTask(env.mj_model))
+
+
+@pytest.mark.slow
+def test_tiny_preset_evolves_follow_ball_on_mjx(tmp_path):
+    from neuroevo.run import config, engine
+
+    cfg = config.from_preset("tiny", run_dir=str(tmp_path / "b"), progress=False,
+                             backend="mjx", generations=2, episode_s=0.4, task="follow-ball",
+                             scene="ers7_ball.xml", eval_scene="ers7_ball.xml", dr=True)
+    summary = engine.run(cfg, log=lambda *a: None)
+    assert summary["backend"] == "mjx" and np.isfinite(summary["best_fitness"])
+    assert ball.is_ball_controller(tmp_path / "b" / "best.json")

@@ -114,11 +114,6 @@ class RunConfig(*reversed(SECTIONS)):   # (a dataclass lists its last base's fie
     Units: seconds, Hz, radians. Defaults fit a 2-core CPU (finished in under 15 min).
     """
 
-    def check(self, need) -> None:
-        """The rules across sections (after every section's own, :meth:`validate`)."""
-        need(self.task == "walk" or self.backend in ("auto", "cmujoco"), "backend",
-             "'cmujoco' or 'auto' for task 'follow-ball' (no MJX version yet)")
-
 
 #: Each section's fields, by section name: every field of :class:`RunConfig` belongs to
 #: exactly one (tests/test_engine.py checks it).

@@ -55,9 +55,6 @@ class Experiment:
         self.layout = modules.RobotLayout(self.leg_layout, ball.tropism.N_INPUTS if ball_task else 0)
         self.spec = rollout.make_spec(self.layout, ball.io_map() if ball_task else ers7.default_io())
         self.backend = backends.resolve_backend(cfg.backend)
-        if ball_task and self.backend != "cmujoco":
-            raise ValueError(f"config field 'task' = 'follow-ball' runs on the cmujoco "
-                             f"backend only (got backend {self.backend!r})")
         # MJX physics (jax / MuJoCo Warp); the C backend simulates with C MuJoCo
         self.physics = physics.resolve(cfg.physics) if self.backend == "mjx" else "jax"
         self.env = ers7.ERS7Env(scene=cfg.scene, init_noise=cfg.init_noise,

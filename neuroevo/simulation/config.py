@@ -28,7 +28,7 @@ class TaskSection(Section):
              "neuroevo.simulation.rollout)")
 
     task: str = opt("walk", "what evolution rewards: walk = walk straight ahead (eq. 2); "
-                    "follow-ball = walk to balls seen by the nose camera (C MuJoCo backend, "
+                    "follow-ball = walk to balls seen by the nose camera (either backend; "
                     "a ball scene such as ers7_ball.xml)", choices=TASKS)
     scene: str = opt("ers7_obstacles.xml", "evolution scene: a name in the package's models/ "
                      "(ers7_obstacles.xml: low obstacles, as the paper) or an MJCF path")

@@ -39,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo.core import controller, network
-from neuroevo.simulation import dr_latency, dr_model
+from neuroevo.simulation import ball_jax, dr_latency, dr_model
 from neuroevo.simulation import randomization as _rnd
 
 #: Fitness given to an individual whose simulation diverged, and selection's "not viable"
@@ -274,8 +274,35 @@ def _constrain(tree, sharding):
     return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, sharding), tree)
 
 
+def _task_hooks(env, task):
+    """``(init(key, state), inputs(ts, t, q), update(ts, t, state, active), x0(state))``
+    of a world's task: without one (walk straight) no state, no inputs beyond the joint
+    angles ``q`` and eq. 2's x the trunk's forward position; with a
+    ``ball_jax.JaxBallTask`` its state, the tropism inputs after ``q`` and x its progress
+    toward the balls (0 at reset)."""
+    if task is None:
+        return (lambda key, st: (), lambda ts, t, q: (q, ts),
+                lambda ts, t, st, on: (ts, st.x), lambda st: st.x)
+    r = env.root_qpos_adr
+    return (lambda key, st: task.init(key, st.data.qpos[r:r + 7]), task.inputs,
+            lambda ts, t, st, on: task.update(ts, t, st.data.qpos[r:r + 7], on),
+            lambda st: 0.0)
+
+
+def _latency(params, u_home, obs, n_buf):
+    """(set-point delay, sensor delay, ring buffers of ``n_buf`` set points and readings
+    filled with ``u_home`` and ``obs``) of a world's draw; (0, 0, ()) when ``params`` sets
+    no delay (static)."""
+    if not _rnd.has_latency(params):
+        return 0, 0, ()
+    d_cmd = 0 if params.latency_cmd is None else params.latency_cmd
+    d_sen = 0 if params.latency_sensor is None else params.latency_sensor
+    return d_cmd, d_sen, (jnp.broadcast_to(u_home, (n_buf,) + u_home.shape),
+                          jnp.broadcast_to(obs, (n_buf,) + obs.shape))
+
+
 def _rollout_one(env, spec: controller.Controller, n_ticks: int, signed: bool, mark_tick: int,
-                 u_home, model_indices, genome, key, alpha, params) -> RolloutResult:
+                 u_home, model_indices, task, genome, key, alpha, params) -> RolloutResult:
     """One world's episode (vmapped by :func:`make_rollout`): reset, ``lax.scan`` of
     network tick + physics over ``n_ticks``, eq. 2 and the poses.
 
@@ -288,22 +315,19 @@ def _rollout_one(env, spec: controller.Controller, n_ticks: int, signed: bool, m
     if _rnd.physical(params):      # static: which Ranges fields are set
         mkw = {"model": _rnd.apply_mjx(env.mjx_model, params, model_indices())}
     state = env.reset(key, **mkw)
-    acc = fitness_init(spec.output_offset, state.x)
+    task_init, task_inputs, task_update, task_x0 = _task_hooks(env, task)
+    tstate = task_init(key, state)
+    acc = fitness_init(spec.output_offset, task_x0(state))
     p0 = _pose_of(env, state)
     policy = network.to_controller(genome, spec)    # masks applied once per rollout
     ticks = jnp.arange(n_ticks, dtype=jnp.int32)
-    lat = _rnd.has_latency(params)
     noisy = _rnd.has_sensor_noise(params)     # static: joint-angle sensor noise drawn
     n_buf = _rnd.MAX_LATENCY_TICKS + 1
-    bufs = ()
-    if lat:
-        d_cmd = 0 if params.latency_cmd is None else params.latency_cmd
-        d_sen = 0 if params.latency_sensor is None else params.latency_sensor
-        bufs = (jnp.broadcast_to(u_home, (n_buf,) + u_home.shape),
-                jnp.broadcast_to(state.obs, (n_buf,) + state.obs.shape))
+    d_cmd, d_sen, bufs = _latency(params, u_home, state.obs, n_buf)
+    lat = bool(bufs)
 
     def body(carry, t):
-        state, act, acc, q_obs, *bufs, pacc = carry
+        state, act, acc, q_obs, tstate, *bufs, pacc = carry
         done = state.fallen | ~state.valid
         if noisy:      # the reading is noisy, then delayed (dr_latency.sensor_noise)
             q_obs_read = q_obs + dr_latency.sensor_noise(key, params.sensor_noise, t)
@@ -314,6 +338,7 @@ def _rollout_one(env, spec: controller.Controller, n_ticks: int, signed: bool, m
             cmd_buf, obs_buf = bufs
             obs_buf = obs_buf.at[t % n_buf].set(q_obs_read)
             q_in = obs_buf[(t - d_sen) % n_buf]
+        q_in, tstate = task_inputs(tstate, t, q_in)
         act, ctrl = controller.tick(policy, act, q_in, xp=jnp)
         u = ctrl
         if lat:
@@ -322,20 +347,21 @@ def _rollout_one(env, spec: controller.Controller, n_ticks: int, signed: bool, m
             bufs = (cmd_buf, obs_buf)
         state = env.step(state, u, **mkw)
         active = ~done & state.valid
-        acc = fitness_update(acc, ctrl, state.x, active, signed)   # the network's u
+        tstate, x = task_update(tstate, t, state, active)
+        acc = fitness_update(acc, ctrl, x, active, signed)   # the network's u
         pacc = pose_update(pacc, _pose_of(env, state), active, t < mark_tick)
         # the network's sensor inputs freeze once the world is done (fallen/diverged)
         q_obs = jnp.where(done | ~state.valid, q_obs, state.obs)
-        return (state, act, acc, q_obs, *bufs, pacc), None
+        return (state, act, acc, q_obs, tstate, *bufs, pacc), None
 
-    carry = (state, spec.initial_activation, acc, state.obs, *bufs, PoseAcc(end=p0, mark=p0))
+    carry = (state, spec.initial_activation, acc, state.obs, tstate, *bufs, PoseAcc(p0, p0))
     (state, _, acc, *_, pacc), _ = jax.lax.scan(body, carry, ticks,
                                                 unroll=getattr(env, "tick_unroll", 1))
     return with_pose(finish_fitness(acc, state.fallen, state.valid, alpha), acc.x0, pacc)
 
 
 def make_rollout(env, spec: controller.Controller, n_ticks: int, *, square: str = "signed",
-                 common_random_numbers: bool = True, sharding=None, mark_tick: int = 0):
+                 common_random_numbers: bool = True, sharding=None, mark_tick: int = 0, task=None):
     """Build the jitted population rollout for an MJX environment; ``spec``: the wiring
     (:func:`make_spec`, or a controller in joint order, whose maps are used).
 
@@ -355,6 +381,8 @@ def make_rollout(env, spec: controller.Controller, n_ticks: int, *, square: str 
     population axis is split over devices; P must then be a multiple of the device count.
     ``mark_tick``: the result's ``mark_pose`` / ``mark_distance`` are taken after that
     many ticks (e.g. the run-up of a flying start; 0: the reset pose).
+    ``task``: None (walk straight, eq. 2) or a ``ball.BallTask``: the follow-ball task, in
+    the program as :func:`neuroevo.simulation.ball_jax.for_rollout` makes it.
     """
     if square not in ("signed", "plain"):
         raise ValueError(f"square must be 'signed' or 'plain', got {square!r}")
@@ -362,8 +390,9 @@ def make_rollout(env, spec: controller.Controller, n_ticks: int, *, square: str 
         raise ValueError(f"n_ticks must be a positive integer, got {n_ticks!r}")
     model_indices = functools.cache(lambda: dr_model.indices(env.mj_model))   # on first use
     u_home = jnp.asarray(getattr(env, "home_ctrl", spec.output_offset), jnp.float32)
+    task = None if task is None else ball_jax.for_rollout(task, spec)
     single = functools.partial(_rollout_one, env, spec, int(n_ticks), square == "signed",
-                               int(mark_tick), u_home, model_indices)
+                               int(mark_tick), u_home, model_indices, task)
 
     @jax.jit
     def run(genomes, keys, alpha, params):

@@ -60,7 +60,8 @@ def make_population_rollout(backend: str, env, spec, n_ticks: int, **kw):
     backend: ``"auto"``, ``"mjx"`` or ``"cmujoco"`` (see :func:`resolve_backend`).
     env: an ``envs.ers7.ERS7Env`` (the C backend also accepts a scene name or path).
     kw: ``square``, ``common_random_numbers``, ``mark_tick`` (the tick of the result's
-    ``mark_pose`` / ``mark_distance``) for both; ``sharding`` only for MJX;
+    ``mark_pose`` / ``mark_distance``) and ``task`` (a ``ball.BallTask``: the follow-ball
+    task) for both; ``sharding`` only for MJX;
     ``nthread``, ``mask_done`` only for C MuJoCo (options of the other backend are
     rejected, not silently dropped).
     """
@@ -68,7 +69,7 @@ def make_population_rollout(backend: str, env, spec, n_ticks: int, **kw):
     if name == "mjx":
         from neuroevo.simulation import rollout
 
-        bad = set(kw) - {"square", "common_random_numbers", "sharding", "mark_tick"}
+        bad = set(kw) - {"square", "common_random_numbers", "sharding", "mark_tick", "task"}
         if bad:
             raise TypeError(f"options {sorted(bad)} are not options of the mjx backend")
         return rollout.make_rollout(env, spec, n_ticks, **kw)
