@@ -424,3 +424,32 @@ def test_backend_chooser(setup):
         backends.make_population_rollout("mjx", env, spec, 10, nthread=2)
     with pytest.raises(TypeError, match="sharding"):
         backends.make_population_rollout("cmujoco", env, spec, 10, sharding=object())
+
+
+# ------------------------------------------------------------------ live rows only
+@pytest.mark.parametrize("live", [[1, 0, 1, 1, 0, 1, 1, 0], [0, 0, 1, 0, 0, 1, 0, 1]],
+                         ids=["second-batch", "first-batch-only"])
+def test_compacted_rollout_is_the_full_one_on_live_rows(setup, mjx_fn, live):
+    """The compacted rollout (a 4-row batch, then the other 4 rows when more than 4 are
+    live) gives each live row the full batch's result bit for bit, within a jitted
+    program with dr and latency; the other rows as the C backend reports a skipped slot;
+    with capacity 1 the masked full rollout."""
+    from neuroevo.simulation import compaction, randomization
+
+    _, _, genomes, key = setup
+    keys = jax.random.split(key, P)
+    mask = np.asarray(live, bool)
+    rnd = randomization.as_arrays(randomization.Ranges(
+        torque=(0.8, 1.2), friction=(0.6, 1.4), latency_cmd=(0, 3)))
+    full = jax.jit(lambda g, k: mjx_fn(g, k, ALPHA, rnd))(genomes, keys)
+    fn = compaction.compacted(mjx_fn, 0.5)
+    part = jax.jit(lambda g, k, m: fn(g, k, ALPHA, rnd, slot_mask=m))(genomes, keys, mask)
+    whole = compaction.compacted(mjx_fn, 1.0)(genomes, keys, ALPHA, rnd, slot_mask=mask)
+    for name in rollout.RolloutResult._fields:
+        a, b = np.asarray(getattr(full, name)), np.asarray(getattr(part, name))
+        np.testing.assert_array_equal(b[mask], a[mask], err_msg=name)
+        dead = (rollout.WORST_FITNESS if name == "fitness" else 0)
+        np.testing.assert_array_equal(b[~mask], np.full_like(a[~mask], dead), err_msg=name)
+        np.testing.assert_array_equal(np.asarray(getattr(whole, name)), b, err_msg=name)
+    with pytest.raises(ValueError, match="capacity"):
+        compaction.capacity_rows(0.0, 8)

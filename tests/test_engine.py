@@ -324,3 +324,28 @@ def test_main_job_robustness_reports_plumbing(tmp_path, monkeypatch):
                                     log=None)
     assert out["worst_case_cm_s"] == out["evolved_worst_case_cm_s"] == 20.0
     assert report.robustness_reports(config.from_preset("tiny"), {}, tmp_path) == {}
+
+
+@pytest.mark.slow
+def test_mjx_rollout_capacity_keeps_the_run(tmp_path):
+    """The tiny preset on MJX with the live rows in a batch of 60 % of the static rows
+    (a second batch when more are live): the same log, generation for generation, as
+    with every row simulated, up to float rounding (XLA's CPU math rounds a row's
+    transcendental functions by its place in the vectorised batch: measured <= 1e-6
+    relative in 3 generations); integers and the selection's counts equal."""
+    logs = []
+    for share in (1.0, 0.6):
+        d = tmp_path / f"c{share}"
+        cfg = config.from_preset("tiny", run_dir=str(d), progress=False, backend="mjx",
+                                 generations=3, episode_s=0.4, rollout_capacity=share)
+        engine.run(cfg, finish=False, log=lambda *a: None)
+        logs.append(strip_times(read_log(d)))
+    assert [sorted(r) for r in logs[0]] == [sorted(r) for r in logs[1]]
+    for a, b in zip(*logs):
+        for k, v in a.items():
+            if isinstance(v, float) or (isinstance(v, list) and isinstance(v[0], float)):
+                np.testing.assert_allclose(b[k], v, rtol=1e-5, atol=1e-7, err_msg=k)
+            else:
+                assert b[k] == v, k
+    assert min(r["rollout_rows"] for r in logs[0]) < 0.6 * 2 * 3 * 6 * 2 + 2 \
+        < max(r["rollout_rows"] for r in logs[0])

@@ -37,6 +37,10 @@ class EvolutionSection(Section):
                              "(0 .. 1)")
     memory: float = opt(4.0, "evaluations a survivor's fitness averages (1 .. 1e6)")
     scan_generations: int = opt(1, "MJX: generations per device call, lax.scan (1 .. 1000)")
+    rollout_capacity: float = opt(1.0, "MJX: rows of a generation's rollout batch as a share "
+                                  "of its static rows, live rows first; live rows beyond "
+                                  "it run in a second batch (1: every row, live or not; "
+                                  "0 < value <= 1)")
     slots: int = opt(24, "slot capacity of each population (>= 2)")
     mean_size: float = opt(8.0, "N-bar of ENS3 selection, the mean population size "
                            "(0 < value <= slots)")
@@ -69,6 +73,7 @@ class EvolutionSection(Section):
         need(0 <= self.objective_q <= 1, "objective_q", "0 .. 1 (a quantile)")
         need(1.0 <= self.memory <= 1e6, "memory", "1 .. 1e6 evaluations")
         need(1 <= self.scan_generations <= 1000, "scan_generations", "1 .. 1000")
+        need(0 < self.rollout_capacity <= 1, "rollout_capacity", "0 < value <= 1")
         need(1 <= self.initial_size <= self.slots, "initial_size", f"1 .. slots ({self.slots})")
         need(0 < self.mean_size <= self.slots, "mean_size", f"(0, slots = {self.slots}]")
         for name in ("gamma", "cost_neuron", "cost_synapse"):

@@ -362,11 +362,12 @@ def _population_metrics(evo: coevolution.CoevoState) -> dict:
 
 # --------------------------------------------------------------------------- programs
 
-def make_generation(plan: Plan, rollout_fn: Callable, scan: int = 1):
+def make_generation(plan: Plan, rollout_fn: Callable, scan: int = 1, masked: bool = False):
     """The whole generation as ONE jitted device program (MJX path).
 
     ``rollout_fn(genomes (R, ...), keys (R, 2), alpha, randomization) -> RolloutResult``
-    must be traceable (``rollout.make_rollout``). Returns
+    must be traceable (``rollout.make_rollout``; with ``masked`` it also gets
+    ``slot_mask=`` the live rows, as ``compaction.compacted`` takes it). Returns
     ``fn(state, gen, randomization=None) -> (state, metrics)``; ``randomization`` (a
     ``randomization.Ranges`` of arrays, or None) is traced, so other ranges never
     recompile. With ``scan > 1``, ``fn`` runs generations ``gen .. gen + scan - 1`` in
@@ -374,9 +375,9 @@ def make_generation(plan: Plan, rollout_fn: Callable, scan: int = 1):
     """
     def one(state, gen, randomization=None):
         rows = prepare(state, gen, plan)
-        res = rollout_fn(rows.genomes, rows.keys, state.alpha,
-                         randomization_lib.scheduled(randomization, gen,
-                                                     plan.widen_generations))
+        res = rollout_fn(rows.genomes, rows.keys, state.alpha, randomization_lib.scheduled(
+            randomization, gen, plan.widen_generations), **(
+                {"slot_mask": rows.mask} if masked else {}))
         return finish(state, gen, plan, rows, res)
 
     if scan <= 1:

@@ -15,6 +15,7 @@ A run folder holds ``config.yaml`` (resolved), ``settings.yaml`` (edit while it 
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
@@ -30,7 +31,7 @@ from neuroevo.core.files import atomic_write_text
 from neuroevo.evolution import coevolution, generation
 from neuroevo.evolution import settings as settings_lib
 from neuroevo.run import checkpoint
-from neuroevo.simulation import modules, randomization
+from neuroevo.simulation import compaction, modules, randomization
 from neuroevo.simulation import ball, rollout
 from neuroevo.simulation.envs import ers7
 
@@ -83,10 +84,14 @@ class Experiment:
                                    widen_generations=cfg.dr_widen_generations)
         # MJX: one device program per generation (several with scan_generations > 1)
         mjx = self.backend == "mjx"
-        self.step = (generation.make_generation if mjx else generation.make_host_generation)(
-            self.plan, self.rollout)
+        masked = mjx and cfg.rollout_capacity < 1      # the live rows first, in fewer rows
+        evo_rollout = (compaction.compacted(self.rollout, cfg.rollout_capacity) if masked
+                       else self.rollout)
+        self.step = (functools.partial(generation.make_generation, masked=masked) if mjx
+                     else generation.make_host_generation)(self.plan, evo_rollout)
         self.scan = max(1, int(cfg.scan_generations)) if mjx else 1
-        self.step_many = (generation.make_generation(self.plan, self.rollout, scan=self.scan)
+        self.step_many = (generation.make_generation(self.plan, evo_rollout, scan=self.scan,
+                                                     masked=masked)
                           if self.scan > 1 else None)
 
     # ------------------------------------------------------------------ state
