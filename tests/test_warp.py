@@ -174,3 +174,24 @@ def test_one_env_serves_two_programs(population):
     ranges = randomization.from_config(config.RunConfig(obstacle_height_min=0.0))
     b = rollout.make_rollout(env, spec, 3, common_random_numbers=False)(g, key, 0.05, ranges)
     assert np.isfinite(np.asarray(a.distance)).all() and np.isfinite(np.asarray(b.distance)).all()
+
+
+def test_compacted_rollout_with_warp(population):
+    """The live rows in a smaller batch, the rest in a second one under lax.cond, with
+    Warp physics (each batch its own contact buffers): each live row's result as in the
+    full Warp batch (Warp on the CPU: the same bits here)."""
+    from neuroevo.simulation import compaction
+
+    genomes, spec = population
+    env = ers7.ERS7Env(scene="ers7_obstacles.xml", init_noise=0.02, physics="warp")
+    fn = rollout.make_rollout(env, spec, 20, common_random_numbers=False)
+    keys = jax.random.split(jax.random.PRNGKey(3), len(ROWS))
+    full = jax.tree.map(np.asarray, fn(genomes, keys, 0.05))
+    for live in ([1, 0, 1, 1, 1], [0, 1, 0, 0, 1]):     # the second batch runs / skips
+        mask = np.asarray(live, bool)
+        part = jax.jit(lambda g, k, m: compaction.compacted(fn, 0.6)(
+            g, k, 0.05, slot_mask=m))(genomes, keys, mask)
+        for name in ("fitness", "distance", "direction_changes", "end_pose", "ticks"):
+            np.testing.assert_array_equal(np.asarray(getattr(part, name))[mask],
+                                          getattr(full, name)[mask], err_msg=name)
+        assert not np.asarray(part.valid)[~mask].any()

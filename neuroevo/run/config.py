@@ -160,12 +160,15 @@ PRESETS: dict[str, dict] = {
     # 3.4 cm/s slower over 4 seeds) and 3-s episodes). A 4 ms physics step (2 substeps a
     # tick: the bench's 9,365 robot-s/s at 16 k robots against 4,721 at 2 ms) runs twice
     # the generations in the same minutes; the speed protocol keeps the model's 2 ms
-    # (RESULTS.md, "Evolution at a 4 ms step": 39.32 against 37.57 cm/s over 6 seeds)
+    # (RESULTS.md, "Evolution at a 4 ms step": 39.32 against 37.57 cm/s over 6 seeds).
+    # The rollout simulates the live rows only, in a batch of 80 % of the static rows
+    # (the walk runs on one H200 had 0.50-0.78 live; more live rows run in a second
+    # batch): compaction.py
     "gpu": dict(generations=400, episode_s=4.0, islands=24, slots=112, mean_size=56.0,
                 initial_size=56, starts=2, memory=4.0, gamma=2.0, migrate_every=5,
                 confirm_starts=8, leg_sigma_w=0.2, leg_p_w=0.3, leg_sigma_b=0.1,
                 max_hidden=3, checkpoint_every=10, tune_iterations=300, tune_pop=512,
-                timestep=0.004),
+                timestep=0.004, rollout_capacity=0.8),
     # the paper's budget: 4320 generations of an ENS3 population of about 70, 10 s each
     # (the paper's settings throughout: the nominal robot, one start, the last draw decides, ISEE gamma,
     # the gentle preset's own mutation widths, the 2.2 Hz CPG, fixed 16 mm obstacles)
