@@ -453,3 +453,5 @@ def test_compacted_rollout_is_the_full_one_on_live_rows(setup, mjx_fn, live):
         np.testing.assert_array_equal(np.asarray(getattr(whole, name)), b, err_msg=name)
     with pytest.raises(ValueError, match="capacity"):
         compaction.capacity_rows(0.0, 8)
+    assert [compaction.capacity_rows(0.8, 16136, m) for m in (1, 2, 8)] == [12909, 12910, 12912]
+    assert compaction.capacity_rows(0.01, 16, 4) == 4 and compaction.capacity_rows(1.0, 16, 4) == 16

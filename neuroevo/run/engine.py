@@ -85,8 +85,8 @@ class Experiment:
         # MJX: one device program per generation (several with scan_generations > 1)
         mjx = self.backend == "mjx"
         masked = mjx and cfg.rollout_capacity < 1      # the live rows first, in fewer rows
-        evo_rollout = (compaction.compacted(self.rollout, cfg.rollout_capacity) if masked
-                       else self.rollout)
+        evo_rollout = (compaction.compacted(self.rollout, cfg.rollout_capacity, n_dev)
+                       if masked else self.rollout)
         self.step = (functools.partial(generation.make_generation, masked=masked) if mjx
                      else generation.make_host_generation)(self.plan, evo_rollout)
         self.scan = max(1, int(cfg.scan_generations)) if mjx else 1

@@ -27,23 +27,28 @@ from neuroevo.simulation import rollout
 __all__ = ["compacted", "capacity_rows"]
 
 
-def capacity_rows(share: float, rows: int) -> int:
-    """The rows of the first batch for ``share`` (0 < share <= 1) of ``rows`` (at least 1)."""
+def capacity_rows(share: float, rows: int, multiple: int = 1) -> int:
+    """The rows of the first batch for ``share`` (0 < share <= 1) of ``rows``: rounded up
+    to a multiple of ``multiple`` (the devices a sharded batch is split over; ``rows`` is
+    one), at most ``rows``."""
     if not 0.0 < share <= 1.0:
         raise ValueError(f"rollout capacity share {share}: allowed (0, 1]")
-    return max(1, min(int(rows), int(round(share * rows))))
+    m = max(1, int(multiple))
+    return min(int(rows), -(-int(round(share * rows)) // m) * m or m)
 
 
-def compacted(rollout_fn: Callable, share: float) -> Callable:
+def compacted(rollout_fn: Callable, share: float, multiple: int = 1) -> Callable:
     """``fn(genomes, keys, alpha, randomization=None, *, slot_mask) -> RolloutResult``:
     ``rollout_fn`` (``rollout.make_rollout``'s, traceable) on the live rows of (P, ...)
-    ``genomes`` and (P, 2) per-row ``keys``, in batches of ``capacity_rows(share, P)``
-    rows and the rest (module docstring). ``share`` 1: the plain rollout, masked."""
+    ``genomes`` and (P, 2) per-row ``keys``, in batches of ``capacity_rows(share, P,
+    multiple)`` rows and the rest (module docstring; with a rollout sharded over devices,
+    ``multiple`` is their count and P a multiple of it). ``share`` 1: the plain rollout,
+    masked."""
     def fn(genomes, keys, alpha, randomization=None, *, slot_mask):
         keys = jnp.asarray(keys)
         p = keys.shape[0]
         mask = jnp.asarray(slot_mask, bool)
-        c = capacity_rows(share, p)
+        c = capacity_rows(share, p, multiple)
         if c == p:
             return _live_only(rollout_fn(genomes, keys, alpha, randomization), mask)
         order = jnp.argsort(~mask, stable=True)        # live rows first, in row order
