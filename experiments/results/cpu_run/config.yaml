@@ -47,6 +47,7 @@ evolution:
   objective_q: 0.25
   memory: 4.0
   scan_generations: 1
+  rollout_capacity: 1.0
   slots: 24
   mean_size: 8.0
   initial_size: 8
