@@ -12,8 +12,8 @@ put back in the rows' order; a row that is not live reports zeros in every field
 Each row's episode depends only on its network, its key and the ranges, so a live row
 gets the full batch's result, up to float rounding: XLA's CPU math can round a row's
 transcendental functions by its place in the vectorised batch (tests/test_backends.py:
-the same bits at 8 rows; tests/test_engine.py: a run's log within 1e-6 relative). The
-default, capacity 1, simulates every row as before.
+the same bits at 8 rows; tests/test_engine.py: a run's log within 1e-6 relative).
+Capacity 1 (the config's default) simulates every row.
 """
 from __future__ import annotations
 
