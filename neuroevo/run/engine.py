@@ -15,7 +15,6 @@ A run folder holds ``config.yaml`` (resolved), ``settings.yaml`` (edit while it 
 """
 from __future__ import annotations
 
-import functools
 import json
 import os
 import time
@@ -87,8 +86,8 @@ class Experiment:
         masked = mjx and cfg.rollout_capacity < 1      # the live rows first, in fewer rows
         evo_rollout = (compaction.compacted(self.rollout, cfg.rollout_capacity, n_dev)
                        if masked else self.rollout)
-        self.step = (functools.partial(generation.make_generation, masked=masked) if mjx
-                     else generation.make_host_generation)(self.plan, evo_rollout)
+        self.step = (generation.make_generation(self.plan, evo_rollout, masked=masked) if mjx
+                     else generation.make_host_generation(self.plan, evo_rollout))
         self.scan = max(1, int(cfg.scan_generations)) if mjx else 1
         self.step_many = (generation.make_generation(self.plan, evo_rollout, scan=self.scan,
                                                      masked=masked)

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from neuroevo.simulation import episode, tropism
+from neuroevo.simulation import ball_jax, episode, tropism
 from neuroevo.simulation.config import TASKS
 from neuroevo.simulation.envs import ers7
 
@@ -76,10 +76,8 @@ class Trace(NamedTuple):
     seen: np.ndarray       # (T, P) the network's ball_seen input at the tick
 
 
-@jax.jit
-def _draws(rows):
-    """(P, 2) keys -> (P, 64, 2) uniforms in [0, 1): bearing and distance of each ball."""
-    return jax.vmap(lambda k: jax.random.uniform(jax.random.fold_in(k, 0xBA11), (64, 2)))(rows)
+#: (P, 2) keys -> (P, MAX_BALLS, 2) uniforms in [0, 1): bearing and distance of each ball
+_draws = jax.jit(jax.vmap(ball_jax.ball_uniforms))
 
 
 class BallTask:
@@ -88,7 +86,7 @@ class BallTask:
     mj_model: the ERS-7 model (its nose camera, :func:`tropism.camera_mount`).
     camera: :class:`tropism.CameraOptions` (scalars or (P,)); camera_ranges: a
       :class:`tropism.CameraRanges` to draw the options per world at every reset instead.
-    reach, n_balls (<= 64), distance (m, min, max), bearing_deg: the ball draws.
+    reach, n_balls (<= ``ball_jax.MAX_BALLS``), distance (m, min, max), bearing_deg: the ball draws.
     balls: optional fixed balls, world xy (P, n, 2) (or (n, 2) for every world); path:
       optional ``f(t_seconds) -> (P, 2)`` world xy of a moving ball (no reaching).
     record: keep a :class:`Trace` of every episode (``trace``).
@@ -101,8 +99,8 @@ class BallTask:
                  distance: tuple = (0.5, 1.5), bearing_deg: float = 100.0,
                  balls=None, path: Optional[Callable] = None, record: bool = False,
                  control_hz: float = ers7.CONTROL_HZ):
-        if not 1 <= int(n_balls) <= 64:
-            raise ValueError(f"n_balls = {n_balls}: allowed 1 .. 64")
+        if not 1 <= int(n_balls) <= ball_jax.MAX_BALLS:
+            raise ValueError(f"n_balls = {n_balls}: allowed 1 .. {ball_jax.MAX_BALLS}")
         if not (0 < distance[0] <= distance[1]):
             raise ValueError(f"distance = {distance}: allowed 0 < min <= max (m)")
         if not 0 <= bearing_deg <= 180:

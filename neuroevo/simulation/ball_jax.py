@@ -5,8 +5,9 @@ as pure jax functions, vmapped and scanned with the rollout (``make_rollout(task
 draws, camera options or ranges, the nose camera's mount), so both backends run the same
 task from one object. Per world (row key ``key``):
 
-* the balls: the same 64 uniform pairs as the C backend (``ball._draws``: bearing and
-  distance of each ball), so both put down the same balls for the same poses;
+* the balls: the same :data:`MAX_BALLS` uniform pairs as the C backend
+  (:func:`ball_uniforms`: bearing and distance of each ball), so both put down the same
+  balls for the same poses;
 * with ``camera_ranges`` the camera's rate, frame delay and noise width are drawn from
   ``key`` (jax draws; the C backend draws them with numpy from the row keys: same ranges,
   other values); without, the scalars of ``camera``;
@@ -29,18 +30,26 @@ import jax.numpy as jnp
 import numpy as np
 
 from neuroevo.simulation import tropism
-from neuroevo.simulation.envs import ers7
 
-__all__ = ["BallState", "JaxBallTask", "for_rollout"]
+__all__ = ["MAX_BALLS", "BallState", "JaxBallTask", "ball_uniforms", "for_rollout"]
 
+#: balls an episode can draw (a task's ``n_balls`` is at most this)
+MAX_BALLS = 64
+_BALL_SALT = 0xBA11
 _CAMERA_SALT = 0xCA3E
 _NOISE_SALT = 0x0015E
+
+
+def ball_uniforms(key) -> jax.Array:
+    """(MAX_BALLS, 2) uniforms in [0, 1) of a world's row ``key``: bearing and distance of
+    each ball it puts down (both backends)."""
+    return jax.random.uniform(jax.random.fold_in(key, _BALL_SALT), (MAX_BALLS, 2))
 
 
 class BallState(NamedTuple):
     """One world's task state (a pytree; the rollout's scan carries it)."""
 
-    u: jax.Array        # (64, 2) uniforms: bearing and distance of each ball
+    u: jax.Array        # (MAX_BALLS, 2) uniforms: bearing and distance of each ball
     k: jax.Array        # () int32, balls reached
     base: jax.Array     # () progress of the reached balls, m
     ball: jax.Array     # (2,) current ball, world x, y
@@ -83,6 +92,8 @@ class JaxBallTask:
 
     def _place(self, s: BallState, root, which) -> BallState:
         """``s`` with ball ``k`` put down relative to pose ``root`` where ``which``."""
+        from neuroevo.simulation.envs import ers7   # (mujoco.mjx: not at import)
+
         u = s.u[jnp.minimum(s.k, self.n_balls - 1)]
         ang = ers7.heading(root[3:7]) + self.bearing * (2 * u[0] - 1)
         lo, hi = self.distance
@@ -107,7 +118,7 @@ class JaxBallTask:
     def init(self, key, root) -> BallState:
         """Pure. The task at reset: ``key`` the world's row key, ``root`` (7,) trunk qpos."""
         root = jnp.asarray(root, jnp.float32)
-        u = jax.random.uniform(jax.random.fold_in(key, 0xBA11), (64, 2))   # ball._draws
+        u = ball_uniforms(key)
         fps, delay, noise = self._camera(key)
         zero = jnp.zeros((), jnp.float32)
         s = BallState(u=u, k=jnp.zeros((), jnp.int32), base=zero, ball=jnp.zeros(2, jnp.float32),
@@ -152,6 +163,8 @@ def for_rollout(task, spec) -> JaxBallTask:
     """The :class:`JaxBallTask` of host task ``task`` for a rollout of wiring ``spec``,
     which must take the 12 joint angles and the tropism inputs (``ball.io_map``);
     ValueError otherwise."""
+    from neuroevo.simulation.envs import ers7
+
     n_in = int(np.shape(spec.input_index)[-1])
     if n_in != len(ers7.SENSOR_NAMES) + tropism.N_INPUTS:
         raise ValueError(f"a follow-ball rollout needs a wiring of "

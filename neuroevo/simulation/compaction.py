@@ -59,10 +59,10 @@ def compacted(rollout_fn: Callable, share: float, multiple: int = 1) -> Callable
 
         head = run(order[:c])
         rest = order[c:]
-        shapes = jax.eval_shape(run, rest)
-        tail = jax.lax.cond(jnp.sum(mask) > c, run,
-                            lambda _: jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype),
-                                                   shapes), rest)
+
+        def skipped(_):          # the tail's results had it not run: zeros of its rows
+            return jax.tree.map(lambda h: jnp.zeros((p - c,) + h.shape[1:], h.dtype), head)
+        tail = jax.lax.cond(jnp.sum(mask) > c, run, skipped, rest)
         res = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), head, tail)
         back = jnp.argsort(order)                       # row i's place in ``order``
         return _live_only(jax.tree.map(lambda x: x[back], res), mask)
