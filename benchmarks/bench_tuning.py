@@ -40,6 +40,11 @@ VARIANTS: dict[str, dict] = {
     "iterations240": dict(tune_iterations=240),
     "pop64": dict(tune_pop=64),
     "random-only": dict(tune_dr_nominal=False),
+    "validated": dict(tune_select="validated"),
+    "validated-v32e5": dict(tune_select="validated", tune_validate_robots=32,
+                            tune_validate_every=5),
+    "validated-iterations200": dict(tune_select="validated", tune_iterations=200),
+    "validated-episodes4": dict(tune_select="validated", tune_episodes=4),
 }
 
 

@@ -349,3 +349,26 @@ def test_mjx_rollout_capacity_keeps_the_run(tmp_path):
                 assert b[k] == v, k
     assert min(r["rollout_rows"] for r in logs[0]) < 0.6 * 2 * 3 * 6 * 2 + 2 \
         < max(r["rollout_rows"] for r in logs[0])
+
+
+def test_evolution_starts_from_a_controller(tmp_path):
+    """``init_controller``: every population starts from the file's modules (slot 0 the
+    exact genome, its assembly the file's network), so the first generation of a run
+    seeded with the committed gpu walker walks farther than one from the seed modules; a
+    missing file is refused by name."""
+    from neuroevo.simulation import decompose, modules
+
+    walker = ROOT / "experiments/results/ers7_gpu.json"
+    kw = dict(max_hidden=3, episode_s=2.0, timestep=0.004, **config.NOMINAL)  # the walker's
+    base = engine.Experiment(tiny(tmp_path / "a", **kw))
+    seeded = engine.Experiment(tiny(tmp_path / "b", init_controller=str(walker), **kw))
+    s0, s1 = base.initial_state(), seeded.initial_state()
+    split = decompose.module_genomes(walker, seeded.layout)
+    for name in ("fore", "hind", "coord"):
+        got = getattr(s1.evo.populations[name].genomes, "bias")[0, 0]   # island 0, slot 0
+        np.testing.assert_array_equal(np.asarray(got), split[name].bias)
+    _, m0 = base.generation(s0, 0)
+    _, m1 = seeded.generation(s1, 0)
+    assert m1["best_distance_m"] > max(0.5, 1.5 * m0["best_distance_m"])   # >= 25 cm/s
+    with pytest.raises(ValueError, match="init_controller"):
+        tiny(tmp_path / "c", init_controller=str(tmp_path / "missing.json"))

@@ -295,3 +295,70 @@ def test_no_ring_error_names_the_file(seed_ctrl, tmp_path):
     with pytest.raises(ValueError, match=r"flat\.json: no oscillating CPG ring"):
         tune.ParamSpace(path)
     assert tune.ParamSpace(path, groups=("posture",)).dim == 12
+
+
+def test_es_validated_keeps_the_centre_best_on_validation():
+    """select="validated": validate() sees theta0, every k-th centre and the final one,
+    and the returned theta is the one it scored best (first best on a tie); history rows
+    carry the scores and the selected step."""
+    target = np.array([0.5, -0.3, 0.2])
+
+    def objective(thetas, key):
+        return -np.sum((thetas - target) ** 2, axis=1)
+
+    seen = []
+
+    def validate(theta):   # prefers small steps from theta0 in the first coordinate
+        seen.append(theta.copy())
+        return -abs(float(theta[0]) - 0.1)
+
+    kw = dict(iterations=12, pop_size=8, sigma=0.1, lr=0.05, seed=2)
+    final, rows = tune.es_optimize(objective, np.zeros(3), **kw)
+    theta, vrows = tune.es_optimize(objective, np.zeros(3), select="validated",
+                                    validate=validate, validate_every=4, **kw)
+    assert len(seen) == 4                    # steps 0, 4, 8 and the final (12)
+    np.testing.assert_array_equal(seen[0], np.zeros(3))
+    np.testing.assert_array_equal(seen[-1], final)          # same ES path as "final"
+    scores = [-abs(float(t[0]) - 0.1) for t in seen]
+    best = int(np.argmax(scores))
+    np.testing.assert_array_equal(theta, seen[best])
+    assert [r.get("validation_score") for r in vrows if "validation_score" in r] == scores[:3]
+    assert vrows[-1]["final_validation_score"] == scores[3]
+    assert vrows[-1]["selected_iteration"] == [0, 4, 8, 12][best]
+    assert [r["center_score"] for r in vrows] == [r["center_score"] for r in rows]
+    with pytest.raises(ValueError, match="validate"):
+        tune.es_optimize(objective, np.zeros(3), 2, pop_size=4, select="validated")
+    # a validation that prefers theta0 returns it unchanged
+    keep, _ = tune.es_optimize(objective, np.zeros(3), select="validated",
+                               validate=lambda t: -float(np.abs(t).sum()), **kw)
+    np.testing.assert_array_equal(keep, np.zeros(3))
+
+
+def test_objective_validation_scores_fixed_robots(seed_ctrl):
+    """SpeedObjective.validation: the nominal robot and random ones of fixed keys, the
+    same at every call, scored by the mean of the worst quarter of the per-robot scores
+    (checked against one episode per robot)."""
+    import jax
+
+    from neuroevo.simulation import randomization as R
+    sp = tune.ParamSpace(seed_ctrl, groups=("posture",), tie="pairs")
+    kw = dict(backend="cmujoco", episode_s=0.4, runup_s=0.16, randomization=R.DEFAULT_RANGES)
+    obj = tune.SpeedObjective(sp, episodes=2, **kw)
+    f = obj.validation(8, seed=3)
+    th = np.random.default_rng(2).normal(0, 0.3, sp.dim)
+    got = f(th)
+    assert f(th) == got
+    keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(3),
+                                               tune.VALIDATION_STREAM), 8)
+    one = tune.SpeedObjective(sp, **kw)
+    g = sp.genomes(th[None])
+    per = [float(one.episode(g, keys[0], randomize=False)["score"][0])]
+    per += [float(one.episode(g, k)["score"][0]) for k in keys[1:]]
+    assert len(set(per)) > 1
+    assert got == pytest.approx(np.mean(sorted(per)[:2]), rel=1e-12)
+    assert obj.validation(1, seed=3)(th) == pytest.approx(per[0], rel=1e-12)
+    with pytest.raises(ValueError, match="validation robots"):
+        obj.validation(0)
+    with pytest.raises(ValueError, match="physics objective"):
+        tune.tune(seed_ctrl, iterations=1, pop_size=2, select="validated",
+                  objective=lambda th, key: np.zeros(len(th)))

@@ -27,6 +27,14 @@ class TuningSection(Section):
     tune_dr_nominal: bool = opt(True, "with dr: the first of those robots is the nominal one")
     tune_score_k: float = opt(0.0, "a candidate's score: the mean over those robots less this "
                               "times their standard deviation (0 .. 4)")
+    tune_select: str = opt("final", "the tuned controller: the final ES centre, or the centre "
+                           "that does best on fixed validation robots (validated)",
+                           choices=("final", "validated"))
+    tune_validate_robots: int = opt(16, "validated: robots the centres are scored on, the "
+                                    "nominal one and random ones; the score is the mean of "
+                                    "their worst quarter (1 .. 256)")
+    tune_validate_every: int = opt(10, "validated: score the centre every this many "
+                                   "iterations, and the first and final ones (>= 1)")
 
     def check(self, need) -> None:
         need(self.tune_iterations >= 0, "tune_iterations", ">= 0 (0: no tuning stage)")
@@ -35,4 +43,6 @@ class TuningSection(Section):
         need(self.tune_lr > 0, "tune_lr", "> 0")
         need(1 <= self.tune_episodes <= 64, "tune_episodes", "1 .. 64")
         need(0 <= self.tune_score_k <= 4, "tune_score_k", "0 .. 4")
+        need(1 <= self.tune_validate_robots <= 256, "tune_validate_robots", "1 .. 256")
+        need(self.tune_validate_every >= 1, "tune_validate_every", ">= 1")
         need(self.tune_episode_s > 2.0, "tune_episode_s", "> 2 s (1.5 s run-up + timing)")

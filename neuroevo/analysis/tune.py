@@ -31,8 +31,9 @@ import numpy as np
 
 from neuroevo.analysis.config import TuningSection
 from neuroevo.analysis.tuning.es import centered_ranks, es_optimize
-from neuroevo.analysis.tuning.objective import (FALL_SCORE, WORST_SCORE, SpeedObjective,
-                                       make_speed_objective, ranges_dict)
+from neuroevo.analysis.tuning.objective import (FALL_SCORE, VALIDATION_STREAM, WORST_SCORE,
+                                                SpeedObjective, make_speed_objective,
+                                                ranges_dict)
 from neuroevo.analysis.tuning.ring import ring_info, ring_of
 from neuroevo.analysis.tuning.space import (DEFAULT_GROUPS, DEFAULT_SCALES, FREQ_BOUNDS, GROUPS,
                                    ParamSpace)
@@ -47,7 +48,7 @@ __all__ = [
     "ring_info", "ParamSpace",
     "centered_ranks", "es_optimize", "make_speed_objective", "tune",
     # also re-exported (used by name elsewhere): the other pieces' public names
-    "FREQ_BOUNDS", "ring_of", "SpeedObjective", "ranges_dict",
+    "FREQ_BOUNDS", "ring_of", "SpeedObjective", "ranges_dict", "VALIDATION_STREAM",
 ]
 
 
@@ -62,33 +63,32 @@ def tune(ctrl, iterations: int = TuningSection.tune_iterations,   # the tuning s
          lr_final: float | None = 0.02, sigma_final: float | None = None,
          objective: Callable | None = None, nthread: int | None = None,
          callback: Callable | None = None, verbose: bool = False, randomization=None,
-         dr_nominal: bool = False, scene=None, physics: str = "auto", score_k: float = 0.0):
+         dr_nominal: bool = False, scene=None, physics: str = "auto", score_k: float = 0.0,
+         validate_robots: int = 16, validate_every: int = 10):
     """Tune a controller's continuous parameters with OpenAI-ES + Adam.
 
-    ctrl: Controller / dict / JSON path (a controller of the ERS-7).
-    scene: the MJCF the objective simulates (a name in ``models/`` or a path); None = the
-      controller's own ``model``, the scene its speed protocol measures on (the flat
-      scene for every controller the main job exports).
+    ctrl: Controller / dict / JSON path (a controller of the ERS-7). scene: the MJCF the
+      objective simulates (a name in ``models/`` or a path); None = the controller's
+      ``model``, the scene its speed protocol measures on (the main job's: the flat one).
     iterations, pop_size (even), sigma (normalised units), lr (Adam), seed: the ES
       (:func:`es_optimize`). backend: ``"auto"``, ``"mjx"`` or ``"cmujoco"``; physics:
       MJX's implementation (``"jax"``, ``"warp"``, ``"auto"``; MJX backend only).
     episode_s, runup_s: episode length and flying-start run-up (s); init_noise: rad,
       joint-angle reset noise (the speed protocol's 0.05); episodes: episodes per
       candidate per iteration (different keys, averaged); drift_weight: score penalty
-      per cm/s of sideways (world y) speed, i.e. ``speed * drift_cm_per_m / 100`` (C MuJoCo
-      backend only).
+      per cm/s of sideways (world y) speed, ``speed * drift_cm_per_m / 100``.
     groups, scales, tie: the :class:`ParamSpace` (default ``tie="pairs"``: left and right
       legs of a pair share their parameters, like the paper's modules; the connector ->
       CPG feedback weights stay per leg, so the tuner can still straighten the walk).
-    objective: replaces the physics objective, ``f(thetas (M, D), key) -> scores``
-      (for tests / other criteria); theta is still the ParamSpace's.
-    weight_decay, select, lr_final, sigma_final: see :func:`es_optimize`.
-    randomization: domain randomisation of the objective (:mod:`neuroevo.analysis.tuning.objective`;
-      Ranges or a dict like ``randomization.DEFAULT_RANGES``; None = the nominal robot);
-      use ``episodes`` > 1 to average over several robots per iteration (less ``score_k``
-      times their standard deviation); ``dr_nominal``: the first is the nominal robot.
+    objective: ``f(thetas (M, D), key) -> scores`` in place of the physics objective.
+    weight_decay, select, lr_final, sigma_final: see :func:`es_optimize`; "validated"
+      scores centres on ``validate_robots`` fixed robots every ``validate_every``
+      iterations (:meth:`SpeedObjective.validation`; not with a custom ``objective``).
+    randomization: the objective's (a Ranges or a dict like ``randomization.DEFAULT_RANGES``;
+      None = the nominal robot); ``episodes`` > 1 averages over that many robots per
+      iteration (less ``score_k`` times their std); ``dr_nominal``: the first is nominal.
 
-    Returns (tuned controller dict, history dict with "rows" per iteration, "theta",
+    Returns (tuned controller dict, history dict: "rows" (one per iteration), "theta",
     "params" (raw values), "param_names", "config", "wall_s", "freq_hz_before/after").
     """
     t0 = time.perf_counter()
@@ -100,10 +100,11 @@ def tune(ctrl, iterations: int = TuningSection.tune_iterations,   # the tuning s
                     dr_nominal=dr_nominal, score_k=score_k)   # recorded in config
     objective, used_backend = _objective(objective, space, backend=backend, nthread=nthread,
                                          scene=scene, physics=physics, **settings)
+    validation = _validation(objective, select, validate_robots, validate_every, seed, settings)
     theta, rows = es_optimize(objective, np.zeros(space.dim), iterations, pop_size, sigma, lr,
                               seed, weight_decay=weight_decay, select=select,
                               callback=_progress(verbose, callback), lr_final=lr_final,
-                              sigma_final=sigma_final)
+                              sigma_final=sigma_final, **validation)
     wall = time.perf_counter() - t0
     config = _stage_config(space, iterations=iterations, pop_size=pop_size, sigma=sigma, lr=lr,
                            seed=seed, backend=used_backend, groups=groups, tie=tie,
@@ -122,6 +123,18 @@ def _objective(objective, space, **kw):
     return objective, objective.backend
 
 
+def _validation(objective, select, robots, every, seed, settings):
+    """:func:`es_optimize`'s ``validate`` and ``validate_every`` for ``select="validated"``
+    (none otherwise), recorded in ``settings``; ValueError for a custom objective."""
+    if select != "validated":
+        return {}
+    if not hasattr(objective, "validation"):
+        raise ValueError("select='validated' needs the physics objective (a custom "
+                         "objective has no validation robots)")
+    settings |= dict(validate_robots=int(robots), validate_every=int(every))
+    return dict(validate=objective.validation(robots, seed), validate_every=int(every))
+
+
 def _progress(verbose, callback):
     """The ES's per-iteration callback: a progress line if ``verbose``, then ``callback``."""
     def cb(row):
@@ -137,7 +150,7 @@ def _progress(verbose, callback):
 def _stage_config(space, *, iterations, pop_size, sigma, lr, seed, backend, episode_s,
                   runup_s, groups, tie, drift_weight, init_noise, episodes, weight_decay,
                   select, lr_final, sigma_final, scene, randomization, dr_nominal,
-                  score_k=0.0) -> dict:
+                  score_k=0.0, **validation) -> dict:
     """The tuning stage's settings as recorded in the history and the tuned controller's
     metadata (``backend``: the objective's, or ``"custom objective"``)."""
     return {"iterations": int(iterations), "pop_size": int(pop_size),
@@ -150,7 +163,7 @@ def _stage_config(space, *, iterations, pop_size, sigma, lr, seed, backend, epis
             "select": select, "lr_final": lr_final, "sigma_final": sigma_final,
             "scene": repo_relative(scene),
             "randomization": ranges_dict(randomization),
-            "dr_nominal": bool(dr_nominal), "score_k": float(score_k),
+            "dr_nominal": bool(dr_nominal), "score_k": float(score_k), **validation,
             "optimizer": "OpenAI-ES (antithetic, centred ranks) + optax.adam",
             "device": device_description(backend)}
 
@@ -164,6 +177,8 @@ def _tuned_metadata(c, space, theta, rows, wall, config) -> dict:
     meta["tuned"] = {"from": repo_relative(c.source), "freq_hz": space.frequency(theta),
                      "freq_hz_before": space.frequency(np.zeros(space.dim)),
                      "final_center_score": rows[-1]["center_score"] if rows else None,
+                     **({"selected_iteration": rows[-1]["selected_iteration"]}
+                        if rows and "selected_iteration" in rows[-1] else {}),
                      "wall_s": wall, **{k: v for k, v in config.items()
                                         if k not in ("scales",)}}
     return meta

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import Callable, ClassVar
 
 
@@ -82,8 +83,14 @@ class NetworkSection(Section):
     cpg_freq_hz: float = opt(3.0, "initial CPG frequency, Hz (the paper: 2.2; in this model "
                              "speed rises with it; 0.2 .. 10)")
     cpg_alpha: float = opt(1.05, "SO(2) oscillator gain, (1, 1.3]")
+    init_controller: str = opt("", "start evolution from this controller's modules instead of "
+                               "the seed modules (a neuroevo-controller/1 file: evolved, or "
+                               "tuned with tied legs; its CPG ring replaces cpg_freq_hz and "
+                               "cpg_alpha; empty: the seed modules)")
 
     def check(self, need) -> None:
         need(0 <= self.max_hidden <= 64, "max_hidden", "0 .. 64")
+        need(not self.init_controller or Path(self.init_controller).is_file(),
+             "init_controller", f"an existing controller file (got {self.init_controller!r})")
         need(0.2 <= self.cpg_freq_hz <= 10, "cpg_freq_hz", "0.2 .. 10 Hz")
         need(1.0 < self.cpg_alpha <= 1.3, "cpg_alpha", "(1, 1.3]")

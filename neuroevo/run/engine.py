@@ -30,7 +30,7 @@ from neuroevo.core.files import atomic_write_text
 from neuroevo.evolution import coevolution, generation
 from neuroevo.evolution import settings as settings_lib
 from neuroevo.run import checkpoint
-from neuroevo.simulation import compaction, modules, randomization
+from neuroevo.simulation import compaction, decompose, modules, randomization
 from neuroevo.simulation import ball, rollout
 from neuroevo.simulation.envs import ers7
 
@@ -97,8 +97,10 @@ class Experiment:
     def initial_state(self) -> RunState:
         cfg = self.cfg
         key = jax.random.PRNGKey(cfg.seed)
-        seeds = modules.seed_genomes(self.leg_layout, cfg.cpg_freq_hz, float(ers7.CONTROL_HZ),
-                                     cfg.cpg_alpha, tropism=self.layout.tropism)
+        seeds = (decompose.module_genomes(cfg.init_controller, self.layout)
+                 if cfg.init_controller else
+                 modules.seed_genomes(self.leg_layout, cfg.cpg_freq_hz, float(ers7.CONTROL_HZ),
+                                      cfg.cpg_alpha, tropism=self.layout.tropism))
         var = {n: coevolution.variation_params(
             n, cfg.max_hidden, cfg.variation, cfg.coord_weight_limit, p_w=cfg.leg_p_w,
             sigma_w=cfg.leg_sigma_w, p_b=cfg.leg_p_b, sigma_b=cfg.leg_sigma_b) for n in POPULATIONS}

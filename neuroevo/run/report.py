@@ -124,7 +124,9 @@ def tune_best(cfg, evolved_path, run_dir, log=print) -> Path:
                                episode_s=cfg.tune_episode_s, callback=cb,
                                episodes=cfg.tune_episodes,
                                dr_nominal=cfg.tune_dr_nominal and cfg.dr,
-                               score_k=cfg.tune_score_k,
+                               score_k=cfg.tune_score_k, select=cfg.tune_select,
+                               validate_robots=cfg.tune_validate_robots,
+                               validate_every=cfg.tune_validate_every,
                                # the run's latency / domain randomisation (--dr, --latency)
                                # applies to the tuning stage too; None = the nominal robot
                                randomization=randomization.from_config(cfg),

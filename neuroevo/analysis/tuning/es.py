@@ -43,13 +43,16 @@ def _optimizer(lr, lr_final, iterations):
     return optax.adam(sched)
 
 
-def _check(pop_size, select) -> None:
+def _check(pop_size, select, validate=None, validate_every=1) -> None:
     """ValueError for an odd or too small population or an unknown ``select``."""
     if pop_size < 2 or pop_size % 2:
         raise ValueError(f"pop_size must be an even number >= 2 (antithetic pairs), "
                          f"got {pop_size}")
-    if select not in ("final", "best"):
-        raise ValueError(f"select must be 'final' or 'best', got {select!r}")
+    if select not in ("final", "best", "validated"):
+        raise ValueError(f"select must be 'final', 'best' or 'validated', got {select!r}")
+    if select == "validated" and (validate is None or int(validate_every) < 1):
+        raise ValueError("select='validated' needs a validate function and "
+                         f"validate_every >= 1, got {validate!r}, {validate_every!r}")
 
 
 def _sigma_ratio(sigma, sigma_final, iterations) -> float:
@@ -92,7 +95,8 @@ def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16
                 sigma: float = 0.1, lr: float = 0.05, seed: int = 0, *,
                 weight_decay: float = 0.0, callback: Callable | None = None,
                 select: str = "final", lr_final: float | None = None,
-                sigma_final: float | None = None):
+                sigma_final: float | None = None, validate: Callable | None = None,
+                validate_every: int = 10):
     """Maximise ``objective`` with OpenAI-ES + Adam.
 
     objective: ``f(thetas (M, D) float64, key) -> scores (M,)`` or a dict with "score"
@@ -107,7 +111,12 @@ def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16
       over the iterations (optax.cosine_decay_schedule) and sigma decays geometrically
       from ``sigma`` to ``sigma_final``.
     select: ``"final"`` returns the last centre, ``"best"`` the centre with the best
-      score seen (each centre is scored with one iteration's key, so "best" is optimistic).
+      score seen (each centre is scored with one iteration's key, so "best" is optimistic),
+      ``"validated"`` the centre with the best ``validate(theta) -> float`` among theta0,
+      every ``validate_every``-th centre and the final one (a fixed set of robots, the
+      same for every centre: :meth:`SpeedObjective.validation`); the first best wins a
+      tie. Validated rows carry ``validation_score``; the last row carries
+      ``selected_iteration`` (the number of ES steps behind the returned theta).
     callback(row): called after every iteration with the history row.
 
     Deterministic for a seed (numpy Generator for eps, jax key per iteration).
@@ -116,7 +125,7 @@ def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16
     import jax
     import jax.numpy as jnp
 
-    _check(pop_size, select)
+    _check(pop_size, select, validate, validate_every)
     theta = np.asarray(theta0, np.float64).reshape(-1).copy()
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7E5]))
     base_key = jax.random.PRNGKey(int(seed))
@@ -124,23 +133,50 @@ def es_optimize(objective: Callable, theta0, iterations: int, pop_size: int = 16
     sig_ratio = _sigma_ratio(sigma, sigma_final, iterations)
     state = opt.init(jnp.asarray(theta, jnp.float32))
     rows = []
-    best = (-math.inf, theta.copy(), -1)
+    kept = _Selection(select, validate, validate_every)
     for it in range(int(iterations)):
         t0 = time.perf_counter()
         sig = float(sigma) * sig_ratio ** it
         eps, scores, extra = _sample(objective, theta, rng, sig, pop_size,
                                      jax.random.fold_in(base_key, it))
         s_pop, s_center = scores[:pop_size], float(scores[-1])
-        if s_center > best[0]:
-            best = (s_center, theta.copy(), it)
         grad = (centered_ranks(s_pop) @ eps) / (pop_size * sig) - weight_decay * theta
         upd, state = opt.update(jnp.asarray(-grad, jnp.float32), state,
                                 jnp.asarray(theta, jnp.float32))
-        theta = theta + np.asarray(upd, np.float64)
+        centre, theta = theta, theta + np.asarray(upd, np.float64)
         row = _row(it, s_pop, s_center, extra, grad, theta, sig, pop_size, t0)
+        kept.offer(centre, it, s_center, row)
         rows.append(row)
         if callback is not None:
             callback(row)
-    if select == "best" and best[2] >= 0:
-        return best[1], rows
-    return theta, rows
+    return kept.result(theta, int(iterations), rows), rows
+
+
+class _Selection:
+    """The theta :func:`es_optimize` returns for its ``select``: the final centre; the
+    centre of the best ES score (``"best"``); or the best by ``validate`` among the
+    centres of steps 0, every, 2 every, ... and the final one (``"validated"``)."""
+
+    def __init__(self, select, validate, every):
+        self.select, self.validate, self.every = select, validate, int(every)
+        self.score, self.theta, self.step = -math.inf, None, -1
+
+    def _keep(self, score, theta, step):
+        if score > self.score:
+            self.score, self.theta, self.step = score, np.array(theta, np.float64), step
+
+    def offer(self, theta, step, es_score, row, final=False):
+        if self.select == "best" and not final:
+            self._keep(es_score, theta, step)
+        if self.select != "validated" or not (final or step % self.every == 0):
+            return
+        score = float(self.validate(np.array(theta, np.float64)))
+        row["final_validation_score" if final else "validation_score"] = score
+        self._keep(score, theta, step)
+
+    def result(self, theta, iterations, rows):
+        if self.select == "validated":
+            self.offer(theta, iterations, None, rows[-1] if rows else {}, final=True)
+            if rows:
+                rows[-1]["selected_iteration"] = self.step
+        return theta if self.select == "final" or self.theta is None else self.theta

@@ -31,6 +31,10 @@ mean over those robots (a fall on any of them costs ``FALL_SCORE / episodes``), 
 ``score_k`` times their standard deviation (``score_k`` 0: the plain mean). With
 ``dr_nominal`` the first of the ``episodes`` robots is the nominal one (the score then
 weighs the nominal robot 1 / episodes, the random ones the rest).
+
+Validation (:meth:`SpeedObjective.validation`): one parameter vector on a fixed set of
+robots, the nominal one first, scored by the mean of their lowest quarter: the tuning
+stage's ``select="validated"`` keeps the ES centre that does best there.
 """
 from __future__ import annotations
 
@@ -38,13 +42,15 @@ import numpy as np
 
 from neuroevo.analysis.tuning.space import ParamSpace
 
-__all__ = ["FALL_SCORE", "WORST_SCORE", "SpeedObjective", "make_speed_objective",
+__all__ = ["FALL_SCORE", "WORST_SCORE", "VALIDATION_STREAM", "SpeedObjective", "make_speed_objective",
            "ranges_dict"]
 
 #: Score of a fallen individual (plus up to 10 for the time it stayed up).
 FALL_SCORE = -1000.0
 #: Score of a diverged simulation.
 WORST_SCORE = -1.0e6
+#: The jax key stream of the validation robots (ES iteration i folds in i).
+VALIDATION_STREAM = 0x7A11D
 
 
 class SpeedObjective:
@@ -134,6 +140,29 @@ class SpeedObjective:
                 with np.errstate(all="ignore"):
                     res[k] = np.nanmean(v, 0) if np.isfinite(v).any() else v[0]
         return res
+
+    def validation(self, robots: int, seed: int = 0):
+        """``f(theta (D,)) -> float``: one parameter vector on ``robots`` fixed robots (the
+        nominal one, then ``robots - 1`` drawn from the randomisation, if any, with reset
+        keys of their own, never an ES iteration's), scored as the mean of the lowest
+        quarter (at least one) of their per-robot scores; every call meets the same
+        robots. For :func:`neuroevo.analysis.tuning.es.es_optimize`'s ``validate``."""
+        import jax
+
+        if robots < 1:
+            raise ValueError(f"validation robots = {robots}: allowed >= 1")
+        key = jax.random.fold_in(jax.random.PRNGKey(int(seed)), VALIDATION_STREAM)
+        keys = jax.random.split(key, robots)
+        worst = max(1, robots // 4)
+
+        def score(theta) -> float:
+            genomes = self.space.genomes(np.asarray(theta, np.float64).reshape(1, -1))
+            outs = [self.episode(genomes, keys[0], randomize=False)]
+            if robots > 1:
+                outs += self._together(genomes, keys[1:])
+            s = np.sort(np.concatenate([o["score"] for o in outs]))
+            return float(s[:worst].mean())
+        return score
 
     def _together(self, genomes, keys) -> list:
         """The episodes of ``keys`` (one each) in ONE population rollout: the candidates

@@ -93,6 +93,11 @@ def _add_objective_flags(p):
         ("--score-k", float, 0.0, "a candidate's score: the mean over its episodes less this "
          "times their standard deviation (0: the mean)"),
         ("--drift-weight", float, 0.5, "penalty per cm/s of sideways speed"),
+        ("--validate-robots", int, 16, "with --select validated: the fixed robots the "
+         "centres are scored on (the nominal one, then random ones), by the mean of their "
+         "worst quarter"),
+        ("--validate-every", int, 10, "with --select validated: score the centre every "
+         "this many iterations (and the first and final ones)"),
         ("--noise", float, 0.05, "reset joint noise U(-noise, noise), rad")])
     p.add_argument("--groups", nargs="+", default=list(tune.DEFAULT_GROUPS),
                    choices=tune.GROUPS, help="parameter groups (default: %(default)s)")
@@ -103,8 +108,9 @@ def _add_objective_flags(p):
                    help="share parameters between left and right legs (default pairs)")
     p.add_argument("--weight-decay", type=float, default=0.0,
                    help="Adam weight decay of theta (default 0)")
-    p.add_argument("--select", default="final", choices=("final", "best"),
-                   help="result: the final ES centre or the best centre seen (default final)")
+    p.add_argument("--select", default="final", choices=("final", "best", "validated"),
+                   help="result: the final ES centre, the best centre seen, or the centre "
+                        "best on fixed validation robots (default final)")
 
 
 def _add_protocol_and_dr_flags(p):
@@ -157,7 +163,9 @@ def main(argv=None) -> int:
                             lr_final=args.lr_final, sigma_final=args.sigma_final,
                             verbose=not args.quiet, randomization=ranges,
                             nthread=args.nthread, dr_nominal=args.dr_nominal,
-                            physics=args.physics, score_k=args.score_k)
+                            physics=args.physics, score_k=args.score_k,
+                            validate_robots=args.validate_robots,
+                            validate_every=args.validate_every)
     from neuroevo.simulation.evaluate import speed_protocol
     after_full = speed_protocol(tuned, trials=args.trials, seed=0)
     print(format_speed_table(after_full))
