@@ -38,6 +38,8 @@ VARIANTS: dict[str, dict] = {
     # mean-std1 with the ranges widening from the nominal robot over the first 70
     # generations (half of the cpu preset's 140)
     "widen70": dict(objective="mean-std", objective_k=1.0, dr_widen_generations=70),
+    # mean-std1 with a new best confirmed on 8 fresh starts instead of 4
+    "confirm8": dict(objective="mean-std", objective_k=1.0, confirm_starts=8),
 }
 #: today's nominal run (``--nominal``), the reference the robust runs are compared with
 REFERENCE = {"nominal": "NOMINAL"}
