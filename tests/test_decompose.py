@@ -19,10 +19,11 @@ def _evolved_like(seed: int, layout=LAYOUT):
         p_insert_synapse=0.05, p_insert_neuron=0.2, p_delete_synapse=0.1,
         p_delete_neuron=0.2, max_hidden=layout.leg.max_hidden + 1)
     out = {}
+    mutate = jax.jit(variation.mutate)
     for j, (name, g) in enumerate(s.items()):
         g = network.as_jax(g)
         for k in jax.random.split(jax.random.PRNGKey(100 * seed + j), 6):
-            g = variation.mutate(k, g, params)
+            g = mutate(k, g, params)
         out[name] = jax.tree.map(np.asarray, g)
     return out
 
