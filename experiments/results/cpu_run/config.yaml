@@ -36,6 +36,7 @@ network:
   max_hidden: 3
   cpg_freq_hz: 3.0
   cpg_alpha: 1.05
+  init_controller: ''
 evolution:
   pairing: best
   islands: 1
@@ -69,6 +70,9 @@ tuning:
   tune_episodes: 2
   tune_dr_nominal: true
   tune_score_k: 0.0
+  tune_select: final
+  tune_validate_robots: 16
+  tune_validate_every: 10
 protocol:
   eval_scene: ers7_scene.xml
   speed_trials: 10

@@ -1,4 +1,4 @@
-# Run-time settings, read between generations (see neuroevo/settings.py).
+# Run-time settings, read between generations (see neuroevo/evolution/settings.py).
 # Uncomment and edit; a bad value is reported and the old value kept.
 # alpha: 0.05000000074505806
 # coord.cost_neuron: 0.0
