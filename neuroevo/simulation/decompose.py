@@ -15,7 +15,8 @@ genomes whose assembly is the same network:
 
 Protection modes follow the modules' construction: the slots and synapses of
 :func:`modules.seed_leg_genome`'s base and drive and of :func:`modules.coordination_genome`
-keep theirs; every other neuron and synapse (what evolution inserted) is DYNAMIC. The
+keep theirs; every other neuron and synapse (what evolution inserted) is DYNAMIC, the
+mode the templates already give their empty slots and absent synapses. The
 sensor and servo maps must be the ERS-7 defaults, else ValueError naming the file and
 the field. Controllers tuned with the left and right legs tied (``tune.tune``'s default
 ``tie="pairs"``: the per-leg feedback weights are coordination synapses) split too.
@@ -25,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from neuroevo.core.controller import LEGS
-from neuroevo.core.network import CONSISTENT, DYNAMIC, HIDDEN, Genome
+from neuroevo.core.network import CONSISTENT, Genome
 from neuroevo.simulation import modules
 
 __all__ = ["module_genomes"]
@@ -72,17 +73,13 @@ def _block(c, idx):
 
 def _leg_genome(kind, bias, alive, w, m, layout) -> Genome:
     g = modules.seed_leg_genome(kind, layout)
-    base_alive = g.alive.copy()
-    g.alive[:] = alive | base_alive
-    g.neuron_mode[~base_alive] = DYNAMIC
-    g.role[~base_alive] = HIDDEN
+    g.alive[:] = alive | g.alive
     g.bias[:] = bias
     g.bias[modules.CONNECTOR_SLOT] = 0.0        # assembly takes it from the coordination
     c = modules.CONNECTOR_SLOT
     m = m.copy()
     m[c, c] = False                             # connector self-loops: coordination's
     keep = g.syn_mask & (g.syn_mode == CONSISTENT)   # never deleted by evolution
-    g.syn_mode[m & ~g.syn_mask] = DYNAMIC
     g.syn_mask[:] = m | keep
     g.weights[:] = np.where(m, w, 0.0)
     return g
@@ -93,7 +90,6 @@ def _coord_genome(bias, w, m, tropism) -> Genome:
     g.bias[:] = bias
     g.bias[modules.COORD_CAPACITY:] = 0.0
     keep = g.syn_mask.copy()                    # the template's links are never deleted
-    g.syn_mode[m & ~keep] = DYNAMIC
     g.syn_mask[:] = m | keep
     g.weights[:] = np.where(m, w, 0.0)
     return g
