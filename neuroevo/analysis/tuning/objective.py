@@ -125,10 +125,7 @@ class SpeedObjective:
         genomes = self.space.genomes(thetas)
         if self.episodes == 1:
             return self.episode(genomes, key)
-        keys = jax.random.split(key, self.episodes)
-        first = 1 if self.dr_nominal else 0       # episode 0: the nominal robot
-        outs = [self.episode(genomes, keys[0], randomize=False)] if first else []
-        outs += self._together(genomes, keys[first:])
+        outs = self._robots(genomes, jax.random.split(key, self.episodes), self.dr_nominal)
         res = {}
         for k in outs[0]:
             v = np.stack([o[k] for o in outs])
@@ -157,12 +154,17 @@ class SpeedObjective:
 
         def score(theta) -> float:
             genomes = self.space.genomes(np.asarray(theta, np.float64).reshape(1, -1))
-            outs = [self.episode(genomes, keys[0], randomize=False)]
-            if robots > 1:
-                outs += self._together(genomes, keys[1:])
+            outs = self._robots(genomes, keys, nominal_first=True)
             s = np.sort(np.concatenate([o["score"] for o in outs]))
             return float(s[:worst].mean())
         return score
+
+    def _robots(self, genomes, keys, nominal_first: bool) -> list:
+        """One output dict per key: with ``nominal_first`` the first key's robot is the
+        nominal one (its own rollout), the others' in one rollout (:meth:`_together`)."""
+        first = 1 if nominal_first else 0
+        outs = [self.episode(genomes, keys[0], randomize=False)] if first else []
+        return outs + (self._together(genomes, keys[first:]) if len(keys) > first else [])
 
     def _together(self, genomes, keys) -> list:
         """The episodes of ``keys`` (one each) in ONE population rollout: the candidates
