@@ -42,8 +42,8 @@ import numpy as np
 
 from neuroevo.analysis.tuning.space import ParamSpace
 
-__all__ = ["FALL_SCORE", "WORST_SCORE", "VALIDATION_STREAM", "SpeedObjective", "make_speed_objective",
-           "ranges_dict"]
+__all__ = ["FALL_SCORE", "WORST_SCORE", "VALIDATION_STREAM", "SpeedObjective",
+           "make_speed_objective", "ranges_dict"]
 
 #: Score of a fallen individual (plus up to 10 for the time it stayed up).
 FALL_SCORE = -1000.0
