@@ -13,12 +13,15 @@
 #                run_throughput.py: the run's live robot-s/s against BENCH_JSON (the bench
 #                call's file, if carried; default OUT/rollout_gpu_warp_vs_jax.json).
 #                The run's summary.json and speed.json are in OUT/gpu_run.tgz.
+#   profile      warp_profile.py --trace (Warp's step alone, stage by stage, and its
+#                options) and warp_overhead.py's rollout with those options beside jax's:
+#                OUT/warp_profile.json, OUT/warp_options.json.
 # First, the wheels that the GPU machine lacks are installed from .whl/ (mujoco,
 # mujoco-mjx, and warp-lang: .whl/warp_lang-*.whl or WARP_WHEEL=path) into $SITE (default: a folder under TMPDIR), as
 # the device-wheels tool prepares them; a machine that has them installed skips this.
-# Usage: benchmarks/gpu_warp.sh OUT_DIR bench|evolve [BUDGET_MIN]
+# Usage: benchmarks/gpu_warp.sh OUT_DIR bench|evolve|profile [BUDGET_MIN]
 set -u
-OUT=${1:?out dir}; MODE=${2:?bench or evolve}; BUDGET=${3:-7.5}
+OUT=${1:?out dir}; MODE=${2:?bench, evolve or profile}; BUDGET=${3:-7.5}
 mkdir -p "$OUT"
 SITE=${SITE:-${TMPDIR:-/var/tmp}/neuroevo-site}
 export BENCH_OUT="$OUT"
@@ -52,5 +55,12 @@ case "$MODE" in
     python3 benchmarks/run_throughput.py "$RUN" ${BENCH_JSON:-$(ls "$OUT"/rollout_gpu_warp_vs_jax.json 2>/dev/null)} \
       > "$OUT/throughput.txt" 2>&1
     echo "evolve done $(date +%T)" >> "$OUT/versions.txt" ;;
-  *) echo "MODE must be bench or evolve, got $MODE" >&2; exit 2 ;;
+  profile)
+    python3 benchmarks/warp_profile.py --nworld "$POP" --timestep "$DT" --trace \
+      --name warp_profile > "$OUT/profile.txt" 2>&1
+    echo "profile rc=$? $(date +%T)" >> "$OUT/versions.txt"
+    python3 benchmarks/warp_overhead.py --pops "$POP" --ticks "$TICKS" --timestep "$DT" \
+      --modes rollout,rollout-maxmatch,rollout-sap --name warp_options > "$OUT/options.txt" 2>&1
+    echo "options rc=$? $(date +%T)" >> "$OUT/versions.txt" ;;
+  *) echo "MODE must be bench, evolve or profile, got $MODE" >&2; exit 2 ;;
 esac

@@ -15,6 +15,11 @@ At one batch, episode and physics step (default: the gpu preset's), for each phy
                     default, GraphMode.WARP, keeps a graph per set of buffer addresses)
   rollout-staged-ex Warp on a GPU only: the same with the copies outside the graph
                     (GraphMode.WARP_STAGED_EX)
+  rollout-maxmatch  Warp only: the rollout with contact sensors matching at most a world's
+                    contacts (``contact_sensor_maxmatch`` = ``buffer_sizes``' contacts
+                    per world; mujoco_warp's default 64)
+  rollout-sap       Warp only: the rollout with the sweep-and-prune broad phase (tile
+                    sort; the default checks all pairs, NXN)
   step              lax.scan of env.step (substeps, Warp's overflow check, validity and
                     the hold) with a sine set point, no network
   substeps          lax.scan of the physics substeps alone, same set points
@@ -32,7 +37,23 @@ import argparse
 from common import add_name_flag, coevo_state, device_info, save, static_rows, table, timed
 
 MODES = ("rollout", "rollout-hold-all", "rollout-unroll", "rollout-ticks4",
-         "rollout-staged", "rollout-staged-ex", "step", "substeps")
+         "rollout-staged", "rollout-staged-ex", "rollout-maxmatch", "rollout-sap", "step",
+         "substeps")
+
+#: rows that change one of Warp's options: mode -> (option, value(env))
+OPTION_MODES = {"rollout-maxmatch": ("contact_sensor_maxmatch", lambda env: env.contacts_per_world),
+                "rollout-sap": ("broadphase", lambda env: _broadphase("SAP_TILE"))}
+
+
+def _broadphase(name):
+    from mujoco.mjx.third_party.mujoco_warp._src import types as wtypes
+
+    return int(getattr(wtypes.BroadphaseType, name))
+
+
+def with_warp_option(mx, name, value):
+    """The Warp ``mjx.Model`` ``mx`` with its option ``name`` (``mx.opt._impl``) = ``value``."""
+    return mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(**{name: value})))
 
 #: rows that set Warp's graph capture mode (mujoco.mjx.warp.types.GraphMode member)
 GRAPH_MODES = {"rollout-staged": "WARP_STAGED", "rollout-staged-ex": "WARP_STAGED_EX"}
@@ -76,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="comma-separated: jax, warp (default: %(default)s)")
     ap.add_argument("--modes", default=",".join(MODES),
                     help=f"comma-separated rows of {', '.join(MODES)} (default: all)")
+    ap.add_argument("--repeats", type=int, default=2,
+                    help="timed calls per row, the best kept (default: %(default)s)")
     add_name_flag(ap, default="warp_overhead")
     return ap
 
@@ -102,7 +125,7 @@ def main(argv=None):
     layout = modules.RobotLayout(modules.LegLayout(max_hidden=gpu.max_hidden))
     spec = rollout.make_spec(layout, ers7.default_io())
     info = device_info()
-    rows = []
+    rows, plain = [], {}
     for impl in [physics.resolve(x) for x in args.physics.split(",") if x]:
         env = ers7.ERS7Env(init_noise=0.02, timestep=args.timestep, physics=impl)
         physics.announce(impl)
@@ -112,8 +135,14 @@ def main(argv=None):
         for mode in modes:
             if mode in GRAPH_MODES and (impl != "warp" or jax.devices()[0].platform != "gpu"):
                 continue       # Warp's graph capture: CUDA only
-            env.mjx_model = (with_graph_mode(model, GRAPH_MODES[mode]) if mode in GRAPH_MODES
-                             else model)
+            if mode in OPTION_MODES and impl != "warp":
+                continue
+            env.mjx_model = model
+            if mode in GRAPH_MODES:
+                env.mjx_model = with_graph_mode(model, GRAPH_MODES[mode])
+            if mode in OPTION_MODES:
+                name, value = OPTION_MODES[mode]
+                env.mjx_model = with_warp_option(model, name, value(env))
             env.unroll = (1 if unroll is True else True) if mode == "rollout-unroll" else unroll
             env.tick_unroll = 4 if mode == "rollout-ticks4" else 1
             saved = ers7.hold_last_finite      # the hold the env's step traces with
@@ -122,20 +151,29 @@ def main(argv=None):
             try:
                 fn, fn_args = _program(mode, env, spec, batch, pops, args.ticks, jax, jnp,
                                        ers7, rollout)
-                compile_s, run_s, out = timed(fn, *fn_args)
+                compile_s, run_s, out = timed(fn, *fn_args, repeats=args.repeats)
             finally:
                 ers7.hold_last_finite = saved
             x = jax.tree_util.tree_leaves(out)[0]
+            if mode == "rollout":
+                plain[impl] = x
+            same = (mode.startswith("rollout") and impl in plain
+                    and x.shape == plain[impl].shape)
             robot_s = pops * args.ticks / ers7.CONTROL_HZ
             rows.append(dict(physics=impl, mode=mode, unroll=str(env.unroll),
                              tick_unroll=env.tick_unroll, pop=pops,
                              ticks=args.ticks, timestep=args.timestep, compile_s=compile_s - run_s,
                              run_s=run_s, robot_s_per_s=robot_s / run_s,
-                             finite=bool(jnp.all(jnp.isfinite(x)))))
+                             finite=bool(jnp.all(jnp.isfinite(x))),
+                             max_abs_diff_vs_rollout=(float(jnp.max(jnp.abs(x - plain[impl])))
+                                                      if same else None)))
             print(table([rows[-1]], list(rows[-1])), flush=True)
     ratios = []
     for mode in modes:
         by = {r["physics"]: r for r in rows if r["mode"] == mode}
+        if mode in OPTION_MODES:    # Warp-only rows: against jax's plain rollout
+            by.update({r["physics"]: r for r in rows
+                       if r["mode"] == "rollout" and r["physics"] == "jax"})
         if "jax" in by and "warp" in by:
             ratios.append(dict(mode=mode, jax=by["jax"]["robot_s_per_s"],
                                warp=by["warp"]["robot_s_per_s"],

@@ -36,7 +36,7 @@ BENCH = ROOT / "benchmarks"
 BENCH_SCRIPTS = ("bench_backends", "bench_cpu_limit", "bench_es", "bench_evolution",
                  "bench_fill", "bench_objectives", "bench_randomization", "bench_rollout",
                  "bench_timestep", "bench_tuning", "run_throughput", "sweep_evolution",
-                 "warp_overhead")
+                 "warp_overhead", "warp_profile")
 
 
 @functools.lru_cache(maxsize=None)
