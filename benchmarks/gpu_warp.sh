@@ -60,7 +60,7 @@ case "$MODE" in
       --name warp_profile > "$OUT/profile.txt" 2>&1
     echo "profile rc=$? $(date +%T)" >> "$OUT/versions.txt"
     python3 benchmarks/warp_overhead.py --pops "$POP" --ticks "$TICKS" --timestep "$DT" \
-      --modes rollout,rollout-maxmatch,rollout-sap --name warp_options > "$OUT/options.txt" 2>&1
+      --modes rollout,rollout-sorted,rollout-maxmatch64 --name warp_options > "$OUT/options.txt" 2>&1
     echo "options rc=$? $(date +%T)" >> "$OUT/versions.txt" ;;
   *) echo "MODE must be bench, evolve or profile, got $MODE" >&2; exit 2 ;;
 esac

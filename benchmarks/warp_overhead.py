@@ -15,9 +15,12 @@ At one batch, episode and physics step (default: the gpu preset's), for each phy
                     default, GraphMode.WARP, keeps a graph per set of buffer addresses)
   rollout-staged-ex Warp on a GPU only: the same with the copies outside the graph
                     (GraphMode.WARP_STAGED_EX)
-  rollout-maxmatch  Warp only: the rollout with contact sensors matching at most a world's
-                    contacts (``contact_sensor_maxmatch`` = ``buffer_sizes``' contacts
-                    per world; mujoco_warp's default 64)
+  rollout-maxmatch64 Warp only: the rollout with contact sensors matching up to 64
+                    contacts (mujoco_warp's default; the project's Warp model: a world's
+                    contacts, ``buffer_sizes``)
+  rollout-sorted    the rollout with the contact sensors' matches sorted by distance
+                    (``reduce="mindist"``; the model's sensors count matches unsorted, the
+                    same "found" value)
   rollout-sap       Warp only: the rollout with the sweep-and-prune broad phase (tile
                     sort; the default checks all pairs, NXN)
   step              lax.scan of env.step (substeps, Warp's overflow check, validity and
@@ -37,11 +40,11 @@ import argparse
 from common import add_name_flag, coevo_state, device_info, save, static_rows, table, timed
 
 MODES = ("rollout", "rollout-hold-all", "rollout-unroll", "rollout-ticks4",
-         "rollout-staged", "rollout-staged-ex", "rollout-maxmatch", "rollout-sap", "step",
-         "substeps")
+         "rollout-staged", "rollout-staged-ex", "rollout-maxmatch64", "rollout-sap",
+         "rollout-sorted", "step", "substeps")
 
 #: rows that change one of Warp's options: mode -> (option, value(env))
-OPTION_MODES = {"rollout-maxmatch": ("contact_sensor_maxmatch", lambda env: env.contacts_per_world),
+OPTION_MODES = {"rollout-maxmatch64": ("contact_sensor_maxmatch", lambda env: 64),
                 "rollout-sap": ("broadphase", lambda env: _broadphase("SAP_TILE"))}
 
 
@@ -49,6 +52,24 @@ def _broadphase(name):
     from mujoco.mjx.third_party.mujoco_warp._src import types as wtypes
 
     return int(getattr(wtypes.BroadphaseType, name))
+
+
+def sorted_contact_sensors(env):
+    """The env's physics model with its contact sensors' matches sorted by distance
+    (``reduce`` = mindist), put on the device as the env puts its own."""
+    import copy
+
+    import mujoco
+    from mujoco import mjx
+
+    from neuroevo.core import physics
+
+    m = copy.copy(env.mj_model)
+    contact = m.sensor_type == mujoco.mjtSensor.mjSENS_CONTACT
+    m.sensor_intprm[contact, 1] = 1
+    if env.physics == "warp":
+        return physics.put_model_warp(m, contacts_per_world=env.contacts_per_world)
+    return mjx.put_model(m)
 
 
 def with_warp_option(mx, name, value):
@@ -143,6 +164,8 @@ def main(argv=None):
             if mode in OPTION_MODES:
                 name, value = OPTION_MODES[mode]
                 env.mjx_model = with_warp_option(model, name, value(env))
+            if mode == "rollout-sorted":
+                env.mjx_model = sorted_contact_sensors(env)
             env.unroll = (1 if unroll is True else True) if mode == "rollout-unroll" else unroll
             env.tick_unroll = 4 if mode == "rollout-ticks4" else 1
             saved = ers7.hold_last_finite      # the hold the env's step traces with

@@ -6,10 +6,11 @@ preset's), every world at the ``home`` keyframe with the home set points (four f
 the floor). Each variant is a CUDA graph of one ``step``, launched ``--steps`` times:
 
   default           the buffers and options the project's Warp path uses
-                    (:func:`neuroevo.core.physics.put_model_warp`, ``buffer_sizes``)
-  maxmatch          contact sensors matching at most a world's contacts (MJX's fixed
-                    contact layout of the scene: ``contact_sensor_maxmatch`` = the
-                    contacts per world of ``buffer_sizes``; mujoco_warp's default is 64)
+                    (:func:`neuroevo.core.physics.put_model_warp`, ``buffer_sizes``:
+                    contact sensors match at most a world's contacts)
+  maxmatch64        contact sensors matching up to 64 contacts (mujoco_warp's default)
+  sorted            the contact sensors' matches sorted by distance (``reduce="mindist"``;
+                    the model counts them unsorted, the same "found" value)
   sap-tile          sweep-and-prune broad phase, tile sort (default: all pairs, NXN)
   sap-segmented     sweep-and-prune broad phase, segmented sort
   njmax-half        half the constraint rows per world
@@ -31,7 +32,7 @@ import time
 
 from common import add_name_flag, device_info, save, static_rows, table
 
-VARIANTS = ("default", "maxmatch", "sap-tile", "sap-segmented", "njmax-half")
+VARIANTS = ("default", "maxmatch64", "sorted", "sap-tile", "sap-segmented", "njmax-half")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,12 +71,18 @@ def run_variant(variant, mj_model, nworld, steps, trace, wp, mjw, warp_util, np)
     from neuroevo.core import physics
     from mujoco.mjx.third_party.mujoco_warp._src import types as wtypes
 
+    import copy
+
+    import mujoco
+
     nc, nj = physics.buffer_sizes(mj_model)
+    if variant == "sorted":
+        mj_model = copy.copy(mj_model)
+        mj_model.sensor_intprm[mj_model.sensor_type == mujoco.mjtSensor.mjSENS_CONTACT, 1] = 1
     m = mjw.put_model(mj_model)
     m.opt.warn_overflow = int(m.opt.warn_overflow) & ~(
         int(wtypes.OverflowType.ITERATIONS) | int(wtypes.OverflowType.LS_ITERATIONS))
-    if variant == "maxmatch":
-        m.opt.contact_sensor_maxmatch = nc
+    m.opt.contact_sensor_maxmatch = 64 if variant == "maxmatch64" else nc
     if variant == "sap-tile":
         m.opt.broadphase = wtypes.BroadphaseType.SAP_TILE
     if variant == "sap-segmented":

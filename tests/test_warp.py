@@ -125,6 +125,27 @@ def test_buffer_overflow_marks_worlds_invalid(population):
         full.mj_model)
 
 
+def test_contact_sensor_matches_sized_and_overflow_reported():
+    """Warp's contact sensors match at most a world's contacts (the scene's, or the
+    env's contacts_per_world); more matches set an overflow bit the env reports."""
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    env = ers7.ERS7Env(scene="ers7_scene.xml", physics="warp")
+    assert int(env.mjx_model.opt._impl.contact_sensor_maxmatch) == env.contacts_per_world
+    assert env.contacts_per_world == physics.buffer_sizes(env.mj_model)[0]
+    assert physics.buffer_overflow_bits() & int(OverflowType.CONTACT_MATCH)
+    m = env.mj_model
+    q = m.key_qpos[0].astype(np.float32).copy()
+    q[2] = 0.03                # trunk capsule on the floor: two contacts for its sensor
+    for most, over in ((1, True), (env.contacts_per_world, False)):
+        mx = physics.put_model_warp(m, contacts_per_world=most)
+        d = mjx.make_data(m, impl="warp", naconmax=env.contacts_per_world,
+                          njmax=env.constraints_per_world)
+        d = jax.jit(mjx.step)(mx, d.replace(qpos=q, ctrl=m.key_ctrl[0].astype(np.float32)))
+        assert np.asarray(d.sensordata)[env.world.trunk_contact_adr] == 2
+        assert bool(env.overflowed(d)) == over
+
+
 def test_physics_choice():
     assert physics.resolve("jax") == "jax"
     assert physics.resolve("warp") == "warp"

@@ -18,6 +18,7 @@ MuJoCo Warp specifics handled here (see benchmarks/RESULTS.md, "MuJoCo Warp phys
 * buffers: ``naconmax`` (contacts of the whole batch under ``vmap``) and ``njmax``
   (constraint rows per world) are not in the MJCF; :func:`buffer_sizes` takes them from
   the scene (MJX's own fixed contact and constraint layout per world) times the batch.
+  A contact sensor's match buffer (``contact_sensor_maxmatch``) is a world's contacts.
 * the solver's "iterations limit reached" print is switched off: ``impl='jax'`` runs the
   same fixed ``opt.iterations`` without a message (tests/test_warp.py compares them).
 """
@@ -80,10 +81,15 @@ def announce(impl: str, device=None, stream=None) -> None:
     print(notice(impl, device), file=sys.stderr if stream is None else stream, flush=True)
 
 
-def put_model_warp(mj_model, device=None):
+def put_model_warp(mj_model, device=None, contacts_per_world=None):
     """``mjx.put_model(mj_model, impl='warp')`` that runs without ``JAX_ENABLE_X64``
     (Python-int fields of the Warp model beyond int32 held as ``numpy.int64``, see the
-    module doc) and without the solver-iteration print."""
+    module doc) and without the solver-iteration print.
+
+    A contact sensor matches at most ``contacts_per_world`` contacts (default: the
+    scene's, :func:`buffer_sizes`; mujoco_warp's default is 64): its per-world match
+    buffers are that long, and a world with more matches sets the ``CONTACT_MATCH``
+    overflow bit, which :func:`buffer_overflow_bits` reports."""
     import dataclasses
 
     from mujoco import mjx
@@ -98,8 +104,11 @@ def put_model_warp(mj_model, device=None):
             big[f.name] = np.int64(v)
     if big:
         mx = mx.replace(_impl=impl.replace(**big))
+    if contacts_per_world is None:
+        contacts_per_world = buffer_sizes(mj_model)[0]
     return mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(
-        warn_overflow=int(mx.opt._impl.warn_overflow) & ~_iterations_flag())))
+        warn_overflow=int(mx.opt._impl.warn_overflow) & ~_iterations_flag(),
+        contact_sensor_maxmatch=max(1, int(contacts_per_world)))))
 
 
 def buffer_overflow_bits() -> int:

@@ -267,12 +267,14 @@
     <framequat name="trunk_quat" objtype="site" objname="imu"/>
     <gyro name="trunk_gyro" site="imu"/>
     <velocimeter name="trunk_vel" site="imu"/>
-    <!-- Foot contacts (any geom: floor or obstacle): number of contacts found (>=1 means touching). -->
-    <contact name="LF_foot_contact" geom1="LF_foot" data="found" reduce="mindist" num="1"/>
-    <contact name="RF_foot_contact" geom1="RF_foot" data="found" reduce="mindist" num="1"/>
-    <contact name="LH_foot_contact" geom1="LH_foot" data="found" reduce="mindist" num="1"/>
-    <contact name="RH_foot_contact" geom1="RH_foot" data="found" reduce="mindist" num="1"/>
-    <contact name="trunk_contact" geom1="trunk_collision" data="found" reduce="mindist" num="1"/>
+    <!-- Foot contacts (any geom: floor or obstacle): number of contacts found (>=1 means touching).
+         No reduce: "found" counts every matching contact whatever the reduction, and
+         without one MJX and MuJoCo Warp skip sorting the matches each step. -->
+    <contact name="LF_foot_contact" geom1="LF_foot" data="found" num="1"/>
+    <contact name="RF_foot_contact" geom1="RF_foot" data="found" num="1"/>
+    <contact name="LH_foot_contact" geom1="LH_foot" data="found" num="1"/>
+    <contact name="RH_foot_contact" geom1="RH_foot" data="found" num="1"/>
+    <contact name="trunk_contact" geom1="trunk_collision" data="found" num="1"/>
   </sensor>
 
   <!-- Standing pose: Sony stance J1 = J2 = 0, J3 = 30 deg; trunk placed so the feet

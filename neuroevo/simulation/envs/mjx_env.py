@@ -103,10 +103,11 @@ class MjxEnv:
         device = jax.local_devices()[0]
         self.physics = physics_lib.resolve(physics, device)
         if self.physics == "warp":
-            self.mjx_model = physics_lib.put_model_warp(m, device=device)
             nc, nj = physics_lib.buffer_sizes(m)
             self.contacts_per_world = int(contacts_per_world or nc)
             self.constraints_per_world = int(constraints_per_world or nj)
+            self.mjx_model = physics_lib.put_model_warp(
+                m, device=device, contacts_per_world=self.contacts_per_world)
         else:
             self.mjx_model = mjx.put_model(m, device=device)
             self.contacts_per_world = self.constraints_per_world = None
