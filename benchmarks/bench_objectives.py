@@ -40,6 +40,8 @@ VARIANTS: dict[str, dict] = {
     "widen70": dict(objective="mean-std", objective_k=1.0, dr_widen_generations=70),
     # mean-std1 with a new best confirmed on 8 fresh starts instead of 4
     "confirm8": dict(objective="mean-std", objective_k=1.0, confirm_starts=8),
+    # mean-std1 over 4 starts a team instead of 2 (twice the evaluations a generation)
+    "starts4": dict(objective="mean-std", objective_k=1.0, starts=4),
 }
 #: today's nominal run (``--nominal``), the reference the robust runs are compared with
 REFERENCE = {"nominal": "NOMINAL"}
