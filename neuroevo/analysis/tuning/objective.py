@@ -38,6 +38,8 @@ stage's ``select="validated"`` keeps the ES centre that does best there.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from neuroevo.analysis.tuning.space import ParamSpace
@@ -134,7 +136,8 @@ class SpeedObjective:
             elif k == "fallen":
                 res[k] = v.max(0)
             else:
-                with np.errstate(all="ignore"):
+                with warnings.catch_warnings():   # a column NaN on every robot stays NaN
+                    warnings.simplefilter("ignore", RuntimeWarning)
                     res[k] = np.nanmean(v, 0) if np.isfinite(v).any() else v[0]
         return res
 
