@@ -243,6 +243,22 @@ def test_protocol_reach_rule_and_turn_radius():
     np.testing.assert_allclose(radii, 0.4, rtol=1e-4)
 
 
+def test_protocol_on_randomised_robots():
+    """--dr: each trial runs the robot its key draws; zero-width ranges give the nominal
+    figures bit for bit, weaker motors other ones."""
+    from neuroevo.analysis import ball_protocol as bp
+    from neuroevo.simulation import randomization as rnd
+
+    c = _controller(ball_network(0, steer=0.0))
+    kw = dict(bearings_deg=(0.0,), trials=2, distance=1.0, limit_s=0.8, moving_s=0.2)
+    nominal = bp.ball_protocol(c, **kw)
+    same = bp.ball_protocol(c, randomization=rnd.as_arrays(rnd.Ranges(torque=(1.0, 1.0))), **kw)
+    weak = bp.ball_protocol(c, randomization=rnd.as_arrays(rnd.Ranges(torque=(0.3, 0.4))), **kw)
+    assert same["straight_speed_cm_s"] == nominal["straight_speed_cm_s"]
+    assert same["moving_mean_distance_m"] == nominal["moving_mean_distance_m"]
+    assert weak["straight_speed_cm_s"] != nominal["straight_speed_cm_s"]
+
+
 # ------------------------------------------------------------------ the MJX rollout's task
 #: MJX (float32) vs C MuJoCo (float64), the same jitted network tick, 150 ticks, 4 walking
 #: networks with random tropism weights, balls reached 0 / 4 / 6 / 1 times. MEASURED:

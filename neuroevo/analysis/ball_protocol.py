@@ -47,13 +47,13 @@ TARGETS = {
 }
 
 
-def _run(genome, spec, env, task, n_ticks, keys):
+def _run(genome, spec, env, task, n_ticks, keys, ranges=None):
     from neuroevo.core import network
     from neuroevo.simulation.backends.cmujoco import CMujocoRollout
 
     p = keys.shape[0]
     fn = CMujocoRollout(env, spec, n_ticks, task=task, common_random_numbers=False)
-    res = fn(network.stack([genome] * p), keys, 0.0)
+    res = fn(network.stack([genome] * p), keys, 0.0, ranges)
     return res, task.trace
 
 
@@ -84,10 +84,13 @@ def ball_protocol(ctrl, *, bearings_deg=tuple(np.linspace(-90.0, 90.0, 9)), tria
                   moving_speed: float = 0.15, moving_radius: float = 1.0, seed: int = 0,
                   scene: str = "ers7_ball.xml", init_noise: float = 0.02,
                   camera: tropism.CameraOptions = tropism.CameraOptions(),
-                  turn_window_s: float = 2.0, keep_traces: bool = False) -> dict:
+                  turn_window_s: float = 2.0, keep_traces: bool = False,
+                  randomization=None) -> dict:
     """The protocol's figures (module docstring) of a follow-ball controller (Controller,
     dict or path). ``keep_traces``: also return the recorded paths under ``"traces"``
-    (numpy; for :func:`top_view`)."""
+    (numpy; for :func:`top_view`). ``randomization``: None (the nominal robot) or
+    :class:`neuroevo.simulation.randomization.Ranges`: each trial runs its own robot and
+    delays, drawn from its key (:func:`randomization.sample`)."""
     from neuroevo.core import export
 
     c = export.as_controller(ctrl)
@@ -100,10 +103,10 @@ def ball_protocol(ctrl, *, bearings_deg=tuple(np.linspace(-90.0, 90.0, 9)), tria
     keys = jax.random.split(jax.random.PRNGKey(seed), nb * trials + trials)
     r = _bearing_trials(genome, spec, env, bearings, trials, distance, start,
                         int(round(limit_s * hz)), np.asarray(keys[:nb * trials]), camera,
-                        turn_window_s)
+                        turn_window_s, randomization)
     per, reached, hit, radii = r["per"], r["reached"], r["hit"], r["radii"]
     mres, mtr = _moving_ball(genome, spec, env, start, moving_speed, moving_radius,
-                             moving_s, camera, np.asarray(keys[nb * trials:]))
+                             moving_s, camera, np.asarray(keys[nb * trials:]), randomization)
     reached_shares = [p["share_reached"] for p in per]
     out = {
         "controller": str(c.source), "scene": scene, "seed": seed, "trials": trials,
@@ -136,7 +139,7 @@ def ball_protocol(ctrl, *, bearings_deg=tuple(np.linspace(-90.0, 90.0, 9)), tria
 
 
 def _bearing_trials(genome, spec, env, bearings, trials, distance, start, n, keys, camera,
-                    turn_window_s) -> dict:
+                    turn_window_s, ranges=None) -> dict:
     """The bearing trials (module docstring; ``n`` ticks, one of ``keys`` each) and their
     figures: ``per`` (one row per bearing), ``radii`` (the turning radii), ``paths`` (the
     trunk paths until reached or fallen), ``speeds`` (straight ahead, cm/s), ``balls``
@@ -147,7 +150,7 @@ def _bearing_trials(genome, spec, env, bearings, trials, distance, start, n, key
     b = np.radians(np.repeat(bearings, trials))
     balls = (start + distance * np.stack([np.cos(b), np.sin(b)], 1))[:, None, :]
     task = ball.BallTask(env.mj_model, balls=balls, record=True, camera=camera)
-    res, tr = _run(genome, spec, env, task, n, keys)
+    res, tr = _run(genome, spec, env, task, n, keys, ranges)
     fallen = np.asarray(res.fallen)
     fell_at = np.where(fallen, np.asarray(res.ticks), n)
     hit = _first(tr.reached >= 1)
@@ -181,7 +184,7 @@ def _bearing_trials(genome, spec, env, bearings, trials, distance, start, n, key
 
 
 def _moving_ball(genome, spec, env, start, moving_speed, moving_radius, moving_s, camera,
-                 keys):
+                 keys, ranges=None):
     """The moving-ball runs (module docstring): their rollout result and trace."""
     hz = ers7.CONTROL_HZ
     w = moving_speed / moving_radius
@@ -190,7 +193,7 @@ def _moving_ball(genome, spec, env, start, moving_speed, moving_radius, moving_s
         return start + moving_radius * np.array([math.cos(w * t_s), math.sin(w * t_s)])
 
     mtask = ball.BallTask(env.mj_model, path=path, record=True, camera=camera)
-    return _run(genome, spec, env, mtask, int(round(moving_s * hz)), keys)
+    return _run(genome, spec, env, mtask, int(round(moving_s * hz)), keys, ranges)
 
 
 def top_view(result: dict, path) -> Path:

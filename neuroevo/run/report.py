@@ -389,9 +389,14 @@ def readme_results(root=None) -> str:
         if stages > 1:
             made += f" (tuning stage {stages} of {stages})"
         ball_file = files[0].with_name(files[0].stem + ".protocol.json")
+        dr_file = files[0].with_name(files[0].stem + ".protocol_dr.json")
         if sp is None and ball_file.is_file():   # a follow-ball controller: its protocol
             speed = (f"follow-ball, see [`{ball_file.name}`]"
                      f"({ball_file.relative_to(root).as_posix()})")
+            if dr_file.is_file():      # and the protocol on randomised robots
+                share = json.loads(dr_file.read_text())["share_reached"]
+                worst = (f"randomised robots: {100 * share:.0f} % of the balls reached, see "
+                         f"[`{dr_file.name}`]({dr_file.relative_to(root).as_posix()})")
         elif sp is None:
             speed = "not measured"
         else:

@@ -28,6 +28,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MJCF ball scene: a path or a name in models/ (default: ers7_ball.xml)")
     p.add_argument("--noise", type=float, default=0.02,
                    help="initial joint-angle perturbation U(-noise, noise), rad (default: 0.02)")
+    p.add_argument("--dr", action="store_true",
+                   help="every trial on its own randomised robot: the default run's domain "
+                        "randomisation and delays (the robustness section's ranges, no "
+                        "obstacles), drawn from the trial's key (default: off, the "
+                        "nominal robot)")
     p.add_argument("--out", type=Path, default=None,
                    help="write the figures as JSON here (default: unset, not written)")
     p.add_argument("--plot", type=Path, default=None,
@@ -47,16 +52,23 @@ def main(argv=None) -> int:
         ap.error(f"--trials {args.trials}: allowed >= 1")
     if not 0 <= args.noise <= 0.5:
         ap.error(f"--noise {args.noise}: allowed 0 .. 0.5 rad")
+    ranges = None
+    if args.dr:
+        from neuroevo.run import config
+        from neuroevo.simulation import randomization
+        ranges = randomization.from_config(config.RunConfig(obstacle_height_min=1.0))
     try:
         res = ball_protocol.ball_protocol(args.controller, trials=args.trials, seed=args.seed,
                                           scene=args.scene, init_noise=args.noise,
-                                          keep_traces=args.plot is not None)
+                                          keep_traces=args.plot is not None,
+                                          randomization=ranges)
     except (ControllerFormatError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if args.plot is not None:
         res["plot"] = repo_relative(ball_protocol.top_view(res, args.plot))
     res.pop("traces", None)
+    res["randomized"] = bool(args.dr)
     res["controller"] = repo_relative(res["controller"])
     res["command"] = command_line("ball_protocol", [
         repo_relative(a) if Path(a).exists() else a for a in argv])
