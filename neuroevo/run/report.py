@@ -361,6 +361,22 @@ def _network_key(p: Path) -> str:
     return json.dumps(d, sort_keys=True)
 
 
+def _ball_cells(path: Path, root: Path):
+    """(speed cell, worst-case cell or None) of a follow-ball controller ``path``: links
+    to its protocol file and the share of balls its protocol on randomised robots
+    reached; None without a protocol file."""
+    ball_file = path.with_name(path.stem + ".protocol.json")
+    dr_file = path.with_name(path.stem + ".protocol_dr.json")
+    if not ball_file.is_file():
+        return None
+    speed = f"follow-ball, see [`{ball_file.name}`]({ball_file.relative_to(root).as_posix()})"
+    if not dr_file.is_file():
+        return speed, None
+    share = json.loads(dr_file.read_text())["share_reached"]
+    return speed, (f"randomised robots: {100 * share:.0f} % of the balls reached, see "
+                   f"[`{dr_file.name}`]({dr_file.relative_to(root).as_posix()})")
+
+
 def readme_results(root=None) -> str:
     """The results section of README.md (between :data:`README_BEGIN` and
     :data:`README_END`, markers included), generated from the controller files in
@@ -388,15 +404,9 @@ def readme_results(root=None) -> str:
         made = f"`{_cell(_short_command(cmd))}`" if cmd else "not recorded"
         if stages > 1:
             made += f" (tuning stage {stages} of {stages})"
-        ball_file = files[0].with_name(files[0].stem + ".protocol.json")
-        dr_file = files[0].with_name(files[0].stem + ".protocol_dr.json")
-        if sp is None and ball_file.is_file():   # a follow-ball controller: its protocol
-            speed = (f"follow-ball, see [`{ball_file.name}`]"
-                     f"({ball_file.relative_to(root).as_posix()})")
-            if dr_file.is_file():      # and the protocol on randomised robots
-                share = json.loads(dr_file.read_text())["share_reached"]
-                worst = (f"randomised robots: {100 * share:.0f} % of the balls reached, see "
-                         f"[`{dr_file.name}`]({dr_file.relative_to(root).as_posix()})")
+        ball = _ball_cells(files[0], root) if sp is None else None
+        if ball is not None:     # a follow-ball controller: its protocols
+            speed, worst = ball[0], ball[1] or worst
         elif sp is None:
             speed = "not measured"
         else:
