@@ -76,6 +76,30 @@ def add_model_flags(ap, scene="ers7_obstacles.xml") -> None:
                          "(default: %(default)s)")
 
 
+def add_gpu_batch_flags(ap) -> None:
+    """``--pops`` and ``--timestep``: the worlds of one batch and the physics step, by
+    default the gpu preset's (its static rows, :func:`static_rows`, and its step)."""
+    from neuroevo.run import config
+
+    gpu = config.from_preset("gpu")
+    ap.add_argument("--pops", type=int, default=None,
+                    help="worlds (default: the gpu preset's batch)")
+    ap.add_argument("--timestep", type=float, default=gpu.timestep or 0.002,
+                    help="physics step, s (default: the gpu preset's, %(default)s)")
+
+
+def sorted_contact_sensors(mj_model):
+    """A copy of ``mj_model`` whose contact sensors sort their matches by distance
+    (``reduce="mindist"``; the ERS-7 model's count them unsorted, the same "found")."""
+    import copy
+
+    import mujoco
+
+    m = copy.copy(mj_model)
+    m.sensor_intprm[m.sensor_type == mujoco.mjtSensor.mjSENS_CONTACT, 1] = 1
+    return m
+
+
 def add_name_flag(ap, default=None, tail=" (default: %(default)s)") -> None:
     """``--name``: the result file's name for :func:`save`; ``tail`` ends its help (the
     default, and what ``--smoke`` appends)."""

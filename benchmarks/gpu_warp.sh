@@ -56,7 +56,7 @@ case "$MODE" in
       > "$OUT/throughput.txt" 2>&1
     echo "evolve done $(date +%T)" >> "$OUT/versions.txt" ;;
   profile)
-    python3 benchmarks/warp_profile.py --nworld "$POP" --timestep "$DT" --trace \
+    python3 benchmarks/warp_profile.py --pops "$POP" --timestep "$DT" --trace \
       --name warp_profile > "$OUT/profile.txt" 2>&1
     echo "profile rc=$? $(date +%T)" >> "$OUT/versions.txt"
     python3 benchmarks/warp_overhead.py --pops "$POP" --ticks "$TICKS" --timestep "$DT" \

@@ -37,7 +37,8 @@ from __future__ import annotations
 
 import argparse
 
-from common import add_name_flag, coevo_state, device_info, save, static_rows, table, timed
+from common import (add_gpu_batch_flags, add_name_flag, coevo_state, device_info, save,
+                    sorted_contact_sensors, static_rows, table, timed)
 
 MODES = ("rollout", "rollout-hold-all", "rollout-unroll", "rollout-ticks4",
          "rollout-staged", "rollout-staged-ex", "rollout-maxmatch64", "rollout-sap",
@@ -54,19 +55,14 @@ def _broadphase(name):
     return int(getattr(wtypes.BroadphaseType, name))
 
 
-def sorted_contact_sensors(env):
+def sorted_sensor_model(env):
     """The env's physics model with its contact sensors' matches sorted by distance
-    (``reduce`` = mindist), put on the device as the env puts its own."""
-    import copy
-
-    import mujoco
+    (:func:`common.sorted_contact_sensors`), put on the device as the env puts its own."""
     from mujoco import mjx
 
     from neuroevo.core import physics
 
-    m = copy.copy(env.mj_model)
-    contact = m.sensor_type == mujoco.mjtSensor.mjSENS_CONTACT
-    m.sensor_intprm[contact, 1] = 1
+    m = sorted_contact_sensors(env.mj_model)
     if env.physics == "warp":
         return physics.put_model_warp(m, contacts_per_world=env.contacts_per_world)
     return mjx.put_model(m)
@@ -108,12 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     gpu = config.from_preset("gpu")
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--pops", type=int, default=None,
-                    help="worlds (default: the gpu preset's batch)")
+    add_gpu_batch_flags(ap)
     ap.add_argument("--ticks", type=int, default=gpu.n_ticks,
                     help="control ticks (default: the gpu preset's, %(default)s)")
-    ap.add_argument("--timestep", type=float, default=gpu.timestep or 0.002,
-                    help="physics step, s (default: the gpu preset's, %(default)s)")
     ap.add_argument("--physics", default="jax,warp",
                     help="comma-separated: jax, warp (default: %(default)s)")
     ap.add_argument("--modes", default=",".join(MODES),
@@ -165,7 +158,7 @@ def main(argv=None):
                 name, value = OPTION_MODES[mode]
                 env.mjx_model = with_warp_option(model, name, value(env))
             if mode == "rollout-sorted":
-                env.mjx_model = sorted_contact_sensors(env)
+                env.mjx_model = sorted_sensor_model(env)
             env.unroll = (1 if unroll is True else True) if mode == "rollout-unroll" else unroll
             env.tick_unroll = 4 if mode == "rollout-ticks4" else 1
             saved = ers7.hold_last_finite      # the hold the env's step traces with
@@ -180,7 +173,7 @@ def main(argv=None):
             x = jax.tree_util.tree_leaves(out)[0]
             if mode == "rollout":
                 plain[impl] = x
-            same = (mode.startswith("rollout") and impl in plain
+            same = (mode.startswith("rollout") and mode != "rollout" and impl in plain
                     and x.shape == plain[impl].shape)
             robot_s = pops * args.ticks / ers7.CONTROL_HZ
             rows.append(dict(physics=impl, mode=mode, unroll=str(env.unroll),

@@ -23,29 +23,24 @@ mean trunk height after the steps (the variants simulate the same robots). Saved
 benchmarks/results/<name>.json (or $BENCH_OUT).
 
     python benchmarks/warp_profile.py --trace                 # on a GPU
-    python benchmarks/warp_profile.py --nworld 4 --steps 5    # CPU: seconds
+    python benchmarks/warp_profile.py --pops 4 --steps 5      # CPU: seconds
 """
 from __future__ import annotations
 
 import argparse
 import time
 
-from common import add_name_flag, device_info, save, static_rows, table
+from common import (add_gpu_batch_flags, add_name_flag, device_info, save,
+                    sorted_contact_sensors, static_rows, table)
 
 VARIANTS = ("default", "maxmatch64", "sorted", "sap-tile", "sap-segmented", "njmax-half")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from neuroevo.run import config
-
-    gpu = config.from_preset("gpu")
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--nworld", type=int, default=None,
-                    help="worlds (default: the gpu preset's batch)")
+    add_gpu_batch_flags(ap)
     ap.add_argument("--steps", type=int, default=500, help="timed steps (default: %(default)s)")
-    ap.add_argument("--timestep", type=float, default=gpu.timestep or 0.002,
-                    help="physics step, s (default: the gpu preset's, %(default)s)")
     ap.add_argument("--scene", default="ers7_obstacles.xml",
                     help="scene in models/ or a path (default: %(default)s)")
     ap.add_argument("--variants", default=",".join(VARIANTS),
@@ -68,20 +63,15 @@ def _flat_trace(trace, prefix="", out=None):
 
 def run_variant(variant, mj_model, nworld, steps, trace, wp, mjw, warp_util, np):
     """One variant's row (and its stage trace, ms per step, when ``trace``)."""
-    from neuroevo.core import physics
     from mujoco.mjx.third_party.mujoco_warp._src import types as wtypes
 
-    import copy
-
-    import mujoco
+    from neuroevo.core import physics
 
     nc, nj = physics.buffer_sizes(mj_model)
     if variant == "sorted":
-        mj_model = copy.copy(mj_model)
-        mj_model.sensor_intprm[mj_model.sensor_type == mujoco.mjtSensor.mjSENS_CONTACT, 1] = 1
+        mj_model = sorted_contact_sensors(mj_model)
     m = mjw.put_model(mj_model)
-    m.opt.warn_overflow = int(m.opt.warn_overflow) & ~(
-        int(wtypes.OverflowType.ITERATIONS) | int(wtypes.OverflowType.LS_ITERATIONS))
+    m.opt.warn_overflow = int(m.opt.warn_overflow) & ~physics.iteration_overflow_bits()
     m.opt.contact_sensor_maxmatch = 64 if variant == "maxmatch64" else nc
     if variant == "sap-tile":
         m.opt.broadphase = wtypes.BroadphaseType.SAP_TILE
@@ -136,7 +126,7 @@ def main(argv=None):
     bad = [v for v in variants if v not in VARIANTS]
     if bad:
         ap.error(f"--variants {bad}: allowed {VARIANTS}")
-    nworld = args.nworld or static_rows(config.from_preset("gpu"))
+    nworld = args.pops or static_rows(config.from_preset("gpu"))
 
     import numpy as np
     import warp as wp

@@ -254,6 +254,7 @@ def test_protocol_on_randomised_robots():
     nominal = bp.ball_protocol(c, **kw)
     same = bp.ball_protocol(c, randomization=rnd.as_arrays(rnd.Ranges(torque=(1.0, 1.0))), **kw)
     weak = bp.ball_protocol(c, randomization=rnd.as_arrays(rnd.Ranges(torque=(0.3, 0.4))), **kw)
+    assert (nominal["randomized"], same["randomized"]) == (False, True)
     assert same["straight_speed_cm_s"] == nominal["straight_speed_cm_s"]
     assert same["moving_mean_distance_m"] == nominal["moving_mean_distance_m"]
     assert weak["straight_speed_cm_s"] != nominal["straight_speed_cm_s"]

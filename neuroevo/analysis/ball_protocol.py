@@ -110,6 +110,7 @@ def ball_protocol(ctrl, *, bearings_deg=tuple(np.linspace(-90.0, 90.0, 9)), tria
     reached_shares = [p["share_reached"] for p in per]
     out = {
         "controller": str(c.source), "scene": scene, "seed": seed, "trials": trials,
+        "randomized": randomization is not None,
         "distance_m": distance, "limit_s": limit_s, "reach_m": ball.REACH_RADIUS,
         "camera": {k: float(v) for k, v in camera._asdict().items()},
         "bearings": per,

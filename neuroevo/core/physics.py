@@ -107,7 +107,7 @@ def put_model_warp(mj_model, device=None, contacts_per_world=None):
     if contacts_per_world is None:
         contacts_per_world = buffer_sizes(mj_model)[0]
     return mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(
-        warn_overflow=int(mx.opt._impl.warn_overflow) & ~_iterations_flag(),
+        warn_overflow=int(mx.opt._impl.warn_overflow) & ~iteration_overflow_bits(),
         contact_sensor_maxmatch=max(1, int(contacts_per_world)))))
 
 
@@ -119,7 +119,10 @@ def buffer_overflow_bits() -> int:
     return int(O.ALL) & ~int(O.ITERATIONS | O.LS_ITERATIONS | O.BADQACC)
 
 
-def _iterations_flag() -> int:
+def iteration_overflow_bits() -> int:
+    """The bits of mujoco_warp's ``overflow`` mask (and of ``opt.warn_overflow``) for the
+    solver's and the line search's iteration limits (not buffer overflows: the solver
+    runs a fixed ``opt.iterations``, as ``impl='jax'`` does)."""
     from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
     return int(OverflowType.ITERATIONS) | int(OverflowType.LS_ITERATIONS)
 

@@ -68,7 +68,6 @@ def main(argv=None) -> int:
     if args.plot is not None:
         res["plot"] = repo_relative(ball_protocol.top_view(res, args.plot))
     res.pop("traces", None)
-    res["randomized"] = bool(args.dr)
     res["controller"] = repo_relative(res["controller"])
     res["command"] = command_line("ball_protocol", [
         repo_relative(a) if Path(a).exists() else a for a in argv])
