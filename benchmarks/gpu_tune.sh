@@ -14,6 +14,8 @@
 #   tuned-k1   from experiments/results/ers7_tuned.json, score mean - 1 std
 #   cpu-k1     from experiments/results/ers7_cpu_tuned.json, score mean - 1 std
 #   tuned-k05  from experiments/results/ers7_tuned.json, score mean - 0.5 std
+#   cpu-k1-wide  as cpu-k1, with the no-load speed drawn x0.8-1.2 and kp x0.5-1.5: the
+#              ranges then hold every single change of the robustness report
 # The wheels (mujoco, mujoco-mjx, warp-lang) must be installed first (device-wheels).
 set -u
 OUT=${1:?out dir}; V=${2:?variant}
@@ -22,7 +24,8 @@ case "$V" in
   tuned-k1)  ARGS="experiments/results/ers7_tuned.json --score-k 1" ;;
   cpu-k1)    ARGS="experiments/results/ers7_cpu_tuned.json --score-k 1" ;;
   tuned-k05) ARGS="experiments/results/ers7_tuned.json --score-k 0.5" ;;
-  *) echo "unknown variant $V (tuned-k1, cpu-k1, tuned-k05)" >&2; exit 2 ;;
+  cpu-k1-wide) ARGS="experiments/results/ers7_cpu_tuned.json --score-k 1 --dr-range speed=0.8,1.2 --dr-range kp=0.5,1.5" ;;
+  *) echo "unknown variant $V (tuned-k1, cpu-k1, tuned-k05, cpu-k1-wide)" >&2; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.csv" 2>&1
 python3 experiments/tune.py $ARGS --out "$OUT/$V.json" --tune-pop 256 --episodes 16 --dr \
