@@ -32,14 +32,14 @@ import numpy as np
 from neuroevo.analysis.config import TuningSection
 from neuroevo.analysis.tuning.es import centered_ranks, es_optimize
 from neuroevo.analysis.tuning.objective import (FALL_SCORE, VALIDATION_STREAM, WORST_SCORE,
-                                                SpeedObjective, make_speed_objective,
-                                                ranges_dict)
+                                                BallObjective, SpeedObjective,
+                                                make_speed_objective, ranges_dict)
 from neuroevo.analysis.tuning.ring import ring_info, ring_of
 from neuroevo.analysis.tuning.space import (DEFAULT_GROUPS, DEFAULT_SCALES, FREQ_BOUNDS, GROUPS,
                                    ParamSpace)
 from neuroevo.core import export
 from neuroevo.core.files import repo_relative
-from neuroevo.simulation import episode
+from neuroevo.simulation import ball, episode
 from neuroevo.simulation.backends import device_description
 from neuroevo.simulation.envs import ers7
 
@@ -48,7 +48,8 @@ __all__ = [
     "ring_info", "ParamSpace",
     "centered_ranks", "es_optimize", "make_speed_objective", "tune",
     # also re-exported (used by name elsewhere): the other pieces' public names
-    "FREQ_BOUNDS", "ring_of", "SpeedObjective", "ranges_dict", "VALIDATION_STREAM",
+    "FREQ_BOUNDS", "ring_of", "SpeedObjective", "BallObjective", "ranges_dict",
+    "VALIDATION_STREAM",
 ]
 
 
@@ -67,7 +68,9 @@ def tune(ctrl, iterations: int = TuningSection.tune_iterations,   # the tuning s
          validate_robots: int = 16, validate_every: int = 10):
     """Tune a controller's continuous parameters with OpenAI-ES + Adam.
 
-    ctrl: Controller / dict / JSON path (a controller of the ERS-7). scene: the MJCF the
+    ctrl: Controller / dict / JSON path (a controller of the ERS-7; with tropism inputs it
+      is tuned on the follow-ball task, :class:`BallObjective`, the nominal robot, its
+      "tropism" group added, runup_s and drift_weight unused). scene: the MJCF the
       objective simulates (a name in ``models/`` or a path); None = the controller's
       ``model``, the scene its speed protocol measures on (the main job's: the flat one).
     iterations, pop_size (even), sigma (normalised units), lr (Adam), seed: the ES
@@ -92,14 +95,12 @@ def tune(ctrl, iterations: int = TuningSection.tune_iterations,   # the tuning s
     "params" (raw values), "param_names", "config", "wall_s", "freq_hz_before/after").
     """
     t0 = time.perf_counter()
-    c = export.as_controller(ctrl)
-    space = ParamSpace(c, groups=groups, scales=scales, tie=tie)
-    scene = episode.controller_model_path(c) if scene is None else ers7.resolve_model_path(scene)
     settings = dict(episode_s=episode_s, runup_s=runup_s, drift_weight=drift_weight,
                     init_noise=init_noise, episodes=episodes, randomization=randomization,
                     dr_nominal=dr_nominal, score_k=score_k)   # recorded in config
-    objective, used_backend = _objective(objective, space, backend=backend, nthread=nthread,
-                                         scene=scene, physics=physics, **settings)
+    c, space, groups, scene, task, (objective, used_backend) = _setup(
+        ctrl, objective, groups, scales, tie, scene, select, settings, backend=backend,
+        nthread=nthread, physics=physics)
     validation = _validation(objective, select, validate_robots, validate_every, seed, settings)
     theta, rows = es_optimize(objective, np.zeros(space.dim), iterations, pop_size, sigma, lr,
                               seed, weight_decay=weight_decay, select=select,
@@ -109,18 +110,47 @@ def tune(ctrl, iterations: int = TuningSection.tune_iterations,   # the tuning s
     config = _stage_config(space, iterations=iterations, pop_size=pop_size, sigma=sigma, lr=lr,
                            seed=seed, backend=used_backend, groups=groups, tie=tie,
                            weight_decay=weight_decay, select=select, lr_final=lr_final,
-                           sigma_final=sigma_final, scene=scene, **settings)
+                           sigma_final=sigma_final, scene=scene, **settings, **task)
     tuned = space.controller(theta, metadata=_tuned_metadata(c, space, theta, rows, wall, config))
     return tuned, _history(space, theta, rows, config, wall, objective)
 
 
-def _objective(objective, space, **kw):
+def _setup(ctrl, objective, groups, scales, tie, scene, select, settings, **kw):
+    """The stage's controller, parameter space, groups, scene, task entry of the config
+    ({} or ``{"task": "follow-ball"}``) and ``(objective, backend)`` (:func:`_objective`)."""
+    c = export.as_controller(ctrl)
+    follow = ball.is_ball_controller(c)
+    groups = tuple(groups) + (("tropism",) if follow and "tropism" not in groups else ())
+    space = ParamSpace(c, groups=groups, scales=scales, tie=tie)
+    scene = episode.controller_model_path(c) if scene is None else ers7.resolve_model_path(scene)
+    if follow:
+        _check_ball_settings(select, settings)
+    return (c, space, groups, scene, {"task": "follow-ball"} if follow else {},
+            _objective(objective, space, follow, scene=scene, **kw, **settings))
+
+
+def _objective(objective, space, follow, **kw):
     """``(objective, "custom objective")`` for a given objective, else the physics objective
-    (:func:`make_speed_objective` with ``kw``) and its backend."""
+    (:func:`make_speed_objective` with ``kw``, or :class:`BallObjective` for a follow-ball
+    controller) and its backend."""
     if objective is not None:
         return objective, "custom objective"
-    objective = make_speed_objective(space, **kw)
+    if follow:
+        objective = BallObjective(space, **{k: kw[k] for k in (
+            "backend", "episode_s", "episodes", "scene", "init_noise", "nthread", "physics")})
+    else:
+        objective = make_speed_objective(space, **kw)
     return objective, objective.backend
+
+
+def _check_ball_settings(select, settings):
+    """ValueError for the speed objective's settings that a follow-ball tuning lacks."""
+    if settings["randomization"] is not None or select == "validated":
+        raise ValueError("a follow-ball controller is tuned on the nominal robot: "
+                         "randomization and select='validated' are not available for it")
+    if settings["score_k"] or settings["dr_nominal"]:
+        raise ValueError("a follow-ball controller's score is the mean over its episodes: "
+                         "score_k and dr_nominal are not available for it")
 
 
 def _validation(objective, select, robots, every, seed, settings):

@@ -45,7 +45,7 @@ import numpy as np
 from neuroevo.analysis.tuning.space import ParamSpace
 
 __all__ = ["FALL_SCORE", "WORST_SCORE", "VALIDATION_STREAM", "SpeedObjective",
-           "make_speed_objective", "ranges_dict"]
+           "BallObjective", "make_speed_objective", "ranges_dict"]
 
 #: Score of a fallen individual (plus up to 10 for the time it stayed up).
 FALL_SCORE = -1000.0
@@ -184,6 +184,50 @@ class SpeedObjective:
         rows = np.repeat(np.asarray(keys), p, axis=0)
         out = self.episode(tiled, rows)
         return [{k: v[i * p:(i + 1) * p] for k, v in out.items()} for i in range(e)]
+
+
+class BallObjective:
+    """``f(thetas, key) -> {"score", "progress_m", "fallen"}`` of a follow-ball controller
+    (:mod:`neuroevo.simulation.ball`): a candidate's score is the task's fitness (eq. 2
+    with the progress toward the balls, ``alpha`` its direction-change weight), the mean
+    over ``episodes`` episodes of ``episode_s`` s, each with its own ball draws and start;
+    common random numbers: every candidate of an iteration meets the same draws (one
+    population rollout, the candidates repeated once per episode). A diverged simulation
+    scores ``WORST_SCORE``; a fall ends the episode's progress, as in evolution."""
+
+    def __init__(self, space: ParamSpace, backend="auto", episode_s=8.0, episodes=4,
+                 scene="ers7_ball.xml", alpha=0.05, init_noise=0.02, nthread=None,
+                 physics="auto", square="signed"):
+        from neuroevo.core import physics as physics_lib
+        from neuroevo.simulation import backends, ball
+        from neuroevo.simulation.envs import ers7
+
+        if episodes < 1:
+            raise ValueError(f"episodes = {episodes}: allowed >= 1")
+        self.space, self.episodes, self.alpha = space, int(episodes), float(alpha)
+        self.backend = backends.resolve_backend(backend)
+        impl = physics_lib.resolve(physics) if self.backend == "mjx" else "jax"
+        self.env = ers7.ERS7Env(scene=scene, init_noise=float(init_noise), physics=impl)
+        kw = {"nthread": nthread} if (self.backend == "cmujoco" and nthread) else {}
+        self.full = backends.make_population_rollout(
+            self.backend, self.env, space.spec, int(round(episode_s / self.env.dt)),
+            task=ball.BallTask(self.env.mj_model), square=square, **kw)
+        self.evaluations = 0
+
+    def __call__(self, thetas, key):
+        import jax
+
+        genomes = self.space.genomes(thetas)
+        p, e = int(np.shape(genomes.bias)[0]), self.episodes
+        tiled = jax.tree.map(lambda x: np.concatenate([np.asarray(x)] * e), genomes)
+        rows = np.repeat(np.asarray(jax.random.split(key, e)), p, axis=0)
+        r = self.full(tiled, rows, self.alpha)
+        valid = np.asarray(r.valid, bool).reshape(e, p)
+        fit = np.where(valid, np.asarray(r.fitness, np.float64).reshape(e, p), WORST_SCORE)
+        self.evaluations += e * p
+        return {"score": fit.mean(0),
+                "progress_m": np.asarray(r.distance, np.float64).reshape(e, p).mean(0),
+                "fallen": np.asarray(r.fallen, np.float64).reshape(e, p).max(0)}
 
 
 def _as_ranges(r):

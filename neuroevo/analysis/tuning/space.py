@@ -23,14 +23,14 @@ __all__ = ["GROUPS", "DEFAULT_GROUPS", "DEFAULT_SCALES", "FREQ_BOUNDS", "ParamSp
 
 #: Parameter groups (see :class:`ParamSpace`).
 GROUPS = ("freq", "posture", "drive", "sensor", "conn_bias", "feedback", "cpg_bias",
-          "coupling", "hidden")
+          "coupling", "hidden", "tropism")
 #: Groups tuned by default: frequency, posture, amplitudes, sensor links, connector
 #: biases, connector -> CPG feedback.
 DEFAULT_GROUPS = ("freq", "posture", "drive", "sensor", "conn_bias", "feedback")
 #: Raw change per unit of theta, per group (Hz for "freq", weight / bias units else).
 DEFAULT_SCALES = {"freq": 0.2, "posture": 0.15, "drive": 0.25, "sensor": 0.25,
                   "conn_bias": 0.05, "feedback": 0.02, "cpg_bias": 0.002,
-                  "coupling": 0.1, "hidden": 0.1}
+                  "coupling": 0.1, "hidden": 0.1, "tropism": 0.02}
 #: Frequency range (Hz) a tuned CPG may take.
 FREQ_BOUNDS = (1.0, 3.5)
 
@@ -72,6 +72,8 @@ def _weight_group(frm: int, to: int, role, roles) -> str:
     """The group of synapse ``frm -> to`` (not called for the ring's own synapses)."""
     if role[to] == OUTPUT and role[frm] != INPUT:
         return "drive"
+    if role[frm] == INPUT and roles.leg[frm] < 0:
+        return "tropism"
     if role[frm] == INPUT:
         return "sensor"
     if roles.connector[frm] and roles.cpg[to]:
@@ -105,8 +107,10 @@ def _entries(g: Genome, roles, names, groups, tie: str, ring) -> list[_Entry]:
             continue  # the ring: only via freq
         grp = _weight_group(frm, to, role, roles)
         if grp in groups:
+            own = grp == "tropism"   # per leg, named by the leg's own neuron
             entries.append(_Entry(grp, "weight", (to, frm), float(g.weights[to, frm]),
-                                  f"w:{labels[frm]}->{labels[to]}", (keys[frm], keys[to])))
+                                  f"w:{labels[frm]}->{names[to] if own else labels[to]}",
+                                  (frm, to) if own else (keys[frm], keys[to])))
     return entries
 
 
@@ -122,12 +126,14 @@ class ParamSpace:
     posture  biases of the output neurons M1-M3 (set point offsets), one per output
     drive    weights of synapses into output neurons from non-input neurons (amplitude:
              connector -> M, M1 -> M3, ...)
-    sensor   weights of synapses from input neurons (sensor feedback)
+    sensor   weights of synapses from the joint-angle inputs (sensor feedback)
     conn_bias biases of the connector neurons (``roles.connector``)
     feedback weights connector -> CPG
     cpg_bias biases of CPG neurons (small: biases ~0.01 can stop the ring)
     coupling weights CPG -> connector
     hidden   all other synapses between non-ring neurons and other hidden biases
+    tropism  weights of synapses from the follow-ball task's tropism inputs
+             (:mod:`neuroevo.simulation.ball`), never tied: they steer left and right
     ======== ===========================================================================
 
     ``value = base + scales[group] * theta``; ``tie="pairs"`` shares one theta component
@@ -147,10 +153,12 @@ class ParamSpace:
     def __init__(self, ctrl, groups: Sequence[str] = DEFAULT_GROUPS,
                  scales: Mapping[str, float] | None = None, tie: str = "none",
                  freq_bounds=FREQ_BOUNDS):
+        from neuroevo.simulation import ball
         from neuroevo.simulation.envs.ers7 import JOINT_NAMES, SENSOR_NAMES
 
         c = export.as_controller(ctrl)
-        spec = _ctl.cast(_ctl.reorder(c, SENSOR_NAMES, JOINT_NAMES), np.float32)
+        sensors = ball.SENSOR_NAMES if ball.is_ball_controller(c) else SENSOR_NAMES
+        spec = _ctl.cast(_ctl.reorder(c, sensors, JOINT_NAMES), np.float32)
         genome = network.from_controller(spec)
         try:
             self._build(genome, spec, spec.roles, c.update_hz,

@@ -18,6 +18,13 @@ neuroevo.simulation.randomization.DEFAULT_RANGES (--dr-range NAME=LO,HI changes 
 (common random numbers: the same N robots for every candidate of an iteration). With
 --dr the plausible single changes (neuroevo.analysis.PLAUSIBLE) are measured after
 tuning (speed protocol, --trials trials each) and written to the history.
+
+A follow-ball controller (with the tropism inputs) is tuned on its task instead: the
+task's fitness, the mean over --episodes ball draws of --tune-episode-s s, on the nominal
+robot, its tropism weights added to the groups; its follow-ball protocol (5 starts a
+bearing) is measured before and after and written to the history, for example
+    neuroevo-tune experiments/results/ers7_ball.json --out ball_tuned.json \\
+        --tune-episode-s 8 --episodes 6 --noise 0.02
 """
 import argparse
 import json
@@ -148,22 +155,17 @@ def main(argv=None) -> int:
     except (ControllerFormatError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    from neuroevo.simulation import ball
+    if ball.is_ball_controller(ctrl):
+        return _tune_ball(args, ctrl, scales, argv_used)
     t0 = time.perf_counter()
     before = speed_summary(ctrl, args.trials, 0)
     print(f"before: {before['mean_speed_cm_s']:.2f} cm/s (top {before['top_speed_cm_s']:.2f}"
           f", {before['n_success']}/{args.trials} ok, falls {before['falls']}, drift "
           f"{before['lateral_drift_cm_per_m']} cm/m)", flush=True)
-    tuned, hist = tune.tune(ctrl, iterations=args.tune_iterations, pop_size=args.tune_pop,
-                            sigma=args.tune_sigma, lr=args.tune_lr, seed=args.seed,
-                            backend=args.backend, episode_s=args.tune_episode_s,
-                            runup_s=args.runup, groups=args.groups, scales=scales,
-                            tie=args.tie, drift_weight=args.drift_weight,
-                            init_noise=args.noise, episodes=args.episodes,
-                            weight_decay=args.weight_decay, select=args.select,
-                            lr_final=args.lr_final, sigma_final=args.sigma_final,
-                            verbose=not args.quiet, randomization=ranges,
-                            nthread=args.nthread, dr_nominal=args.dr_nominal,
-                            physics=args.physics, score_k=args.score_k,
+    tuned, hist = tune.tune(ctrl, **_tune_args(args, scales), runup_s=args.runup,
+                            drift_weight=args.drift_weight, randomization=ranges,
+                            dr_nominal=args.dr_nominal, score_k=args.score_k,
                             validate_robots=args.validate_robots,
                             validate_every=args.validate_every)
     from neuroevo.simulation.evaluate import speed_protocol
@@ -187,6 +189,58 @@ def main(argv=None) -> int:
     plot_history(hist, out.with_suffix(".history.png"))
     _print_result(before, after, hist, args.trials)
     print(f"wrote {out}, {out.with_suffix('.cpp')}, {hpath}")
+    return 0
+
+
+def _tune_args(args, scales) -> dict:
+    """The keyword arguments of :func:`tune.tune` that the flags give."""
+    return dict(iterations=args.tune_iterations, pop_size=args.tune_pop,
+                sigma=args.tune_sigma, lr=args.tune_lr, seed=args.seed, backend=args.backend,
+                episode_s=args.tune_episode_s, groups=args.groups, scales=scales,
+                tie=args.tie, init_noise=args.noise, episodes=args.episodes,
+                weight_decay=args.weight_decay, select=args.select, lr_final=args.lr_final,
+                sigma_final=args.sigma_final, verbose=not args.quiet, nthread=args.nthread,
+                physics=args.physics)
+
+
+#: The figures of the follow-ball protocol that the tuning of a ball controller reports.
+BALL_FIGURES = ("share_reached", "min_share_reached", "straight_speed_cm_s",
+                "min_turn_radius_m", "moving_mean_distance_m", "falls")
+
+
+def _tune_ball(args, ctrl, scales, argv_used) -> int:
+    """:func:`main` for a follow-ball controller: tuned on its task (nominal robot), the
+    follow-ball protocol (its own 5 starts a bearing) before and after instead of the speed
+    protocol; no plausible changes."""
+    from neuroevo.analysis.ball_protocol import ball_protocol
+    if args.dr or args.dr_range or args.dr_nominal or args.score_k or \
+            args.select == "validated":
+        print("error: a follow-ball controller is tuned on the nominal robot by the mean over "
+              "its --episodes: --dr, --dr-range, --dr-nominal, --score-k and --select "
+              "validated are not available for it", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+
+    def figures(c):
+        res = ball_protocol(c)
+        return {k: res[k] for k in BALL_FIGURES}
+    before = figures(ctrl)
+    print(f"before: {before}", flush=True)
+    tuned, hist = tune.tune(ctrl, **_tune_args(args, scales))
+    after = figures(tuned)
+    command = command_line("tune", argv_used)
+    tuned["metadata"]["tuned"].update(command=command, protocol_before=before,
+                                      protocol_after=after)
+    save_controller(tuned, args.out)
+    save_cpp(args.out, args.out.with_suffix(".cpp"))
+    hist.update({"command": command, "protocol_before": before, "protocol_after": after,
+                 "source": repo_relative(args.controller),
+                 "total_wall_s": time.perf_counter() - t0})
+    hpath = args.out.with_suffix(".history.json")
+    atomic_write_text(hpath, json.dumps(hist, indent=1) + "\n")
+    plot_history(hist, args.out.with_suffix(".history.png"))
+    print(f"after: {after}\ntuning {hist['wall_s']:.0f} s; wrote {args.out}, "
+          f"{args.out.with_suffix('.cpp')}, {hpath}")
     return 0
 
 
