@@ -176,7 +176,7 @@ def test_results_section_matches_the_result_files():
     want = report.readme_results(ROOT)
     assert want in TEXT, ("README.md's results section is stale: run "
                           "`python experiments/make_report.py --readme-only`\n" + want)
-    for name in ("ers7_tuned.json", "ers7_ball.json", "ers7_cpu.json",
+    for name in ("ers7_tuned.json", "ers7_ball.json", "ers7_ball_tuned.json", "ers7_cpu.json",
                  "ers7_cpu_tuned.json", "ers7_gpu.json"):
         assert f"(experiments/results/{name})" in want, name
     rows = [r for r in want.splitlines() if r.startswith("| [")]

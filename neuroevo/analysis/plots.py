@@ -188,12 +188,15 @@ def tuning_history(hist, path, title=None):
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
     ax[0].plot(it, [r["center_score"] for r in rows], label="centre (score)")
     ax[0].plot(it, [r["max_score"] for r in rows], alpha=0.6, label="best sample")
-    sp = [r.get("center_speed_cm_s") for r in rows]
-    ax[0].plot(it, [np.nan if v is None else v for v in sp], "--", label="centre speed")
+    ball = hist.get("config", {}).get("task") == "follow-ball"
+    if not ball:   # a follow-ball tuning scores the task's fitness, not a speed
+        sp = [r.get("center_speed_cm_s") for r in rows]
+        ax[0].plot(it, [np.nan if v is None else v for v in sp], "--", label="centre speed")
     hi = max([r["max_score"] for r in rows] + [1.0])
     ax[0].set_ylim(-5.0, 1.1 * hi)
     ax[0].set_xlabel("ES iteration")
-    ax[0].set_ylabel("cm/s (flying start, episode)")
+    ax[0].set_ylabel("follow-ball fitness (mean over episodes)" if ball
+                     else "cm/s (flying start, episode)")
     ax[0].legend(fontsize=8)
     fall = [r.get("mean_fallen") for r in rows]
     ax[1].plot(it, [np.nan if v is None else v for v in fall], color="C3")

@@ -414,10 +414,10 @@ def readme_results(root=None) -> str:
             if sp["n_success"] != sp["n_trials"]:
                 speed += f" ({sp['n_success']}/{sp['n_trials']} trials, {sp['falls']} falls)"
         seed = tuned.get("seed", meta.get("seed"))
-        version = next((v for v in ((json.loads(p.read_text()).get("metadata") or {})
-                                    .get("code_version") for p in files) if v), None)
+        version = next((v for v in ((m.get("tuned") or m).get("code_version") for m in (
+            json.loads(p.read_text()).get("metadata") or {} for p in files)) if v), None)
         backend = tuned.get("backend") or meta.get("backend")
-        physics = tuned.get("physics") or meta.get("physics")
+        physics = (tuned or meta).get("physics")      # a tuned result's own physics
         machine = _machine(tuned.get("device") or meta.get("device"),
                            f"{backend}, {physics}" if backend and physics else backend)
         rows.append([link, speed, worst, "n/a" if seed is None else str(seed),
