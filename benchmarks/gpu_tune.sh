@@ -16,6 +16,10 @@
 #   tuned-k05  from experiments/results/ers7_tuned.json, score mean - 0.5 std
 #   cpu-k1-wide  as cpu-k1, with the no-load speed drawn x0.8-1.2 and kp x0.5-1.5: the
 #              ranges then hold every single change of the robustness report
+#   ball       experiments/results/ers7_ball.json on its follow-ball task (nominal robot,
+#              no randomisation): 16 episodes of 8 s a candidate, 256 candidates, 150
+#              iterations, sigma 0.2, lr 0.1 cosine to 0.02 (the CPU tuning of
+#              ers7_ball_tuned.json, with more episodes and candidates)
 # The wheels (mujoco, mujoco-mjx, warp-lang) must be installed first (device-wheels).
 set -u
 OUT=${1:?out dir}; V=${2:?variant}
@@ -25,12 +29,17 @@ case "$V" in
   cpu-k1)    ARGS="experiments/results/ers7_cpu_tuned.json --score-k 1" ;;
   tuned-k05) ARGS="experiments/results/ers7_tuned.json --score-k 0.5" ;;
   cpu-k1-wide) ARGS="experiments/results/ers7_cpu_tuned.json --score-k 1 --dr-range speed=0.8,1.2 --dr-range kp=0.5,1.5" ;;
-  *) echo "unknown variant $V (tuned-k1, cpu-k1, tuned-k05, cpu-k1-wide)" >&2; exit 2 ;;
+  ball) ARGS="experiments/results/ers7_ball.json" ;;
+  *) echo "unknown variant $V (tuned-k1, cpu-k1, tuned-k05, cpu-k1-wide, ball)" >&2; exit 2 ;;
 esac
+if [ "$V" = ball ]; then
+  SETTINGS="--tune-episode-s 8 --noise 0.02 --tune-sigma 0.2 --tune-lr 0.1 --lr-final 0.02"
+else
+  SETTINGS="--dr --dr-nominal --tune-sigma 0.04 --tune-lr 0.02 --lr-final 0.005 --drift-weight 3.0 --trials 10"
+fi
 nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.csv" 2>&1
-python3 experiments/tune.py $ARGS --out "$OUT/$V.json" --tune-pop 256 --episodes 16 --dr \
-  --dr-nominal --tune-iterations 150 --tune-sigma 0.04 --tune-lr 0.02 --lr-final 0.005 \
-  --drift-weight 3.0 --seed 0 --backend mjx --physics warp --trials 10 2>&1 \
+python3 experiments/tune.py $ARGS --out "$OUT/$V.json" --tune-pop 256 --episodes 16 \
+  --tune-iterations 150 $SETTINGS --seed 0 --backend mjx --physics warp 2>&1 \
   | grep -v "^Module " > "$OUT/$V.log"
 rc=${PIPESTATUS[0]}
 tail -3 "$OUT/$V.log"

@@ -98,3 +98,16 @@ def test_cli_tunes_a_ball_controller(ball_ctrl, tmp_path, monkeypatch, capsys):
     assert out.with_suffix(".cpp").is_file()
     assert cli.main([str(src), "--out", str(out), "--dr"]) == 2
     assert "nominal robot" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_ball_objective_on_mjx_matches_c_mujoco():
+    """The same candidates and ball draws on MJX (jax physics) and C MuJoCo: the same
+    task fitness to float32 precision over a short episode (no contact-rich divergence)."""
+    sp = tune.ParamSpace("experiments/results/ers7_ball.json", groups=GROUPS, tie="pairs")
+    th = np.random.default_rng(0).normal(0, 0.2, (3, sp.dim))
+    key = jax.random.PRNGKey(0)
+    got = [tune.BallObjective(sp, backend=b, physics="jax", episode_s=0.4, episodes=2)(th, key)
+           for b in ("mjx", "cmujoco")]
+    np.testing.assert_allclose(got[0]["progress_m"], got[1]["progress_m"], rtol=1e-3)
+    np.testing.assert_allclose(got[0]["score"], got[1]["score"], rtol=1e-3, atol=1e-3)
