@@ -66,19 +66,12 @@ class SpeedObjective:
                  nthread=None, env=None, randomization=None, dr_nominal=False,
                  physics="auto", score_k=0.0):
         from neuroevo.simulation import backends
-        from neuroevo.simulation.envs import ers7
 
         if not 0 <= runup_s < episode_s:
             raise ValueError(f"need 0 <= runup_s < episode_s, got {runup_s}, {episode_s}")
         self.space = space
         self.backend = backends.resolve_backend(backend)
-        if env is None:   # MJX physics: jax or MuJoCo Warp (the C backend: C MuJoCo)
-            from neuroevo.core import physics as physics_lib
-            impl = physics_lib.resolve(physics) if self.backend == "mjx" else "jax"
-            if self.backend == "mjx":
-                physics_lib.announce(impl)
-            env = ers7.ERS7Env(scene=scene, init_noise=float(init_noise), physics=impl)
-        self.env = env
+        self.env = _env(self.backend, scene, init_noise, physics) if env is None else env
         dt = self.env.dt
         self.n_ticks = int(round(episode_s / dt))
         self.n_runup = int(round(runup_s / dt))
@@ -170,19 +163,13 @@ class SpeedObjective:
         return outs + (self._together(genomes, keys[first:]) if len(keys) > first else [])
 
     def _together(self, genomes, keys) -> list:
-        """The episodes of ``keys`` (one each) in ONE population rollout: the candidates
-        repeated once per episode, row keys ``keys[i]`` for episode i's block (the draws
-        of a rollout called with ``keys[i]`` alone: common random numbers broadcast one
-        key to every row). Returns one output dict per episode."""
-        import jax
-
+        """The episodes of ``keys`` (one each) in ONE population rollout (:func:`_tiled`).
+        Returns one output dict per episode."""
         e = len(keys)
         p = int(np.shape(genomes.bias)[0])
         if e == 1:
             return [self.episode(genomes, keys[0])]
-        tiled = jax.tree.map(lambda x: np.concatenate([np.asarray(x)] * e), genomes)
-        rows = np.repeat(np.asarray(keys), p, axis=0)
-        out = self.episode(tiled, rows)
+        out = self.episode(*_tiled(genomes, keys))
         return [{k: v[i * p:(i + 1) * p] for k, v in out.items()} for i in range(e)]
 
 
@@ -198,16 +185,13 @@ class BallObjective:
     def __init__(self, space: ParamSpace, backend="auto", episode_s=8.0, episodes=4,
                  scene="ers7_ball.xml", alpha=0.05, init_noise=0.02, nthread=None,
                  physics="auto", square="signed"):
-        from neuroevo.core import physics as physics_lib
         from neuroevo.simulation import backends, ball
-        from neuroevo.simulation.envs import ers7
 
         if episodes < 1:
             raise ValueError(f"episodes = {episodes}: allowed >= 1")
         self.space, self.episodes, self.alpha = space, int(episodes), float(alpha)
         self.backend = backends.resolve_backend(backend)
-        impl = physics_lib.resolve(physics) if self.backend == "mjx" else "jax"
-        self.env = ers7.ERS7Env(scene=scene, init_noise=float(init_noise), physics=impl)
+        self.env = _env(self.backend, scene, init_noise, physics)
         kw = {"nthread": nthread} if (self.backend == "cmujoco" and nthread) else {}
         self.full = backends.make_population_rollout(
             self.backend, self.env, space.spec, int(round(episode_s / self.env.dt)),
@@ -219,15 +203,36 @@ class BallObjective:
 
         genomes = self.space.genomes(thetas)
         p, e = int(np.shape(genomes.bias)[0]), self.episodes
-        tiled = jax.tree.map(lambda x: np.concatenate([np.asarray(x)] * e), genomes)
-        rows = np.repeat(np.asarray(jax.random.split(key, e)), p, axis=0)
-        r = self.full(tiled, rows, self.alpha)
+        r = self.full(*_tiled(genomes, jax.random.split(key, e)), self.alpha)
         valid = np.asarray(r.valid, bool).reshape(e, p)
         fit = np.where(valid, np.asarray(r.fitness, np.float64).reshape(e, p), WORST_SCORE)
         self.evaluations += e * p
         return {"score": fit.mean(0),
                 "progress_m": np.asarray(r.distance, np.float64).reshape(e, p).mean(0),
                 "fallen": np.asarray(r.fallen, np.float64).reshape(e, p).max(0)}
+
+
+def _env(backend, scene, init_noise, physics):
+    """The objective's ERS-7 environment on ``scene``: MJX physics jax or MuJoCo Warp
+    (``physics``, announced), the C backend's C MuJoCo."""
+    from neuroevo.core import physics as physics_lib
+    from neuroevo.simulation.envs import ers7
+
+    impl = physics_lib.resolve(physics) if backend == "mjx" else "jax"
+    if backend == "mjx":
+        physics_lib.announce(impl)
+    return ers7.ERS7Env(scene=scene, init_noise=float(init_noise), physics=impl)
+
+
+def _tiled(genomes, keys):
+    """``(genomes, row keys)`` of one rollout holding one episode per key: the candidates
+    repeated once per key, row keys ``keys[i]`` for the i-th block (the draws a rollout
+    called with ``keys[i]`` alone gives every row: common random numbers)."""
+    import jax
+
+    p = int(np.shape(genomes.bias)[0])
+    tiled = jax.tree.map(lambda x: np.concatenate([np.asarray(x)] * len(keys)), genomes)
+    return tiled, np.repeat(np.asarray(keys), p, axis=0)
 
 
 def _as_ranges(r):

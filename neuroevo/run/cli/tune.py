@@ -157,7 +157,7 @@ def main(argv=None) -> int:
         return 2
     from neuroevo.simulation import ball
     if ball.is_ball_controller(ctrl):
-        return _tune_ball(args, ctrl, scales, argv_used)
+        return _tune_ball(args, ctrl, scales, ranges, argv_used)
     t0 = time.perf_counter()
     before = speed_summary(ctrl, args.trials, 0)
     print(f"before: {before['mean_speed_cm_s']:.2f} cm/s (top {before['top_speed_cm_s']:.2f}"
@@ -183,10 +183,7 @@ def main(argv=None) -> int:
                  "source": repo_relative(args.controller)})
     if ranges is not None:
         _plausible(tuned, hist, args.trials, out)
-    hist["total_wall_s"] = time.perf_counter() - t0
-    hpath = out.with_suffix(".history.json")
-    atomic_write_text(hpath, json.dumps(hist, indent=1) + "\n")
-    plot_history(hist, out.with_suffix(".history.png"))
+    hpath = _write_history(hist, out, t0)
     _print_result(before, after, hist, args.trials)
     print(f"wrote {out}, {out.with_suffix('.cpp')}, {hpath}")
     return 0
@@ -208,40 +205,45 @@ BALL_FIGURES = ("share_reached", "min_share_reached", "straight_speed_cm_s",
                 "min_turn_radius_m", "moving_mean_distance_m", "falls")
 
 
-def _tune_ball(args, ctrl, scales, argv_used) -> int:
-    """:func:`main` for a follow-ball controller: tuned on its task (nominal robot), the
-    follow-ball protocol (its own 5 starts a bearing) before and after instead of the speed
-    protocol; no plausible changes."""
+def _tune_ball(args, ctrl, scales, ranges, argv_used) -> int:
+    """:func:`main` for a follow-ball controller: tuned on its task (nominal robot; the
+    settings it refuses, :func:`tune.tune`'s ValueError, end it before any simulation),
+    then the follow-ball protocol (its own 5 starts a bearing) of the controller before and
+    after instead of the speed protocol; no plausible changes."""
     from neuroevo.analysis.ball_protocol import ball_protocol
-    if args.dr or args.dr_range or args.dr_nominal or args.score_k or \
-            args.select == "validated":
-        print("error: a follow-ball controller is tuned on the nominal robot by the mean over "
-              "its --episodes: --dr, --dr-range, --dr-nominal, --score-k and --select "
-              "validated are not available for it", file=sys.stderr)
-        return 2
     t0 = time.perf_counter()
+    try:
+        tuned, hist = tune.tune(ctrl, **_tune_args(args, scales), randomization=ranges,
+                                dr_nominal=args.dr_nominal, score_k=args.score_k)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
 
     def figures(c):
         res = ball_protocol(c)
         return {k: res[k] for k in BALL_FIGURES}
-    before = figures(ctrl)
-    print(f"before: {before}", flush=True)
-    tuned, hist = tune.tune(ctrl, **_tune_args(args, scales))
-    after = figures(tuned)
+    before, after = figures(ctrl), figures(tuned)
     command = command_line("tune", argv_used)
     tuned["metadata"]["tuned"].update(command=command, protocol_before=before,
                                       protocol_after=after)
     save_controller(tuned, args.out)
     save_cpp(args.out, args.out.with_suffix(".cpp"))
     hist.update({"command": command, "protocol_before": before, "protocol_after": after,
-                 "source": repo_relative(args.controller),
-                 "total_wall_s": time.perf_counter() - t0})
-    hpath = args.out.with_suffix(".history.json")
-    atomic_write_text(hpath, json.dumps(hist, indent=1) + "\n")
-    plot_history(hist, args.out.with_suffix(".history.png"))
-    print(f"after: {after}\ntuning {hist['wall_s']:.0f} s; wrote {args.out}, "
-          f"{args.out.with_suffix('.cpp')}, {hpath}")
+                 "source": repo_relative(args.controller)})
+    hpath = _write_history(hist, args.out, t0)
+    print(f"before: {before}\nafter: {after}\ntuning {hist['wall_s']:.0f} s; wrote "
+          f"{args.out}, {args.out.with_suffix('.cpp')}, {hpath}")
     return 0
+
+
+def _write_history(hist, out, t0) -> Path:
+    """Record the total wall time since ``t0`` in ``hist`` and write it beside ``out``:
+    OUT.history.json and its figure OUT.history.png. Returns the JSON's path."""
+    hist["total_wall_s"] = time.perf_counter() - t0
+    hpath = out.with_suffix(".history.json")
+    atomic_write_text(hpath, json.dumps(hist, indent=1) + "\n")
+    plot_history(hist, out.with_suffix(".history.png"))
+    return hpath
 
 
 def _scales(flags):
